@@ -60,3 +60,53 @@ def track(
         raise typer.Exit(code=2) from exc
     n_tracks = tracks["track_id"].nunique()
     typer.echo(f"{len(tracks)} boxes in {n_tracks} tracks written to {path}")
+
+
+@app.command("calib-train")
+def calib_train(
+    out: str = typer.Option("calib_model.pt", help="Model file to write (.pt, plus a .json)."),
+    backbone: str = typer.Option("resnet18", help="resnet18, resnet34, resnet50 or resnet101."),
+    minutes: float = typer.Option(40.0, help="Wall-clock budget of the training loop."),
+    short_side: int = typer.Option(112, help="Input short side in pixels (a model attribute)."),
+    max_long_side: int = typer.Option(200, help="Input long side at most, pixels."),
+    batch_size: int = typer.Option(16),
+    pool_size: int = typer.Option(2000, help="Rendered synthetic scenes kept in memory."),
+    lr: float = typer.Option(1e-3),
+    threads: int = typer.Option(1, help="CPU threads for torch."),
+    seed: int = typer.Option(0),
+) -> None:
+    """Train the single-image calibration network on synthetic road scenes (needs [calib])."""
+    import logging
+
+    from roadsync.calib.train import TrainConfig, train
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    cfg = TrainConfig(backbone=backbone, short_side=short_side, max_long_side=max_long_side,
+                      batch_size=batch_size, minutes=minutes, pool_size=pool_size, lr=lr,
+                      threads=threads, seed=seed, out=out)
+    meta = train(cfg)
+    typer.echo(f"wrote {out} after {meta['steps']} steps in {meta['train_s']} s")
+
+
+@app.command("calibrate-image")
+def calibrate_image(
+    image: str = typer.Argument(..., help="One frame of the camera (jpg, png)."),
+    model: str | None = typer.Option(
+        None, help="Model file or SPEC CamCalib checkpoint; default: the shipped model."),
+    out: str | None = typer.Option(
+        None, help="Image to write with the horizon drawn; default IMAGE.horizon.jpg"),
+) -> None:
+    """Estimate pitch, roll, vfov and focal length from one image (needs [calib])."""
+    from pathlib import Path
+
+    import cv2
+
+    from roadsync.calib.infer import draw_horizon, estimate_from_image
+
+    est = estimate_from_image(image, model)
+    typer.echo(f"pitch_deg: {est.pitch_deg:.2f}\nroll_deg: {est.roll_deg:.2f}\n"
+               f"vfov_deg: {est.vfov_deg:.2f}\nfocal_px: {est.focal_px:.1f}")
+    target = Path(out) if out else Path(image).with_suffix(".horizon.jpg")
+    bgr = cv2.imread(image, cv2.IMREAD_COLOR)
+    cv2.imwrite(str(target), draw_horizon(bgr[..., ::-1], est)[..., ::-1])
+    typer.echo(f"horizon drawn in {target}")
