@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from roadsync.errors import InputError
-from roadsync.video.detector import Detector, FrameDetections, load_detector
+from roadsync.video.detector import Detector, FrameDetections, load_detector, nms_class_aware
 from roadsync.video.frames import Frame, FrameSource, open_frames
 from roadsync.video.tracker import ByteTrack, TrackerConfig
 
@@ -39,6 +39,7 @@ def track_video(
     start_time: float = 0.0,
     classes: Iterable[str] = VEHICLE_CLASSES,
     tracker: TrackerConfig | None = None,
+    cross_class_iou: float | None = 0.7,
     detector_options: Mapping[str, Any] | None = None,
     progress: bool = False,
     max_frames: int | None = None,
@@ -48,7 +49,10 @@ def track_video(
     ``detector_path``: a YOLOX ``.onnx`` file, a ``"module:factory"`` string, or a
     :class:`~roadsync.video.detector.Detector`. ``fps`` and ``start_time`` (seconds) give
     timestamps ``start_time + frame / fps``; without ``fps`` the container's timestamps
-    (plus ``start_time``) are used. Returns the contract's camera-track columns.
+    (plus ``start_time``) are used. ``cross_class_iou``: boxes of different vehicle classes
+    overlapping more than this are one vehicle (a car also seen as a truck); the weaker is
+    dropped so that it cannot start a second track (``None`` keeps both).
+    Returns the contract's camera-track columns, sorted by timestamp and track id.
     """
     source = open_frames(video_path, fps=fps, start_time=start_time)
     detector = load_detector(detector_path, **dict(detector_options or {}))
@@ -58,7 +62,7 @@ def track_video(
     with _progress(source, progress, max_frames) as advance:
         for frame in _limit(source.frames(), max_frames):
             dets = detector.detect(frame.image_bgr)
-            dets = dets.keep(np.isin(dets.class_id, keep_ids))
+            dets = _vehicles_only(dets, keep_ids, cross_class_iou)
             tracked, ids = bytetrack.update(dets, frame.timestamp)
             rows.add(frame.timestamp, tracked, ids)
             advance()
@@ -77,6 +81,17 @@ def write_tracks(tracks: pd.DataFrame, out: str | Path) -> Path:
     else:
         raise InputError(f"output must end in .csv or .parquet, got {suffix!r}", file=str(out))
     return out
+
+
+def _vehicles_only(
+    dets: FrameDetections, keep_ids: np.ndarray, cross_class_iou: float | None
+) -> FrameDetections:
+    """The wanted classes, with cross-class duplicates suppressed."""
+    dets = dets.keep(np.isin(dets.class_id, keep_ids))
+    if cross_class_iou is None or len(dets) < 2:
+        return dets
+    same = np.zeros(len(dets), np.int64)
+    return dets.keep(nms_class_aware(dets.xyxy_px, dets.score, same, cross_class_iou))
 
 
 def _class_ids(class_names: Mapping[int, str], wanted: set[str]) -> np.ndarray:
