@@ -1,0 +1,152 @@
+"""``cameras.json``: the calibrated cameras that ``roadsync sync`` writes.
+
+K, R_enu_to_cam and t_enu_to_cam follow OpenCV (x_cam = R x_enu + t, then K) with the ENU
+frame anchored at the camera's ``lat``/``lon`` on the road surface. Writes are atomic:
+a temporary file in the same folder, then a rename.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from roadsync import __version__
+from roadsync.errors import InputError
+from roadsync.geometry.camera import PinholeCamera
+
+__all__ = ["CalibratedCamera", "read_cameras_json", "write_cameras_json", "write_json_atomic"]
+
+MODELS = ("pinhole-ground-plane", "paper-lphi")
+
+
+@dataclass(frozen=True)
+class CalibratedCamera:
+    """One camera's result. ``lat``/``lon`` is the ground point under the optical centre."""
+
+    id: str
+    lat: float
+    lon: float
+    width: int
+    height: int
+    height_m: float
+    heading_deg: float
+    pitch_deg: float
+    roll_deg: float
+    focal_px: float
+    cx: float
+    cy: float
+    time_offset_s: float = 0.0
+    model: str = "pinhole-ground-plane"
+    fit: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def vfov_deg(self) -> float:
+        return math.degrees(2.0 * math.atan(self.height / (2.0 * self.focal_px)))
+
+    @property
+    def status(self) -> str:
+        return str(self.fit.get("status", "ok"))
+
+    def pinhole(self) -> PinholeCamera:
+        """The camera as a :class:`PinholeCamera` in its own ENU frame."""
+        return PinholeCamera(
+            width=self.width, height=self.height, focal_px=self.focal_px,
+            heading_deg=self.heading_deg, pitch_deg=self.pitch_deg, roll_deg=self.roll_deg,
+            height_m=self.height_m, cx=self.cx, cy=self.cy,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        cam = self.pinhole()
+        return {
+            "lat": self.lat, "lon": self.lon, "height_m": self.height_m,
+            "heading_deg": self.heading_deg % 360.0, "pitch_deg": self.pitch_deg,
+            "roll_deg": self.roll_deg, "focal_px": self.focal_px, "vfov_deg": self.vfov_deg,
+            "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height,
+            "time_offset_s": self.time_offset_s, "model": self.model,
+            "K": cam.K.tolist(), "R_enu_to_cam": cam.R.tolist(), "t_enu_to_cam": cam.t.tolist(),
+            "fit": self.fit,
+        }
+
+    @classmethod
+    def from_dict(cls, cam_id: str, d: dict[str, Any], file: str = "<cameras.json>") -> CalibratedCamera:
+        need = ("lat", "lon", "width", "height", "height_m", "heading_deg", "pitch_deg",
+                "focal_px")
+        for key in need:
+            if d.get(key) is None:
+                raise InputError(f"camera {cam_id!r} has no {key!r}", file=file, column=key)
+        model = d.get("model", "pinhole-ground-plane")
+        if model not in MODELS:
+            raise InputError(f"unknown model {model!r} (expected one of {', '.join(MODELS)})",
+                             file=file, column="model")
+        return cls(
+            id=cam_id, lat=float(d["lat"]), lon=float(d["lon"]), width=int(d["width"]),
+            height=int(d["height"]), height_m=float(d["height_m"]),
+            heading_deg=float(d["heading_deg"]), pitch_deg=float(d["pitch_deg"]),
+            roll_deg=float(d.get("roll_deg", 0.0)), focal_px=float(d["focal_px"]),
+            cx=float(d.get("cx", d["width"] / 2.0)), cy=float(d.get("cy", d["height"] / 2.0)),
+            time_offset_s=float(d.get("time_offset_s", 0.0)), model=model,
+            fit=dict(d.get("fit", {})),
+        )
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe copy: NaN/inf become null, numpy scalars become Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, str):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json_atomic(path: str | Path, data: Any) -> Path:
+    """Write JSON through a temporary file and a rename, so readers never see half a file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(_clean(data), fh, indent=2, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+def write_cameras_json(
+    path: str | Path, site_name: str, cameras: dict[str, CalibratedCamera],
+    failed: dict[str, dict[str, Any]] | None = None,
+) -> Path:
+    """Write ``cameras.json``. Failed cameras go under the optional top-level key
+    ``failed`` (id -> fit with status and reason), so ``cameras`` holds only usable ones."""
+    out: dict[str, Any] = {cid: cam.to_dict() for cid, cam in cameras.items()}
+    data: dict[str, Any] = {"roadsync": __version__, "site": site_name, "cameras": out}
+    if failed:
+        data["failed"] = failed
+    return write_json_atomic(path, data)
+
+
+def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:
+    """Read ``cameras.json``; cameras without a result (failed) are left out."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("the file does not exist", file=str(p))
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc.msg}", file=str(p), row=exc.lineno) from None
+    cams = data.get("cameras") if isinstance(data, dict) else None
+    if not isinstance(cams, dict):
+        raise InputError("expected an object with 'cameras'", file=str(p), column="cameras")
+    return {cid: CalibratedCamera.from_dict(cid, d, str(p)) for cid, d in cams.items()
+            if isinstance(d, dict) and "lat" in d}

@@ -1,0 +1,140 @@
+"""The site file (``site.yaml``): one site, its reference sensors and its cameras.
+
+Validated with pydantic; every refusal is an :class:`~roadsync.errors.InputError` that
+names the file, the line (``row``) and the key path (``column``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from roadsync.errors import InputError
+
+__all__ = ["CameraEntry", "InitialValues", "ReferenceEntry", "Site", "load_site"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class InitialValues(_Strict):
+    """Rough values from the installer; every key optional."""
+
+    height_m: float | None = Field(default=None, gt=0, lt=200)
+    pitch_deg: float | None = Field(default=None, gt=-90, lt=90)
+    roll_deg: float | None = Field(default=None, ge=-90, le=90)
+    vfov_deg: float | None = Field(default=None, gt=0, lt=180)
+    focal_px: float | None = Field(default=None, gt=0)
+    heading_deg: float | None = None
+
+    @field_validator("heading_deg")
+    @classmethod
+    def _wrap_heading(cls, v: float | None) -> float | None:
+        return None if v is None else float(v) % 360.0
+
+
+class ReferenceEntry(_Strict):
+    """A sensor that already reports in the global frame (a georeferenced LiDAR...)."""
+
+    id: str
+    tracks: str
+
+
+class CameraEntry(_Strict):
+    """One camera of the site, as the installer describes it."""
+
+    id: str
+    lat: float = Field(ge=-90, le=90)
+    lon: float = Field(ge=-180, le=180)
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    tracks: str | None = None
+    video: str | None = None
+    fps: float | None = Field(default=None, gt=0)
+    start_time: float | None = None
+    image: str | None = None
+    initial: InitialValues = InitialValues()
+
+    @model_validator(mode="after")
+    def _source(self) -> CameraEntry:
+        if self.tracks is None and self.video is None:
+            raise ValueError("a camera needs 'tracks' or 'video'")
+        if self.tracks and self.tracks.lower().endswith(".txt") and self.fps is None:
+            raise ValueError("MOTChallenge tracks (.txt) need 'fps'")
+        return self
+
+
+class Site(_Strict):
+    """A whole site file; ``root`` is the folder that relative paths start from."""
+
+    name: str = "site"
+    reference: list[ReferenceEntry] = Field(min_length=1)
+    cameras: list[CameraEntry] = Field(min_length=1)
+    root: Path = Path(".")
+
+    @model_validator(mode="after")
+    def _unique_ids(self) -> Site:
+        seen: set[str] = set()
+        for cam in self.cameras:
+            if cam.id in seen:
+                raise ValueError(f"camera id {cam.id!r} appears twice")
+            seen.add(cam.id)
+        return self
+
+    def path(self, relative: str) -> Path:
+        p = Path(relative)
+        return p if p.is_absolute() else self.root / p
+
+
+def _line_of(node: Any, loc: tuple[Any, ...]) -> int | None:
+    """1-based line of the YAML node at a pydantic location, if it can be found."""
+    line = None
+    for key in loc:
+        if isinstance(node, yaml.MappingNode):
+            match = [v for k, v in node.value if getattr(k, "value", None) == key]
+            if not match:
+                break
+            node = match[0]
+        elif isinstance(node, yaml.SequenceNode) and isinstance(key, int) and key < len(node.value):
+            node = node.value[key]
+        else:
+            break
+        line = node.start_mark.line + 1
+    return line
+
+
+def _loc_str(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for key in loc:
+        out += f"[{key}]" if isinstance(key, int) else (f".{key}" if out else str(key))
+    return out
+
+
+def load_site(path: str | Path) -> Site:
+    """Read and validate a site file."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("the site file does not exist", file=str(p))
+    text = p.read_text(encoding="utf-8")
+    if not text.strip():
+        raise InputError("the site file is empty", file=str(p))
+    try:
+        node = yaml.compose(text)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise InputError(f"not valid YAML: {exc}", file=str(p),
+                         row=None if mark is None else mark.line + 1) from None
+    if not isinstance(data, dict):
+        raise InputError("expected a mapping with 'reference' and 'cameras'", file=str(p))
+    try:
+        return Site(**data, root=p.resolve().parent)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = tuple(err["loc"])
+        raise InputError(f"{err['msg']} (got {err.get('input')!r})", file=str(p),
+                         row=_line_of(node, loc), column=_loc_str(loc) or None) from None

@@ -1,0 +1,230 @@
+"""Association of camera tracks with reference (LiDAR) tracks.
+
+``associate_first_frame`` is the paper's: the cost W = k1 |d_i - d_j| + k2 |omega_i -
+omega_j| on the first common frame of the time window, Hungarian assignment (scipy), and
+a gate that drops pairs with an implausible cost. ``associate_trajectories`` (roadsync's)
+uses the median ground distance over every overlapping frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+
+from roadsync.geometry.geodesy import wrap_deg
+from roadsync.sync.prepare import segments
+
+__all__ = ["Association", "associate_first_frame", "associate_trajectories", "reference_at"]
+
+
+@dataclass
+class Association:
+    """Matched (camera id -> reference id) pairs, with the cost matrix for reports."""
+
+    pairs: dict[str, str] = field(default_factory=dict)
+    costs: dict[str, float] = field(default_factory=dict)
+    camera_ids: list[str] = field(default_factory=list)
+    reference_ids: list[str] = field(default_factory=list)
+    matrix: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+class _RefIndex:
+    """Per-track sorted arrays of a reference table, for fast look-ups by time."""
+
+    def __init__(self, ref: pd.DataFrame, columns: tuple[str, ...]) -> None:
+        df = ref.sort_values(["track_id", "timestamp"], kind="stable")
+        ids = df["track_id"].to_numpy()
+        self.t = df["timestamp"].to_numpy(float)
+        self.cols = {c: df[c].to_numpy(float) for c in columns if c in df.columns}
+        self.span = {str(ids[a]): (a, b) for a, b in zip(*segments(ids), strict=True)}
+
+    def at(self, track: str, times: NDArray, max_gap_s: float) -> dict[str, NDArray]:
+        """Values of one track interpolated at ``times`` (NaN outside it or over gaps)."""
+        a, b = self.span[track]
+        t = self.t[a:b]
+        k = np.clip(np.searchsorted(t, times), 1, max(1, len(t) - 1))
+        lo, hi = t[k - 1], t[np.minimum(k, len(t) - 1)]
+        ok = (times >= t[0]) & (times <= t[-1]) & (hi - lo <= max_gap_s + 1e-9)
+        if len(t) == 1:
+            ok = np.abs(times - t[0]) <= 1e-6
+        out = {}
+        for name, values in self.cols.items():
+            v = values[a:b]
+            if name in ("heading_deg", "bearing_deg"):
+                v = np.degrees(np.unwrap(np.radians(v)))
+            res = np.interp(times, t, v) % 360.0 if name in ("heading_deg", "bearing_deg") \
+                else np.interp(times, t, v)
+            out[name] = np.where(ok, res, np.nan)
+        return out
+
+
+def reference_at(ref_local: pd.DataFrame, track_ids: NDArray, times: NDArray,
+                 max_gap_s: float = 0.5,
+                 columns: tuple[str, ...] = ("east_m", "north_m", "heading_deg", "speed_mps",
+                                             "length_m", "width_m", "height_m")) -> pd.DataFrame:
+    """Reference values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent)."""
+    index = _RefIndex(ref_local, columns)
+    out = {c: np.full(len(times), np.nan) for c in index.cols}
+    track_ids = np.asarray(track_ids).astype(str)
+    for tid in np.unique(track_ids):
+        if tid not in index.span:
+            continue
+        sel = np.flatnonzero(track_ids == tid)
+        vals = index.at(tid, np.asarray(times)[sel], max_gap_s)
+        for c in out:
+            out[c][sel] = vals[c]
+    return pd.DataFrame(out)
+
+
+def _hungarian(cost: NDArray, gate: float, cam_ids: list[str], ref_ids: list[str]) -> Association:
+    finite = np.where(np.isfinite(cost), cost, 1e12)
+    assoc = Association(camera_ids=cam_ids, reference_ids=ref_ids, matrix=cost)
+    if cost.size == 0:
+        return assoc
+    rows, cols = linear_sum_assignment(finite)
+    for r, c in zip(rows, cols, strict=True):
+        if cost[r, c] <= gate:
+            assoc.pairs[cam_ids[r]] = ref_ids[c]
+            assoc.costs[cam_ids[r]] = float(cost[r, c])
+    return assoc
+
+
+def associate_first_frame(cam_loc: pd.DataFrame, ref_local: pd.DataFrame, cam_ids: list[str],
+                          ref_ids: list[str], *, k1: float, k2: float, gate: float,
+                          max_gap_s: float) -> Association:
+    """The paper's association.
+
+    ``cam_loc`` has timestamp (site clock), track_id, distance_m, bearing_deg from the
+    current camera parameters; ``ref_local`` the same for the reference tracks. Each pair
+    is compared at the first camera frame where both tracks exist.
+    """
+    index = _RefIndex(ref_local, ("distance_m", "bearing_deg"))
+    cam = cam_loc[cam_loc["track_id"].isin(cam_ids)].sort_values(["track_id", "timestamp"])
+    cost = np.full((len(cam_ids), len(ref_ids)), np.inf)
+    groups = {k: g for k, g in cam.groupby("track_id", sort=False)}
+    for r, cid in enumerate(cam_ids):
+        g = groups.get(cid)
+        if g is None:
+            continue
+        t = g["timestamp"].to_numpy(float)
+        d = g["distance_m"].to_numpy(float)
+        w = g["bearing_deg"].to_numpy(float)
+        for c, rid in enumerate(ref_ids):
+            vals = index.at(rid, t, max_gap_s)
+            both = np.flatnonzero(np.isfinite(vals["distance_m"]) & np.isfinite(d))
+            if len(both) == 0:
+                continue
+            k = both[0]
+            cost[r, c] = k1 * abs(d[k] - vals["distance_m"][k]) + k2 * abs(
+                float(wrap_deg(w[k] - vals["bearing_deg"][k])))
+    return _hungarian(cost, gate, cam_ids, ref_ids)
+
+
+def _bucket_grid(ref_local: pd.DataFrame) -> tuple[float, float, NDArray, NDArray, NDArray,
+                                                  list[str], NDArray, NDArray]:
+    """Reference positions in a padded (time bucket x slot) grid at the sensor's rate."""
+    t = ref_local["timestamp"].to_numpy(float)
+    codes, ref_ids = pd.factorize(ref_local["track_id"], sort=True)
+    order = np.lexsort((t, codes))
+    dt = np.diff(t[order])
+    same = np.diff(codes[order]) == 0
+    steps = dt[same & (dt > 1e-6)]
+    step = float(np.median(steps)) if len(steps) else 0.1
+    t0 = float(t.min())
+    b = np.rint((t - t0) / step).astype(np.int64)
+    nb = int(b.max()) + 1
+    slot = pd.Series(b).groupby(b).cumcount().to_numpy()
+    ns = int(slot.max()) + 1
+    pe = np.full((nb, ns), np.nan)
+    pn = np.full((nb, ns), np.nan)
+    pid = np.full((nb, ns), -1, np.int64)
+    pe[b, slot] = ref_local["east_m"].to_numpy(float)
+    pn[b, slot] = ref_local["north_m"].to_numpy(float)
+    pid[b, slot] = codes
+    first = np.full(len(ref_ids), np.inf)
+    last = np.full(len(ref_ids), -np.inf)
+    np.minimum.at(first, codes, t)
+    np.maximum.at(last, codes, t)
+    return t0, step, pe, pn, pid, [str(x) for x in ref_ids], first, last
+
+
+def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
+                           cam_ids: list[str] | None = None, ref_ids: list[str] | None = None,
+                           *, gate_m: float, min_common: int = 5,
+                           min_near_fraction: float = 0.5) -> Association:
+    """Roadsync's association over whole trajectories, vectorised.
+
+    ``cam_ground`` has timestamp (site clock), track_id, east_m, north_m of estimated
+    footprint centres. The cost of a pair is the mean ground distance, truncated at
+    ``gate_m``, over every camera sample inside the reference track's time span; pairs
+    close in fewer than ``min_near_fraction`` of those samples are not candidates.
+    Fragments of one vehicle (id switches) that do not overlap in time may share one
+    reference track.
+    """
+    cam = cam_ground if cam_ids is None else cam_ground[cam_ground["track_id"].isin(cam_ids)]
+    ref = ref_local if ref_ids is None else ref_local[ref_local["track_id"].isin(ref_ids)]
+    cam = cam[np.isfinite(cam["east_m"].to_numpy(float))]
+    if cam.empty or ref.empty:
+        return Association(camera_ids=list(cam_ids or []), reference_ids=list(ref_ids or []))
+    t0, step, pe, pn, pid, rids, first, last = _bucket_grid(ref)
+    ccodes, cids_idx = pd.factorize(cam["track_id"], sort=True)
+    cids = [str(x) for x in cids_idx]
+    ct = cam["timestamp"].to_numpy(float)
+    b = np.rint((ct - t0) / step).astype(np.int64)
+    inside = (b >= 0) & (b < pe.shape[0])
+    ce, cn = cam["east_m"].to_numpy(float), cam["north_m"].to_numpy(float)
+    s = np.flatnonzero(inside)
+    dist = np.hypot(pe[b[s]] - ce[s, None], pn[b[s]] - cn[s, None])
+    near = dist < gate_m
+    si, slot = np.nonzero(near)
+    pc = ccodes[s[si]]
+    pr = pid[b[s[si]], slot]
+    nref = len(rids)
+    key = pc * nref + pr
+    ukey, inv = np.unique(key, return_inverse=True)
+    sum_near = np.bincount(inv, weights=dist[si, slot], minlength=len(ukey))
+    n_near = np.bincount(inv, minlength=len(ukey)).astype(float)
+    uc, ur = ukey // nref, ukey % nref
+    # camera samples of track uc inside reference track ur's span
+    order = np.lexsort((ct, ccodes))
+    skey = ccodes[order] * 1e7 + (ct[order] - ct.min())
+    lo = np.searchsorted(skey, uc * 1e7 + (first[ur] - ct.min()) - 1e-6, side="left")
+    hi = np.searchsorted(skey, uc * 1e7 + (last[ur] - ct.min()) + 1e-6, side="right")
+    n_common = np.maximum(hi - lo, n_near)
+    track_len = np.bincount(ccodes, minlength=len(cids))[uc]
+    cost_u = (sum_near + (n_common - n_near) * gate_m) / n_common
+    ok = (n_common >= np.minimum(min_common, track_len)) & (n_near >= min_near_fraction * n_common)
+    cost = np.full((len(cids), nref), np.inf)
+    cost[uc[ok], ur[ok]] = cost_u[ok]
+    assoc = _hungarian(cost, gate_m, cids, rids)
+    spans = {cid: (float(ct[ccodes == k].min()), float(ct[ccodes == k].max()))
+             for k, cid in enumerate(cids) if np.isfinite(cost[k]).any()}
+    _match_fragments(assoc, cost, gate_m, cids, rids, spans)
+    return assoc
+
+
+def _match_fragments(assoc: Association, cost: NDArray, gate: float, cam_ids: list[str],
+                     ref_ids: list[str], spans: dict[str, tuple[float, float]]) -> None:
+    """Give unmatched camera tracks their best reference track when times do not clash."""
+    taken: dict[str, list[tuple[float, float]]] = {}
+    for cid, rid in assoc.pairs.items():
+        taken.setdefault(rid, []).append(spans.get(cid, (np.inf, -np.inf)))
+    for r, cid in enumerate(cam_ids):
+        if cid in assoc.pairs or cid not in spans or not np.isfinite(cost[r]).any():
+            continue
+        c = int(np.nanargmin(np.where(np.isfinite(cost[r]), cost[r], np.inf)))
+        if cost[r, c] > gate:
+            continue
+        row = np.sort(cost[r][np.isfinite(cost[r])])
+        if len(row) > 1 and row[1] < 1.5 * row[0]:
+            continue  # ambiguous
+        lo, hi = spans[cid]
+        if any(lo <= h and l <= hi for l, h in taken.get(ref_ids[c], [])):
+            continue
+        assoc.pairs[cid] = ref_ids[c]
+        assoc.costs[cid] = float(cost[r, c])
+        taken.setdefault(ref_ids[c], []).append(spans[cid])

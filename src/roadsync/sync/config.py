@@ -1,0 +1,76 @@
+"""One configuration dataclass for synchronisation, with the paper's values as defaults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+__all__ = ["Bounds", "SyncConfig"]
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Search bounds of the camera parameters (generic, wide enough for roadside poles)."""
+
+    vfov_deg: tuple[float, float] = (3.0, 100.0)
+    height_m: tuple[float, float] = (2.0, 40.0)
+    pitch_deg: tuple[float, float] = (0.0, 60.0)
+    roll_deg: tuple[float, float] = (-15.0, 15.0)
+    heading_window_deg: float = 30.0  # heading within +- this of its estimate
+    position_radius_m: float = 3.0  # the pole's GNSS position may be off by this much
+    time_offset_s: tuple[float, float] = (-2.0, 2.0)
+
+
+@dataclass(frozen=True)
+class SyncConfig:
+    """Every threshold of the method; defaults are the paper's where it gives one."""
+
+    method: str = "roadsync"  # "roadsync" (default, issue "Beyond the paper") or "paper"
+    # --- Algorithm 1: camera heading from LiDAR trajectories
+    static_min_s: float = 5.0  # T_t: a vehicle must stand still this long
+    static_speed_mps: float = 0.5  # below this speed a vehicle counts as standing
+    heading_max_dist_m: float = 30.0  # T_hd: stationary position within this of the camera
+    straight_max_dev_m: float = 1.5  # largest distance of a straight path from its chord
+    straight_min_len_m: float = 15.0  # a trajectory shorter than this defines no heading
+    heading_bin_deg: float = 2.0  # bin width of the mode of the heading list
+    # --- Algorithm 2: outlier filtering
+    lidar_max_angle_deg: float = 5.0  # T_a: |mean heading - camera heading|
+    lidar_max_dist_m: float = 50.0  # T_d: min distance to the camera
+    lidar_min_speed_mps: float = 2.0  # T_v: max speed must exceed this
+    camera_min_row_px: float = 600.0  # T_p, for a 1080-row image (scaled to the height)
+    camera_min_step_px: float = 0.2  # average upward pixel step per frame (~0 = stationary)
+    # --- time window (paper): from each start-up of queued vehicles, this long
+    window_s: float = 5.0
+    startup_gap_s: float = 10.0  # start-ups closer than this share one window
+    # --- association
+    k1: float = 1.0  # weight of |d_i - d_j| (per metre)
+    k2: float = 1.0  # weight of |omega_i - omega_j| (per degree)
+    gate_cost: float = 30.0  # pairs above this cost are not associated
+    max_time_gap_s: float = 0.06  # camera frame to LiDAR sample, for "the same frame"
+    reassociate_rounds: int = 3
+    # --- paper optimisation (Adam)
+    adam_lr: float = 1e-3
+    adam_max_iter: int = 30000
+    adam_tol: float = 1e-9  # relative loss change per iteration, averaged over a window
+    adam_window: int = 200
+    # --- roadsync method
+    default_vfov_deg: float = 40.0  # start value when nothing is known
+    default_pitch_deg: float = 12.0
+    default_height_m: float = 8.0
+    robust_loss: str = "soft_l1"
+    robust_scale_px: float = 4.0
+    gate_m: float = 6.0  # trajectory association gate (median ground distance)
+    min_matched_tracks: int = 3
+    min_points: int = 30
+    estimate_time_offset: bool = True
+    estimate_position: bool = True
+    estimate_roll: bool = True
+    max_boxes_per_track: int = 60  # subsample long tracks for speed in the solve
+    bounds: Bounds = field(default_factory=Bounds)
+
+    def with_(self, **changes: Any) -> SyncConfig:
+        return replace(self, **changes)
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]

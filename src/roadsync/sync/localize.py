@@ -1,0 +1,149 @@
+"""Pixel boxes -> footprint centres on the road, and the ``localize`` step.
+
+Footprint-aware (roadsync): the bottom row of a box belongs to the vehicle's nearest
+ground corner, not its centre. For a camera with no roll, an image row is a line of
+constant forward distance F on the road (F measured along the camera heading), so
+
+    F_near = H (f cos p - w sin p) / (w cos p + f sin p),   w = v - cy
+    F_c    = F_near + L/2 |cos(psi - h)| + W/2 |sin(psi - h)|
+    S_c    = (u_mid - cx) (F_c cos p + (H - Hv/2) sin p) / f
+
+with psi the vehicle's heading and L, W, Hv its size; roll is removed first by rotating
+pixels about the principal point. Closed form, vectorised: millions of boxes a second.
+The paper's model (``model: paper-lphi``) uses L_phi on the box bottom centre instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike, NDArray
+
+from roadsync.geometry.camera import PinholeCamera
+from roadsync.geometry.geodesy import TangentPlane
+from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_geodetic
+from roadsync.io.cameras_json import CalibratedCamera
+from roadsync.sync.prepare import segments
+
+__all__ = ["SIZE_PRIORS", "footprint_centres", "localize_tracks", "size_prior", "track_headings"]
+
+FloatArray = NDArray[np.float64]
+
+# length, width, height in metres of typical vehicles per class
+SIZE_PRIORS: dict[str, tuple[float, float, float]] = {
+    "car": (4.6, 1.85, 1.55),
+    "bus": (12.0, 2.55, 3.2),
+    "truck": (9.0, 2.5, 3.3),
+    "motorcycle": (2.1, 0.8, 1.4),
+    "bicycle": (1.8, 0.6, 1.5),
+}
+
+
+def size_prior(classes: ArrayLike | None, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Length, width, height arrays from class names (unknown classes: car)."""
+    car = SIZE_PRIORS["car"]
+    if classes is None:
+        return np.full(n, car[0]), np.full(n, car[1]), np.full(n, car[2])
+    cls = pd.Series(np.asarray(classes, dtype=object)).astype(str).str.lower()
+    sizes = np.array([SIZE_PRIORS.get(c, car) for c in cls.to_numpy()], dtype=float).reshape(n, 3)
+    return sizes[:, 0], sizes[:, 1], sizes[:, 2]
+
+
+def _derolled(cam: PinholeCamera, u: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+    r = math.radians(cam.roll_deg)
+    assert cam.cx is not None and cam.cy is not None
+    du, dv = u - cam.cx, v - cam.cy
+    c, s = math.cos(r), math.sin(r)
+    return c * du + s * dv, -s * du + c * dv
+
+
+def footprint_centres(cam: PinholeCamera, boxes_px: ArrayLike, heading_deg: ArrayLike,
+                      length_m: ArrayLike, width_m: ArrayLike, height_m: ArrayLike) -> FloatArray:
+    """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
+
+    NaN for boxes whose bottom lies at or above the horizon.
+    """
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    f, p = cam.focal_px, math.radians(cam.pitch_deg)
+    cp, sp = math.cos(p), math.sin(p)
+    u_mid = 0.5 * (b[:, 0] + b[:, 2])
+    du_c, _ = _derolled(cam, u_mid, 0.5 * (b[:, 1] + b[:, 3]))
+    _, w = _derolled(cam, u_mid, b[:, 3])
+    den = w * cp + f * sp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_near = np.where(den > 1e-9, cam.height_m * (f * cp - w * sp) / den, np.nan)
+    rel = np.radians(np.asarray(heading_deg, dtype=float) - cam.heading_deg)
+    f_c = f_near + 0.5 * np.asarray(length_m) * np.abs(np.cos(rel)) \
+        + 0.5 * np.asarray(width_m) * np.abs(np.sin(rel))
+    s_c = du_c * (f_c * cp + (cam.height_m - 0.5 * np.asarray(height_m)) * sp) / f
+    h = math.radians(cam.heading_deg)
+    east = cam.east_m + s_c * math.cos(h) + f_c * math.sin(h)
+    north = cam.north_m - s_c * math.sin(h) + f_c * math.cos(h)
+    return np.stack([east, north], axis=-1)
+
+
+def bottom_centres(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
+    """Ground points (n, 2) under the bottom centre of boxes (the paper's input point)."""
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    uv = np.stack([0.5 * (b[:, 0] + b[:, 2]), b[:, 3]], axis=-1)
+    return cam.ground_from_pixel(uv)[:, :2]
+
+
+def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray,
+                   default_deg: float, min_move_m: float = 2.0) -> FloatArray:
+    """Direction of travel per row from each track's motion on the road.
+
+    A track that moves less than ``min_move_m`` gets ``default_deg`` (the camera heading:
+    vehicles seen by a roadside camera mostly travel along its view).
+    """
+    ids = np.asarray(track_ids)
+    t = np.asarray(times, dtype=float)
+    order = np.lexsort((t, ids))
+    out = np.full(len(ids), float(default_deg))
+    sids, pts = ids[order], points_en[order]
+    for a, b in zip(*segments(sids), strict=True):
+        seg = pts[a:b]
+        ok = np.isfinite(seg).all(axis=1)
+        if ok.sum() < 2:
+            continue
+        s = seg[ok]
+        # least-squares direction of the path (robust to jitter), sign irrelevant here
+        d = s - s.mean(axis=0)
+        _, _, vt = np.linalg.svd(d, full_matrices=False)
+        if np.hypot(*(s[-1] - s[0])) < min_move_m:
+            continue
+        out[order[a:b]] = math.degrees(math.atan2(vt[0, 0], vt[0, 1]))
+    return out
+
+
+def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:
+    """lat/lon of each row's footprint centre, rows in the input's order.
+
+    ``timestamp`` is returned on the site clock (camera time minus time_offset_s). Rows
+    that cannot be localised (at or above the horizon) get NaN lat/lon.
+    """
+    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    cam = camera.pinhole()
+    plane = TangentPlane(camera.lat, camera.lon)
+    if camera.model == "paper-lphi":
+        p = PaperParams(camera.vfov_deg, camera.pitch_deg, camera.height_m, camera.heading_deg)
+        d, a = paper_distance_bearing(0.5 * (boxes[:, 0] + boxes[:, 2]), boxes[:, 3],
+                                      camera.width, camera.height, p)
+        lat, lon = paper_geodetic(d, a, camera.lat, camera.lon)
+        en = plane.enu(lat, lon)
+    else:
+        classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
+        length, width, height = size_prior(classes, len(tracks))
+        rough = bottom_centres(cam, boxes)
+        heading = track_headings(tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(),
+                                 rough, camera.heading_deg)
+        en = footprint_centres(cam, boxes, heading, length, width, height)
+        lat, lon = plane.geodetic(en[:, 0], en[:, 1])
+    out = pd.DataFrame({
+        "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
+        "track_id": tracks["track_id"].to_numpy(),
+        "lat": lat, "lon": lon, "east_m": en[:, 0], "north_m": en[:, 1],
+    })
+    return out

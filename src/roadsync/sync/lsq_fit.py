@@ -1,0 +1,163 @@
+"""Robust least squares of one camera against reference 3D boxes (roadsync's solver).
+
+Like is compared with like: each matched reference box (footprint centre, heading, size,
+moved by the clock offset along its velocity) is projected through the camera and its
+2D bounding box is compared with the detected one, edge by edge (edges that touch the
+image border are left out: they are clipped). scipy's bounded ``least_squares`` with a
+soft-L1 (or Huber) loss; the parameter vector is packed and unpacked in one place only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from roadsync.geometry.camera import PinholeCamera, rotation_enu_to_cam
+
+__all__ = ["BoxData", "FitSpace", "LsqFit", "box_residuals", "fit_camera", "project_boxes"]
+
+FloatArray = NDArray[np.float64]
+
+NAMES = ("focal_px", "pitch_deg", "roll_deg", "height_m", "heading_deg", "east_m", "north_m",
+         "time_offset_s")
+
+
+@dataclass(frozen=True)
+class FitSpace:
+    """Which parameters are free, their bounds, and the fixed image geometry."""
+
+    width: int
+    height: int
+    free: tuple[bool, ...]  # one flag per NAMES entry
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    def pack(self, cam: PinholeCamera, time_offset_s: float) -> FloatArray:
+        full = np.array([cam.focal_px, cam.pitch_deg, cam.roll_deg, cam.height_m,
+                         cam.heading_deg, cam.east_m, cam.north_m, time_offset_s])
+        return full[np.array(self.free)]
+
+    def full(self, x: FloatArray, base: PinholeCamera, base_offset_s: float) -> FloatArray:
+        out = self.pack_all(base, base_offset_s)
+        out[np.array(self.free)] = x
+        return out
+
+    @staticmethod
+    def pack_all(cam: PinholeCamera, time_offset_s: float) -> FloatArray:
+        return np.array([cam.focal_px, cam.pitch_deg, cam.roll_deg, cam.height_m,
+                         cam.heading_deg, cam.east_m, cam.north_m, time_offset_s])
+
+    def unpack(self, x: FloatArray, base: PinholeCamera, base_offset_s: float
+               ) -> tuple[PinholeCamera, float]:
+        v = self.full(x, base, base_offset_s)
+        cam = PinholeCamera(width=self.width, height=self.height, focal_px=float(v[0]),
+                            pitch_deg=float(v[1]), roll_deg=float(v[2]), height_m=float(v[3]),
+                            heading_deg=float(v[4]), east_m=float(v[5]), north_m=float(v[6]),
+                            cx=base.cx, cy=base.cy)
+        return cam, float(v[7])
+
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        m = np.array(self.free)
+        return np.array(self.lower)[m], np.array(self.upper)[m]
+
+
+@dataclass(frozen=True)
+class BoxData:
+    """Matched samples: the detected box and the reference state at camera time."""
+
+    boxes_px: FloatArray  # (n, 4) x1 y1 x2 y2
+    centre_en: FloatArray  # (n, 2) reference footprint centre at offset 0
+    velocity_en: FloatArray  # (n, 2) m/s
+    heading_deg: FloatArray  # (n,)
+    size_m: FloatArray  # (n, 3) length, width, height
+    edge_ok: NDArray[np.bool_]  # (n, 4) edges not clipped by the image border
+    track: NDArray  # (n,) camera track id
+
+    def __len__(self) -> int:
+        return len(self.boxes_px)
+
+
+_CORNERS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (0, 1)])
+
+
+def project_boxes(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
+                  size_m: FloatArray) -> FloatArray:
+    """2D bounding boxes (n, 4) of 3D vehicle boxes standing on the road."""
+    psi = np.radians(heading_deg)[:, None]
+    fwd = np.concatenate([np.sin(psi), np.cos(psi)], axis=1)  # (n, 2)
+    right = np.concatenate([np.cos(psi), -np.sin(psi)], axis=1)
+    lx = _CORNERS[:, 0][None, :] * size_m[:, 0:1]  # (n, 8)
+    wy = _CORNERS[:, 1][None, :] * size_m[:, 1:2]
+    z = _CORNERS[:, 2][None, :] * size_m[:, 2:3]
+    e = centre_en[:, 0:1] + lx * fwd[:, 0:1] + wy * right[:, 0:1] - cam.east_m
+    n = centre_en[:, 1:2] + lx * fwd[:, 1:2] + wy * right[:, 1:2] - cam.north_m
+    up = z - cam.height_m
+    r = rotation_enu_to_cam(cam.heading_deg, cam.pitch_deg, cam.roll_deg)
+    xc = r[0, 0] * e + r[0, 1] * n + r[0, 2] * up
+    yc = r[1, 0] * e + r[1, 1] * n + r[1, 2] * up
+    zc = r[2, 0] * e + r[2, 1] * n + r[2, 2] * up
+    zc = np.where(zc > 0.5, zc, np.nan)
+    u = cam.focal_px * xc / zc + cam.cx
+    v = cam.focal_px * yc / zc + cam.cy
+    return np.stack([u.min(axis=1), v.min(axis=1), u.max(axis=1), v.max(axis=1)], axis=1)
+
+
+def box_residuals(cam: PinholeCamera, time_offset_s: float, data: BoxData) -> FloatArray:
+    """Predicted minus detected box edges (n, 4) in pixels; NaN for clipped edges."""
+    centre = data.centre_en - data.velocity_en * time_offset_s
+    pred = project_boxes(cam, centre, data.heading_deg, data.size_m)
+    res = pred - data.boxes_px
+    return np.where(data.edge_ok, res, np.nan)
+
+
+EDGE_WEIGHTS = np.array([1.0, 0.5, 1.0, 1.0])  # the top edge depends on the box height
+
+
+@dataclass(frozen=True)
+class LsqFit:
+    camera: PinholeCamera
+    time_offset_s: float
+    cost: float
+    rms_px: float
+    nfev: int
+    success: bool
+    covariance: FloatArray  # over the free parameters
+    jacobian_rank: int
+    residuals_px: FloatArray  # (n, 4)
+    free_names: tuple[str, ...]
+    bounds: dict[str, tuple[float, float]]
+
+
+def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space: FitSpace,
+               *, loss: str = "soft_l1", f_scale_px: float = 4.0, max_nfev: int = 200) -> LsqFit:
+    """Solve for the free parameters from ``start``."""
+    lo, hi = space.bounds()
+    x0 = np.clip(space.pack(start, start_offset_s), lo + 1e-9, hi - 1e-9)
+    w = np.broadcast_to(EDGE_WEIGHTS, data.edge_ok.shape)
+
+    def fun(x: FloatArray) -> FloatArray:
+        cam, dt = space.unpack(x, start, start_offset_s)
+        r = box_residuals(cam, dt, data) * w
+        return np.nan_to_num(r[data.edge_ok], nan=50.0)
+
+    sol = least_squares(fun, x0, bounds=(lo, hi), loss=loss, f_scale=f_scale_px,
+                        x_scale="jac", max_nfev=max_nfev, method="trf")
+    cam, dt = space.unpack(sol.x, start, start_offset_s)
+    res = box_residuals(cam, dt, data)
+    r = res[data.edge_ok]
+    jac = sol.jac
+    rank = int(np.linalg.matrix_rank(jac))
+    # robust scale of the residuals (MAD), covariance = s^2 (J^T J)^-1
+    s = 1.4826 * float(np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
+    jtj = jac.T @ jac
+    try:
+        cov = np.linalg.inv(jtj) * s * s
+    except np.linalg.LinAlgError:
+        cov = np.full(jtj.shape, np.inf)
+    names = tuple(n for n, f in zip(NAMES, space.free, strict=True) if f)
+    bounds = {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi, strict=True)}
+    return LsqFit(cam, dt, float(sol.cost), float(np.sqrt(np.mean(r * r))) if len(r) else np.nan,
+                  int(sol.nfev), bool(sol.success), cov, rank, res, names, bounds)

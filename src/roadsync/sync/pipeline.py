@@ -1,0 +1,167 @@
+"""PST: every camera of a site synchronised independently and in parallel.
+
+``sync_site`` reads the reference tracks once, then runs one worker per camera (a
+process pool, ``jobs`` workers). A camera that fails is reported with ``status: failed``
+and its reason; the others go on. ``write_outputs`` writes cameras.json, metrics.json and
+the per-camera diagnostics atomically, only once everything has been computed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from roadsync.errors import InputError, RoadsyncError
+from roadsync.io.cameras_json import write_cameras_json, write_json_atomic
+from roadsync.io.site import CameraEntry, Site
+from roadsync.io.tracks import read_camera_tracks, read_reference_tracks
+from roadsync.sync.common import CameraOutcome
+from roadsync.sync.config import SyncConfig
+
+__all__ = ["SiteSync", "load_reference", "sync_camera", "sync_site", "write_outputs"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SiteSync:
+    """The result of synchronising a whole site."""
+
+    site: str
+    method: str
+    outcomes: dict[str, CameraOutcome]
+    seconds: float
+    jobs: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def load_reference(site: Site) -> pd.DataFrame:
+    """All reference tracks of a site in one table (track ids prefixed by sensor id when
+    there are several sensors)."""
+    frames = []
+    for ref in site.reference:
+        df = read_reference_tracks(site.path(ref.tracks))
+        if len(site.reference) > 1:
+            df["track_id"] = ref.id + ":" + df["track_id"]
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
+def load_camera_tracks(site: Site, entry: CameraEntry, detector: str | None = None) -> pd.DataFrame:
+    """The camera's tracks: from its track file, or by detecting and tracking its video."""
+    if entry.tracks is not None:
+        return read_camera_tracks(site.path(entry.tracks), fps=entry.fps,
+                                  start_time=entry.start_time)
+    assert entry.video is not None  # the site model guarantees tracks or video
+    if detector is None:
+        raise InputError("the camera has only 'video'; tracking it needs a detector model "
+                         "(--detector MODEL.onnx)", file=str(site.path(entry.video)))
+    from roadsync.io.tracks import validate_camera_tracks
+    from roadsync.video import track_video
+
+    df = track_video(site.path(entry.video), detector, fps=entry.fps,
+                     start_time=entry.start_time or 0.0)
+    return validate_camera_tracks(df, str(site.path(entry.video)))
+
+
+def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
+    """Calibration-network start values for a camera with an image and no initial values."""
+    init = entry.initial
+    if entry.image is None or (init.pitch_deg is not None and
+                               (init.vfov_deg is not None or init.focal_px is not None)):
+        return None
+    try:
+        from roadsync.calib import estimate_from_image
+    except ImportError:
+        log.info("camera %s: roadsync[calib] not installed; no network start values", entry.id)
+        return None
+    est = estimate_from_image(site.path(entry.image))
+    return {"pitch_deg": est.pitch_deg, "roll_deg": est.roll_deg, "vfov_deg": est.vfov_deg}
+
+
+def sync_camera(site: Site, entry: CameraEntry, ref: pd.DataFrame, cfg: SyncConfig,
+                detector: str | None = None) -> CameraOutcome:
+    """Synchronise one camera; any roadsync error becomes a failed outcome."""
+    t0 = time.perf_counter()
+    try:
+        cam = load_camera_tracks(site, entry, detector)
+        network = _network_start(site, entry)
+        if cfg.method == "paper":
+            from roadsync.sync.paper_method import sync_camera_paper
+
+            return sync_camera_paper(entry, cam, ref, cfg, network)
+        from roadsync.sync.roadsync_method import sync_camera_roadsync
+
+        return sync_camera_roadsync(entry, cam, ref, cfg, network)
+    except RoadsyncError as exc:
+        log.warning("camera %s failed: %s", entry.id, exc)
+        return CameraOutcome(entry.id, None, {"status": "failed", "reason": str(exc),
+                                              "method": cfg.method,
+                                              "seconds": time.perf_counter() - t0})
+
+
+def sync_site(site: Site, cfg: SyncConfig | None = None, *, jobs: int | None = None,
+              detector: str | None = None,
+              on_done: Callable[[CameraOutcome], None] | None = None) -> SiteSync:
+    """Synchronise every camera of ``site`` in parallel (``jobs`` processes; default one
+    per core, at most one per camera)."""
+    cfg = cfg or SyncConfig()
+    t0 = time.perf_counter()
+    ref = load_reference(site)
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(site.cameras)))
+    outcomes: dict[str, CameraOutcome] = {}
+    if jobs == 1:
+        for entry in site.cameras:
+            outcomes[entry.id] = sync_camera(site, entry, ref, cfg, detector)
+            if on_done:
+                on_done(outcomes[entry.id])
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(sync_camera, site, e, ref, cfg, detector): e.id
+                       for e in site.cameras}
+            for fut in as_completed(futures):
+                out = fut.result()
+                outcomes[out.camera_id] = out
+                if on_done:
+                    on_done(out)
+    ordered = {e.id: outcomes[e.id] for e in site.cameras}
+    return SiteSync(site.name, cfg.method, ordered, time.perf_counter() - t0, jobs)
+
+
+def metrics_of(result: SiteSync) -> dict[str, Any]:
+    """The per-camera figures written to metrics.json."""
+    cams = {}
+    for cid, out in result.outcomes.items():
+        f = out.fit
+        cams[cid] = {k: f.get(k) for k in (
+            "status", "reason", "reasons", "method", "matched_tracks", "points", "before",
+            "after", "iterations", "seconds", "time_offset_s", "uncertainty") if k in f}
+    statuses = [o.status for o in result.outcomes.values()]
+    return {"site": result.site, "method": result.method, "seconds": result.seconds,
+            "jobs": result.jobs, "cameras": cams,
+            "summary": {s: statuses.count(s) for s in ("ok", "degraded", "failed")},
+            **result.extra}
+
+
+def write_outputs(result: SiteSync, out_dir: str | Path) -> dict[str, Path]:
+    """Write cameras.json, metrics.json and diagnostics/<camera>.json into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cams = {cid: o.camera for cid, o in result.outcomes.items() if o.camera is not None}
+    failed = {cid: o.fit for cid, o in result.outcomes.items() if o.camera is None}
+    paths = {}
+    for cid, o in result.outcomes.items():
+        paths[f"diagnostics/{cid}"] = write_json_atomic(out / "diagnostics" / f"{cid}.json",
+                                                        {"camera": cid, "fit": o.fit,
+                                                         **o.diagnostics})
+    paths["metrics"] = write_json_atomic(out / "metrics.json", metrics_of(result))
+    paths["cameras"] = write_cameras_json(out / "cameras.json", result.site, cams, failed)
+    return paths

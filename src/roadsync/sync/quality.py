@@ -1,0 +1,123 @@
+"""Quality of one camera's fit: predicted position error and the status.
+
+The predicted error of a localised footprint centre combines (1) the calibration's
+uncertainty (parameter covariance from the Jacobian, propagated to the ground), (2) the
+detector's pixel noise (the fit's robust residual scale, propagated through the box
+edges) and (3) the spread of vehicle sizes around the class prior. It is tabulated
+against the ground distance from the camera, with a 90 % bound.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from roadsync.geometry.camera import PinholeCamera
+from roadsync.sync.config import SyncConfig
+from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
+from roadsync.sync.lsq_fit import NAMES, BoxData, LsqFit, project_boxes
+
+__all__ = ["assess", "position_error_model"]
+
+SIZE_SIGMA_M = np.array([0.45, 0.12, 0.12])  # spread of car length, width, height
+DISTANCES_M = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0])
+
+
+def _with(cam: PinholeCamera, name: str, value: float) -> PinholeCamera:
+    return cam.with_(**{name: value})
+
+
+def _centre(cam: PinholeCamera, boxes: NDArray, psi: NDArray, size: NDArray) -> NDArray:
+    return footprint_centres(cam, boxes, psi, size[:, 0], size[:, 1], size[:, 2])
+
+
+def position_error_model(fit: LsqFit, data: BoxData) -> dict[str, list[float]]:
+    """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M."""
+    cam = fit.camera
+    h = np.radians(cam.heading_deg)
+    fwd = np.array([np.sin(h), np.cos(h)])
+    centres = np.array([cam.east_m, cam.north_m]) + DISTANCES_M[:, None] * fwd
+    psi = np.full(len(DISTANCES_M), cam.heading_deg)
+    size = np.tile(np.array(SIZE_PRIORS["car"]), (len(DISTANCES_M), 1))
+    boxes = project_boxes(cam, centres, psi, size)
+    base = _centre(cam, boxes, psi, size)
+    free = [n for n in fit.free_names if n != "time_offset_s"]
+    idx = [fit.free_names.index(n) for n in free]
+    cov_p = fit.covariance[np.ix_(idx, idx)]
+    jac = np.zeros((len(DISTANCES_M), 2, len(free)))
+    for k, name in enumerate(free):
+        step = 1e-3 * max(1.0, abs(getattr(cam, name)))
+        moved = _centre(_with(cam, name, getattr(cam, name) + step), boxes, psi, size)
+        jac[:, :, k] = (moved - base) / step
+    cov = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
+    s_px = _robust_px(fit)
+    for e in range(4):  # pixel noise on each box edge
+        b2 = boxes.copy()
+        b2[:, e] += 1.0
+        d = _centre(cam, b2, psi, size) - base
+        cov += s_px**2 * np.einsum("di,dj->dij", d, d)
+    for k in range(3):  # vehicle size spread
+        s2 = size.copy()
+        s2[:, k] += SIZE_SIGMA_M[k]
+        d = _centre(cam, boxes, psi, s2) - base
+        cov += np.einsum("di,dj->dij", d, d)
+    rms = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0, None))
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((4000, 2))
+    p90 = []
+    for c in cov:
+        w, v = np.linalg.eigh(c if np.isfinite(c).all() else np.eye(2) * 1e6)
+        r = np.hypot(*(z * np.sqrt(np.clip(w, 0, None))).T)
+        p90.append(float(np.quantile(r, 0.9)))
+    ok = np.isfinite(base).all(axis=1)
+    return {"distance_m": DISTANCES_M[ok].tolist(), "rms_m": rms[ok].tolist(),
+            "p90_m": np.asarray(p90)[ok].tolist(), "pixel_sigma": s_px}
+
+
+def _robust_px(fit: LsqFit) -> float:
+    r = fit.residuals_px[np.isfinite(fit.residuals_px)]
+    return float(1.4826 * np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
+
+
+def assess(fit: LsqFit, data: BoxData, pairs: dict[str, str], cfg: SyncConfig,
+           error_model: dict[str, list[float]]) -> dict[str, Any]:
+    """``ok`` / ``degraded`` / ``failed`` with the reasons, and the uncertainty table."""
+    reasons: list[str] = []
+    failed: list[str] = []
+    n_tracks = len(set(data.track))
+    if n_tracks < 2:
+        failed.append(f"only {n_tracks} matched vehicle")
+    elif n_tracks < cfg.min_matched_tracks:
+        reasons.append(f"only {n_tracks} matched vehicles (< {cfg.min_matched_tracks})")
+    if len(data) < cfg.min_points:
+        reasons.append(f"only {len(data)} matched boxes (< {cfg.min_points})")
+    dist = np.hypot(data.centre_en[:, 0] - fit.camera.east_m, data.centre_en[:, 1] - fit.camera.north_m)
+    spread = float(np.percentile(dist, 90) - np.percentile(dist, 10)) if len(dist) else 0.0
+    if spread < 10.0:
+        reasons.append(f"no spread in distance (10-90 % range {spread:.1f} m < 10 m)")
+    robust = _robust_px(fit)
+    if not np.isfinite(robust) or robust > 6.0:
+        reasons.append(f"large residuals (robust scale {robust:.1f} px > 6 px)")
+    if robust > 25.0:
+        failed.append(f"residuals far too large ({robust:.1f} px)")
+    if fit.jacobian_rank < len(fit.free_names):
+        reasons.append("parameters not all determined by the data (rank-deficient Jacobian)")
+    for name, value in zip(NAMES, _values(fit), strict=True):
+        if name in fit.bounds:
+            lo, hi = fit.bounds[name]
+            if value - lo < 1e-3 * (hi - lo) or hi - value < 1e-3 * (hi - lo):
+                reasons.append(f"{name} at its bound ({value:.3g} in [{lo:.3g}, {hi:.3g}])")
+    p90 = dict(zip(error_model["distance_m"], error_model["p90_m"], strict=True))
+    if p90.get(60.0, 0.0) > 3.0:
+        reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")
+    status = "failed" if failed else ("degraded" if reasons else "ok")
+    return {"status": status, "reasons": failed + reasons, "uncertainty": error_model,
+            "distance_spread_m": spread, "robust_px": robust}
+
+
+def _values(fit: LsqFit) -> list[float]:
+    c = fit.camera
+    return [c.focal_px, c.pitch_deg, c.roll_deg, c.height_m, c.heading_deg, c.east_m,
+            c.north_m, fit.time_offset_s]

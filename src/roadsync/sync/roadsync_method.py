@@ -1,0 +1,206 @@
+"""Roadsync's default method for one camera (``--method roadsync``).
+
+1. start values: site file, calibration network, defaults; heading from Algorithm 1, the
+   site file, or a search over the full circle;
+2. a coarse global search over heading, pitch, field of view and height that scores how
+   well the camera's footprint centres land on reference positions at the same time;
+3. association over whole trajectories, then robust least squares on box edges (focal,
+   pitch, roll, height, heading, pole offset, clock offset), re-association with the
+   refined camera, repeated until the matching is stable;
+4. quality: covariance, predicted position error against distance, residuals, status.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from roadsync.errors import CameraFitError
+from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
+from roadsync.geometry.geodesy import TangentPlane
+from roadsync.io.cameras_json import CalibratedCamera
+from roadsync.io.site import CameraEntry
+from roadsync.sync.association import associate_trajectories, reference_at
+from roadsync.sync.common import CameraOutcome, errors_summary, start_values
+from roadsync.sync.config import SyncConfig
+from roadsync.sync.heading import estimate_heading
+from roadsync.sync.localize import footprint_centres, size_prior, track_headings, bottom_centres
+from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, fit_camera
+from roadsync.sync.prepare import reference_local, segments
+from roadsync.sync.quality import assess, position_error_model
+from roadsync.sync.search import coarse_search
+
+__all__ = ["camera_ground", "sync_camera_roadsync"]
+
+FloatArray = NDArray[np.float64]
+
+
+def camera_ground(cam: PinholeCamera, tracks: pd.DataFrame, time_offset_s: float) -> pd.DataFrame:
+    """Footprint centres of camera boxes (class size priors, heading from the track)."""
+    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
+    length, width, height = size_prior(classes, len(tracks))
+    rough = bottom_centres(cam, boxes)
+    heading = track_headings(tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(),
+                             rough, cam.heading_deg)
+    en = footprint_centres(cam, boxes, heading, length, width, height)
+    return pd.DataFrame({"timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
+                         "track_id": tracks["track_id"].to_numpy(), "east_m": en[:, 0],
+                         "north_m": en[:, 1]})
+
+
+def _subsample(tracks: pd.DataFrame, per_track: int) -> pd.DataFrame:
+    """At most ``per_track`` evenly spread rows of every track (tracks are id-sorted)."""
+    ids = tracks["track_id"].to_numpy()
+    keep = np.zeros(len(ids), bool)
+    for a, b in zip(*segments(ids), strict=True):
+        k = np.unique(np.linspace(a, b - 1, min(per_track, b - a)).round().astype(int))
+        keep[k] = True
+    return tracks[keep]
+
+
+def _box_data(cam_rows: pd.DataFrame, ref_local: pd.DataFrame, pairs: dict[str, str],
+              offset_s: float, width: int, height: int) -> BoxData:
+    rows = cam_rows[cam_rows["track_id"].isin(list(pairs))]
+    t_site = rows["timestamp"].to_numpy(float) - offset_s
+    vals = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_site)
+    ok = np.isfinite(vals["east_m"].to_numpy())
+    rows, vals = rows[ok], vals[ok]
+    psi = np.radians(vals["heading_deg"].to_numpy())
+    speed = vals["speed_mps"].to_numpy()
+    # the velocity is used relative to offset_s: centre(dt) = centre - v (dt - offset)
+    vel = np.stack([speed * np.sin(psi), speed * np.cos(psi)], axis=1)
+    centre = vals[["east_m", "north_m"]].to_numpy() + vel * offset_s
+    classes = rows["class"].to_numpy() if "class" in rows.columns else None
+    prior = np.stack(size_prior(classes, len(rows)), axis=1)
+    size = np.stack([vals.get(c, pd.Series(np.nan, index=vals.index)).to_numpy(float)
+                     for c in ("length_m", "width_m", "height_m")], axis=1)
+    size = np.where(np.isfinite(size) & (size > 0), size, prior)
+    boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    m = 2.0
+    edge_ok = np.stack([boxes[:, 0] > m, boxes[:, 1] > m, boxes[:, 2] < width - m,
+                        boxes[:, 3] < height - m], axis=1)
+    return BoxData(boxes, centre, vel, vals["heading_deg"].to_numpy(), size, edge_ok,
+                   rows["track_id"].to_numpy())
+
+
+def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
+    b = cfg.bounds
+    f_lo = float(focal_from_vfov(b.vfov_deg[1], entry.height))
+    f_hi = float(focal_from_vfov(b.vfov_deg[0], entry.height))
+    r = b.position_radius_m
+    free = (True, True, cfg.estimate_roll, True, True, cfg.estimate_position,
+            cfg.estimate_position, cfg.estimate_time_offset)
+    lower = (f_lo, b.pitch_deg[0], b.roll_deg[0], b.height_m[0],
+             heading_deg - b.heading_window_deg, -r, -r, b.time_offset_s[0])
+    upper = (f_hi, b.pitch_deg[1], b.roll_deg[1], b.height_m[1],
+             heading_deg + b.heading_window_deg, r, r, b.time_offset_s[1])
+    return FitSpace(entry.width, entry.height, free, lower, upper)
+
+
+def _initial_heading(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfig
+                     ) -> tuple[float | None, str, Any]:
+    est = estimate_heading(ref_local, cfg)
+    if entry.initial.heading_deg is not None:
+        return entry.initial.heading_deg, "site", est
+    if est.heading_deg is not None:
+        return est.heading_deg, "algorithm-1", est
+    return None, "search", est
+
+
+def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start: PinholeCamera,
+           cfg: SyncConfig) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float]]:
+    """Associate -> fit -> re-associate until the matching is stable."""
+    rows = _subsample(cam, cfg.max_boxes_per_track)
+    camera, offset, pairs, fit, data = start, 0.0, {}, None, None
+    gates = []
+    rounds = 0
+    for rounds in range(1, 6):
+        gate = cfg.gate_m * (2.0 if rounds == 1 else 1.0)
+        if fit is not None:
+            gate = min(gate, max(2.0, 4.0 * _ground_rms(fit, camera)))
+        gates.append(gate)
+        ground = camera_ground(camera, rows, offset)
+        assoc = associate_trajectories(ground, ref_local, gate_m=gate)
+        if len(assoc.pairs) < 1:
+            break
+        if assoc.pairs == pairs:
+            break
+        pairs = assoc.pairs
+        data = _box_data(rows, ref_local, pairs, offset, entry.width, entry.height)
+        if len(data) < 4:
+            break
+        space = _space(entry, cfg, start.heading_deg)
+        fit = fit_camera(data, camera, offset, space, loss=cfg.robust_loss,
+                         f_scale_px=cfg.robust_scale_px)
+        camera, offset = fit.camera, fit.time_offset_s
+    if fit is None or data is None:
+        raise CameraFitError("no camera track could be associated with a reference track "
+                             f"(gate {gates[0] if gates else cfg.gate_m:g} m after the coarse "
+                             "search): does the camera see the reference sensor's area?")
+    return fit, pairs, data, rounds, gates
+
+
+def _ground_rms(fit: LsqFit, cam: PinholeCamera) -> float:
+    """Rough ground-distance scale of the pixel residuals (for the next gate)."""
+    return float(fit.rms_px) * 40.0 / cam.focal_px * 2.0 + 0.5
+
+
+def _fit_summary(fit: LsqFit) -> dict[str, Any]:
+    sigma = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
+    return {name: float(s) for name, s in zip(fit.free_names, sigma, strict=True)}
+
+
+def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
+                         cfg: SyncConfig, network: dict[str, float] | None = None) -> CameraOutcome:
+    """Synchronise one camera with roadsync's method."""
+    t_start = time.perf_counter()
+    plane = TangentPlane(entry.lat, entry.lon)
+    ref_local = reference_local(ref, entry.lat, entry.lon, plane)
+    heading, heading_src, est = _initial_heading(entry, ref_local, cfg)
+    sv = start_values(entry, cfg, network)
+    search_rows = _subsample(cam, 12)
+    start, search = coarse_search(entry, search_rows, ref_local, sv, heading, cfg)
+    fit, pairs, data, rounds, gates = _solve(entry, cam, ref_local, start, cfg)
+    quality = assess(fit, data, pairs, cfg, position_error_model(fit, data))
+    # before/after against the matched reference positions (footprint centres)
+    rows = cam[cam["track_id"].isin(list(pairs))]
+    t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s
+    ref_after = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_after)
+    ref_before = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(),
+                              rows["timestamp"].to_numpy(float))
+    start_cam = PinholeCamera(entry.width, entry.height, float(focal_from_vfov(sv.vfov_deg, entry.height)),
+                              heading if heading is not None else start.heading_deg,
+                              sv.pitch_deg, sv.roll_deg, sv.height_m)
+    before = errors_summary(camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
+                            ref_before[["east_m", "north_m"]].to_numpy())
+    after = errors_summary(camera_ground(fit.camera, rows, fit.time_offset_s)[["east_m", "north_m"]].to_numpy(),
+                           ref_after[["east_m", "north_m"]].to_numpy())
+    c = fit.camera
+    lat, lon = plane.geodetic(c.east_m, c.north_m)
+    fitd: dict[str, Any] = {
+        "status": quality["status"], "reasons": quality["reasons"], "method": "roadsync",
+        "matched_tracks": int(len(set(data.track))), "points": int(len(data)),
+        "rmse_m": after["rmse_l_m"], "rms_px": fit.rms_px, "nfev": fit.nfev,
+        "association_rounds": rounds, "gates_m": gates, "heading_source": heading_src,
+        "heading_algorithm1_deg": est.heading_deg, "search": search,
+        "start": {"vfov_deg": sv.vfov_deg, "pitch_deg": sv.pitch_deg, "height_m": sv.height_m,
+                  "roll_deg": sv.roll_deg, "heading_deg": heading, "source": sv.source},
+        "position_offset_m": [c.east_m, c.north_m], "time_offset_s": fit.time_offset_s,
+        "sigma": _fit_summary(fit), "uncertainty": quality["uncertainty"],
+        "before": before, "after": after, "seconds": time.perf_counter() - t_start,
+    }
+    camera = CalibratedCamera(
+        id=entry.id, lat=float(lat), lon=float(lon), width=entry.width, height=entry.height,
+        height_m=c.height_m, heading_deg=c.heading_deg % 360.0, pitch_deg=c.pitch_deg,
+        roll_deg=c.roll_deg, focal_px=c.focal_px, cx=float(c.cx or entry.width / 2),
+        cy=float(c.cy or entry.height / 2), time_offset_s=fit.time_offset_s,
+        model="pinhole-ground-plane", fit=fitd)
+    diag = {"heading": {"kept": est.track_ids, "headings_deg": est.headings_deg,
+                        "mode_deg": est.heading_deg}, "pairs": pairs,
+            "residuals_px": np.round(fit.residuals_px, 2).tolist()[:2000]}
+    return CameraOutcome(entry.id, camera, fitd, diag)

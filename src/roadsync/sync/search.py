@@ -1,0 +1,104 @@
+"""Coarse global search of a camera's start values (roadsync method).
+
+Scores a camera by how well its footprint centres land on reference positions at the
+same time: the mean distance from each (subsampled) camera box to the nearest reference
+object in the same time bucket, truncated at ``tau_m``. No association is needed, so the
+search works when the heading, pitch or field of view are unknown. Hierarchical: heading
+and pitch first, then field of view and height, then a finer pass.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
+from roadsync.io.site import CameraEntry
+from roadsync.sync.association import _bucket_grid
+from roadsync.sync.common import StartValues
+from roadsync.sync.config import SyncConfig
+from roadsync.sync.localize import footprint_centres, size_prior
+
+__all__ = ["coarse_search"]
+
+
+class _Scorer:
+    def __init__(self, entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFrame,
+                 tau_m: float) -> None:
+        t0, step, self.pe, self.pn, _, _, _, _ = _bucket_grid(ref_local)
+        b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
+        ok = (b >= 0) & (b < self.pe.shape[0])
+        self.b = b[ok]
+        self.boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[ok]
+        classes = rows["class"].to_numpy()[ok] if "class" in rows.columns else None
+        self.size = size_prior(classes, int(ok.sum()))
+        self.entry = entry
+        self.tau = tau_m
+
+    def camera(self, heading: float, pitch: float, vfov: float, height: float,
+               roll: float) -> PinholeCamera:
+        e = self.entry
+        return PinholeCamera(e.width, e.height, float(focal_from_vfov(vfov, e.height)),
+                             heading % 360.0, pitch, roll, height)
+
+    def score(self, cam: PinholeCamera) -> float:
+        if len(self.b) == 0:
+            return float("inf")
+        en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size)
+        d = np.hypot(self.pe[self.b] - en[:, 0:1], self.pn[self.b] - en[:, 1:2])
+        with np.errstate(invalid="ignore"):
+            best = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+        return float(np.mean(np.minimum(best, self.tau)))
+
+
+def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
+    return unknown if centre is None else [centre + k for k in known]
+
+
+def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFrame,
+                  sv: StartValues, heading_deg: float | None, cfg: SyncConfig,
+                  tau_m: float = 8.0) -> tuple[PinholeCamera, dict[str, Any]]:
+    """The best start camera on a coarse grid around what is known."""
+    sc = _Scorer(entry, rows, ref_local, tau_m)
+    src = sv.source
+    pitch_c = sv.pitch_deg if src.get("pitch_deg") != "default" else None
+    vfov_c = sv.vfov_deg if src.get("vfov_deg") != "default" else None
+    height_c = sv.height_m if src.get("height_m") != "default" else None
+    headings = _grid(heading_deg, [-8, -4, 0, 4, 8], list(np.arange(0.0, 360.0, 6.0)))
+    pitches = _grid(pitch_c, [-3, 0, 3], list(np.arange(3.0, 45.0, 3.0)))
+    vfovs = [v for v in _grid(vfov_c, [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
+                              [6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 55.0, 75.0]) if v > 1]
+    heights = _grid(height_c, [-1, 0, 1], [5.0, 7.0, 9.0, 12.0, 16.0])
+    roll = sv.roll_deg
+    v0 = vfov_c or cfg.default_vfov_deg
+    h0 = height_c or cfg.default_height_m
+    best = (np.inf, (headings[0], pitches[0], v0, h0))
+    evaluated = 0
+    # 1) heading x pitch at the start field of view and height
+    for h, p in itertools.product(headings, pitches):
+        s = sc.score(sc.camera(h, p, v0, h0, roll))
+        evaluated += 1
+        if s < best[0]:
+            best = (s, (h, p, v0, h0))
+    # 2) field of view x height x pitch near the best
+    h_b, p_b, _, _ = best[1]
+    for v, hh, dp in itertools.product(vfovs, heights, (-3.0, 0.0, 3.0)):
+        s = sc.score(sc.camera(h_b, p_b + dp, v, hh, roll))
+        evaluated += 1
+        if s < best[0]:
+            best = (s, (h_b, p_b + dp, v, hh))
+    # 3) a finer pass over heading and pitch
+    h_b, p_b, v_b, hh_b = best[1]
+    for dh, dp in itertools.product((-2.0, -1.0, 0.0, 1.0, 2.0), (-1.0, 0.0, 1.0)):
+        s = sc.score(sc.camera(h_b + dh, p_b + dp, v_b, hh_b, roll))
+        evaluated += 1
+        if s < best[0]:
+            best = (s, (h_b + dh, p_b + dp, v_b, hh_b))
+    h_b, p_b, v_b, hh_b = best[1]
+    start = sc.camera(h_b, p_b, v_b, hh_b, roll)
+    summary = {"score_m": best[0], "evaluated": evaluated, "heading_deg": h_b % 360.0,
+               "pitch_deg": p_b, "vfov_deg": v_b, "height_m": hh_b, "samples": len(sc.b)}
+    return start, summary
