@@ -110,3 +110,24 @@ def calibrate_image(
     bgr = cv2.imread(image, cv2.IMREAD_COLOR)
     cv2.imwrite(str(target), draw_horizon(bgr[..., ::-1], est)[..., ::-1])
     typer.echo(f"horizon drawn in {target}")
+
+
+@app.command()
+def simulate(
+    out: str = typer.Option(..., "--out", help="Folder to write the site into."),
+    seed: int = typer.Option(0, "--seed", help="Random seed; the same seed, the same scene."),
+    preset: str = typer.Option(
+        "default", "--preset", help="default | rotated | clock-offset | highway | long-focus"),
+    duration: float | None = typer.Option(None, "--duration", help="Scene length in seconds."),
+) -> None:
+    """Generate a scene with known ground truth and write it as a site folder."""
+    from pathlib import Path
+
+    from roadsync.sim import PRESETS, simulate_to
+
+    if preset not in PRESETS:
+        raise typer.BadParameter(f"expected one of {', '.join(sorted(PRESETS))}, got {preset!r}",
+                                 param_hint="--preset")
+    site = simulate_to(out, preset=preset, seed=seed, duration_s=duration)
+    for path in sorted(p for p in Path(site).parent.rglob("*") if p.is_file()):
+        typer.echo(str(path))

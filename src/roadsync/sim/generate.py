@@ -1,0 +1,77 @@
+"""One generated scene in memory: the true traffic and what every sensor reports of it."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from roadsync.geometry.camera import PinholeCamera
+from roadsync.geometry.geodesy import geodetic_from_enu
+from roadsync.sim.scenario import ScenarioConfig
+from roadsync.sim.sensors import observe_camera, observe_lidar
+from roadsync.sim.traffic import highway_routes, intersection_routes, simulate_traffic
+
+__all__ = ["Scenario", "simulate"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A generated scene.
+
+    ``vehicles``: the true states every ``dt_s`` on the site clock (timestamp, vehicle_id,
+    east_m, north_m, lat, lon, heading_deg, speed_mps, length_m, width_m, height_m, class,
+    and route, movement, lane_group, s_m). ``lidar_tracks`` / ``camera_tracks[id]`` are in
+    the contract's columns (camera timestamps on the camera's clock); ``lidar_ids`` maps
+    track_id to vehicle_id and ``camera_ids[id]`` gives vehicle_id row by row.
+    """
+
+    config: ScenarioConfig
+    vehicles: pd.DataFrame
+    lidar_tracks: pd.DataFrame
+    lidar_ids: pd.DataFrame
+    camera_tracks: dict[str, pd.DataFrame]
+    camera_ids: dict[str, pd.DataFrame]
+    elapsed_s: float = 0.0
+
+    def camera(self, camera_id: str) -> PinholeCamera:
+        """The true camera of ``camera_id`` in the site ENU frame."""
+        return self.config.camera(camera_id).camera()
+
+
+def simulate(config: ScenarioConfig) -> Scenario:
+    """Generate the traffic and every sensor's observations of it; same config, same scene."""
+    start = time.perf_counter()
+    routes = (
+        intersection_routes(config) if config.layout == "intersection" else highway_routes(config)
+    )
+    vehicles = simulate_traffic(routes, config, np.random.default_rng([config.seed, 1]))
+    geo = geodetic_from_enu(
+        vehicles[["east_m", "north_m"]].to_numpy(), config.origin_lat_deg, config.origin_lon_deg
+    )
+    vehicles.insert(4, "lat", geo[:, 0])
+    vehicles.insert(5, "lon", geo[:, 1])
+    lidar, lidar_ids = observe_lidar(
+        vehicles, config.lidar, config, np.random.default_rng([config.seed, 2])
+    )
+    tracks, ids = {}, {}
+    for i, spec in enumerate(config.cameras):
+        tracks[spec.id], ids[spec.id] = observe_camera(
+            vehicles, spec, config, np.random.default_rng([config.seed, 3, i])
+        )
+    elapsed = time.perf_counter() - start
+    logger.info(
+        "simulated %s (seed %d): %d vehicles, %d lidar rows, %s camera rows in %.2f s",
+        config.name,
+        config.seed,
+        vehicles["vehicle_id"].nunique(),
+        len(lidar),
+        {k: len(v) for k, v in tracks.items()},
+        elapsed,
+    )
+    return Scenario(config, vehicles, lidar, lidar_ids, tracks, ids, elapsed)

@@ -1,0 +1,185 @@
+"""Write a generated scene as a site folder in the data contract, plus its ground truth.
+
+Layout of ``out_dir``::
+
+    site.yaml                 the site file (reported pole positions, rough initial values)
+    lidar-1.csv               reference tracks
+    cam-<id>.csv              camera tracks, one file per camera (timestamps on its clock)
+    truth/truth.json          the true cameras, the LiDAR, scene name, seed, origin
+    truth/vehicles.parquet    the true vehicle states (site ENU and lat/lon)
+    truth/<cam-id>_ids.csv    timestamp, track_id, vehicle_id for every camera row, same order
+    truth/lidar_ids.csv       track_id, vehicle_id
+
+Every file is written to a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import yaml
+
+from roadsync import __version__
+from roadsync.geometry.geodesy import geodetic_from_enu
+from roadsync.sim.generate import Scenario, simulate
+from roadsync.sim.scenario import CameraSpec, ScenarioConfig
+from roadsync.sim.scenario import preset as preset_config
+
+__all__ = ["simulate_to", "write_site"]
+
+_DECIMALS = {
+    "lat": 9,
+    "lon": 9,
+    "heading_deg": 3,
+    "speed_mps": 3,
+    "length_m": 3,
+    "width_m": 3,
+    "height_m": 3,
+    "x1": 2,
+    "y1": 2,
+    "x2": 2,
+    "y2": 2,
+    "east_m": 4,
+    "north_m": 4,
+    "s_m": 3,
+}
+
+
+def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Write through ``write(tmp)`` to a temporary file beside ``path``, then rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o644)  # mkstemp makes it private
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _write_csv(df: pd.DataFrame, path: Path) -> None:
+    out = df.round({k: v for k, v in _DECIMALS.items() if k in df.columns})
+    _atomic(path, lambda tmp: out.to_csv(tmp, index=False))
+
+
+def _write_text(text: str, path: Path) -> None:
+    _atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def _latlon(config: ScenarioConfig, east_m: float, north_m: float) -> tuple[float, float]:
+    lat, lon, _ = geodetic_from_enu([east_m, north_m], config.origin_lat_deg, config.origin_lon_deg)
+    return round(float(lat), 9), round(float(lon), 9)
+
+
+def _site(config: ScenarioConfig) -> dict[str, Any]:
+    """The site.yaml content: reported pole positions and the installer's rough values."""
+    cameras = []
+    for spec in config.cameras:
+        lat, lon = _latlon(config, *spec.reported_enu())
+        cameras.append(
+            {
+                "id": spec.id,
+                "lat": lat,
+                "lon": lon,
+                "width": spec.width,
+                "height": spec.height,
+                "tracks": f"{spec.id}.csv",
+                "fps": config.camera_fps,
+                "initial": spec.initial(),
+            }
+        )
+    lidar = config.lidar
+    return {
+        "name": config.name,
+        "reference": [{"id": lidar.id, "tracks": f"{lidar.id}.csv"}],
+        "cameras": cameras,
+    }
+
+
+def _camera_truth(config: ScenarioConfig, spec: CameraSpec) -> dict[str, Any]:
+    cam = spec.camera()
+    lat, lon = _latlon(config, spec.east_m, spec.north_m)
+    rep_lat, rep_lon = _latlon(config, *spec.reported_enu())
+    return {
+        "lat": lat,
+        "lon": lon,
+        "reported_lat": rep_lat,
+        "reported_lon": rep_lon,
+        "east_m": spec.east_m,
+        "north_m": spec.north_m,
+        "gnss_error_m": spec.gnss_error_m,
+        "height_m": spec.height_m,
+        "heading_deg": cam.heading_deg,
+        "pitch_deg": spec.pitch_deg,
+        "roll_deg": spec.roll_deg,
+        "focal_px": spec.focal_px,
+        "vfov_deg": cam.vfov_deg,
+        "cx": cam.cx,
+        "cy": cam.cy,
+        "width": spec.width,
+        "height": spec.height,
+        "clock_offset_s": spec.clock_offset_s,
+        "time_offset_s": spec.clock_offset_s,
+        "initial": spec.initial(),
+    }
+
+
+def _truth(scenario: Scenario) -> dict[str, Any]:
+    """truth.json: everything roadsync has to recover, and how the scene was made."""
+    config = scenario.config
+    lidar = config.lidar
+    lat, lon = _latlon(config, lidar.east_m, lidar.north_m)
+    settings = {k: v for k, v in asdict(config).items() if k not in ("cameras", "lidar")}
+    return {
+        "roadsync": __version__,
+        "scene": config.name,
+        "seed": config.seed,
+        "origin": {"lat": config.origin_lat_deg, "lon": config.origin_lon_deg},
+        "rotation_deg": config.rotation_deg,
+        "duration_s": config.duration_s,
+        "frame": "site ENU: metres east/north of origin, on the road (z = 0)",
+        "cameras": {s.id: _camera_truth(config, s) for s in config.cameras},
+        "lidars": {lidar.id: {**asdict(lidar), "lat": lat, "lon": lon}},
+        "config": settings,
+    }
+
+
+def write_site(scenario: Scenario, out_dir: str | os.PathLike[str]) -> Path:
+    """Write the site folder and truth/ for ``scenario``; returns the path of site.yaml."""
+    out = Path(out_dir)
+    (out / "truth").mkdir(parents=True, exist_ok=True)
+    config = scenario.config
+    _write_csv(scenario.lidar_tracks, out / f"{config.lidar.id}.csv")
+    _write_csv(scenario.lidar_ids, out / "truth" / "lidar_ids.csv")
+    for spec in config.cameras:
+        _write_csv(scenario.camera_tracks[spec.id], out / f"{spec.id}.csv")
+        _write_csv(scenario.camera_ids[spec.id], out / "truth" / f"{spec.id}_ids.csv")
+    _atomic(
+        out / "truth" / "vehicles.parquet",
+        lambda tmp: scenario.vehicles.to_parquet(tmp, index=False),
+    )
+    _write_text(json.dumps(_truth(scenario), indent=2) + "\n", out / "truth" / "truth.json")
+    site = out / "site.yaml"
+    _write_text(yaml.safe_dump(_site(config), sort_keys=False), site)
+    return site
+
+
+def simulate_to(
+    out_dir: str | os.PathLike[str],
+    preset: str = "default",
+    seed: int = 0,
+    duration_s: float | None = None,
+) -> Path:
+    """Generate a preset scene (see ``roadsync.sim.PRESETS``) and write it; returns site.yaml."""
+    config = preset_config(preset, seed)
+    if duration_s is not None:
+        config = replace(config, duration_s=duration_s)
+    return write_site(simulate(config), out_dir)
