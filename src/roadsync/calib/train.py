@@ -137,10 +137,10 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             if step % 20 == 0:
                 err = (torch.stack([pred["pitch"], pred["roll"], pred["vfov"]], 1) - t).abs()
                 med = np.degrees(err.median(0).values.detach().numpy())
-                history.append({"step": step, "s": round(time.time() - start), "loss": float(loss),
+                history.append({"step": step, "s": round(time.time() - start), "loss": loss.item(),
                                 "median_err_deg": [round(float(x), 2) for x in med]})
                 log.info("step %d %.0fs loss %.4f median err pitch/roll/vfov %s deg", step,
-                         time.time() - start, float(loss), np.round(med, 2))
+                         time.time() - start, loss.item(), np.round(med, 2))
             if time.time() - start >= budget_s:
                 break
         pool.refresh()
