@@ -75,8 +75,10 @@ def calib_train(
     threads: int = typer.Option(1, help="CPU threads for torch."),
     seed: int = typer.Option(0),
 ) -> None:
-    """Train the single-image calibration network on synthetic road scenes (needs [calib])."""
+    """Train the single-image calibration network on synthetic road scenes (calib extra)."""
     import logging
+
+    _need_calib_extra()
 
     from roadsync.calib.train import TrainConfig, train
 
@@ -96,8 +98,10 @@ def calibrate_image(
     out: str | None = typer.Option(
         None, help="Image to write with the horizon drawn; default IMAGE.horizon.jpg"),
 ) -> None:
-    """Estimate pitch, roll, vfov and focal length from one image (needs [calib])."""
+    """Estimate pitch, roll, vfov and focal length from one image (calib extra)."""
     from pathlib import Path
+
+    _need_calib_extra()
 
     import cv2
 
@@ -131,3 +135,13 @@ def simulate(
     site = simulate_to(out, preset=preset, seed=seed, duration_s=duration)
     for path in sorted(p for p in Path(site).parent.rglob("*") if p.is_file()):
         typer.echo(str(path))
+
+
+def _need_calib_extra() -> None:
+    import importlib.util
+
+    missing = [m for m in ("torch", "torchvision", "cv2") if importlib.util.find_spec(m) is None]
+    if missing:
+        typer.echo(f"error: needs {', '.join(missing)}: pip install 'roadsync[calib]' "
+                   "opencv-python-headless", err=True)
+        raise typer.Exit(2)

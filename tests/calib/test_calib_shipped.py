@@ -1,0 +1,77 @@
+"""The model shipped in roadsync/calib/models: signs, error bands, CLI, the TUMTraf frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchvision")
+cv2 = pytest.importorskip("cv2")
+torch.set_num_threads(1)
+
+from roadsync.calib import CalibEstimate, estimate_from_image  # noqa: E402
+from roadsync.calib.infer import default_model_path  # noqa: E402
+from roadsync.calib.render import SceneParams, render_scene, sample_params  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not default_model_path().is_file(),
+                                reason="the shipped calibration model is not built")
+
+TUMTRAF = Path(__file__).resolve().parents[3] / "shared" / "data" / "tumtraf"
+
+
+def _scene(pitch: float, roll: float, vfov: float, seed: int = 11) -> np.ndarray:
+    p = SceneParams(pitch_deg=pitch, roll_deg=roll, vfov_deg=vfov, height_m=7.0,
+                    road_angle_deg=15.0, seed=seed)
+    return render_scene(p, 400, 240)
+
+
+def test_signs_on_rendered_scenes_of_known_truth() -> None:
+    """Pitch down and clockwise roll come out positive; a mirrored image flips the roll."""
+    img = _scene(22.0, 10.0, 45.0)
+    est = estimate_from_image(img)
+    assert isinstance(est, CalibEstimate)
+    assert est.pitch_deg > 12.0
+    assert est.roll_deg > 4.0
+    mirrored = estimate_from_image(np.ascontiguousarray(img[:, ::-1]))
+    assert mirrored.roll_deg < -4.0
+    up = estimate_from_image(_scene(-5.0, -10.0, 45.0))
+    assert up.pitch_deg < est.pitch_deg - 10.0 and up.roll_deg < -4.0
+
+
+def test_held_out_error_bands() -> None:
+    rng = np.random.default_rng(777)
+    errs = []
+    for _ in range(16):
+        p = sample_params(rng)
+        est = estimate_from_image(render_scene(p, 320, 200))
+        errs.append([est.pitch_deg - p.pitch_deg, est.roll_deg - p.roll_deg,
+                     est.vfov_deg - p.vfov_deg])
+    med = np.median(np.abs(errs), axis=0)
+    assert med[0] < 6.0, med
+    assert med[1] < 4.0, med
+    assert med[2] < 15.0, med
+
+
+def test_cli_calibrate_image(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from roadsync.cli import app
+
+    image = tmp_path / "frame.png"
+    cv2.imwrite(str(image), _scene(15.0, 0.0, 40.0)[..., ::-1])
+    result = CliRunner().invoke(app, ["calibrate-image", str(image)])
+    assert result.exit_code == 0, result.output
+    for key in ("pitch_deg", "roll_deg", "vfov_deg", "focal_px"):
+        assert key in result.output
+    drawn = cv2.imread(str(tmp_path / "frame.horizon.jpg"))
+    assert drawn is not None and drawn.shape == (240, 400, 3)
+
+
+@pytest.mark.skipif(not TUMTRAF.is_dir(), reason="../shared/data/tumtraf is absent")
+def test_tumtraf_frame_runs() -> None:
+    est = estimate_from_image(TUMTRAF / "s110_camera_basler_south2_8mm.jpg")
+    assert (est.width, est.height) == (1920, 1200)
+    assert -34.5 < est.pitch_deg < 34.5 and 15.0 <= est.vfov_deg <= 120.3
