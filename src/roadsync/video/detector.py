@@ -13,6 +13,7 @@ imported here at module level.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -109,17 +110,26 @@ def letterbox(
     return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None]), ratio
 
 
+@functools.lru_cache(maxsize=8)
 def yolox_grid(
     input_hw: tuple[int, int], strides: tuple[int, ...] = YOLOX_STRIDES
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """Anchor-cell offsets ``(A, 2)`` (x, y) and strides ``(A, 1)`` in YOLOX output order."""
+    """Anchor-cell offsets ``(A, 2)`` (x, y) and strides ``(A, 1)`` in YOLOX output order.
+
+    Cached per input size; the arrays are read-only.
+    """
     grids, scales = [], []
     for s in strides:
         gh, gw = input_hw[0] // s, input_hw[1] // s
         yy, xx = np.meshgrid(np.arange(gh), np.arange(gw), indexing="ij")
         grids.append(np.stack([xx, yy], axis=-1).reshape(-1, 2))
         scales.append(np.full((gh * gw, 1), s))
-    return np.concatenate(grids).astype(np.float32), np.concatenate(scales).astype(np.float32)
+    grid, stride = (
+        np.concatenate(grids).astype(np.float32),
+        np.concatenate(scales).astype(np.float32),
+    )
+    grid.flags.writeable = stride.flags.writeable = False
+    return grid, stride
 
 
 def decode_yolox(
@@ -153,14 +163,14 @@ def nms_class_aware(
     if len(score) == 0:
         return np.zeros(0, np.intp)
     xywh = np.concatenate([xyxy[:, :2], xyxy[:, 2:] - xyxy[:, :2]], axis=1)
-    keep = cv2.dnn.NMSBoxesBatched(
+    kept = cv2.dnn.NMSBoxesBatched(
         xywh.astype(np.float64).tolist(),
         score.astype(np.float64).tolist(),
         class_id.astype(np.int32).tolist(),
         score_threshold=0.0,
         nms_threshold=float(iou_threshold),
     )
-    keep = np.asarray(keep, dtype=np.intp).reshape(-1)
+    keep = np.asarray(kept, dtype=np.intp).reshape(-1)
     return keep[np.argsort(-score[keep], kind="stable")]
 
 
@@ -175,12 +185,13 @@ def postprocess(
     class_ids: tuple[int, ...] | None = None,
 ) -> FrameDetections:
     """Best class per anchor, threshold, NMS, and boxes back to frame pixels (clipped)."""
+    columns = np.arange(scores.shape[1])
     if class_ids is not None:
-        allowed = np.zeros(scores.shape[1], bool)
-        allowed[[c for c in class_ids if c < scores.shape[1]]] = True
-        scores = np.where(allowed, scores, 0.0)
-    best = scores.argmax(axis=1)
-    best_score = scores[np.arange(len(best)), best]
+        columns = np.array(sorted(c for c in class_ids if 0 <= c < scores.shape[1]), np.int64)
+    candidates = scores[:, columns]
+    best_column = candidates.argmax(axis=1)
+    best_score = candidates[np.arange(len(best_column)), best_column]
+    best = columns[best_column]
     sel = np.flatnonzero(best_score >= score_threshold)
     xyxy = boxes[sel] / ratio
     xyxy[:, [0, 2]] = xyxy[:, [0, 2]].clip(0, frame_hw[1])

@@ -57,7 +57,7 @@ class FrameSource:
             image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
             if image is None:
                 raise InputError("cannot decode image", file=str(image_path))
-            yield Frame(index, self.start_time + index / self.fps, image)
+            yield Frame(index, self.start_time + index / self.fps, np.asarray(image, np.uint8))
 
     def _video_frames(self) -> Iterator[Frame]:
         import cv2
@@ -69,7 +69,7 @@ class FrameSource:
                 ok, image = capture.read()
                 if not ok:
                     break
-                yield Frame(index, self._timestamp(index, capture), image)
+                yield Frame(index, self._timestamp(index, capture), np.asarray(image, np.uint8))
                 index += 1
         finally:
             capture.release()
