@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pa_csv
 import yaml
 
 from roadsync import __version__
@@ -67,7 +69,17 @@ def _atomic(path: Path, write: Callable[[Path], None]) -> None:
 
 def _write_csv(df: pd.DataFrame, path: Path) -> None:
     out = df.round({k: v for k, v in _DECIMALS.items() if k in df.columns})
-    _atomic(path, lambda tmp: out.to_csv(tmp, index=False))
+    if "heading_deg" in out.columns:  # 359.9996 rounds to 360.0: keep it in [0, 360)
+        out["heading_deg"] = out["heading_deg"] % 360.0
+    _atomic(path, lambda tmp: _arrow_csv(out, tmp))
+
+
+def _arrow_csv(df: pd.DataFrame, path: Path) -> None:
+    """CSV through pyarrow (10x faster than pandas), plain header, no quotes."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    with path.open("wb") as f:
+        f.write((",".join(df.columns) + "\n").encode())
+        pa_csv.write_csv(table, f, pa_csv.WriteOptions(include_header=False, quoting_style="none"))
 
 
 def _write_text(text: str, path: Path) -> None:

@@ -1,0 +1,30 @@
+"""Scenes shared by the sim tests: generated once per session (a few seconds each)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from roadsync.sim import Scenario, highway, long_focus_highway, preset, simulate, write_site
+
+
+@pytest.fixture(scope="session")
+def default_scene() -> Scenario:
+    return simulate(preset("default", 0))
+
+
+@pytest.fixture(scope="session")
+def default_site(default_scene: Scenario, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_site(default_scene, tmp_path_factory.mktemp("default"))
+
+
+@pytest.fixture(scope="session")
+def highway_scene() -> Scenario:
+    return simulate(replace(highway(0), duration_s=60.0))
+
+
+@pytest.fixture(scope="session")
+def long_focus_scene() -> Scenario:
+    return simulate(replace(long_focus_highway(0), duration_s=60.0))
