@@ -6,6 +6,7 @@ and real cars cropped from the TUMTraf frame moving over its empty road (YOLOX-N
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -186,3 +187,30 @@ def test_cli_track(tmp_path: Path, yolox_model: Path) -> None:
     bad = CliRunner().invoke(app, ["track", str(tmp_path / "missing.mp4"), *args[2:]])
     assert bad.exit_code == 2
     assert "not found" in bad.output
+
+
+def test_tracker_backend_choice(monkeypatch: pytest.MonkeyPatch) -> None:
+    import supervision as sv
+
+    monkeypatch.setitem(sys.modules, "trackers", None)  # as if 'trackers' were not installed
+    if hasattr(sv, "ByteTrack"):  # supervision < 0.27 still ships it
+        assert ByteTrack(10.0)._kind == "supervision"
+    else:
+        with pytest.raises(TrackerUnavailableError, match="pip install trackers"):
+            ByteTrack(10.0)
+
+
+def test_tracker_drops_unconfirmed_and_keeps_classes() -> None:
+    tracker = ByteTrack(10.0)
+    seen = []
+    for i in range(4):
+        boxes = np.array([[10 + 5 * i, 10, 50 + 5 * i, 40], [200, 100, 240, 140]], np.float32)
+        dets = FrameDetections(boxes, np.array([0.9, 0.8], np.float32), np.array([2, 7]))
+        tracked, ids = tracker.update(dets, timestamp=i / 10.0)
+        seen.append((ids.tolist(), tracked.class_id.tolist()))
+    assert seen[0] == ([], [])  # a track needs two frames before it gets an id
+    ids, classes = seen[-1]
+    assert len(set(ids)) == 2 and sorted(classes) == [2, 7]
+    assert all(sorted(s[0]) == sorted(ids) for s in seen[1:])
+    empty, no_ids = tracker.update(FrameDetections.empty(), timestamp=0.4)
+    assert len(empty) == 0 and len(no_ids) == 0
