@@ -44,7 +44,7 @@ def track(
         0.0, "--start-time", help="Timestamp of the first frame, seconds."
     ),
 ) -> None:
-    """Detect and track the vehicles of a video; write camera tracks (needs roadsync[video])."""
+    """Detect and track the vehicles of a video; write camera tracks (needs the video extra)."""
     from roadsync.errors import RoadsyncError
 
     try:
