@@ -207,12 +207,12 @@ def _project_boxes(
             for c in ("east_m", "north_m", "heading_deg", "length_m", "width_m", "height_m")
         )
     )
-    depth = ((corners - cam.centre_enu) @ cam.R.T)[..., 2]
-    front = (depth > _MIN_DEPTH_M).all(axis=1)
+    depth: FloatArray = ((corners - cam.centre_enu) @ cam.R.T)[..., 2]
+    front = np.asarray((depth > _MIN_DEPTH_M).all(axis=1), dtype=bool)
     uv = cam.project(corners[front])
-    boxes = np.full((len(truth), 4), np.nan)
+    boxes: FloatArray = np.full((len(truth), 4), np.nan)
     boxes[front] = np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
-    return boxes, depth.mean(axis=1), front
+    return boxes, np.asarray(depth.mean(axis=1), dtype=float), front
 
 
 def _in_view(truth: pd.DataFrame, spec: CameraSpec, config: ScenarioConfig) -> NDArray[np.bool_]:
@@ -223,14 +223,14 @@ def _in_view(truth: pd.DataFrame, spec: CameraSpec, config: ScenarioConfig) -> N
     )
     local = (ground - cam.centre_enu) @ cam.R.T
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = cam.focal_px * local[:, 0] / local[:, 2] + cam.cx
-        v = cam.focal_px * local[:, 1] / local[:, 2] + cam.cy
+        du = cam.focal_px * local[:, 0] / local[:, 2]  # pixels from the image centre
+        dv = cam.focal_px * local[:, 1] / local[:, 2]
     near = np.hypot(local[:, 0], local[:, 2]) < config.max_camera_range_m
     return (
         near
         & (local[:, 2] > _MIN_DEPTH_M)
-        & (np.abs(u - cam.cx) < 1.5 * spec.width)
-        & (np.abs(v - cam.cy) < 1.5 * spec.height)
+        & (np.abs(du) < 1.5 * spec.width)
+        & (np.abs(dv) < 1.5 * spec.height)
         & _on_rate(truth["timestamp"].to_numpy(), config.camera_fps)
     )
 
