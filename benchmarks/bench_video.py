@@ -147,7 +147,7 @@ def main() -> None:
     result = {
         "benchmark": "video tracking, YOLOX-Nano 416 on 1920x1080 frames, CPU",
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "command": "python benchmarks/bench_video.py " + " ".join(sys.argv[1:]),
+        "command": " ".join(["python benchmarks/bench_video.py", *sys.argv[1:]]),
         "machine": machine(),
         "load_average_1min_before_after": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
         "frames": args.frames,
