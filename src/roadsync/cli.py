@@ -145,3 +145,129 @@ def _need_calib_extra() -> None:
         typer.echo(f"error: needs {', '.join(missing)}: pip install 'roadsync[calib]' "
                    "opencv-python-headless", err=True)
         raise typer.Exit(2)
+
+
+def _fail(exc: Exception) -> None:
+    from rich.console import Console
+
+    Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
+    raise typer.Exit(2)
+
+
+def _fmt(x: object, nd: int = 2) -> str:
+    return "-" if not isinstance(x, int | float) or x != x else f"{x:.{nd}f}"
+
+
+@app.command("sync")
+def sync_cmd(
+    site_file: str = typer.Argument(..., help="The site file (site.yaml)."),
+    out: str = typer.Option(..., "--out", help="Folder for cameras.json, metrics.json, ..."),
+    method: str = typer.Option("roadsync", "--method", help="roadsync (default) | paper"),
+    jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
+    detector: str | None = typer.Option(None, "--detector",
+                                        help="YOLOX ONNX model, for cameras given as video."),
+) -> None:
+    """Synchronise every camera of a site in parallel; write DIR/cameras.json."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from roadsync.errors import RoadsyncError
+    from roadsync.io.site import load_site
+    from roadsync.sync import SyncConfig, sync_site, write_outputs
+
+    if method not in ("roadsync", "paper"):
+        raise typer.BadParameter("expected roadsync or paper", param_hint="--method")
+    try:
+        site = load_site(site_file)
+        with Progress(transient=True) as bar:
+            task = bar.add_task("synchronising cameras", total=len(site.cameras))
+            result = sync_site(site, SyncConfig(method=method), jobs=jobs, detector=detector,
+                               on_done=lambda _o: bar.advance(task))
+        from pathlib import Path
+
+        result.extra["site_file"] = str(Path(site_file).resolve())
+        paths = write_outputs(result, out)
+    except RoadsyncError as exc:
+        _fail(exc)
+    table = Table(title=f"{site.name}: {method} method, {result.seconds:.1f} s, {result.jobs} jobs")
+    for col in ("camera", "status", "tracks", "RMSE-D m", "RMSE-A deg", "RMSE-L m", "note"):
+        table.add_column(col)
+    for cid, o in result.outcomes.items():
+        f = o.fit
+        a, b = f.get("after", {}), f.get("before", {})
+        table.add_row(cid, f.get("status", "?"), str(f.get("matched_tracks", "-")),
+                      f"{_fmt(b.get('rmse_d_m'))} -> {_fmt(a.get('rmse_d_m'))}",
+                      f"{_fmt(b.get('rmse_a_deg'))} -> {_fmt(a.get('rmse_a_deg'))}",
+                      f"{_fmt(b.get('rmse_l_m'))} -> {_fmt(a.get('rmse_l_m'))}",
+                      f.get("reason") or "; ".join(f.get("reasons", [])))
+    console = Console()
+    console.print(table)
+    console.print(f"wrote {paths['cameras']} and {paths['metrics']}")
+
+
+@app.command()
+def localize(
+    cameras: str = typer.Option(..., "--cameras", help="cameras.json from roadsync sync."),
+    camera: str = typer.Option(..., "--camera", help="Camera id in cameras.json."),
+    tracks: str = typer.Option(..., "--tracks", help="Camera tracks (CSV, Parquet, MOT .txt)."),
+    out: str = typer.Option(..., "--out", help="Output CSV: timestamp, track_id, lat, lon."),
+    fps: float | None = typer.Option(None, "--fps", help="Frame rate, for MOT text files."),
+    start_time: float | None = typer.Option(None, "--start-time", help="Time of MOT frame 1."),
+) -> None:
+    """Localise new detections of one calibrated camera (lat/lon of footprint centres)."""
+    from roadsync.errors import InputError, RoadsyncError
+    from roadsync.io.cameras_json import read_cameras_json
+    from roadsync.io.tables import write_csv_atomic
+    from roadsync.io.tracks import read_camera_tracks
+    from roadsync.sync.localize import localize_tracks
+
+    try:
+        cams = read_cameras_json(cameras)
+        if camera not in cams:
+            raise InputError(f"no usable camera {camera!r} (cameras: {', '.join(cams) or 'none'})",
+                             file=cameras, column="cameras")
+        df = read_camera_tracks(tracks, fps=fps, start_time=start_time)
+        res = localize_tracks(cams[camera], df.sort_values("row"))
+        write_csv_atomic(res, out)
+    except RoadsyncError as exc:
+        _fail(exc)
+    n_ok = int(res["lat"].notna().sum())
+    typer.echo(f"wrote {out}: {len(res)} rows, {n_ok} localised")
+
+
+@app.command()
+def demo(
+    out: str = typer.Option("roadsync-demo", "--out", help="Folder for the scene and outputs."),
+    seed: int = typer.Option(0, "--seed", help="Scene seed."),
+    jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
+    paper: bool = typer.Option(True, "--paper/--no-paper", help="Also run the paper's method."),
+) -> None:
+    """Simulate the default intersection, synchronise it, print the result table."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from roadsync.demo import run_demo
+
+    console = Console()
+    with console.status("simulating and synchronising the default intersection ..."):
+        summary = run_demo(out, seed=seed, jobs=jobs, compare_paper=paper)
+    for method, res in summary["methods"].items():
+        table = Table(title=f"{method} method ({res['seconds']:.1f} s)")
+        for col in ("camera", "status", "RMSE-D m", "RMSE-A deg", "RMSE-L m",
+                    "truth RMSE<=60m", "oracle", "assoc. precision"):
+            table.add_column(col)
+        for cid, f in res["fit"].items():
+            t = res["truth"][cid]
+            a, b = f.get("after", {}), f.get("before", {})
+            assoc = t.get("association", {})
+            table.add_row(cid, f.get("status", "?"),
+                          f"{_fmt(b.get('rmse_d_m'))} -> {_fmt(a.get('rmse_d_m'))}",
+                          f"{_fmt(b.get('rmse_a_deg'))} -> {_fmt(a.get('rmse_a_deg'))}",
+                          f"{_fmt(b.get('rmse_l_m'))} -> {_fmt(a.get('rmse_l_m'))}",
+                          _fmt(t.get("truth_rmse_m")), _fmt(t.get("oracle_rmse_m")),
+                          _fmt(assoc.get("precision"), 3))
+        console.print(table)
+    console.print(f"before -> after: against the matched LiDAR positions; truth: footprint "
+                  f"centres within 60 m; oracle: the same localiser with the true camera.\n"
+                  f"outputs in {out}/roadsync and {out}/paper; total {summary['seconds']:.1f} s")

@@ -283,7 +283,7 @@ def _draw_camera(
         east_m=east_m,
         north_m=north_m,
         height_m=round(rng.uniform(*height_m), 3),
-        heading_deg=round((heading_deg + rng.uniform(-2.0, 2.0)) % 360.0, 3),
+        heading_deg=round((heading_deg + rng.uniform(-1.5, 1.5)) % 360.0, 3),
         pitch_deg=round(rng.uniform(*pitch_deg), 3),
         focal_px=round(float(focal_from_vfov(vfov, 1080)), 3),
         roll_deg=round(rng.normal(0.0, 0.5), 3),
@@ -299,7 +299,8 @@ _ARMS = ("north", "east", "south", "west")
 
 
 def _intersection(seed: int, name: str, rotation_deg: float = 0.0) -> ScenarioConfig:
-    """Four approaches, a camera per approach beside its inbound lanes facing the centre."""
+    """Four approaches, a camera per approach beside its inbound lanes, looking along them
+    (as the paper's Algorithm 1 assumes: within about 2.5 deg of the road direction)."""
     rng = np.random.default_rng([seed, 0])
     lanes, lane_w = 2, 3.5
     cams = []
@@ -309,7 +310,8 @@ def _intersection(seed: int, name: str, rotation_deg: float = 0.0) -> ScenarioCo
         # arm along +north in the layout frame; inbound lanes on the west (right-hand traffic)
         e0, n0 = -side, dist
         e, n = rotate_enu(e0, n0, rotation_deg + 90.0 * a)
-        aim_e, aim_n = rotate_enu(-lanes * lane_w / 2, 0.0, rotation_deg + 90.0 * a)
+        # aim along the inbound lanes, at a point far beyond the intersection
+        aim_e, aim_n = rotate_enu(-lanes * lane_w / 2, -250.0, rotation_deg + 90.0 * a)
         heading = math.degrees(math.atan2(aim_e - e, aim_n - n))
         cams.append(
             _draw_camera(

@@ -46,7 +46,7 @@ class SyncConfig:
     k1: float = 1.0  # weight of |d_i - d_j| (per metre)
     k2: float = 1.0  # weight of |omega_i - omega_j| (per degree)
     gate_cost: float = 30.0  # pairs above this cost are not associated
-    max_time_gap_s: float = 0.06  # camera frame to LiDAR sample, for "the same frame"
+    max_time_gap_s: float = 0.25  # interpolate LiDAR positions across gaps up to this
     reassociate_rounds: int = 3
     # --- paper optimisation (Adam)
     adam_lr: float = 1e-3
@@ -65,7 +65,9 @@ class SyncConfig:
     estimate_time_offset: bool = True
     estimate_position: bool = True
     estimate_roll: bool = True
-    max_boxes_per_track: int = 60  # subsample long tracks for speed in the solve
+    association_boxes_per_track: int = 10  # boxes per track while associating
+    max_boxes_per_track: int = 25  # boxes per track in the final solve
+    max_rounds: int = 5  # association <-> fit rounds at most
     bounds: Bounds = field(default_factory=Bounds)
 
     def with_(self, **changes: Any) -> SyncConfig:

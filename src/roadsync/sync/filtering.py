@@ -3,9 +3,15 @@
 LiDAR tracks are dropped when their mean heading is more than T_a from the camera heading
 (outside the fused area, or coming towards the camera), when they never come within T_d
 of the camera, or when they never move faster than T_v. Camera tracks are dropped when
-their box bottom ever rises above row T_p (too far; T_p is given for 1080 rows and scaled
+their box bottom never comes below row T_p (too far; T_p is given for 1080 rows and scaled
 to the image height), or when their average row step is not clearly upwards (coming
 towards the camera, or standing).
+
+Reading of T_p: the paper writes ``min(p_v) < T_p -> skip (too far)``. Taken literally
+(skip a track whose box bottom ever rises above row T_p) it keeps only vehicles that
+never leave the bottom of the image, which with a short lens is nothing beyond ~35 m.
+We read it as the image counterpart of the LiDAR rule ``min(d) > T_d``: a track whose
+nearest box bottom (its largest row) stays above row T_p never comes near enough.
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ def filter_camera_tracks(cam: pd.DataFrame, image_height: int, cfg: SyncConfig) 
     min_row = cfg.camera_min_row_px * image_height / 1080.0
     kept = []
     for a, b in zip(*segments(ids), strict=True):
-        if b - a < 2 or v[a:b].min() < min_row:
+        if b - a < 2 or v[a:b].max() < min_row:
             continue
         step_up = -float(np.mean(np.diff(v[a:b])))  # > 0: moving away (up the image)
         if step_up <= cfg.camera_min_step_px:

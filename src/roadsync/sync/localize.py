@@ -93,29 +93,33 @@ def bottom_centres(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
 
 def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray,
                    default_deg: float, min_move_m: float = 2.0) -> FloatArray:
-    """Direction of travel per row from each track's motion on the road.
+    """Direction of travel per row from each track's motion on the road (vectorised).
 
-    A track that moves less than ``min_move_m`` gets ``default_deg`` (the camera heading:
-    vehicles seen by a roadside camera mostly travel along its view).
+    The principal axis of each track's points (sign irrelevant here); a track spread over
+    less than ``min_move_m`` gets ``default_deg`` (the camera heading: vehicles seen by a
+    roadside camera mostly travel along its view).
     """
     ids = np.asarray(track_ids)
-    t = np.asarray(times, dtype=float)
-    order = np.lexsort((t, ids))
-    out = np.full(len(ids), float(default_deg))
-    sids, pts = ids[order], points_en[order]
-    for a, b in zip(*segments(sids), strict=True):
-        seg = pts[a:b]
-        ok = np.isfinite(seg).all(axis=1)
-        if ok.sum() < 2:
-            continue
-        s = seg[ok]
-        # least-squares direction of the path (robust to jitter), sign irrelevant here
-        d = s - s.mean(axis=0)
-        _, _, vt = np.linalg.svd(d, full_matrices=False)
-        if np.hypot(*(s[-1] - s[0])) < min_move_m:
-            continue
-        out[order[a:b]] = math.degrees(math.atan2(vt[0, 0], vt[0, 1]))
-    return out
+    _, codes = np.unique(ids, return_inverse=True)
+    ok = np.isfinite(points_en).all(axis=1)
+    k = codes[ok]
+    e, n = points_en[ok, 0], points_en[ok, 1]
+    m = np.bincount(codes, minlength=codes.max() + 1 if len(codes) else 0)
+    cnt = np.bincount(k, minlength=len(m)).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        me = np.bincount(k, e, len(m)) / cnt
+        mn = np.bincount(k, n, len(m)) / cnt
+        de, dn = e - me[k], n - mn[k]
+        sxx = np.bincount(k, de * de, len(m)) / cnt
+        syy = np.bincount(k, dn * dn, len(m)) / cnt
+        sxy = np.bincount(k, de * dn, len(m)) / cnt
+    # angle of the principal axis, measured from east towards north
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    spread = np.sqrt(np.clip(sxx + syy, 0, None)) * 2.0
+    heading = np.degrees(np.pi / 2.0 - theta)
+    good = (cnt >= 2) & (spread >= min_move_m)
+    out = np.where(good, heading, float(default_deg))
+    return out[codes]
 
 
 def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:

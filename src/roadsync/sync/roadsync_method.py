@@ -114,34 +114,36 @@ def _initial_heading(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfi
 
 def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start: PinholeCamera,
            cfg: SyncConfig) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float]]:
-    """Associate -> fit -> re-associate until the matching is stable."""
-    rows = _subsample(cam, cfg.max_boxes_per_track)
-    camera, offset, pairs, fit, data = start, 0.0, {}, None, None
-    gates = []
+    """Associate -> fit -> re-associate until the matching is stable, then a final fit
+    on more boxes per track."""
+    rows = _subsample(cam, cfg.association_boxes_per_track)
+    space = _space(entry, cfg, start.heading_deg)
+    camera, offset, pairs, fit = start, 0.0, {}, None
+    gates: list[float] = []
     rounds = 0
-    for rounds in range(1, 6):
+    for rounds in range(1, cfg.max_rounds + 1):
         gate = cfg.gate_m * (2.0 if rounds == 1 else 1.0)
         if fit is not None:
             gate = min(gate, max(2.0, 4.0 * _ground_rms(fit, camera)))
         gates.append(gate)
-        ground = camera_ground(camera, rows, offset)
-        assoc = associate_trajectories(ground, ref_local, gate_m=gate)
-        if len(assoc.pairs) < 1:
-            break
-        if assoc.pairs == pairs:
+        assoc = associate_trajectories(camera_ground(camera, rows, offset), ref_local, gate_m=gate)
+        if not assoc.pairs or assoc.pairs == pairs:
             break
         pairs = assoc.pairs
         data = _box_data(rows, ref_local, pairs, offset, entry.width, entry.height)
         if len(data) < 4:
             break
-        space = _space(entry, cfg, start.heading_deg)
         fit = fit_camera(data, camera, offset, space, loss=cfg.robust_loss,
-                         f_scale_px=cfg.robust_scale_px)
+                         f_scale_px=cfg.robust_scale_px, max_nfev=50)
         camera, offset = fit.camera, fit.time_offset_s
-    if fit is None or data is None:
+    if fit is None:
         raise CameraFitError("no camera track could be associated with a reference track "
                              f"(gate {gates[0] if gates else cfg.gate_m:g} m after the coarse "
                              "search): does the camera see the reference sensor's area?")
+    final_rows = _subsample(cam, cfg.max_boxes_per_track)
+    data = _box_data(final_rows, ref_local, pairs, offset, entry.width, entry.height)
+    fit = fit_camera(data, camera, offset, space, loss=cfg.robust_loss,
+                     f_scale_px=cfg.robust_scale_px, max_nfev=50)
     return fit, pairs, data, rounds, gates
 
 
