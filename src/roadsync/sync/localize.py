@@ -91,35 +91,69 @@ def bottom_centres(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
     return cam.ground_from_pixel(uv)[:, :2]
 
 
-def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray,
-                   default_deg: float, min_move_m: float = 2.0) -> FloatArray:
-    """Direction of travel per row from each track's motion on the road (vectorised).
-
-    The principal axis of each track's points (sign irrelevant here); a track spread over
-    less than ``min_move_m`` gets ``default_deg`` (the camera heading: vehicles seen by a
-    roadside camera mostly travel along its view).
-    """
-    ids = np.asarray(track_ids)
-    _, codes = np.unique(ids, return_inverse=True)
+def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float) -> FloatArray:
+    """Per track: the principal axis (degrees) of tracks that run straight, else NaN."""
     ok = np.isfinite(points_en).all(axis=1)
     k = codes[ok]
     e, n = points_en[ok, 0], points_en[ok, 1]
-    m = np.bincount(codes, minlength=codes.max() + 1 if len(codes) else 0)
-    cnt = np.bincount(k, minlength=len(m)).astype(float)
+    m = int(codes.max()) + 1 if len(codes) else 0
+    cnt = np.bincount(k, minlength=m).astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
-        me = np.bincount(k, e, len(m)) / cnt
-        mn = np.bincount(k, n, len(m)) / cnt
+        me = np.bincount(k, e, m) / cnt
+        mn = np.bincount(k, n, m) / cnt
         de, dn = e - me[k], n - mn[k]
-        sxx = np.bincount(k, de * de, len(m)) / cnt
-        syy = np.bincount(k, dn * dn, len(m)) / cnt
-        sxy = np.bincount(k, de * dn, len(m)) / cnt
-    # angle of the principal axis, measured from east towards north
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    spread = np.sqrt(np.clip(sxx + syy, 0, None)) * 2.0
-    heading = np.degrees(np.pi / 2.0 - theta)
-    good = (cnt >= 2) & (spread >= min_move_m)
-    out = np.where(good, heading, float(default_deg))
-    return out[codes]
+        sxx = np.bincount(k, de * de, m) / cnt
+        syy = np.bincount(k, dn * dn, m) / cnt
+        sxy = np.bincount(k, de * dn, m) / cnt
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # from east towards north
+    # eigenvalues of the 2x2 covariance: a straight track has a tiny minor axis
+    half_tr, det = 0.5 * (sxx + syy), sxx * syy - sxy * sxy
+    root = np.sqrt(np.clip(half_tr**2 - det, 0, None))
+    major, minor = half_tr + root, np.clip(half_tr - root, 0, None)
+    straight = (cnt >= 2) & (4.0 * np.sqrt(major) >= min_move_m) & (minor <= 0.01 * major)
+    return np.where(straight, np.degrees(np.pi / 2.0 - theta), np.nan)
+
+
+def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray,
+                   default_deg: float, *, half_window_s: float = 1.5,
+                   min_move_m: float = 5.0) -> FloatArray:
+    """Direction of travel per row from the track's local motion on the road (vectorised).
+
+    The displacement between the rows ``half_window_s`` before and after (clamped to the
+    track); where the vehicle moved less than ``min_move_m`` in that window, the principal
+    axis of the track if it runs straight, else the heading of the nearest row in time
+    where it moved; for a track that never moves,
+    ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly travel
+    along its view). The
+    sign is irrelevant to the footprint model, so no attempt is made to orient it.
+    """
+    ids = np.asarray(track_ids)
+    t = np.asarray(times, dtype=float)
+    _, codes = np.unique(ids, return_inverse=True)
+    order = np.lexsort((t, codes))
+    sc, st, sp = codes[order], t[order], points_en[order]
+    starts, stops = segments(sc)
+    seg = np.repeat(np.arange(len(starts)), stops - starts)
+    lo_i, hi_i = starts[seg], stops[seg] - 1
+    idx = np.arange(len(sc))
+    key = sc * 1e7 + (st - (st.min() if len(st) else 0.0))
+    ahead = np.clip(np.searchsorted(key, key + half_window_s, side="right") - 1, lo_i, hi_i)
+    behind = np.clip(np.searchsorted(key, key - half_window_s, side="left"), lo_i, hi_i)
+    ahead = np.maximum(ahead, idx)
+    behind = np.minimum(behind, idx)
+    d = sp[ahead] - sp[behind]
+    local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
+    moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
+    # a standing vehicle keeps the heading it had when it last moved (or will have when
+    # it moves off): queued vehicles stand along their lane, whatever they do later
+    filled = pd.Series(np.where(moved, local, np.nan)).groupby(sc).transform(
+        lambda x: x.ffill().bfill()).to_numpy()
+    straight = _straight_headings(sc, sp, min_move_m)[sc]
+    standing = np.where(np.isfinite(straight), straight, filled)
+    best = np.where(moved, local, standing)
+    out = np.empty(len(sc))
+    out[order] = np.where(np.isfinite(best), best, float(default_deg))
+    return out
 
 
 def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:
