@@ -51,8 +51,8 @@ class SyncConfig:
     # --- paper optimisation (Adam)
     adam_lr: float = 1e-3
     adam_max_iter: int = 30000
-    adam_tol: float = 1e-9  # relative loss change per iteration, averaged over a window
-    adam_window: int = 200
+    adam_tol: float = 1e-5  # stop when the best loss improved less than this (relative) ...
+    adam_window: int = 500  # ... over this many iterations
     # --- roadsync method
     default_vfov_deg: float = 40.0  # start value when nothing is known
     default_pitch_deg: float = 12.0

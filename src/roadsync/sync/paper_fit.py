@@ -4,7 +4,8 @@ loss = mean((a_hat - a)^2 + (d_hat - d)^2) with bearings a in degrees and distan
 metres; learning rate 1e-3 in those units (degrees and metres); bounds are enforced by
 projection after each step. Gradients are analytic (see geometry.paper), so no torch is
 needed. Instead of a fixed 30,000 epochs the loop stops once the loss has stopped falling
-(relative change per iteration below ``tol``, averaged over ``window`` iterations).
+(the best loss improved by less than ``tol`` relatively over the last ``window``
+iterations).
 """
 
 from __future__ import annotations
@@ -46,31 +47,30 @@ def paper_loss(x_px: NDArray, y_px: NDArray, d_ref: NDArray, a_ref: NDArray, wid
 
 def adam_fit(x_px: NDArray, y_px: NDArray, d_ref: NDArray, a_ref: NDArray, width: int,
              height: int, start: PaperParams, lower: NDArray, upper: NDArray, *,
-             lr: float = 1e-3, max_iter: int = 30000, tol: float = 1e-9,
-             window: int = 200) -> PaperFit:
+             lr: float = 1e-3, max_iter: int = 30000, tol: float = 1e-5,
+             window: int = 500) -> PaperFit:
     """Projected Adam from ``start`` within [lower, upper]."""
     x = np.clip(start.as_array(), lower, upper)
     m = np.zeros(4)
     v = np.zeros(4)
     b1, b2, eps = 0.9, 0.999, 1e-8
     loss0, _ = paper_loss(x_px, y_px, d_ref, a_ref, width, height, PaperParams.from_array(x))
-    history = np.empty(max_iter + 1)
-    history[0] = loss0
+    best_hist = np.empty(max_iter + 1)
+    best_hist[0] = loss0
     best_x, best = x.copy(), loss0
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
         loss, g = paper_loss(x_px, y_px, d_ref, a_ref, width, height, PaperParams.from_array(x))
-        history[it] = loss
         if loss < best:
             best, best_x = loss, x.copy()
+        best_hist[it] = best
         m = b1 * m + (1 - b1) * g
         v = b2 * v + (1 - b2) * g * g
         step = lr * (m / (1 - b1**it)) / (np.sqrt(v / (1 - b2**it)) + eps)
         x = np.clip(x - step, lower, upper)
-        if it > window and np.isfinite(history[it - window]):
-            rel = (history[it - window] - loss) / max(abs(history[it - window]), 1e-12)
-            if rel < tol * window:
+        if it > window and np.isfinite(best_hist[it - window]):
+            if best_hist[it - window] - best <= tol * max(abs(best), 1e-12):
                 converged = True
                 break
     return PaperFit(PaperParams.from_array(best_x), loss0, best, it, converged)

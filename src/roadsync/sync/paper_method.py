@@ -117,24 +117,28 @@ def sync_camera_paper(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
     upper = np.array([b.vfov_deg[1], b.pitch_deg[1], b.height_m[1], heading + b.heading_window_deg])
     t_range = (float(cam["timestamp"].min()), float(cam["timestamp"].max()))
     windows = startup_windows(est, heading, cfg, t_range)
-    p, fit, pairs_prev, pts, assocs, rounds = p0, None, None, None, [], 0
+    p, fit, pairs_prev, rounds = p0, None, None, 0
+    pts, assocs = _collect(entry, cam, ref_local, windows, p, cfg)
     for rounds in range(1, cfg.reassociate_rounds + 1):
-        pts, assocs = _collect(entry, cam, ref_local, windows, p, cfg)
-        pairs = {(int(r["window"]), str(r["track_id"]), str(r["ref_id"]))
-                 for _, r in pts[["window", "track_id", "ref_id"]].drop_duplicates().iterrows()}
         if len(pts) == 0:
             raise CameraFitError("no camera track could be associated with a LiDAR track "
                                  f"in {len(windows)} time window(s)")
+        pairs = set(map(tuple, pts[["window", "track_id", "ref_id"]].drop_duplicates()
+                        .astype(str).to_numpy().tolist()))
         if pairs == pairs_prev:
             break
         u, v = frame_points(pts)
         fit = adam_fit(u, v, pts["distance_m"].to_numpy(), pts["bearing_deg"].to_numpy(),
-                       entry.width, entry.height, p0, lower, upper, lr=cfg.adam_lr,
+                       entry.width, entry.height, p, lower, upper, lr=cfg.adam_lr,
                        max_iter=cfg.adam_max_iter, tol=cfg.adam_tol, window=cfg.adam_window)
         pairs_prev, p = pairs, fit.params
-        if fit.converged:
+        # the association is repeated with the refined camera until it no longer changes
+        pts_new, assocs_new = _collect(entry, cam, ref_local, windows, p, cfg)
+        if len(pts_new) == 0:
             break
-    assert fit is not None and pts is not None
+        pts, assocs = pts_new, assocs_new
+    if fit is None:
+        raise CameraFitError("the optimisation did not run")
     u, v = frame_points(pts)
     ref_en = pts[["east_m", "north_m"]].to_numpy()
     before = errors_summary(_ground_en(*paper_distance_bearing(u, v, entry.width, entry.height, p0)), ref_en)
