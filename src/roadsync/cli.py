@@ -271,3 +271,22 @@ def demo(
     console.print(f"before -> after: against the matched LiDAR positions; truth: footprint "
                   f"centres within 60 m; oracle: the same localiser with the true camera.\n"
                   f"outputs in {out}/roadsync and {out}/paper; total {summary['seconds']:.1f} s")
+
+
+@app.command("report")
+def report(
+    out_dir: str = typer.Argument(..., help="Folder that roadsync sync wrote (cameras.json, ...)."),
+    site: str | None = typer.Option(
+        None, "--site", help="The site file, for trajectories; default: metrics.json's site_file."
+    ),
+) -> None:
+    """Rebuild DIR/report.html (and its PNGs in DIR/report/) from the outputs of a sync."""
+    from roadsync.errors import RoadsyncError
+    from roadsync.report import build_report
+
+    try:
+        page = build_report(out_dir, site)
+    except RoadsyncError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from exc
+    typer.echo(f"report written to {page}")
