@@ -1,0 +1,33 @@
+"""Shared helpers of the benchmarks: machine facts and result files."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> dict[str, Any]:
+    try:
+        model = next(line.split(":", 1)[1].strip() for line in
+                     Path("/proc/cpuinfo").read_text().splitlines() if "model name" in line)
+    except (OSError, StopIteration):
+        model = platform.processor()
+    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform()}
+
+
+def write_result(name: str, data: dict[str, Any]) -> Path:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = RESULTS / f"{name}.json"
+    payload = {"date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+               "command": " ".join([Path(sys.executable).name, *sys.argv]),
+               "machine": machine(), **data}
+    out.write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    return out
