@@ -42,13 +42,13 @@ def _render_frame(site_dir: Path, cam_id: str, scale: int = 4) -> Path:
 
 @pytest.fixture(scope="session")
 def synced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(site.yaml, outputs folder) of a 40 s default scene, synchronised."""
+    """(site.yaml, outputs folder) of a 30 s default scene, synchronised."""
     from roadsync.io.site import load_site
     from roadsync.sim import simulate_to
     from roadsync.sync import SyncConfig, sync_site, write_outputs
 
     root = tmp_path_factory.mktemp("report")
-    site_file = simulate_to(root / "site", preset="default", seed=1, duration_s=40.0)
+    site_file = simulate_to(root / "site", preset="default", seed=1, duration_s=30.0)
     image = _render_frame(site_file.parent, "cam-east")
     data = yaml.safe_load(site_file.read_text())
     for cam in data["cameras"]:

@@ -104,7 +104,7 @@ def test_cli_report_refuses_a_folder_without_outputs(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["report", str(tmp_path)])
     assert res.exit_code == 2
     assert "metrics.json" in res.output
-    with pytest.raises(InputError, match="metrics.json"):
+    with pytest.raises(InputError, match=r"metrics\.json"):
         build_report(tmp_path, progress=False)
 
 

@@ -113,16 +113,21 @@ def _layout(limits: tuple[float, float, float, float], n_maps: int, other: bool 
     adds one non-map panel after them."""
     ratio = (limits[3] - limits[2]) / max(limits[1] - limits[0], 1e-6)
     n = n_maps + int(other)
-    if ratio < 0.7:
-        map_h = (width - 1.5) * ratio
+    if ratio < 0.7:  # wide area: panels stacked, each the full width
+        map_h = 0.9 * width * ratio
         heights = [map_h] * n_maps + ([5.0] if other else [])
-        fig = Figure(figsize=(width, sum(heights) + 1.0 * n + 0.5))
+        top, bottom, gap = 0.93 if n > 1 else 0.88, 0.08, 0.3
+        fig_h = (sum(heights) * (1 + gap)) / (top - bottom)
+        fig = Figure(figsize=(width, fig_h))
         axes = fig.subplots(n, 1, height_ratios=heights, squeeze=False)[:, 0]
+        fig.subplots_adjust(left=0.08, right=0.98, top=top, bottom=bottom, hspace=gap)
     else:
-        panel_w = (width - 1.0) / n
-        map_h = min(panel_w * ratio, 8.5)
-        fig = Figure(figsize=(width, max(map_h, 5.0) + 1.2))
+        gap = 0.18
+        panel_w = width * 0.92 / (n + gap * (n - 1))
+        map_h = min(panel_w * ratio, 9.0)
+        fig = Figure(figsize=(width, max(map_h, 4.5) / 0.76))
         axes = fig.subplots(1, n, squeeze=False)[0]
+        fig.subplots_adjust(left=0.06, right=0.98, top=0.88, bottom=0.12, wspace=gap)
     return fig, list(axes)
 
 

@@ -23,14 +23,16 @@ h1 { margin-bottom: 4px; } h2 { border-bottom: 2px solid #ddd; padding-bottom: 4
 .card { border: 1px solid #ddd; border-radius: 6px; padding: 8px 14px; background: #fafafa; }
 .card b { display: block; font-size: 22px; }
 table { border-collapse: collapse; font-size: 13px; }
-th, td { border: 1px solid #ccc; padding: 4px 7px; text-align: right; vertical-align: top; }
+th, td { border: 1px solid #ccc; padding: 4px 7px; text-align: right; vertical-align: top;
+         white-space: nowrap; }
+th { white-space: normal; min-width: 48px; } .scroll { overflow-x: auto; }
 th { background: #f0f0f0; } td.l, th.l { text-align: left; }
 .ok { background: #d9f2d9; } .degraded { background: #fff1c2; } .failed { background: #f8d0d0; }
 .swatch { display: inline-block; width: 12px; height: 12px; border-radius: 2px;
           margin-right: 5px; vertical-align: middle; }
 figure { margin: 10px 0 22px; } figcaption { font-size: 13px; color: #555; max-width: 1100px; }
 img.fig { max-width: 100%; border: 1px solid #eee; }
-img.thumb { height: 48px; border: 1px solid #ddd; margin: 1px; }
+img.thumb { height: 34px; border: 1px solid #ddd; margin: 1px; }
 .notes { color: #8a5a00; }
 """
 
@@ -124,7 +126,7 @@ def _table(view: SiteView, figs: dict[str, dict[str, str]]) -> str:
         tds += [f"<td>{escape(cells[k])}</td>" for k, _ in COLUMNS[2:-1]]
         tds.append(f'<td class="l">{thumbs}</td>')
         body.append("<tr>" + "".join(tds) + "</tr>")
-    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+    return f'<div class="scroll"><table><tr>{head}</tr>{"".join(body)}</table></div>'
 
 
 CAPTIONS = {
