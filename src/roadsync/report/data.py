@@ -118,7 +118,7 @@ def start_camera(entry: CameraEntry, fit: dict[str, Any], method: str) -> Calibr
     if heading is None:
         heading = (fit.get("search") or {}).get("heading_deg")
     vfov, pitch, height = s.get("vfov_deg"), s.get("pitch_deg"), s.get("height_m")
-    if None in (heading, vfov, pitch, height):
+    if heading is None or vfov is None or pitch is None or height is None:
         return None
     try:
         return CalibratedCamera(

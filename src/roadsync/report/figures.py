@@ -79,25 +79,26 @@ def _draw_camera(ax: Axes, view: SiteView, cam: CameraView, camera: CalibratedCa
             ax.fill(p[:, 0], p[:, 1], facecolor=to_rgba(cam.colour, 0.10),
                     edgecolor=to_rgba(cam.colour, 0.8), lw=1.0, ls="--", zorder=2)
     h = np.radians(camera.heading_deg)
-    ax.annotate("", xy=(pole[0] + 15 * np.sin(h), pole[1] + 15 * np.cos(h)), xytext=pole,
+    pole_xy = (float(pole[0]), float(pole[1]))
+    ax.annotate("", xy=(pole[0] + 15 * np.sin(h), pole[1] + 15 * np.cos(h)), xytext=pole_xy,
                 arrowprops={"arrowstyle": "-|>", "color": cam.colour, "lw": 2}, zorder=6)
     ax.plot(*pole, marker="o", ms=8, mfc=cam.colour, mec="black", zorder=7, ls="none")
     if label:
-        ax.annotate(cam.id, pole, xytext=(-6, 6), textcoords="offset points", ha="right",
+        ax.annotate(cam.id, pole_xy, xytext=(-6, 6), textcoords="offset points", ha="right",
                     fontsize=9, fontweight="bold", color=cam.colour, zorder=8,
                     bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none",
                           "alpha": 0.8})
 
 
-def _limits(spread: list[FloatArray], keep: list[FloatArray] = (), pad_m: float = 10.0,
+def _limits(spread: list[FloatArray], keep: list[FloatArray] | None = None, pad_m: float = 10.0,
             pct: float = 1.0) -> tuple[float, float, float, float]:
     """Limits around robust extents (percentiles) of ``spread`` points and all of ``keep``."""
-    def stack(points: list[FloatArray] | tuple[FloatArray, ...]) -> FloatArray:
+    def stack(points: list[FloatArray]) -> FloatArray:
         arrs = [np.asarray(p, float).reshape(-1, 2) for p in points]
         pts = np.concatenate(arrs) if arrs else np.zeros((0, 2))
         return pts[np.isfinite(pts).all(axis=1)]
 
-    a, b = stack(spread), stack(keep)
+    a, b = stack(spread), stack(keep or [])
     ends = [b.min(axis=0), b.max(axis=0)] if len(b) else []
     if len(a):
         ends += [np.percentile(a, pct, axis=0), np.percentile(a, 100 - pct, axis=0)]
@@ -288,7 +289,7 @@ def heading_estimate(view: SiteView, cam: CameraView, path: Path) -> Path:
         rel = (headings - centre + 180.0) % 360.0 - 180.0
         span = max(10.0, float(np.ceil(np.abs(rel).max() / 5.0) * 5.0) + 5.0)
         bins = np.arange(-span, span + 1e-9, 1.0) + centre
-        ax_hist.hist(centre + rel, bins=bins, color=cam.colour, alpha=0.8,
+        ax_hist.hist(centre + rel, bins=bins.tolist(), color=cam.colour, alpha=0.8,
                      label="headings of kept trajectories")
         ax_hist.set_xlim(centre - span, centre + span)
         if mode is not None:
