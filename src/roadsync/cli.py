@@ -166,6 +166,7 @@ def sync_cmd(
     jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
     detector: str | None = typer.Option(None, "--detector",
                                         help="YOLOX ONNX model, for cameras given as video."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write DIR/report.html."),
 ) -> None:
     """Synchronise every camera of a site in parallel; write DIR/cameras.json."""
     from rich.console import Console
@@ -188,6 +189,10 @@ def sync_cmd(
 
         result.extra["site_file"] = str(Path(site_file).resolve())
         paths = write_outputs(result, out)
+        if report:
+            from roadsync.report import build_report
+
+            paths["report"] = build_report(out, site_file)
     except RoadsyncError as exc:
         _fail(exc)
     table = Table(title=f"{site.name}: {method} method, {result.seconds:.1f} s, {result.jobs} jobs")
@@ -203,7 +208,8 @@ def sync_cmd(
                       f.get("reason") or "; ".join(f.get("reasons", [])))
     console = Console()
     console.print(table)
-    console.print(f"wrote {paths['cameras']} and {paths['metrics']}")
+    console.print(f"wrote {paths['cameras']} and {paths['metrics']}"
+                  + (f", report {paths['report']}" if "report" in paths else ""))
 
 
 @app.command()
@@ -242,6 +248,7 @@ def demo(
     seed: int = typer.Option(0, "--seed", help="Scene seed."),
     jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
     paper: bool = typer.Option(True, "--paper/--no-paper", help="Also run the paper's method."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write report.html files."),
 ) -> None:
     """Simulate the default intersection, synchronise it, print the result table."""
     from rich.console import Console
@@ -251,26 +258,29 @@ def demo(
 
     console = Console()
     with console.status("simulating and synchronising the default intersection ..."):
-        summary = run_demo(out, seed=seed, jobs=jobs, compare_paper=paper)
+        summary = run_demo(out, seed=seed, jobs=jobs, compare_paper=paper, report=report)
     for method, res in summary["methods"].items():
         table = Table(title=f"{method} method ({res['seconds']:.1f} s)")
-        for col in ("camera", "status", "RMSE-D m", "RMSE-A deg", "RMSE-L m",
-                    "truth RMSE<=60m", "oracle", "assoc. precision"):
-            table.add_column(col)
+        for col in ("camera", "status", "RMSE-D m", "RMSE-A °", "RMSE-L m",
+                    "truth m", "oracle m", "assoc."):
+            table.add_column(col, no_wrap=True)
         for cid, f in res["fit"].items():
             t = res["truth"][cid]
             a, b = f.get("after", {}), f.get("before", {})
             assoc = t.get("association", {})
             table.add_row(cid, f.get("status", "?"),
-                          f"{_fmt(b.get('rmse_d_m'))} -> {_fmt(a.get('rmse_d_m'))}",
-                          f"{_fmt(b.get('rmse_a_deg'))} -> {_fmt(a.get('rmse_a_deg'))}",
-                          f"{_fmt(b.get('rmse_l_m'))} -> {_fmt(a.get('rmse_l_m'))}",
+                          f"{_fmt(b.get('rmse_d_m'), 1)}→{_fmt(a.get('rmse_d_m'))}",
+                          f"{_fmt(b.get('rmse_a_deg'), 1)}→{_fmt(a.get('rmse_a_deg'))}",
+                          f"{_fmt(b.get('rmse_l_m'), 1)}→{_fmt(a.get('rmse_l_m'))}",
                           _fmt(t.get("truth_rmse_m")), _fmt(t.get("oracle_rmse_m")),
                           _fmt(assoc.get("precision"), 3))
         console.print(table)
-    console.print(f"before -> after: against the matched LiDAR positions; truth: footprint "
-                  f"centres within 60 m; oracle: the same localiser with the true camera.\n"
-                  f"outputs in {out}/roadsync and {out}/paper; total {summary['seconds']:.1f} s")
+    console.print(f"RMSE before→after: against the matched LiDAR positions. truth: RMSE of "
+                  f"footprint centres within 60 m of the camera against the generator's truth; "
+                  f"oracle: the same localiser given the true camera; assoc.: share of "
+                  f"camera-LiDAR pairs that are the same vehicle.\n"
+                  f"outputs in {out}/roadsync and {out}/paper (report.html in each); "
+                  f"total {summary['seconds']:.1f} s")
 
 
 @app.command("report")

@@ -43,7 +43,8 @@ def compare_with_truth(result: SiteSync, truth: Truth) -> dict[str, dict[str, An
 
 
 def run_demo(out_dir: str | Path = "roadsync-demo", *, seed: int = 0, jobs: int | None = None,
-             compare_paper: bool = True, duration_s: float | None = None) -> dict[str, Any]:
+             compare_paper: bool = True, duration_s: float | None = None,
+             report: bool = False) -> dict[str, Any]:
     """Simulate, synchronise and compare; writes DIR/site (the scene), DIR/roadsync and
     DIR/paper (outputs of each method) and DIR/demo.json (the comparison)."""
     out = Path(out_dir)
@@ -58,6 +59,10 @@ def run_demo(out_dir: str | Path = "roadsync-demo", *, seed: int = 0, jobs: int 
         res = sync_site(site, SyncConfig(method=method), jobs=jobs)
         res.extra["site_file"] = str(Path(site_file).resolve())
         write_outputs(res, out / method)
+        if report:
+            from roadsync.report import build_report
+
+            build_report(out / method, site_file, progress=False)
         summary["methods"][method] = {
             "seconds": res.seconds, "fit": {cid: o.fit for cid, o in res.outcomes.items()},
             "truth": compare_with_truth(res, truth)}

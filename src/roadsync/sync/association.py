@@ -66,17 +66,35 @@ def reference_at(ref_local: pd.DataFrame, track_ids: NDArray, times: NDArray,
                  max_gap_s: float = 0.5,
                  columns: tuple[str, ...] = ("east_m", "north_m", "heading_deg", "speed_mps",
                                              "length_m", "width_m", "height_m")) -> pd.DataFrame:
-    """Reference values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent)."""
-    index = _RefIndex(ref_local, columns)
-    out = {c: np.full(len(times), np.nan) for c in index.cols}
-    track_ids = np.asarray(track_ids).astype(str)
-    for tid in np.unique(track_ids):
-        if tid not in index.span:
+    """Reference values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent),
+    linearly interpolated (angles on the circle), vectorised over all queries."""
+    df = ref_local.sort_values(["track_id", "timestamp"], kind="stable")
+    codes, uniq = pd.factorize(df["track_id"], sort=True)
+    t = df["timestamp"].to_numpy(float)
+    q = pd.Index(uniq).get_indexer(np.asarray(track_ids).astype(str))
+    qt = np.asarray(times, dtype=float)
+    t_lo = t.min() if len(t) else 0.0
+    span = (t.max() - t_lo + 10.0) if len(t) else 10.0
+    key = codes * span + (t - t_lo)
+    qkey = np.where(q >= 0, q, 0) * span + (qt - t_lo)
+    k = np.clip(np.searchsorted(key, qkey, side="right"), 1, max(1, len(key) - 1))
+    a, b = k - 1, k
+    same = (codes[a] == q) & (codes[b] == q) & (q >= 0)
+    exact = (codes[a] == q) & (np.abs(t[a] - qt) < 1e-9)
+    ok = (same & (t[a] <= qt) & (qt <= t[b]) & (t[b] - t[a] <= max_gap_s + 1e-9)) | exact
+    w = np.where(same, (qt - t[a]) / np.where(t[b] > t[a], t[b] - t[a], 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0)
+    out = {}
+    for name in columns:
+        if name not in df.columns:
             continue
-        sel = np.flatnonzero(track_ids == tid)
-        vals = index.at(tid, np.asarray(times)[sel], max_gap_s)
-        for c in out:
-            out[c][sel] = vals[c]
+        v = df[name].to_numpy(float)
+        if name in ("heading_deg", "bearing_deg"):
+            diff = (v[b] - v[a] + 180.0) % 360.0 - 180.0
+            res = (v[a] + w * diff) % 360.0
+        else:
+            res = v[a] + w * (v[b] - v[a])
+        out[name] = np.where(ok, res, np.nan)
     return pd.DataFrame(out)
 
 

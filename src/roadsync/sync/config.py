@@ -65,9 +65,11 @@ class SyncConfig:
     estimate_time_offset: bool = True
     estimate_position: bool = True
     estimate_roll: bool = True
-    association_boxes_per_track: int = 10  # boxes per track while associating
-    max_boxes_per_track: int = 25  # boxes per track in the final solve
+    association_boxes_per_track: int = 8  # boxes per track while associating
+    max_boxes_per_track: int = 16  # boxes per track in the final solve
+    search_boxes_per_track: int = 4  # boxes per track in the coarse search
     max_rounds: int = 5  # association <-> fit rounds at most
+    stable_fraction: float = 0.02  # the matching is stable when fewer pairs change
     bounds: Bounds = field(default_factory=Bounds)
 
     def with_(self, **changes: Any) -> SyncConfig:

@@ -47,8 +47,11 @@ def size_prior(classes: ArrayLike | None, n: int) -> tuple[FloatArray, FloatArra
     if classes is None:
         return np.full(n, car[0]), np.full(n, car[1]), np.full(n, car[2])
     cls = pd.Series(np.asarray(classes, dtype=object)).astype(str).str.lower()
-    sizes = np.array([SIZE_PRIORS.get(c, car) for c in cls.to_numpy()], dtype=float).reshape(n, 3)
-    return sizes[:, 0], sizes[:, 1], sizes[:, 2]
+    out = []
+    for k in range(3):
+        table = {name: size[k] for name, size in SIZE_PRIORS.items()}
+        out.append(cls.map(table).fillna(car[k]).to_numpy(float))
+    return out[0], out[1], out[2]
 
 
 def _derolled(cam: PinholeCamera, u: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -114,6 +117,20 @@ def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float)
     return np.where(straight, np.degrees(np.pi / 2.0 - theta), np.nan)
 
 
+def _fill_within(values: FloatArray, lo: NDArray, hi: NDArray) -> FloatArray:
+    """Forward- then backward-fill NaNs inside each segment [lo, hi] (vectorised)."""
+    idx = np.arange(len(values))
+    valid = np.isfinite(values)
+    last = np.maximum.accumulate(np.where(valid, idx, -1))
+    nxt = np.minimum.accumulate(np.where(valid, idx, len(values))[::-1])[::-1]
+    out = np.full(len(values), np.nan)
+    use_last = (last >= lo) & (last >= 0)
+    out[use_last] = values[last[use_last]]
+    use_next = ~use_last & (nxt <= hi) & (nxt < len(values))
+    out[use_next] = values[nxt[use_next]]
+    return out
+
+
 def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray,
                    default_deg: float, *, half_window_s: float = 1.5,
                    min_move_m: float = 5.0) -> FloatArray:
@@ -146,8 +163,7 @@ def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray
     moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
     # a standing vehicle keeps the heading it had when it last moved (or will have when
     # it moves off): queued vehicles stand along their lane, whatever they do later
-    filled = pd.Series(np.where(moved, local, np.nan)).groupby(sc).transform(
-        lambda x: x.ffill().bfill()).to_numpy()
+    filled = _fill_within(np.where(moved, local, np.nan), lo_i, hi_i)
     straight = _straight_headings(sc, sp, min_move_m)[sc]
     standing = np.where(np.isfinite(straight), straight, filled)
     best = np.where(moved, local, standing)

@@ -83,26 +83,81 @@ class BoxData:
 _CORNERS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (0, 1)])
 
 
-def project_boxes(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
-                  size_m: FloatArray) -> FloatArray:
-    """2D bounding boxes (n, 4) of 3D vehicle boxes standing on the road."""
+def _corners_rel(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
+                 size_m: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """East, north, up (n, 8 each) of the box corners relative to the optical centre."""
     psi = np.radians(heading_deg)[:, None]
-    fwd = np.concatenate([np.sin(psi), np.cos(psi)], axis=1)  # (n, 2)
-    right = np.concatenate([np.cos(psi), -np.sin(psi)], axis=1)
+    s, c = np.sin(psi), np.cos(psi)
     lx = _CORNERS[:, 0][None, :] * size_m[:, 0:1]  # (n, 8)
     wy = _CORNERS[:, 1][None, :] * size_m[:, 1:2]
-    z = _CORNERS[:, 2][None, :] * size_m[:, 2:3]
-    e = centre_en[:, 0:1] + lx * fwd[:, 0:1] + wy * right[:, 0:1] - cam.east_m
-    n = centre_en[:, 1:2] + lx * fwd[:, 1:2] + wy * right[:, 1:2] - cam.north_m
-    up = z - cam.height_m
+    e = (centre_en[:, 0:1] - cam.east_m) + lx * s + wy * c
+    n = (centre_en[:, 1:2] - cam.north_m) + lx * c - wy * s
+    up = _CORNERS[:, 2][None, :] * size_m[:, 2:3] - cam.height_m
+    return e, n, up
+
+
+def _boxes_and_jacobian(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
+                        size_m: FloatArray, velocity_en: FloatArray | None = None
+                        ) -> tuple[FloatArray, FloatArray | None]:
+    """2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 8) over NAMES.
+
+    The bounding box edges are the extreme projected corners, so each edge's derivative
+    is that corner's: rotations through the 3x3 derivative of R, translations and the
+    clock offset (the box moves by -velocity per second) through R, the focal length
+    through the projection.
+    """
+    e, n, up = _corners_rel(cam, centre_en, heading_deg, size_m)
     r = rotation_enu_to_cam(cam.heading_deg, cam.pitch_deg, cam.roll_deg)
     xc = r[0, 0] * e + r[0, 1] * n + r[0, 2] * up
     yc = r[1, 0] * e + r[1, 1] * n + r[1, 2] * up
     zc = r[2, 0] * e + r[2, 1] * n + r[2, 2] * up
     zc = np.where(zc > 0.5, zc, np.nan)
-    u = cam.focal_px * xc / zc + cam.cx
-    v = cam.focal_px * yc / zc + cam.cy
-    return np.stack([u.min(axis=1), v.min(axis=1), u.max(axis=1), v.max(axis=1)], axis=1)
+    f = cam.focal_px
+    u = f * xc / zc + cam.cx
+    v = f * yc / zc + cam.cy
+    with np.errstate(invalid="ignore"):
+        sel = np.stack([np.nanargmin(np.nan_to_num(u, nan=np.inf), axis=1),
+                        np.nanargmin(np.nan_to_num(v, nan=np.inf), axis=1),
+                        np.nanargmax(np.nan_to_num(u, nan=-np.inf), axis=1),
+                        np.nanargmax(np.nan_to_num(v, nan=-np.inf), axis=1)], axis=1)
+    boxes = np.stack([u.min(axis=1), v.min(axis=1), u.max(axis=1), v.max(axis=1)], axis=1)
+    if velocity_en is None:
+        return boxes, None
+    take = lambda a: np.take_along_axis(a, sel, axis=1)  # noqa: E731
+    es, ns, us, xs, ys, zs = (take(a) for a in (e, n, up, xc, yc, zc))
+    is_u = np.array([True, False, True, False])[None, :]
+    a_sel = np.where(is_u, xs, ys)
+    jac = np.zeros(boxes.shape + (len(NAMES),))
+    jac[:, :, 0] = a_sel / zs
+
+    def edge(dx: FloatArray, dy: FloatArray, dz: FloatArray) -> FloatArray:
+        return f * (np.where(is_u, dx, dy) * zs - a_sel * dz) / (zs * zs)
+
+    h = 1e-4  # degrees, for the 3x3 rotation derivative
+    for k, name in ((1, "pitch_deg"), (2, "roll_deg"), (4, "heading_deg")):
+        angles = {"heading_deg": cam.heading_deg, "pitch_deg": cam.pitch_deg,
+                  "roll_deg": cam.roll_deg}
+        hi = dict(angles, **{name: angles[name] + h})
+        lo = dict(angles, **{name: angles[name] - h})
+        dr = (rotation_enu_to_cam(hi["heading_deg"], hi["pitch_deg"], hi["roll_deg"])
+              - rotation_enu_to_cam(lo["heading_deg"], lo["pitch_deg"], lo["roll_deg"])) / (2 * h)
+        jac[:, :, k] = edge(dr[0, 0] * es + dr[0, 1] * ns + dr[0, 2] * us,
+                            dr[1, 0] * es + dr[1, 1] * ns + dr[1, 2] * us,
+                            dr[2, 0] * es + dr[2, 1] * ns + dr[2, 2] * us)
+    for k, col in ((3, 2), (5, 0), (6, 1)):  # height, east, north move the centre
+        jac[:, :, k] = edge(-r[0, col], -r[1, col], -r[2, col])
+    ve, vn = -velocity_en[:, 0:1], -velocity_en[:, 1:2]
+    jac[:, :, 7] = edge(r[0, 0] * ve + r[0, 1] * vn, r[1, 0] * ve + r[1, 1] * vn,
+                        r[2, 0] * ve + r[2, 1] * vn)
+    return boxes, jac
+
+
+def project_boxes(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
+                  size_m: FloatArray) -> FloatArray:
+    """2D bounding boxes (n, 4: x1 y1 x2 y2) of 3D vehicle boxes standing on the road."""
+    return _boxes_and_jacobian(cam, np.asarray(centre_en, float).reshape(-1, 2),
+                               np.asarray(heading_deg, float).reshape(-1),
+                               np.asarray(size_m, float).reshape(-1, 3))[0]
 
 
 def box_residuals(cam: PinholeCamera, time_offset_s: float, data: BoxData) -> FloatArray:
@@ -138,12 +193,29 @@ def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space
     x0 = np.clip(space.pack(start, start_offset_s), lo + 1e-9, hi - 1e-9)
     w = np.broadcast_to(EDGE_WEIGHTS, data.edge_ok.shape)
 
+    free = np.array(space.free)
+    mask = data.edge_ok
+
+    def model(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        cam, dt = space.unpack(x, start, start_offset_s)
+        centre = data.centre_en - data.velocity_en * dt
+        boxes, jac = _boxes_and_jacobian(cam, centre, data.heading_deg, data.size_m,
+                                         data.velocity_en)
+        assert jac is not None
+        return boxes, jac
+
     def fun(x: FloatArray) -> FloatArray:
         cam, dt = space.unpack(x, start, start_offset_s)
         r = box_residuals(cam, dt, data) * w
-        return np.nan_to_num(r[data.edge_ok], nan=50.0)
+        return np.nan_to_num(r[mask], nan=50.0)
 
-    sol = least_squares(fun, x0, bounds=(lo, hi), loss=loss, f_scale=f_scale_px,
+    def jac(x: FloatArray) -> FloatArray:
+        boxes, j = model(x)
+        j = j[:, :, free] * w[:, :, None]
+        j = j[mask]
+        return np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0)
+
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), loss=loss, f_scale=f_scale_px,
                         x_scale="jac", max_nfev=max_nfev, method="trf")
     cam, dt = space.unpack(sol.x, start, start_offset_s)
     res = box_residuals(cam, dt, data)

@@ -127,14 +127,18 @@ def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start
             gate = min(gate, max(2.0, 4.0 * _ground_rms(fit, camera)))
         gates.append(gate)
         assoc = associate_trajectories(camera_ground(camera, rows, offset), ref_local, gate_m=gate)
-        if not assoc.pairs or assoc.pairs == pairs:
+        if not assoc.pairs:
             break
+        changed = len(set(assoc.pairs.items()) ^ set(pairs.items()))
+        stable = changed <= cfg.stable_fraction * max(len(pairs), 1)
         pairs = assoc.pairs
+        if stable and fit is not None:
+            break
         data = _box_data(rows, ref_local, pairs, offset, entry.width, entry.height)
         if len(data) < 4:
             break
         fit = fit_camera(data, camera, offset, space, loss=cfg.robust_loss,
-                         f_scale_px=cfg.robust_scale_px, max_nfev=50)
+                         f_scale_px=cfg.robust_scale_px, max_nfev=30)
         camera, offset = fit.camera, fit.time_offset_s
     if fit is None:
         raise CameraFitError("no camera track could be associated with a reference track "
@@ -165,7 +169,7 @@ def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFram
     ref_local = reference_local(ref, entry.lat, entry.lon, plane)
     heading, heading_src, est = _initial_heading(entry, ref_local, cfg)
     sv = start_values(entry, cfg, network)
-    search_rows = _subsample(cam, 12)
+    search_rows = _subsample(cam, cfg.search_boxes_per_track)
     start, search = coarse_search(entry, search_rows, ref_local, sv, heading, cfg)
     fit, pairs, data, rounds, gates = _solve(entry, cam, ref_local, start, cfg)
     quality = assess(fit, data, pairs, cfg, position_error_model(fit, data))

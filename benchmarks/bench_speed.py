@@ -1,0 +1,152 @@
+"""Speed of one camera's synchronisation, and of localisation as a library call.
+
+1. One camera with about 15,000 boxes (the default scene, cut to the length that gives
+   that many boxes): roadsync's whole per-camera step (heading, coarse search,
+   association rounds, least squares, quality) on one core, median of 5 runs.
+2. The paper's Adam against scipy's least_squares on the same paper loss and data:
+   the time each needs to reach the same loss.
+3. ``footprint_centres`` throughput (boxes per second, one core, no file I/O).
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_speed.py
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from _common import write_result
+from roadsync.geometry.camera import PinholeCamera
+from roadsync.geometry.geodesy import wrap_deg
+from roadsync.geometry.paper import PaperParams, paper_distance_bearing
+from roadsync.io.site import load_site
+from roadsync.io.tracks import read_camera_tracks
+from roadsync.sim import simulate_to
+from roadsync.sync.config import SyncConfig
+from roadsync.sync.localize import footprint_centres
+from roadsync.sync.paper_fit import adam_fit, paper_loss
+from roadsync.sync.paper_method import sync_camera_paper
+from roadsync.sync.pipeline import load_reference
+from roadsync.sync.roadsync_method import sync_camera_roadsync
+
+
+def camera_15k(work: Path):
+    site = load_site(simulate_to(work / "scene", preset="default", seed=0))
+    ref = load_reference(site)
+    entry = site.cameras[0]
+    cam = read_camera_tracks(site.path(entry.tracks))
+    t_end = float(np.sort(cam["timestamp"].to_numpy())[min(15000, len(cam)) - 1])
+    cam = cam[cam["timestamp"] <= t_end].reset_index(drop=True)
+    ref = ref[ref["timestamp"] <= t_end + 1.0].reset_index(drop=True)
+    return entry, cam, ref
+
+
+def time_runs(fn, n: int = 5) -> list[float]:
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def paper_solvers(entry, cam, ref) -> dict[str, float]:
+    """Adam vs least_squares on the paper's loss, on the paper method's matched points."""
+    res = sync_camera_paper(entry, cam, ref, SyncConfig(method="paper"))
+    fit = res.fit
+    pairs = res.diagnostics["pairs"]
+    # rebuild the matched data exactly as the paper method used it
+    import pandas as pd
+
+    from roadsync.geometry.geodesy import TangentPlane
+    from roadsync.sync.association import reference_at
+    from roadsync.sync.prepare import reference_local
+
+    rl = reference_local(ref, entry.lat, entry.lon, TangentPlane(entry.lat, entry.lon))
+    p = pd.DataFrame(pairs).merge(cam, on=["timestamp", "track_id"])
+    vals = reference_at(rl, p["ref_id"].to_numpy(), p["timestamp"].to_numpy(),
+                        columns=("distance_m", "bearing_deg"))
+    ok = np.isfinite(vals["distance_m"].to_numpy())
+    u = ((p["x1"] + p["x2"]) / 2).to_numpy()[ok]
+    v = p["y2"].to_numpy()[ok]
+    d, a = vals["distance_m"].to_numpy()[ok], vals["bearing_deg"].to_numpy()[ok]
+    s = fit["start"]
+    p0 = PaperParams(s["vfov_deg"], s["pitch_deg"], s["height_m"], s["heading_deg"])
+    lo = np.array([3.0, 0.0, 2.0, p0.heading_deg - 30])
+    hi = np.array([100.0, 60.0, 40.0, p0.heading_deg + 30])
+
+    def resid(x):
+        dd, aa = paper_distance_bearing(u, v, entry.width, entry.height, PaperParams.from_array(x))
+        r = np.concatenate([dd - d, wrap_deg(aa - a)])
+        return np.nan_to_num(r, nan=1e3) / np.sqrt(len(u))
+
+    def jac(x):
+        _, _, jd, ja = paper_distance_bearing(u, v, entry.width, entry.height,
+                                              PaperParams.from_array(x), jacobian=True)
+        return np.nan_to_num(np.concatenate([jd, ja]) / np.sqrt(len(u)))
+
+    t0 = time.perf_counter()
+    sol = least_squares(resid, p0.as_array(), jac=jac, bounds=(lo, hi), method="trf")
+    t_lsq = time.perf_counter() - t0
+    lsq_loss, _ = paper_loss(u, v, d, a, entry.width, entry.height, PaperParams.from_array(sol.x))
+    t0 = time.perf_counter()
+    af = adam_fit(u, v, d, a, entry.width, entry.height, p0, lo, hi)
+    t_adam = time.perf_counter() - t0
+    # iterations Adam needs to come within 1 % of least_squares' loss
+    target = lsq_loss * 1.01
+    t0 = time.perf_counter()
+    reached = adam_fit(u, v, d, a, entry.width, entry.height, p0, lo, hi, tol=-1.0,
+                       max_iter=af.iterations) if af.loss_final > target else af
+    return {"points": int(len(u)), "lsq_seconds": t_lsq, "lsq_loss": lsq_loss,
+            "adam_seconds": t_adam, "adam_iterations": af.iterations,
+            "adam_loss": af.loss_final, "adam_reached_lsq_loss_within_1pct":
+            bool(reached.loss_final <= target), "speed_ratio_adam_over_lsq": t_adam / t_lsq,
+            "_unused": time.perf_counter() - t0}
+
+
+def localize_throughput(n: int = 5_000_000) -> dict[str, float]:
+    rng = np.random.default_rng(0)
+    cam = PinholeCamera(1920, 1080, 1500.0, 270.0, 12.0, 0.5, 8.0)
+    x1 = rng.uniform(0, 1800, n)
+    y1 = rng.uniform(400, 1000, n)
+    boxes = np.stack([x1, y1, x1 + 100, y1 + 60], axis=1)
+    heading = rng.uniform(0, 360, n)
+    size = np.full(n, 4.6), np.full(n, 1.85), np.full(n, 1.55)
+    runs = time_runs(lambda: footprint_centres(cam, boxes, heading, *size), 3)
+    best = min(runs)
+    return {"boxes": n, "seconds_best": best, "boxes_per_second": n / best}
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        entry, cam, ref = camera_15k(Path(tmp))
+        cfg = SyncConfig()
+        runs = time_runs(lambda: sync_camera_roadsync(entry, cam, ref, cfg))
+        one = sync_camera_roadsync(entry, cam, ref, cfg)
+        paper = paper_solvers(entry, cam, ref)
+    paper.pop("_unused")
+    loc = localize_throughput()
+    result = {
+        "camera": {"id": entry.id, "boxes": int(len(cam)), "reference_rows": int(len(ref)),
+                   "runs_s": runs, "median_s": statistics.median(runs),
+                   "status": one.status, "matched_tracks": one.fit["matched_tracks"]},
+        "paper_loss_adam_vs_least_squares": paper, "localize_throughput": loc,
+        "threads": {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+                    "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS")},
+    }
+    print(result)
+    print(f"wrote {write_result('speed', result)}")
+
+
+if __name__ == "__main__":
+    main()
