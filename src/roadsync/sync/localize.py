@@ -27,7 +27,14 @@ from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_g
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.sync.prepare import segments
 
-__all__ = ["SIZE_PRIORS", "footprint_centres", "localize_tracks", "size_prior", "track_headings"]
+__all__ = [
+    "SIZE_PRIORS",
+    "footprint_centres",
+    "localize_tracks",
+    "size_prior",
+    "track_footprints",
+    "track_headings",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -172,6 +179,20 @@ def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray
     return out
 
 
+def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) -> FloatArray:
+    """Footprint centres (n, 2) of tracked boxes: class size priors, and the heading of
+    travel from the track itself (first from the box bottoms, then from the centres)."""
+    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
+    length, width, height = size_prior(classes, len(tracks))
+    ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
+    points = bottom_centres(cam, boxes)
+    for _ in range(max(1, passes)):
+        heading = track_headings(ids, times, points, cam.heading_deg)
+        points = footprint_centres(cam, boxes, heading, length, width, height)
+    return points
+
+
 def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:
     """lat/lon of each row's footprint centre, rows in the input's order.
 
@@ -188,12 +209,7 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
         lat, lon = paper_geodetic(d, a, camera.lat, camera.lon)
         en = plane.enu(lat, lon)
     else:
-        classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
-        length, width, height = size_prior(classes, len(tracks))
-        rough = bottom_centres(cam, boxes)
-        heading = track_headings(tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(),
-                                 rough, camera.heading_deg)
-        en = footprint_centres(cam, boxes, heading, length, width, height)
+        en = track_footprints(cam, tracks)
         lat, lon = plane.geodetic(en[:, 0], en[:, 1])
     out = pd.DataFrame({
         "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,

@@ -28,7 +28,7 @@ from roadsync.sync.association import associate_trajectories, reference_at
 from roadsync.sync.common import CameraOutcome, errors_summary, start_values
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.heading import estimate_heading
-from roadsync.sync.localize import footprint_centres, size_prior, track_headings, bottom_centres
+from roadsync.sync.localize import size_prior, track_footprints
 from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, fit_camera
 from roadsync.sync.prepare import reference_local, segments
 from roadsync.sync.quality import assess, position_error_model
@@ -41,13 +41,7 @@ FloatArray = NDArray[np.float64]
 
 def camera_ground(cam: PinholeCamera, tracks: pd.DataFrame, time_offset_s: float) -> pd.DataFrame:
     """Footprint centres of camera boxes (class size priors, heading from the track)."""
-    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
-    length, width, height = size_prior(classes, len(tracks))
-    rough = bottom_centres(cam, boxes)
-    heading = track_headings(tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(),
-                             rough, cam.heading_deg)
-    en = footprint_centres(cam, boxes, heading, length, width, height)
+    en = track_footprints(cam, tracks)
     return pd.DataFrame({"timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
                          "track_id": tracks["track_id"].to_numpy(), "east_m": en[:, 0],
                          "north_m": en[:, 1]})
