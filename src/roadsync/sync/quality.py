@@ -1,10 +1,13 @@
 """Quality of one camera's fit: predicted position error and the status.
 
 The predicted error of a localised footprint centre combines (1) the calibration's
-uncertainty (parameter covariance from the Jacobian, propagated to the ground), (2) the
-detector's pixel noise (the fit's robust residual scale, propagated through the box
-edges) and (3) the spread of vehicle sizes around the class prior. It is tabulated
-against the ground distance from the camera, with a 90 % bound.
+uncertainty (parameter covariance from the Jacobian, propagated to the ground) with
+(2) the error of localising one box given the camera: measured where the fit has matched
+reference positions (the errors of the calibrated camera's footprint centres against
+them, binned by distance), and modelled elsewhere from the detector's pixel noise (the
+fit's robust residual scale, propagated through the box edges) and the spread of vehicle
+sizes around the class prior. It is tabulated against the ground distance from the
+camera, RMS and a 90 % bound.
 """
 
 from __future__ import annotations
@@ -33,7 +36,33 @@ def _centre(cam: PinholeCamera, boxes: NDArray, psi: NDArray, size: NDArray) -> 
     return footprint_centres(cam, boxes, psi, size[:, 0], size[:, 1], size[:, 2])
 
 
-def position_error_model(fit: LsqFit, data: BoxData) -> dict[str, list[float]]:
+def _empirical(dist_m: NDArray, err_m: NDArray, min_rows: int = 30
+               ) -> tuple[NDArray, NDArray]:
+    """RMS and 90 % quantile of measured errors in bins around DISTANCES_M (NaN if few)."""
+    edges = np.concatenate([[0.0], 0.5 * (DISTANCES_M[1:] + DISTANCES_M[:-1]), [np.inf]])
+    rms = np.full(len(DISTANCES_M), np.nan)
+    p90 = np.full(len(DISTANCES_M), np.nan)
+    ok = np.isfinite(dist_m) & np.isfinite(err_m)
+    for k in range(len(DISTANCES_M)):
+        e = err_m[ok & (dist_m >= edges[k]) & (dist_m < edges[k + 1])]
+        if len(e) >= min_rows:
+            rms[k] = float(np.sqrt(np.mean(e * e)))
+            p90[k] = float(np.quantile(e, 0.9))
+    return rms, p90
+
+
+def _p90_of(cov: NDArray) -> NDArray:
+    """90 % radius of 2D Gaussians with covariances (d, 2, 2)."""
+    z = np.random.default_rng(0).standard_normal((4000, 2))
+    out = []
+    for c in cov:
+        w, _ = np.linalg.eigh(c if np.isfinite(c).all() else np.eye(2) * 1e6)
+        out.append(float(np.quantile(np.hypot(*(z * np.sqrt(np.clip(w, 0, None))).T), 0.9)))
+    return np.asarray(out)
+
+
+def position_error_model(fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None = None,
+                         residual_m: NDArray | None = None) -> dict[str, list[float]]:
     """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M."""
     cam = fit.camera
     h = np.radians(cam.heading_deg)
@@ -51,7 +80,8 @@ def position_error_model(fit: LsqFit, data: BoxData) -> dict[str, list[float]]:
         step = 1e-3 * max(1.0, abs(getattr(cam, name)))
         moved = _centre(_with(cam, name, getattr(cam, name) + step), boxes, psi, size)
         jac[:, :, k] = (moved - base) / step
-    cov = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
+    cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
+    cov = np.zeros_like(cov_cal)
     s_px = _robust_px(fit)
     for e in range(4):  # pixel noise on each box edge
         b2 = boxes.copy()
@@ -63,17 +93,21 @@ def position_error_model(fit: LsqFit, data: BoxData) -> dict[str, list[float]]:
         s2[:, k] += SIZE_SIGMA_M[k]
         d = _centre(cam, boxes, psi, s2) - base
         cov += np.einsum("di,dj->dij", d, d)
-    rms = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0, None))
-    rng = np.random.default_rng(0)
-    z = rng.standard_normal((4000, 2))
-    p90 = []
-    for c in cov:
-        w, v = np.linalg.eigh(c if np.isfinite(c).all() else np.eye(2) * 1e6)
-        r = np.hypot(*(z * np.sqrt(np.clip(w, 0, None))).T)
-        p90.append(float(np.quantile(r, 0.9)))
+    model_rms = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0, None))
+    model_p90 = _p90_of(cov)
+    cal_rms = np.sqrt(np.clip(np.trace(cov_cal, axis1=1, axis2=2), 0, None))
+    cal_p90 = _p90_of(cov_cal)
+    emp_rms, emp_p90 = (np.full(len(DISTANCES_M), np.nan),) * 2
+    if ref_dist_m is not None and residual_m is not None:
+        emp_rms, emp_p90 = _empirical(np.asarray(ref_dist_m), np.asarray(residual_m))
+    box_rms = np.where(np.isfinite(emp_rms), emp_rms, model_rms)
+    box_p90 = np.where(np.isfinite(emp_p90), emp_p90, model_p90)
+    rms = np.sqrt(box_rms**2 + cal_rms**2)
+    p90 = np.sqrt(box_p90**2 + cal_p90**2)
     ok = np.isfinite(base).all(axis=1)
     return {"distance_m": DISTANCES_M[ok].tolist(), "rms_m": rms[ok].tolist(),
-            "p90_m": np.asarray(p90)[ok].tolist(), "pixel_sigma": s_px}
+            "p90_m": p90[ok].tolist(), "calibration_rms_m": cal_rms[ok].tolist(),
+            "measured": np.isfinite(emp_rms)[ok].tolist(), "pixel_sigma": s_px}
 
 
 def _robust_px(fit: LsqFit) -> float:

@@ -166,7 +166,6 @@ def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFram
     search_rows = _subsample(cam, cfg.search_boxes_per_track)
     start, search = coarse_search(entry, search_rows, ref_local, sv, heading, cfg)
     fit, pairs, data, rounds, gates = _solve(entry, cam, ref_local, start, cfg)
-    quality = assess(fit, data, pairs, cfg, position_error_model(fit, data))
     # before/after against the matched reference positions (footprint centres)
     rows = cam[cam["track_id"].isin(list(pairs))]
     t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s
@@ -178,8 +177,13 @@ def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFram
                               sv.pitch_deg, sv.roll_deg, sv.height_m)
     before = errors_summary(camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
                             ref_before[["east_m", "north_m"]].to_numpy())
-    after = errors_summary(camera_ground(fit.camera, rows, fit.time_offset_s)[["east_m", "north_m"]].to_numpy(),
-                           ref_after[["east_m", "north_m"]].to_numpy())
+    pred_after = camera_ground(fit.camera, rows, fit.time_offset_s)[["east_m", "north_m"]].to_numpy()
+    ref_en = ref_after[["east_m", "north_m"]].to_numpy()
+    after = errors_summary(pred_after, ref_en)
+    residual_m = np.hypot(*(pred_after - ref_en).T)
+    ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
+    quality = assess(fit, data, pairs, cfg,
+                     position_error_model(fit, data, ref_dist_m, residual_m))
     c = fit.camera
     lat, lon = plane.geodetic(c.east_m, c.north_m)
     fitd: dict[str, Any] = {
