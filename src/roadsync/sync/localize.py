@@ -76,22 +76,43 @@ def footprint_centres(cam: PinholeCamera, boxes_px: ArrayLike, heading_deg: Arra
     NaN for boxes whose bottom lies at or above the horizon.
     """
     b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
-    f, p = cam.focal_px, math.radians(cam.pitch_deg)
-    cp, sp = math.cos(p), math.sin(p)
-    u_mid = 0.5 * (b[:, 0] + b[:, 2])
-    du_c, _ = _derolled(cam, u_mid, 0.5 * (b[:, 1] + b[:, 3]))
-    _, w = _derolled(cam, u_mid, b[:, 3])
-    den = w * cp + f * sp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f_near = np.where(den > 1e-9, cam.height_m * (f * cp - w * sp) / den, np.nan)
-    rel = np.radians(np.asarray(heading_deg, dtype=float) - cam.heading_deg)
-    f_c = f_near + 0.5 * np.asarray(length_m) * np.abs(np.cos(rel)) \
-        + 0.5 * np.asarray(width_m) * np.abs(np.sin(rel))
-    s_c = du_c * (f_c * cp + (cam.height_m - 0.5 * np.asarray(height_m)) * sp) / f
+    f, p, r = cam.focal_px, math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
+    cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
+    assert cam.cx is not None and cam.cy is not None
+    du = b[:, 0] + b[:, 2]
+    du *= 0.5
+    du -= cam.cx  # u of the box centre, from the principal point
+    dv_mid = b[:, 1] + b[:, 3]
+    dv_mid *= 0.5
+    dv_mid -= cam.cy
+    # roll removed: rotate pixel offsets by -roll about the principal point
+    du_c = cr * du + sr * dv_mid
+    w = b[:, 3] - cam.cy
+    w *= cr
+    w -= sr * du
+    den = w * cp
+    den += f * sp
+    num = w * (-sp)
+    num += f * cp
+    num *= cam.height_m
+    f_c = np.divide(num, den, out=np.full(len(b), np.nan), where=den > 1e-9)  # F_near
+    rel = np.asarray(heading_deg, dtype=float) - cam.heading_deg
+    rel = np.radians(rel, out=rel) if rel.ndim and rel.flags.writeable else np.radians(rel)
+    half_l = 0.5 * np.asarray(length_m, dtype=float)
+    half_w = 0.5 * np.asarray(width_m, dtype=float)
+    f_c += half_l * np.abs(np.cos(rel))
+    f_c += half_w * np.abs(np.sin(rel))
+    depth = f_c * cp
+    depth += (cam.height_m - 0.5 * np.asarray(height_m, dtype=float)) * sp
+    s_c = du_c
+    s_c *= depth
+    s_c /= f
     h = math.radians(cam.heading_deg)
-    east = cam.east_m + s_c * math.cos(h) + f_c * math.sin(h)
-    north = cam.north_m - s_c * math.sin(h) + f_c * math.cos(h)
-    return np.stack([east, north], axis=-1)
+    ch, sh = math.cos(h), math.sin(h)
+    out = np.empty((len(b), 2))
+    out[:, 0] = cam.east_m + s_c * ch + f_c * sh
+    out[:, 1] = cam.north_m - s_c * sh + f_c * ch
+    return out
 
 
 def bottom_centres(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
