@@ -173,7 +173,8 @@ def _bucket_grid(ref_local: pd.DataFrame) -> tuple[float, float, NDArray, NDArra
 def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
                            cam_ids: list[str] | None = None, ref_ids: list[str] | None = None,
                            *, gate_m: float, min_common: int = 5,
-                           min_near_fraction: float = 0.5) -> Association:
+                           min_near_fraction: float = 0.5,
+                           grid: tuple | None = None) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
     ``cam_ground`` has timestamp (site clock), track_id, east_m, north_m of estimated
@@ -181,14 +182,14 @@ def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
     ``gate_m``, over every camera sample inside the reference track's time span; pairs
     close in fewer than ``min_near_fraction`` of those samples are not candidates.
     Fragments of one vehicle (id switches) that do not overlap in time may share one
-    reference track.
+    reference track. ``grid`` is ``_bucket_grid(ref_local)``, when the caller keeps it.
     """
     cam = cam_ground if cam_ids is None else cam_ground[cam_ground["track_id"].isin(cam_ids)]
     ref = ref_local if ref_ids is None else ref_local[ref_local["track_id"].isin(ref_ids)]
     cam = cam[np.isfinite(cam["east_m"].to_numpy(float))]
     if cam.empty or ref.empty:
         return Association(camera_ids=list(cam_ids or []), reference_ids=list(ref_ids or []))
-    t0, step, pe, pn, pid, rids, first, last = _bucket_grid(ref)
+    t0, step, pe, pn, pid, rids, first, last = grid if grid is not None else _bucket_grid(ref)
     ccodes, cids_idx = pd.factorize(cam["track_id"], sort=True)
     cids = [str(x) for x in cids_idx]
     ct = cam["timestamp"].to_numpy(float)

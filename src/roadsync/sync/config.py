@@ -69,7 +69,7 @@ class SyncConfig:
     max_boxes_per_track: int = 16  # boxes per track in the final solve
     search_boxes_per_track: int = 4  # boxes per track in the coarse search
     max_rounds: int = 5  # association <-> fit rounds at most
-    stable_fraction: float = 0.02  # the matching is stable when fewer pairs change
+    stable_fraction: float = 0.05  # the matching is stable when fewer pairs change
     bounds: Bounds = field(default_factory=Bounds)
 
     def with_(self, **changes: Any) -> SyncConfig:

@@ -48,6 +48,22 @@ SIZE_PRIORS: dict[str, tuple[float, float, float]] = {
 }
 
 
+PRIOR_COLUMNS = ("prior_length_m", "prior_width_m", "prior_height_m")
+
+
+def with_size_prior(tracks: pd.DataFrame) -> pd.DataFrame:
+    """The tracks with the class size prior as columns (computed once, reused)."""
+    if all(c in tracks.columns for c in PRIOR_COLUMNS):
+        return tracks
+    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
+    return tracks.assign(**dict(zip(PRIOR_COLUMNS, size_prior(classes, len(tracks)), strict=True)))
+
+
+def _sizes(tracks: pd.DataFrame) -> tuple[FloatArray, FloatArray, FloatArray]:
+    t = with_size_prior(tracks)
+    return tuple(t[c].to_numpy(float) for c in PRIOR_COLUMNS)  # type: ignore[return-value]
+
+
 def size_prior(classes: ArrayLike | None, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Length, width, height arrays from class names (unknown classes: car)."""
     car = SIZE_PRIORS["car"]
@@ -204,8 +220,7 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
     """Footprint centres (n, 2) of tracked boxes: class size priors, and the heading of
     travel from the track itself (first from the box bottoms, then from the centres)."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
-    length, width, height = size_prior(classes, len(tracks))
+    length, width, height = _sizes(tracks)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     points = bottom_centres(cam, boxes)
     for _ in range(max(1, passes)):

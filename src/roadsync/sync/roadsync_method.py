@@ -24,11 +24,11 @@ from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
-from roadsync.sync.association import associate_trajectories, reference_at
+from roadsync.sync.association import _bucket_grid, associate_trajectories, reference_at
 from roadsync.sync.common import CameraOutcome, errors_summary, start_values
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.heading import estimate_heading
-from roadsync.sync.localize import size_prior, track_footprints
+from roadsync.sync.localize import PRIOR_COLUMNS, track_footprints, with_size_prior
 from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, fit_camera
 from roadsync.sync.prepare import reference_local, segments
 from roadsync.sync.quality import assess, position_error_model
@@ -69,8 +69,7 @@ def _box_data(cam_rows: pd.DataFrame, ref_local: pd.DataFrame, pairs: dict[str, 
     # the velocity is used relative to offset_s: centre(dt) = centre - v (dt - offset)
     vel = np.stack([speed * np.sin(psi), speed * np.cos(psi)], axis=1)
     centre = vals[["east_m", "north_m"]].to_numpy() + vel * offset_s
-    classes = rows["class"].to_numpy() if "class" in rows.columns else None
-    prior = np.stack(size_prior(classes, len(rows)), axis=1)
+    prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
     size = np.stack([vals.get(c, pd.Series(np.nan, index=vals.index)).to_numpy(float)
                      for c in ("length_m", "width_m", "height_m")], axis=1)
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
@@ -112,15 +111,16 @@ def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start
     on more boxes per track."""
     rows = _subsample(cam, cfg.association_boxes_per_track)
     space = _space(entry, cfg, start.heading_deg)
+    grid = _bucket_grid(ref_local)
     camera, offset, pairs, fit = start, 0.0, {}, None
     gates: list[float] = []
     rounds = 0
     for rounds in range(1, cfg.max_rounds + 1):
-        gate = cfg.gate_m * (2.0 if rounds == 1 else 1.0)
-        if fit is not None:
-            gate = min(gate, max(2.0, 4.0 * _ground_rms(fit, camera)))
+        # a wide gate from the coarse start, the working gate once the camera is fitted
+        gate = cfg.gate_m * (2.0 if fit is None else 1.0)
         gates.append(gate)
-        assoc = associate_trajectories(camera_ground(camera, rows, offset), ref_local, gate_m=gate)
+        assoc = associate_trajectories(camera_ground(camera, rows, offset), ref_local,
+                                       gate_m=gate, grid=grid)
         if not assoc.pairs:
             break
         changed = len(set(assoc.pairs.items()) ^ set(pairs.items()))
@@ -145,11 +145,6 @@ def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start
     return fit, pairs, data, rounds, gates
 
 
-def _ground_rms(fit: LsqFit, cam: PinholeCamera) -> float:
-    """Rough ground-distance scale of the pixel residuals (for the next gate)."""
-    return float(fit.rms_px) * 40.0 / cam.focal_px * 2.0 + 0.5
-
-
 def _fit_summary(fit: LsqFit) -> dict[str, Any]:
     sigma = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
     return {name: float(s) for name, s in zip(fit.free_names, sigma, strict=True)}
@@ -161,6 +156,7 @@ def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFram
     t_start = time.perf_counter()
     plane = TangentPlane(entry.lat, entry.lon)
     ref_local = reference_local(ref, entry.lat, entry.lon, plane)
+    cam = with_size_prior(cam)
     heading, heading_src, est = _initial_heading(entry, ref_local, cfg)
     sv = start_values(entry, cfg, network)
     search_rows = _subsample(cam, cfg.search_boxes_per_track)

@@ -20,7 +20,7 @@ from roadsync.io.site import CameraEntry
 from roadsync.sync.association import _bucket_grid
 from roadsync.sync.common import StartValues
 from roadsync.sync.config import SyncConfig
-from roadsync.sync.localize import footprint_centres, size_prior
+from roadsync.sync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
 
 __all__ = ["coarse_search"]
 
@@ -33,8 +33,8 @@ class _Scorer:
         ok = (b >= 0) & (b < self.pe.shape[0])
         self.b = b[ok]
         self.boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[ok]
-        classes = rows["class"].to_numpy()[ok] if "class" in rows.columns else None
-        self.size = size_prior(classes, int(ok.sum()))
+        sizes = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)[ok]
+        self.size = (sizes[:, 0], sizes[:, 1], sizes[:, 2])
         self.entry = entry
         self.tau = tau_m
 
