@@ -142,6 +142,25 @@ def associate_first_frame(cam_loc: pd.DataFrame, ref_local: pd.DataFrame, cam_id
     return _hungarian(cost, gate, cam_ids, ref_ids)
 
 
+def scaled_distance(ref_e: NDArray, ref_n: NDArray, est_e: NDArray, est_n: NDArray,
+                    origin_en: tuple[float, float], range_scale_m: float) -> NDArray:
+    """Distance between reference and estimated positions with the range component (along
+    the camera's line of sight) divided by max(1, range / range_scale_m).
+
+    A monocular camera's range error grows with the range while its bearing error stays
+    small, so gates in plain metres would be too tight far away and too loose near by.
+    """
+    re_, rn = est_e - origin_en[0], est_n - origin_en[1]
+    rng = np.hypot(re_, rn)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ue, un = re_ / rng, rn / rng
+    de, dn = ref_e - est_e, ref_n - est_n
+    along = de * ue + dn * un
+    across = de * un - dn * ue
+    scale = np.maximum(1.0, rng / range_scale_m)
+    return np.hypot(along / scale, across)
+
+
 def _bucket_grid(ref_local: pd.DataFrame) -> tuple[float, float, NDArray, NDArray, NDArray,
                                                   list[str], NDArray, NDArray]:
     """Reference positions in a padded (time bucket x slot) grid at the sensor's rate."""
@@ -174,12 +193,13 @@ def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
                            cam_ids: list[str] | None = None, ref_ids: list[str] | None = None,
                            *, gate_m: float, min_common: int = 5,
                            min_near_fraction: float = 0.5,
-                           grid: tuple | None = None) -> Association:
+                           grid: tuple | None = None, origin_en: tuple[float, float] = (0.0, 0.0),
+                           range_scale_m: float = np.inf) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
     ``cam_ground`` has timestamp (site clock), track_id, east_m, north_m of estimated
-    footprint centres. The cost of a pair is the mean ground distance, truncated at
-    ``gate_m``, over every camera sample inside the reference track's time span; pairs
+    footprint centres. The cost of a pair is the mean ground distance (its range part
+    scaled, see ``scaled_distance``; no scaling by default), truncated at ``gate_m``, over every camera sample inside the reference track's time span; pairs
     close in fewer than ``min_near_fraction`` of those samples are not candidates.
     Fragments of one vehicle (id switches) that do not overlap in time may share one
     reference track. ``grid`` is ``_bucket_grid(ref_local)``, when the caller keeps it.
@@ -197,7 +217,8 @@ def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
     inside = (b >= 0) & (b < pe.shape[0])
     ce, cn = cam["east_m"].to_numpy(float), cam["north_m"].to_numpy(float)
     s = np.flatnonzero(inside)
-    dist = np.hypot(pe[b[s]] - ce[s, None], pn[b[s]] - cn[s, None])
+    dist = scaled_distance(pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en,
+                           range_scale_m)
     near = dist < gate_m
     si, slot = np.nonzero(near)
     pc = ccodes[s[si]]

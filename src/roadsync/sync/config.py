@@ -58,8 +58,12 @@ class SyncConfig:
     default_pitch_deg: float = 12.0
     default_height_m: float = 8.0
     robust_loss: str = "soft_l1"
-    robust_scale_px: float = 4.0
-    gate_m: float = 6.0  # trajectory association gate (median ground distance)
+    robust_scale: float = 2.0  # soft-L1 scale, in units of each box's expected noise
+    detector_sigma_px: float = 2.0  # pixel noise of a detector's box edges
+    reference_sigma_m: float = 0.15  # position noise of the reference sensor
+    gate_m: float = 6.0  # trajectory association gate (truncated mean ground distance)
+    range_scale_m: float = 40.0  # gates widen along the line of sight beyond this range
+    good_robust_sigma: float = 3.0  # residuals this many times the expected noise: suspect
     min_matched_tracks: int = 3
     min_points: int = 30
     estimate_time_offset: bool = True

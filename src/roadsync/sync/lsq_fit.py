@@ -75,6 +75,7 @@ class BoxData:
     size_m: FloatArray  # (n, 3) length, width, height
     edge_ok: NDArray[np.bool_]  # (n, 4) edges not clipped by the image border
     track: NDArray  # (n,) camera track id
+    sigma_px: FloatArray  # (n,) expected pixel noise of each box (detector and reference)
 
     def __len__(self) -> int:
         return len(self.boxes_px)
@@ -182,16 +183,19 @@ class LsqFit:
     covariance: FloatArray  # over the free parameters
     jacobian_rank: int
     residuals_px: FloatArray  # (n, 4)
+    residuals_sigma: FloatArray  # (n, 4), divided by the expected noise of each box
     free_names: tuple[str, ...]
     bounds: dict[str, tuple[float, float]]
 
 
 def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space: FitSpace,
-               *, loss: str = "soft_l1", f_scale_px: float = 4.0, max_nfev: int = 200) -> LsqFit:
+               *, loss: str = "soft_l1", f_scale: float = 2.0, max_nfev: int = 200) -> LsqFit:
     """Solve for the free parameters from ``start``."""
     lo, hi = space.bounds()
     x0 = np.clip(space.pack(start, start_offset_s), lo + 1e-9, hi - 1e-9)
-    w = np.broadcast_to(EDGE_WEIGHTS, data.edge_ok.shape)
+    # residuals in units of each box's expected noise, so that near and far boxes, short
+    # and long lenses weigh alike and ``f_scale`` is in sigmas
+    w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
 
     free = np.array(space.free)
     mask = data.edge_ok
@@ -215,15 +219,17 @@ def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space
         j = j[mask]
         return np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0)
 
-    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), loss=loss, f_scale=f_scale_px,
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), loss=loss, f_scale=f_scale,
                         x_scale="jac", max_nfev=max_nfev, method="trf")
     cam, dt = space.unpack(sol.x, start, start_offset_s)
     res = box_residuals(cam, dt, data)
     r = res[data.edge_ok]
     jac = sol.jac
     rank = int(np.linalg.matrix_rank(jac))
-    # robust scale of the residuals (MAD), covariance = s^2 (J^T J)^-1
-    s = 1.4826 * float(np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
+    # robust scale (MAD) of the weighted residuals, covariance = s^2 (J^T J)^-1
+    rw = (res * w)[data.edge_ok]
+    rw = rw[np.isfinite(rw)]
+    s = 1.4826 * float(np.median(np.abs(rw - np.median(rw)))) if len(rw) else float("nan")
     jtj = jac.T @ jac
     try:
         cov = np.linalg.inv(jtj) * s * s
@@ -232,4 +238,5 @@ def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space
     names = tuple(n for n, f in zip(NAMES, space.free, strict=True) if f)
     bounds = {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi, strict=True)}
     return LsqFit(cam, dt, float(sol.cost), float(np.sqrt(np.mean(r * r))) if len(r) else np.nan,
-                  int(sol.nfev), bool(sol.success), cov, rank, res, names, bounds)
+                  int(sol.nfev), bool(sol.success), cov, rank, res,
+                  res / data.sigma_px[:, None], names, bounds)

@@ -22,7 +22,7 @@ from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
 from roadsync.sync.lsq_fit import NAMES, BoxData, LsqFit, project_boxes
 
-__all__ = ["assess", "position_error_model"]
+__all__ = ["assess", "position_error_model", "robust_px", "robust_sigma"]
 
 SIZE_SIGMA_M = np.array([0.45, 0.12, 0.12])  # spread of car length, width, height
 DISTANCES_M = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0])
@@ -82,7 +82,7 @@ def position_error_model(fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None 
         jac[:, :, k] = (moved - base) / step
     cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
     cov = np.zeros_like(cov_cal)
-    s_px = _robust_px(fit)
+    s_px = robust_px(fit)
     for e in range(4):  # pixel noise on each box edge
         b2 = boxes.copy()
         b2[:, e] += 1.0
@@ -110,7 +110,14 @@ def position_error_model(fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None 
             "measured": np.isfinite(emp_rms)[ok].tolist(), "pixel_sigma": s_px}
 
 
-def _robust_px(fit: LsqFit) -> float:
+def robust_sigma(fit: LsqFit) -> float:
+    """Robust scale (MAD) of the residuals in units of their expected noise (~1 if good)."""
+    r = fit.residuals_sigma[np.isfinite(fit.residuals_sigma)]
+    return float(1.4826 * np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
+
+
+def robust_px(fit: LsqFit) -> float:
+    """Robust scale (MAD) of the fit's pixel residuals."""
     r = fit.residuals_px[np.isfinite(fit.residuals_px)]
     return float(1.4826 * np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
 
@@ -131,11 +138,12 @@ def assess(fit: LsqFit, data: BoxData, pairs: dict[str, str], cfg: SyncConfig,
     spread = float(np.percentile(dist, 90) - np.percentile(dist, 10)) if len(dist) else 0.0
     if spread < 10.0:
         reasons.append(f"no spread in distance (10-90 % range {spread:.1f} m < 10 m)")
-    robust = _robust_px(fit)
-    if not np.isfinite(robust) or robust > 6.0:
-        reasons.append(f"large residuals (robust scale {robust:.1f} px > 6 px)")
-    if robust > 25.0:
-        failed.append(f"residuals far too large ({robust:.1f} px)")
+    robust = robust_sigma(fit)
+    if not np.isfinite(robust) or robust > cfg.good_robust_sigma:
+        reasons.append(f"large residuals (robust scale {robust:.1f} x the expected noise "
+                       f"> {cfg.good_robust_sigma:g})")
+    if robust > 4.0 * cfg.good_robust_sigma:
+        failed.append(f"residuals far too large ({robust:.1f} x the expected noise)")
     if fit.jacobian_rank < len(fit.free_names):
         reasons.append("parameters not all determined by the data (rank-deficient Jacobian)")
     for name, value in zip(NAMES, _values(fit), strict=True):
@@ -148,7 +156,7 @@ def assess(fit: LsqFit, data: BoxData, pairs: dict[str, str], cfg: SyncConfig,
         reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return {"status": status, "reasons": failed + reasons, "uncertainty": error_model,
-            "distance_spread_m": spread, "robust_px": robust}
+            "distance_spread_m": spread, "robust_sigma": robust, "robust_px": robust_px(fit)}
 
 
 def _values(fit: LsqFit) -> list[float]:

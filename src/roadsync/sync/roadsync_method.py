@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -31,7 +32,7 @@ from roadsync.sync.heading import estimate_heading
 from roadsync.sync.localize import PRIOR_COLUMNS, track_footprints, with_size_prior
 from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, fit_camera
 from roadsync.sync.prepare import reference_local, segments
-from roadsync.sync.quality import assess, position_error_model
+from roadsync.sync.quality import assess, position_error_model, robust_sigma
 from roadsync.sync.search import coarse_search
 
 __all__ = ["camera_ground", "sync_camera_roadsync"]
@@ -58,7 +59,7 @@ def _subsample(tracks: pd.DataFrame, per_track: int) -> pd.DataFrame:
 
 
 def _box_data(cam_rows: pd.DataFrame, ref_local: pd.DataFrame, pairs: dict[str, str],
-              offset_s: float, width: int, height: int) -> BoxData:
+              offset_s: float, camera: PinholeCamera, cfg: SyncConfig) -> BoxData:
     rows = cam_rows[cam_rows["track_id"].isin(list(pairs))]
     t_site = rows["timestamp"].to_numpy(float) - offset_s
     vals = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_site)
@@ -75,10 +76,14 @@ def _box_data(cam_rows: pd.DataFrame, ref_local: pd.DataFrame, pairs: dict[str, 
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
     boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
     m = 2.0
-    edge_ok = np.stack([boxes[:, 0] > m, boxes[:, 1] > m, boxes[:, 2] < width - m,
-                        boxes[:, 3] < height - m], axis=1)
+    edge_ok = np.stack([boxes[:, 0] > m, boxes[:, 1] > m, boxes[:, 2] < camera.width - m,
+                        boxes[:, 3] < camera.height - m], axis=1)
+    dist = np.hypot(centre[:, 0] - camera.east_m, centre[:, 1] - camera.north_m)
+    # expected pixel noise: the detector's, and the reference position noise seen at range
+    sigma = np.hypot(cfg.detector_sigma_px,
+                     camera.focal_px * cfg.reference_sigma_m / np.maximum(dist, 1.0))
     return BoxData(boxes, centre, vel, vals["heading_deg"].to_numpy(), size, edge_ok,
-                   rows["track_id"].to_numpy())
+                   rows["track_id"].to_numpy(), sigma)
 
 
 def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
@@ -105,12 +110,22 @@ def _initial_heading(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfi
     return None, "search", est
 
 
+def _associate(camera: PinholeCamera, rows: pd.DataFrame, offset: float,
+               ref_local: pd.DataFrame, grid: tuple, gate: float, cfg: SyncConfig
+               ) -> dict[str, str]:
+    return associate_trajectories(camera_ground(camera, rows, offset), ref_local, gate_m=gate,
+                                  grid=grid, origin_en=(camera.east_m, camera.north_m),
+                                  range_scale_m=cfg.range_scale_m).pairs
+
+
 def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start: PinholeCamera,
            cfg: SyncConfig) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float]]:
-    """Associate -> fit -> re-associate until the matching is stable, then a final fit
-    on more boxes per track."""
+    """Associate -> fit -> re-associate until the matching is stable, then free the
+    clock offset and the pole position (which trade off against range while the camera
+    is still rough), re-associate once more and fit on more boxes per track."""
     rows = _subsample(cam, cfg.association_boxes_per_track)
-    space = _space(entry, cfg, start.heading_deg)
+    full = _space(entry, cfg, start.heading_deg)
+    early = replace(full, free=full.free[:5] + (False, False, False))
     grid = _bucket_grid(ref_local)
     camera, offset, pairs, fit = start, 0.0, {}, None
     gates: list[float] = []
@@ -119,30 +134,64 @@ def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start
         # a wide gate from the coarse start, the working gate once the camera is fitted
         gate = cfg.gate_m * (2.0 if fit is None else 1.0)
         gates.append(gate)
-        assoc = associate_trajectories(camera_ground(camera, rows, offset), ref_local,
-                                       gate_m=gate, grid=grid)
-        if not assoc.pairs:
+        new = _associate(camera, rows, offset, ref_local, grid, gate, cfg)
+        if not new:
             break
-        changed = len(set(assoc.pairs.items()) ^ set(pairs.items()))
+        changed = len(set(new.items()) ^ set(pairs.items()))
         stable = changed <= cfg.stable_fraction * max(len(pairs), 1)
-        pairs = assoc.pairs
+        pairs = new
         if stable and fit is not None:
             break
-        data = _box_data(rows, ref_local, pairs, offset, entry.width, entry.height)
+        data = _box_data(rows, ref_local, pairs, offset, camera, cfg)
         if len(data) < 4:
             break
-        fit = fit_camera(data, camera, offset, space, loss=cfg.robust_loss,
-                         f_scale_px=cfg.robust_scale_px, max_nfev=30)
+        fit = fit_camera(data, camera, offset, early, loss=cfg.robust_loss,
+                         f_scale=cfg.robust_scale, max_nfev=30)
         camera, offset = fit.camera, fit.time_offset_s
     if fit is None:
         raise CameraFitError("no camera track could be associated with a reference track "
                              f"(gate {gates[0] if gates else cfg.gate_m:g} m after the coarse "
                              "search): does the camera see the reference sensor's area?")
+    if full.free != early.free:
+        data = _box_data(rows, ref_local, pairs, offset, camera, cfg)
+        fit = fit_camera(data, camera, offset, full, loss=cfg.robust_loss,
+                         f_scale=cfg.robust_scale, max_nfev=30)
+        camera, offset = fit.camera, fit.time_offset_s
+        pairs = _associate(camera, rows, offset, ref_local, grid, cfg.gate_m, cfg) or pairs
+        gates.append(cfg.gate_m)
     final_rows = _subsample(cam, cfg.max_boxes_per_track)
-    data = _box_data(final_rows, ref_local, pairs, offset, entry.width, entry.height)
-    fit = fit_camera(data, camera, offset, space, loss=cfg.robust_loss,
-                     f_scale_px=cfg.robust_scale_px, max_nfev=50)
+    data = _box_data(final_rows, ref_local, pairs, offset, camera, cfg)
+    fit = fit_camera(data, camera, offset, full, loss=cfg.robust_loss,
+                     f_scale=cfg.robust_scale, max_nfev=50)
     return fit, pairs, data, rounds, gates
+
+
+def _solve_from(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame,
+                starts: list[PinholeCamera], cfg: SyncConfig
+                ) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float], int]:
+    """Solve from the first start; move on to the next while the fit is clearly bad
+    (few matched vehicles or large robust residuals), keep the best."""
+    best: tuple[float, Any] | None = None
+    errors: list[str] = []
+    tried = 0
+    for start in starts:
+        tried += 1
+        try:
+            out = _solve(entry, cam, ref_local, start, cfg)
+        except CameraFitError as exc:
+            errors.append(str(exc))
+            continue
+        fit, _, data = out[0], out[1], out[2]
+        robust = robust_sigma(fit)
+        n_tracks = len(set(data.track))
+        badness = robust if n_tracks >= cfg.min_matched_tracks else robust + 1e3
+        if best is None or badness < best[0]:
+            best = (badness, out)
+        if robust <= cfg.good_robust_sigma and n_tracks >= cfg.min_matched_tracks:
+            break
+    if best is None:
+        raise CameraFitError(errors[0] if errors else "no start value to solve from")
+    return (*best[1], tried)
 
 
 def _fit_summary(fit: LsqFit) -> dict[str, Any]:
@@ -160,8 +209,10 @@ def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFram
     heading, heading_src, est = _initial_heading(entry, ref_local, cfg)
     sv = start_values(entry, cfg, network)
     search_rows = _subsample(cam, cfg.search_boxes_per_track)
-    start, search = coarse_search(entry, search_rows, ref_local, sv, heading, cfg)
-    fit, pairs, data, rounds, gates = _solve(entry, cam, ref_local, start, cfg)
+    starts, search = coarse_search(entry, search_rows, ref_local, sv, heading, cfg)
+    fit, pairs, data, rounds, gates, tried = _solve_from(entry, cam, ref_local, starts, cfg)
+    search["starts_tried"] = tried
+    start = starts[0]
     # before/after against the matched reference positions (footprint centres)
     rows = cam[cam["track_id"].isin(list(pairs))]
     t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s

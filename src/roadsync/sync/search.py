@@ -17,7 +17,7 @@ import pandas as pd
 
 from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
 from roadsync.io.site import CameraEntry
-from roadsync.sync.association import _bucket_grid
+from roadsync.sync.association import _bucket_grid, scaled_distance
 from roadsync.sync.common import StartValues
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
@@ -27,7 +27,8 @@ __all__ = ["coarse_search"]
 
 class _Scorer:
     def __init__(self, entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFrame,
-                 tau_m: float) -> None:
+                 tau_m: float, range_scale_m: float) -> None:
+        self.range_scale_m = range_scale_m
         t0, step, self.pe, self.pn, _, _, _, _ = _bucket_grid(ref_local)
         b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
         ok = (b >= 0) & (b < self.pe.shape[0])
@@ -48,7 +49,8 @@ class _Scorer:
         if len(self.b) == 0:
             return float("inf")
         en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size)
-        d = np.hypot(self.pe[self.b] - en[:, 0:1], self.pn[self.b] - en[:, 1:2])
+        d = scaled_distance(self.pe[self.b], self.pn[self.b], en[:, 0:1], en[:, 1:2],
+                            (cam.east_m, cam.north_m), self.range_scale_m)
         with np.errstate(invalid="ignore"):
             best = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1)
         return float(np.mean(np.minimum(best, self.tau)))
@@ -60,9 +62,12 @@ def _grid(centre: float | None, known: list[float], unknown: list[float]) -> lis
 
 def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFrame,
                   sv: StartValues, heading_deg: float | None, cfg: SyncConfig,
-                  tau_m: float = 8.0) -> tuple[PinholeCamera, dict[str, Any]]:
-    """The best start camera on a coarse grid around what is known."""
-    sc = _Scorer(entry, rows, ref_local, tau_m)
+                  tau_m: float = 8.0, n_candidates: int = 3
+                  ) -> tuple[list[PinholeCamera], dict[str, Any]]:
+    """Start cameras on a coarse grid around what is known, best first: the best grid
+    point, then the best ones that differ clearly from those already taken, then the
+    site file's values as they are."""
+    sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m)
     src = sv.source
     pitch_c = sv.pitch_deg if src.get("pitch_deg") != "default" else None
     vfov_c = sv.vfov_deg if src.get("vfov_deg") != "default" else None
@@ -77,10 +82,12 @@ def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFram
     h0 = height_c or cfg.default_height_m
     best = (np.inf, (headings[0], pitches[0], v0, h0))
     evaluated = 0
+    seen: list[tuple[float, tuple[float, float, float, float]]] = []
     # 1) heading x pitch at the start field of view and height
     for h, p in itertools.product(headings, pitches):
         s = sc.score(sc.camera(h, p, v0, h0, roll))
         evaluated += 1
+        seen.append((s, (h, p, v0, h0)))
         if s < best[0]:
             best = (s, (h, p, v0, h0))
     # 2) field of view x height x pitch near the best
@@ -88,6 +95,7 @@ def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFram
     for v, hh, dp in itertools.product(vfovs, heights, (-3.0, 0.0, 3.0)):
         s = sc.score(sc.camera(h_b, p_b + dp, v, hh, roll))
         evaluated += 1
+        seen.append((s, (h_b, p_b + dp, v, hh)))
         if s < best[0]:
             best = (s, (h_b, p_b + dp, v, hh))
     # 3) a finer pass over heading and pitch
@@ -98,7 +106,24 @@ def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFram
         if s < best[0]:
             best = (s, (h_b + dh, p_b + dp, v_b, hh_b))
     h_b, p_b, v_b, hh_b = best[1]
-    start = sc.camera(h_b, p_b, v_b, hh_b, roll)
+    chosen = [best[1]]
+    for _, cand in sorted(seen, key=lambda x: x[0]):
+        if len(chosen) >= n_candidates:
+            break
+        if all(_distinct(cand, c) for c in chosen):
+            chosen.append(cand)
+    site = (heading_deg if heading_deg is not None else h_b, sv.pitch_deg, sv.vfov_deg,
+            sv.height_m)
+    if all(_distinct(site, c) for c in chosen):
+        chosen.append(site)
+    starts = [sc.camera(h, p, v, hh, roll) for h, p, v, hh in chosen]
     summary = {"score_m": best[0], "evaluated": evaluated, "heading_deg": h_b % 360.0,
-               "pitch_deg": p_b, "vfov_deg": v_b, "height_m": hh_b, "samples": len(sc.b)}
-    return start, summary
+               "pitch_deg": p_b, "vfov_deg": v_b, "height_m": hh_b, "samples": len(sc.b),
+               "candidates": len(starts)}
+    return starts, summary
+
+
+def _distinct(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    """Two start points differ clearly (heading, pitch, vfov, height)."""
+    dh = abs((a[0] - b[0] + 180.0) % 360.0 - 180.0)
+    return dh > 3.0 or abs(a[1] - b[1]) > 2.0 or abs(a[2] / b[2] - 1.0) > 0.1 or abs(a[3] - b[3]) > 0.8
