@@ -27,8 +27,13 @@ from roadsync.sim.split import truncate_site
 from roadsync.sim.truth_eval import Truth, association_precision, localisation_errors, oracle_camera
 from roadsync.sync import SyncConfig, sync_site
 
-SCENES = {"default": 60.0, "rotated": 60.0, "clock-offset": 60.0, "highway": 60.0,
-          "long-focus": 200.0}
+SCENES = {
+    "default": 60.0,
+    "rotated": 60.0,
+    "clock-offset": 60.0,
+    "highway": 60.0,
+    "long-focus": 200.0,
+}
 
 
 def run_scene(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, Any]:
@@ -55,8 +60,9 @@ def run_scene(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, Any
             if method == "roadsync":
                 cam["true_time_offset_s"] = truth.meta["cameras"][cid]["clock_offset_s"]
                 cam["n_eval"] = e["n"]
-                orc = localisation_errors(truth, oracle_camera(truth, cid), t_min=fit_s,
-                                          max_dist_m=max_d)
+                orc = localisation_errors(
+                    truth, oracle_camera(truth, cid), t_min=fit_s, max_dist_m=max_d
+                )
                 cam["oracle_rmse_m"] = orc["rmse_m"]
                 cam["ratio_to_oracle"] = e["rmse_m"] / orc["rmse_m"]
                 cam["coverage_p90"] = _coverage(o.fit, e)
@@ -85,14 +91,17 @@ def main() -> None:
                 row = run_scene(preset, seed, args.fit_s, Path(tmp))
                 rows.append(row)
                 for cid, c in row["cameras"].items():
-                    print(f"{preset:12s} seed {seed} {cid:10s} roadsync "
-                          f"{c.get('roadsync_rmse_m', float('nan')):.3f} m "
-                          f"(oracle {c.get('oracle_rmse_m', float('nan')):.3f}, x"
-                          f"{c.get('ratio_to_oracle', float('nan')):.3f})  paper "
-                          f"{c.get('paper_rmse_m', float('nan')):.3f} m  "
-                          f"dt {c.get('roadsync_time_offset_s', float('nan')):+.3f}/"
-                          f"{c.get('true_time_offset_s', float('nan')):+.3f} s  "
-                          f"cover {c.get('coverage_p90', float('nan')):.2f}", flush=True)
+                    print(
+                        f"{preset:12s} seed {seed} {cid:10s} roadsync "
+                        f"{c.get('roadsync_rmse_m', float('nan')):.3f} m "
+                        f"(oracle {c.get('oracle_rmse_m', float('nan')):.3f}, x"
+                        f"{c.get('ratio_to_oracle', float('nan')):.3f})  paper "
+                        f"{c.get('paper_rmse_m', float('nan')):.3f} m  "
+                        f"dt {c.get('roadsync_time_offset_s', float('nan')):+.3f}/"
+                        f"{c.get('true_time_offset_s', float('nan')):+.3f} s  "
+                        f"cover {c.get('coverage_p90', float('nan')):.2f}",
+                        flush=True,
+                    )
     out = write_result("accuracy", {"fit_window_s": args.fit_s, "scenes": rows})
     print(f"wrote {out}")
 

@@ -74,8 +74,9 @@ def paper_solvers(entry, cam, ref) -> dict[str, float]:
 
     rl = reference_local(ref, entry.lat, entry.lon, TangentPlane(entry.lat, entry.lon))
     p = pd.DataFrame(pairs).merge(cam, on=["timestamp", "track_id"])
-    vals = reference_at(rl, p["ref_id"].to_numpy(), p["timestamp"].to_numpy(),
-                        columns=("distance_m", "bearing_deg"))
+    vals = reference_at(
+        rl, p["ref_id"].to_numpy(), p["timestamp"].to_numpy(), columns=("distance_m", "bearing_deg")
+    )
     ok = np.isfinite(vals["distance_m"].to_numpy())
     u = ((p["x1"] + p["x2"]) / 2).to_numpy()[ok]
     v = p["y2"].to_numpy()[ok]
@@ -91,8 +92,9 @@ def paper_solvers(entry, cam, ref) -> dict[str, float]:
         return np.nan_to_num(r, nan=1e3) / np.sqrt(len(u))
 
     def jac(x):
-        _, _, jd, ja = paper_distance_bearing(u, v, entry.width, entry.height,
-                                              PaperParams.from_array(x), jacobian=True)
+        _, _, jd, ja = paper_distance_bearing(
+            u, v, entry.width, entry.height, PaperParams.from_array(x), jacobian=True
+        )
         return np.nan_to_num(np.concatenate([jd, ja]) / np.sqrt(len(u)))
 
     t0 = time.perf_counter()
@@ -105,13 +107,24 @@ def paper_solvers(entry, cam, ref) -> dict[str, float]:
     # iterations Adam needs to come within 1 % of least_squares' loss
     target = lsq_loss * 1.01
     t0 = time.perf_counter()
-    reached = adam_fit(u, v, d, a, entry.width, entry.height, p0, lo, hi, tol=-1.0,
-                       max_iter=af.iterations) if af.loss_final > target else af
-    return {"points": int(len(u)), "lsq_seconds": t_lsq, "lsq_loss": lsq_loss,
-            "adam_seconds": t_adam, "adam_iterations": af.iterations,
-            "adam_loss": af.loss_final, "adam_reached_lsq_loss_within_1pct":
-            bool(reached.loss_final <= target), "speed_ratio_adam_over_lsq": t_adam / t_lsq,
-            "_unused": time.perf_counter() - t0}
+    reached = (
+        adam_fit(
+            u, v, d, a, entry.width, entry.height, p0, lo, hi, tol=-1.0, max_iter=af.iterations
+        )
+        if af.loss_final > target
+        else af
+    )
+    return {
+        "points": len(u),
+        "lsq_seconds": t_lsq,
+        "lsq_loss": lsq_loss,
+        "adam_seconds": t_adam,
+        "adam_iterations": af.iterations,
+        "adam_loss": af.loss_final,
+        "adam_reached_lsq_loss_within_1pct": bool(reached.loss_final <= target),
+        "speed_ratio_adam_over_lsq": t_adam / t_lsq,
+        "_unused": time.perf_counter() - t0,
+    }
 
 
 def localize_throughput(n: int = 5_000_000) -> dict[str, float]:
@@ -137,12 +150,21 @@ def main() -> None:
     paper.pop("_unused")
     loc = localize_throughput()
     result = {
-        "camera": {"id": entry.id, "boxes": int(len(cam)), "reference_rows": int(len(ref)),
-                   "runs_s": runs, "median_s": statistics.median(runs),
-                   "status": one.status, "matched_tracks": one.fit["matched_tracks"]},
-        "paper_loss_adam_vs_least_squares": paper, "localize_throughput": loc,
-        "threads": {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
-                    "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS")},
+        "camera": {
+            "id": entry.id,
+            "boxes": len(cam),
+            "reference_rows": len(ref),
+            "runs_s": runs,
+            "median_s": statistics.median(runs),
+            "status": one.status,
+            "matched_tracks": one.fit["matched_tracks"],
+        },
+        "paper_loss_adam_vs_least_squares": paper,
+        "localize_throughput": loc,
+        "threads": {
+            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
+        },
     }
     print(result)
     print(f"wrote {write_result('speed', result)}")

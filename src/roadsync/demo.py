@@ -32,9 +32,12 @@ def compare_with_truth(result: SiteSync, truth: Truth) -> dict[str, dict[str, An
         if o.camera is not None:
             err = localisation_errors(truth, o.camera)
             orc = localisation_errors(truth, oracle_camera(truth, cid))
-            row.update(truth_rmse_m=err["rmse_m"], truth_p90_m=err["p90_m"],
-                       oracle_rmse_m=orc["rmse_m"],
-                       association=association_precision(truth, cid, _pairs(o.diagnostics)))
+            row.update(
+                truth_rmse_m=err["rmse_m"],
+                truth_p90_m=err["p90_m"],
+                oracle_rmse_m=orc["rmse_m"],
+                association=association_precision(truth, cid, _pairs(o.diagnostics)),
+            )
             true_h = truth.meta["cameras"][cid]["heading_deg"]
             row["true_heading_deg"] = true_h
             row["heading_algorithm1_deg"] = o.fit.get("heading_algorithm1_deg")
@@ -42,9 +45,15 @@ def compare_with_truth(result: SiteSync, truth: Truth) -> dict[str, dict[str, An
     return out
 
 
-def run_demo(out_dir: str | Path = "roadsync-demo", *, seed: int = 0, jobs: int | None = None,
-             compare_paper: bool = True, duration_s: float | None = None,
-             report: bool = False) -> dict[str, Any]:
+def run_demo(
+    out_dir: str | Path = "roadsync-demo",
+    *,
+    seed: int = 0,
+    jobs: int | None = None,
+    compare_paper: bool = True,
+    duration_s: float | None = None,
+    report: bool = False,
+) -> dict[str, Any]:
     """Simulate, synchronise and compare; writes DIR/site (the scene), DIR/roadsync and
     DIR/paper (outputs of each method) and DIR/demo.json (the comparison)."""
     out = Path(out_dir)
@@ -53,8 +62,12 @@ def run_demo(out_dir: str | Path = "roadsync-demo", *, seed: int = 0, jobs: int 
     t_sim = time.perf_counter() - t0
     site = load_site(site_file)
     truth = Truth(Path(site_file).parent)
-    summary: dict[str, Any] = {"site_file": str(site_file), "seed": seed,
-                               "simulate_s": t_sim, "methods": {}}
+    summary: dict[str, Any] = {
+        "site_file": str(site_file),
+        "seed": seed,
+        "simulate_s": t_sim,
+        "methods": {},
+    }
     for method in ("roadsync", "paper") if compare_paper else ("roadsync",):
         res = sync_site(site, SyncConfig(method=method), jobs=jobs)
         res.extra["site_file"] = str(Path(site_file).resolve())
@@ -64,8 +77,10 @@ def run_demo(out_dir: str | Path = "roadsync-demo", *, seed: int = 0, jobs: int 
 
             build_report(out / method, site_file, progress=False)
         summary["methods"][method] = {
-            "seconds": res.seconds, "fit": {cid: o.fit for cid, o in res.outcomes.items()},
-            "truth": compare_with_truth(res, truth)}
+            "seconds": res.seconds,
+            "fit": {cid: o.fit for cid, o in res.outcomes.items()},
+            "truth": compare_with_truth(res, truth),
+        }
     summary["seconds"] = time.perf_counter() - t0
     write_json_atomic(out / "demo.json", summary)
     return summary

@@ -47,8 +47,9 @@ def test_paper_association_precision_band(demo_run: dict[str, Any]) -> None:
     # the paper's first-frame association from rough initial values confuses vehicles
     # of one queue; this band records what it achieves (see README), so that a
     # regression fails
-    precision = [demo_run["methods"]["paper"]["truth"][c]["association"]["precision"]
-                 for c in CAMERAS]
+    precision = [
+        demo_run["methods"]["paper"]["truth"][c]["association"]["precision"] for c in CAMERAS
+    ]
     assert min(precision) >= 0.5
     assert sum(precision) / len(precision) >= 0.75
 

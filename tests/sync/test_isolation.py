@@ -32,12 +32,14 @@ def _site_with_bad_cameras(demo_run: dict[str, Any], tmp: Path) -> Path:
     return out
 
 
-def test_bad_cameras_are_reported_and_the_others_go_on(demo_run: dict[str, Any],
-                                                       tmp_path: Path) -> None:
+def test_bad_cameras_are_reported_and_the_others_go_on(
+    demo_run: dict[str, Any], tmp_path: Path
+) -> None:
     site = _site_with_bad_cameras(demo_run, tmp_path)
     out = tmp_path / "out"
-    res = CliRunner().invoke(app, ["sync", str(site), "--out", str(out), "--jobs", "2",
-                                   "--no-report"])
+    res = CliRunner().invoke(
+        app, ["sync", str(site), "--out", str(out), "--jobs", "2", "--no-report"]
+    )
     assert res.exit_code == 0, res.output
     data = json.loads((out / "cameras.json").read_text())
     assert set(data["cameras"]) == {"cam-east"}

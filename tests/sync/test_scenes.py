@@ -28,8 +28,9 @@ def _check(truth: Truth, res: Any, max_dist_m: float, rmse_max: float) -> None:
     for cid, o in res.outcomes.items():
         assert o.status == "ok", (cid, o.fit.get("reasons"), o.fit.get("reason"))
         e = localisation_errors(truth, o.camera, t_min=FIT_S, max_dist_m=max_dist_m)
-        orc = localisation_errors(truth, oracle_camera(truth, cid), t_min=FIT_S,
-                                  max_dist_m=max_dist_m)
+        orc = localisation_errors(
+            truth, oracle_camera(truth, cid), t_min=FIT_S, max_dist_m=max_dist_m
+        )
         assert e["n"] > 200
         assert e["rmse_m"] < rmse_max, cid
         assert e["rmse_m"] < 1.15 * orc["rmse_m"], cid

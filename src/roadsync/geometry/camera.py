@@ -77,11 +77,17 @@ class PinholeCamera:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             if int(getattr(self, name)) <= 0:
-                raise ValueError(f"{name}: expected a positive image size, got {getattr(self, name)}")
+                raise ValueError(
+                    f"{name}: expected a positive image size, got {getattr(self, name)}"
+                )
         values = {
-            "focal_px": self.focal_px, "heading_deg": self.heading_deg,
-            "pitch_deg": self.pitch_deg, "roll_deg": self.roll_deg, "height_m": self.height_m,
-            "east_m": self.east_m, "north_m": self.north_m,
+            "focal_px": self.focal_px,
+            "heading_deg": self.heading_deg,
+            "pitch_deg": self.pitch_deg,
+            "roll_deg": self.roll_deg,
+            "height_m": self.height_m,
+            "east_m": self.east_m,
+            "north_m": self.north_m,
         }
         for name, value in values.items():
             if not math.isfinite(float(value)):
@@ -108,8 +114,9 @@ class PinholeCamera:
 
     @property
     def K(self) -> FloatArray:
-        return np.array([[self.focal_px, 0.0, self.cx], [0.0, self.focal_px, self.cy],
-                         [0.0, 0.0, 1.0]])
+        return np.array(
+            [[self.focal_px, 0.0, self.cx], [0.0, self.focal_px, self.cy], [0.0, 0.0, 1.0]]
+        )
 
     @property
     def R(self) -> FloatArray:
@@ -125,7 +132,7 @@ class PinholeCamera:
 
     def with_(self, **changes: float) -> PinholeCamera:
         """A copy with some parameters changed."""
-        return replace(self, **changes)
+        return replace(self, **changes)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ maps
     def project(self, points_enu: ArrayLike) -> FloatArray:
@@ -133,9 +140,10 @@ class PinholeCamera:
         p = _last_axis(points_enu, 3, "points_enu")
         cam = (p - self.centre_enu) @ self.R.T
         z = cam[..., 2]
+        cx, cy = float(self.cx or 0.0), float(self.cy or 0.0)  # set in __post_init__
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.focal_px * cam[..., 0] / z + self.cx
-            v = self.focal_px * cam[..., 1] / z + self.cy
+            u = self.focal_px * cam[..., 0] / z + cx
+            v = self.focal_px * cam[..., 1] / z + cy
         uv = np.stack([u, v], axis=-1)
         uv[z <= 1e-9] = np.nan
         return uv
@@ -162,8 +170,11 @@ class PinholeCamera:
             lam = (np.asarray(ground_z_m, dtype=float) - self.height_m) / rz
         lam = np.where(lam > 0, lam, np.nan)
         return np.stack(
-            np.broadcast_arrays(self.east_m + lam * rx, self.north_m + lam * ry,
-                                self.height_m + lam * rz), axis=-1)
+            np.broadcast_arrays(
+                self.east_m + lam * rx, self.north_m + lam * ry, self.height_m + lam * rz
+            ),
+            axis=-1,
+        )
 
     def horizon_row(self, u_px: ArrayLike) -> FloatArray:
         """Image row of the horizon (vanishing line of the road plane) at columns u_px."""

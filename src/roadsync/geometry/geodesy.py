@@ -51,10 +51,12 @@ def geodetic_from_enu(
     """Latitude, longitude (degrees) and altitude (metres) of ENU points, last axis 3."""
     p = np.asarray(points_enu, dtype=float)
     if p.shape[-1] == 2:
-        p = np.concatenate([p, np.zeros(p.shape[:-1] + (1,))], axis=-1)
+        p = np.concatenate([p, np.zeros((*p.shape[:-1], 1))], axis=-1)
     if p.shape[-1] != 3:
         raise ValueError(f"points_enu: expected shape (..., 2) or (..., 3), got {p.shape}")
-    lat, lon, alt = pymap3d.enu2geodetic(p[..., 0], p[..., 1], p[..., 2], lat0_deg, lon0_deg, alt0_m)
+    lat, lon, alt = pymap3d.enu2geodetic(
+        p[..., 0], p[..., 1], p[..., 2], lat0_deg, lon0_deg, alt0_m
+    )
     return np.stack(np.broadcast_arrays(lat, lon, alt), axis=-1).astype(float)
 
 
@@ -73,8 +75,18 @@ def bearing_distance_from_enu(points_enu: ArrayLike) -> tuple[FloatArray, FloatA
 
 def _design(east: FloatArray, north: FloatArray) -> FloatArray:
     return np.stack(
-        [np.ones_like(east), east, north, east * east, east * north, north * north,
-         east**3, east * east * north, east * north * north, north**3],
+        [
+            np.ones_like(east),
+            east,
+            north,
+            east * east,
+            east * north,
+            north * north,
+            east**3,
+            east * east * north,
+            east * north * north,
+            north**3,
+        ],
         axis=-1,
     )
 
@@ -102,8 +114,9 @@ class TangentPlane:
         coef, *_ = np.linalg.lstsq(_design(east, north), np.stack([dlat, dlon], -1), rcond=None)
         # inverse: scale degrees to metres-ish so the fit is well conditioned
         s = 1e5
-        inv, *_ = np.linalg.lstsq(_design(dlat * s, dlon * s), np.stack([east, north], -1),
-                                  rcond=None)
+        inv, *_ = np.linalg.lstsq(
+            _design(dlat * s, dlon * s), np.stack([east, north], -1), rcond=None
+        )
         object.__setattr__(self, "_coef", coef)
         object.__setattr__(self, "_inv", inv)
 
@@ -113,12 +126,30 @@ class TangentPlane:
         n = np.asarray(north_m, dtype=float)
         c = self._coef
         e2, n2, en = e * e, n * n, e * n
-        lat = self.lat0_deg + (c[0, 0] + c[1, 0] * e + c[2, 0] * n + c[3, 0] * e2 + c[4, 0] * en
-                               + c[5, 0] * n2 + c[6, 0] * e2 * e + c[7, 0] * e2 * n
-                               + c[8, 0] * e * n2 + c[9, 0] * n2 * n)
-        lon = self.lon0_deg + (c[0, 1] + c[1, 1] * e + c[2, 1] * n + c[3, 1] * e2 + c[4, 1] * en
-                               + c[5, 1] * n2 + c[6, 1] * e2 * e + c[7, 1] * e2 * n
-                               + c[8, 1] * e * n2 + c[9, 1] * n2 * n)
+        lat = self.lat0_deg + (
+            c[0, 0]
+            + c[1, 0] * e
+            + c[2, 0] * n
+            + c[3, 0] * e2
+            + c[4, 0] * en
+            + c[5, 0] * n2
+            + c[6, 0] * e2 * e
+            + c[7, 0] * e2 * n
+            + c[8, 0] * e * n2
+            + c[9, 0] * n2 * n
+        )
+        lon = self.lon0_deg + (
+            c[0, 1]
+            + c[1, 1] * e
+            + c[2, 1] * n
+            + c[3, 1] * e2
+            + c[4, 1] * en
+            + c[5, 1] * n2
+            + c[6, 1] * e2 * e
+            + c[7, 1] * e2 * n
+            + c[8, 1] * e * n2
+            + c[9, 1] * n2 * n
+        )
         return lat, lon
 
     def enu(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> FloatArray:

@@ -16,6 +16,7 @@ Roll and the principal point are ignored, as in the paper. Angles in degrees at 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,13 +50,28 @@ class PaperParams:
             raise ValueError(f"height_m: expected > 0, got {self.height_m}")
 
     def as_array(self) -> FloatArray:
-        return np.array([self.vfov_deg, self.pitch_deg, self.height_m, self.heading_deg],
-                        dtype=float)
+        return np.array(
+            [self.vfov_deg, self.pitch_deg, self.height_m, self.heading_deg], dtype=float
+        )
 
     @classmethod
     def from_array(cls, x: ArrayLike) -> PaperParams:
         v = np.asarray(x, dtype=float)
         return cls(float(v[0]), float(v[1]), float(v[2]), float(v[3]))
+
+
+@overload
+def paper_distance_bearing(
+    x_px: ArrayLike, y_px: ArrayLike, width: int, height: int, params: PaperParams,
+    *, jacobian: Literal[False] = ...,
+) -> tuple[FloatArray, FloatArray]: ...
+
+
+@overload
+def paper_distance_bearing(
+    x_px: ArrayLike, y_px: ArrayLike, width: int, height: int, params: PaperParams,
+    *, jacobian: Literal[True],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]: ...
 
 
 def paper_distance_bearing(
@@ -111,8 +127,12 @@ def paper_distance_bearing(
         axis=-1,
     )
     ja = np.stack(
-        [np.degrees(domc_da) * deg * np.ones_like(D), np.zeros_like(D), np.zeros_like(D),
-         np.ones_like(D)],
+        [
+            np.degrees(domc_da) * deg * np.ones_like(D),
+            np.zeros_like(D),
+            np.zeros_like(D),
+            np.ones_like(D),
+        ],
         axis=-1,
     )
     return D, bearing, jd, ja

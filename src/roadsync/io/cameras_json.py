@@ -55,41 +55,70 @@ class CalibratedCamera:
     def pinhole(self) -> PinholeCamera:
         """The camera as a :class:`PinholeCamera` in its own ENU frame."""
         return PinholeCamera(
-            width=self.width, height=self.height, focal_px=self.focal_px,
-            heading_deg=self.heading_deg, pitch_deg=self.pitch_deg, roll_deg=self.roll_deg,
-            height_m=self.height_m, cx=self.cx, cy=self.cy,
+            width=self.width,
+            height=self.height,
+            focal_px=self.focal_px,
+            heading_deg=self.heading_deg,
+            pitch_deg=self.pitch_deg,
+            roll_deg=self.roll_deg,
+            height_m=self.height_m,
+            cx=self.cx,
+            cy=self.cy,
         )
 
     def to_dict(self) -> dict[str, Any]:
         cam = self.pinhole()
         return {
-            "lat": self.lat, "lon": self.lon, "height_m": self.height_m,
-            "heading_deg": self.heading_deg % 360.0, "pitch_deg": self.pitch_deg,
-            "roll_deg": self.roll_deg, "focal_px": self.focal_px, "vfov_deg": self.vfov_deg,
-            "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height,
-            "time_offset_s": self.time_offset_s, "model": self.model,
-            "K": cam.K.tolist(), "R_enu_to_cam": cam.R.tolist(), "t_enu_to_cam": cam.t.tolist(),
+            "lat": self.lat,
+            "lon": self.lon,
+            "height_m": self.height_m,
+            "heading_deg": self.heading_deg % 360.0,
+            "pitch_deg": self.pitch_deg,
+            "roll_deg": self.roll_deg,
+            "focal_px": self.focal_px,
+            "vfov_deg": self.vfov_deg,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+            "time_offset_s": self.time_offset_s,
+            "model": self.model,
+            "K": cam.K.tolist(),
+            "R_enu_to_cam": cam.R.tolist(),
+            "t_enu_to_cam": cam.t.tolist(),
             "fit": self.fit,
         }
 
     @classmethod
-    def from_dict(cls, cam_id: str, d: dict[str, Any], file: str = "<cameras.json>") -> CalibratedCamera:
-        need = ("lat", "lon", "width", "height", "height_m", "heading_deg", "pitch_deg",
-                "focal_px")
+    def from_dict(
+        cls, cam_id: str, d: dict[str, Any], file: str = "<cameras.json>"
+    ) -> CalibratedCamera:
+        need = ("lat", "lon", "width", "height", "height_m", "heading_deg", "pitch_deg", "focal_px")
         for key in need:
             if d.get(key) is None:
                 raise InputError(f"camera {cam_id!r} has no {key!r}", file=file, column=key)
         model = d.get("model", "pinhole-ground-plane")
         if model not in MODELS:
-            raise InputError(f"unknown model {model!r} (expected one of {', '.join(MODELS)})",
-                             file=file, column="model")
+            raise InputError(
+                f"unknown model {model!r} (expected one of {', '.join(MODELS)})",
+                file=file,
+                column="model",
+            )
         return cls(
-            id=cam_id, lat=float(d["lat"]), lon=float(d["lon"]), width=int(d["width"]),
-            height=int(d["height"]), height_m=float(d["height_m"]),
-            heading_deg=float(d["heading_deg"]), pitch_deg=float(d["pitch_deg"]),
-            roll_deg=float(d.get("roll_deg", 0.0)), focal_px=float(d["focal_px"]),
-            cx=float(d.get("cx", d["width"] / 2.0)), cy=float(d.get("cy", d["height"] / 2.0)),
-            time_offset_s=float(d.get("time_offset_s", 0.0)), model=model,
+            id=cam_id,
+            lat=float(d["lat"]),
+            lon=float(d["lon"]),
+            width=int(d["width"]),
+            height=int(d["height"]),
+            height_m=float(d["height_m"]),
+            heading_deg=float(d["heading_deg"]),
+            pitch_deg=float(d["pitch_deg"]),
+            roll_deg=float(d.get("roll_deg", 0.0)),
+            focal_px=float(d["focal_px"]),
+            cx=float(d.get("cx", d["width"] / 2.0)),
+            cy=float(d.get("cy", d["height"] / 2.0)),
+            time_offset_s=float(d.get("time_offset_s", 0.0)),
+            model=model,
             fit=dict(d.get("fit", {})),
         )
 
@@ -124,7 +153,9 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
 
 
 def write_cameras_json(
-    path: str | Path, site_name: str, cameras: dict[str, CalibratedCamera],
+    path: str | Path,
+    site_name: str,
+    cameras: dict[str, CalibratedCamera],
     failed: dict[str, dict[str, Any]] | None = None,
 ) -> Path:
     """Write ``cameras.json``. Failed cameras go under the optional top-level key
@@ -148,5 +179,8 @@ def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:
     cams = data.get("cameras") if isinstance(data, dict) else None
     if not isinstance(cams, dict):
         raise InputError("expected an object with 'cameras'", file=str(p), column="cameras")
-    return {cid: CalibratedCamera.from_dict(cid, d, str(p)) for cid, d in cams.items()
-            if isinstance(d, dict) and "lat" in d}
+    return {
+        cid: CalibratedCamera.from_dict(cid, d, str(p))
+        for cid, d in cams.items()
+        if isinstance(d, dict) and "lat" in d
+    }

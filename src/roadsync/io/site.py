@@ -127,8 +127,9 @@ def load_site(path: str | Path) -> Site:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        raise InputError(f"not valid YAML: {exc}", file=str(p),
-                         row=None if mark is None else mark.line + 1) from None
+        raise InputError(
+            f"not valid YAML: {exc}", file=str(p), row=None if mark is None else mark.line + 1
+        ) from None
     if not isinstance(data, dict):
         raise InputError("expected a mapping with 'reference' and 'cameras'", file=str(p))
     try:
@@ -136,5 +137,9 @@ def load_site(path: str | Path) -> Site:
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = tuple(err["loc"])
-        raise InputError(f"{err['msg']} (got {err.get('input')!r})", file=str(p),
-                         row=_line_of(node, loc), column=_loc_str(loc) or None) from None
+        raise InputError(
+            f"{err['msg']} (got {err.get('input')!r})",
+            file=str(p),
+            row=_line_of(node, loc),
+            column=_loc_str(loc) or None,
+        ) from None

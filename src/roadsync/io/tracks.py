@@ -54,14 +54,21 @@ def _numeric(df: pd.DataFrame, columns: Sequence[str], file: str, required: bool
             if required:
                 raise InputError(
                     f"missing required column (expected columns {', '.join(columns)}; "
-                    f"got {', '.join(map(str, df.columns))})", file=file, column=col)
+                    f"got {', '.join(map(str, df.columns))})",
+                    file=file,
+                    column=col,
+                )
             continue
         values = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
         bad = ~np.isfinite(values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise InputError(f"expected a finite number, got {df[col].iloc[i]!r}",
-                             file=file, row=i + 1, column=col)
+            raise InputError(
+                f"expected a finite number, got {df[col].iloc[i]!r}",
+                file=file,
+                row=i + 1,
+                column=col,
+            )
         df[col] = values
 
 
@@ -82,7 +89,11 @@ def _check_ids(df: pd.DataFrame, file: str) -> None:
         i = _first(dup)
         raise InputError(
             f"duplicate row for track {df['track_id'].iloc[i]!r} at timestamp "
-            f"{df['timestamp'].iloc[i]!r}", file=file, row=i + 1, column="track_id")
+            f"{df['timestamp'].iloc[i]!r}",
+            file=file,
+            row=i + 1,
+            column="track_id",
+        )
 
 
 def _finish(df: pd.DataFrame) -> pd.DataFrame:
@@ -102,12 +113,17 @@ def validate_reference_tracks(df: pd.DataFrame, file: str = "<reference>") -> pd
         bad = (df[col] < lo) | (df[col] > hi)
         if bad.any():
             i = _first(bad.to_numpy())
-            raise InputError(f"expected a value in [{lo:g}, {hi:g}], got {df[col].iloc[i]!r}",
-                             file=file, row=i + 1, column=col)
+            raise InputError(
+                f"expected a value in [{lo:g}, {hi:g}], got {df[col].iloc[i]!r}",
+                file=file,
+                row=i + 1,
+                column=col,
+            )
     bad = (df["speed_mps"] < 0).to_numpy()
     if bad.any():
-        raise InputError("expected a speed >= 0", file=file, row=_first(bad) + 1,
-                         column="speed_mps")
+        raise InputError(
+            "expected a speed >= 0", file=file, row=_first(bad) + 1, column="speed_mps"
+        )
     df["heading_deg"] = df["heading_deg"] % 360.0
     _check_ids(df, file)
     return _finish(df)
@@ -124,8 +140,12 @@ def validate_camera_tracks(df: pd.DataFrame, file: str = "<camera>") -> pd.DataF
         bad = (df[lo] >= df[hi]).to_numpy()
         if bad.any():
             i = _first(bad)
-            raise InputError(f"expected {lo} < {hi}, got {lo}={df[lo].iloc[i]!r}, "
-                             f"{hi}={df[hi].iloc[i]!r}", file=file, row=i + 1, column=lo)
+            raise InputError(
+                f"expected {lo} < {hi}, got {lo}={df[lo].iloc[i]!r}, {hi}={df[hi].iloc[i]!r}",
+                file=file,
+                row=i + 1,
+                column=lo,
+            )
     _check_ids(df, file)
     return _finish(df)
 
@@ -138,8 +158,9 @@ def read_reference_tracks(path: str | Path) -> pd.DataFrame:
 
 def _read_mot(path: Path, fps: float | None, start_time: float) -> pd.DataFrame:
     if fps is None or not fps > 0:
-        raise InputError("MOTChallenge frames need 'fps' (> 0) in the site file", file=str(path),
-                         column="fps")
+        raise InputError(
+            "MOTChallenge frames need 'fps' (> 0) in the site file", file=str(path), column="fps"
+        )
     if not path.is_file():
         raise InputError("the file does not exist", file=str(path))
     if path.stat().st_size == 0:
@@ -149,9 +170,11 @@ def _read_mot(path: Path, fps: float | None, start_time: float) -> pd.DataFrame:
     except (ValueError, pd.errors.ParserError) as exc:
         raise InputError(f"cannot be read as MOTChallenge text: {exc}", file=str(path)) from None
     if raw.shape[1] < 6:
-        raise InputError(f"expected at least 6 comma-separated fields "
-                         f"(frame,id,bb_left,bb_top,bb_width,bb_height), got {raw.shape[1]}",
-                         file=str(path))
+        raise InputError(
+            f"expected at least 6 comma-separated fields "
+            f"(frame,id,bb_left,bb_top,bb_width,bb_height), got {raw.shape[1]}",
+            file=str(path),
+        )
     names = ["frame", "track_id", "bb_left", "bb_top", "bb_width", "bb_height", "conf"]
     raw = raw.iloc[:, : min(7, raw.shape[1])]
     raw.columns = names[: raw.shape[1]]
@@ -159,14 +182,19 @@ def _read_mot(path: Path, fps: float | None, start_time: float) -> pd.DataFrame:
     for col in ("bb_width", "bb_height"):
         bad = (raw[col] <= 0).to_numpy()
         if bad.any():
-            raise InputError("expected a box size > 0", file=str(path), row=_first(bad) + 1,
-                             column=col)
-    out = pd.DataFrame({
-        "timestamp": start_time + (raw["frame"] - 1.0) / fps,
-        "track_id": raw["track_id"],
-        "x1": raw["bb_left"], "y1": raw["bb_top"],
-        "x2": raw["bb_left"] + raw["bb_width"], "y2": raw["bb_top"] + raw["bb_height"],
-    })
+            raise InputError(
+                "expected a box size > 0", file=str(path), row=_first(bad) + 1, column=col
+            )
+    out = pd.DataFrame(
+        {
+            "timestamp": start_time + (raw["frame"] - 1.0) / fps,
+            "track_id": raw["track_id"],
+            "x1": raw["bb_left"],
+            "y1": raw["bb_top"],
+            "x2": raw["bb_left"] + raw["bb_width"],
+            "y2": raw["bb_top"] + raw["bb_height"],
+        }
+    )
     if "conf" in raw.columns:
         out["score"] = pd.to_numeric(raw["conf"], errors="coerce")
     return out

@@ -17,8 +17,9 @@ def truncate_site(site_dir: str | Path, out_dir: str | Path, t_end_s: float) -> 
     src, dst = Path(site_dir), Path(out_dir)
     dst.mkdir(parents=True, exist_ok=True)
     site = yaml.safe_load((src / "site.yaml").read_text())
-    files = [r["tracks"] for r in site["reference"]] + [c["tracks"] for c in site["cameras"]
-                                                        if c.get("tracks")]
+    files = [r["tracks"] for r in site["reference"]] + [
+        c["tracks"] for c in site["cameras"] if c.get("tracks")
+    ]
     for name in files:
         df = pd.read_csv(src / name, dtype={"track_id": str, "class": str})
         df[df["timestamp"] < t_end_s].to_csv(dst / name, index=False)

@@ -112,7 +112,7 @@ def localisation_errors(
         "rmse_m": float(np.sqrt(np.mean(err**2))),
         "median_m": float(np.median(err)),
         "p90_m": float(np.quantile(err, 0.9)),
-        "n": int(len(err)),
+        "n": len(err),
         "errors_m": err,
         "distance_m": dist[ok],
     }  # type: ignore[dict-item]

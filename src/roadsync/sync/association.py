@@ -56,16 +56,30 @@ class _RefIndex:
             v = values[a:b]
             if name in ("heading_deg", "bearing_deg"):
                 v = np.degrees(np.unwrap(np.radians(v)))
-            res = np.interp(times, t, v) % 360.0 if name in ("heading_deg", "bearing_deg") \
+            res = (
+                np.interp(times, t, v) % 360.0
+                if name in ("heading_deg", "bearing_deg")
                 else np.interp(times, t, v)
+            )
             out[name] = np.where(ok, res, np.nan)
         return out
 
 
-def reference_at(ref_local: pd.DataFrame, track_ids: NDArray, times: NDArray,
-                 max_gap_s: float = 0.5,
-                 columns: tuple[str, ...] = ("east_m", "north_m", "heading_deg", "speed_mps",
-                                             "length_m", "width_m", "height_m")) -> pd.DataFrame:
+def reference_at(
+    ref_local: pd.DataFrame,
+    track_ids: NDArray,
+    times: NDArray,
+    max_gap_s: float = 0.5,
+    columns: tuple[str, ...] = (
+        "east_m",
+        "north_m",
+        "heading_deg",
+        "speed_mps",
+        "length_m",
+        "width_m",
+        "height_m",
+    ),
+) -> pd.DataFrame:
     """Reference values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent),
     linearly interpolated (angles on the circle), vectorised over all queries."""
     df = ref_local.sort_values(["track_id", "timestamp"], kind="stable")
@@ -111,9 +125,17 @@ def _hungarian(cost: NDArray, gate: float, cam_ids: list[str], ref_ids: list[str
     return assoc
 
 
-def associate_first_frame(cam_loc: pd.DataFrame, ref_local: pd.DataFrame, cam_ids: list[str],
-                          ref_ids: list[str], *, k1: float, k2: float, gate: float,
-                          max_gap_s: float) -> Association:
+def associate_first_frame(
+    cam_loc: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    cam_ids: list[str],
+    ref_ids: list[str],
+    *,
+    k1: float,
+    k2: float,
+    gate: float,
+    max_gap_s: float,
+) -> Association:
     """The paper's association.
 
     ``cam_loc`` has timestamp (site clock), track_id, distance_m, bearing_deg from the
@@ -138,12 +160,19 @@ def associate_first_frame(cam_loc: pd.DataFrame, ref_local: pd.DataFrame, cam_id
                 continue
             k = both[0]
             cost[r, c] = k1 * abs(d[k] - vals["distance_m"][k]) + k2 * abs(
-                float(wrap_deg(w[k] - vals["bearing_deg"][k])))
+                float(wrap_deg(w[k] - vals["bearing_deg"][k]))
+            )
     return _hungarian(cost, gate, cam_ids, ref_ids)
 
 
-def scaled_distance(ref_e: NDArray, ref_n: NDArray, est_e: NDArray, est_n: NDArray,
-                    origin_en: tuple[float, float], range_scale_m: float) -> NDArray:
+def scaled_distance(
+    ref_e: NDArray,
+    ref_n: NDArray,
+    est_e: NDArray,
+    est_n: NDArray,
+    origin_en: tuple[float, float],
+    range_scale_m: float,
+) -> NDArray:
     """Distance between reference and estimated positions with the range component (along
     the camera's line of sight) divided by max(1, range / range_scale_m).
 
@@ -161,8 +190,9 @@ def scaled_distance(ref_e: NDArray, ref_n: NDArray, est_e: NDArray, est_n: NDArr
     return np.hypot(along / scale, across)
 
 
-def _bucket_grid(ref_local: pd.DataFrame) -> tuple[float, float, NDArray, NDArray, NDArray,
-                                                  list[str], NDArray, NDArray]:
+def _bucket_grid(
+    ref_local: pd.DataFrame,
+) -> tuple[float, float, NDArray, NDArray, NDArray, list[str], NDArray, NDArray]:
     """Reference positions in a padded (time bucket x slot) grid at the sensor's rate."""
     t = ref_local["timestamp"].to_numpy(float)
     codes, ref_ids = pd.factorize(ref_local["track_id"], sort=True)
@@ -189,18 +219,26 @@ def _bucket_grid(ref_local: pd.DataFrame) -> tuple[float, float, NDArray, NDArra
     return t0, step, pe, pn, pid, [str(x) for x in ref_ids], first, last
 
 
-def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
-                           cam_ids: list[str] | None = None, ref_ids: list[str] | None = None,
-                           *, gate_m: float, min_common: int = 5,
-                           min_near_fraction: float = 0.5,
-                           grid: tuple | None = None, origin_en: tuple[float, float] = (0.0, 0.0),
-                           range_scale_m: float = np.inf) -> Association:
+def associate_trajectories(
+    cam_ground: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    cam_ids: list[str] | None = None,
+    ref_ids: list[str] | None = None,
+    *,
+    gate_m: float,
+    min_common: int = 5,
+    min_near_fraction: float = 0.5,
+    grid: tuple | None = None,
+    origin_en: tuple[float, float] = (0.0, 0.0),
+    range_scale_m: float = np.inf,
+) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
     ``cam_ground`` has timestamp (site clock), track_id, east_m, north_m of estimated
     footprint centres. The cost of a pair is the mean ground distance (its range part
-    scaled, see ``scaled_distance``; no scaling by default), truncated at ``gate_m``, over every camera sample inside the reference track's time span; pairs
-    close in fewer than ``min_near_fraction`` of those samples are not candidates.
+    scaled, see ``scaled_distance``; no scaling by default), truncated at ``gate_m``,
+    over every camera sample inside the reference track's time span; pairs close in
+    fewer than ``min_near_fraction`` of those samples are not candidates.
     Fragments of one vehicle (id switches) that do not overlap in time may share one
     reference track. ``grid`` is ``_bucket_grid(ref_local)``, when the caller keeps it.
     """
@@ -217,8 +255,7 @@ def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
     inside = (b >= 0) & (b < pe.shape[0])
     ce, cn = cam["east_m"].to_numpy(float), cam["north_m"].to_numpy(float)
     s = np.flatnonzero(inside)
-    dist = scaled_distance(pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en,
-                           range_scale_m)
+    dist = scaled_distance(pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en, range_scale_m)
     near = dist < gate_m
     si, slot = np.nonzero(near)
     pc = ccodes[s[si]]
@@ -241,14 +278,23 @@ def associate_trajectories(cam_ground: pd.DataFrame, ref_local: pd.DataFrame,
     cost = np.full((len(cids), nref), np.inf)
     cost[uc[ok], ur[ok]] = cost_u[ok]
     assoc = _hungarian(cost, gate_m, cids, rids)
-    spans = {cid: (float(ct[ccodes == k].min()), float(ct[ccodes == k].max()))
-             for k, cid in enumerate(cids) if np.isfinite(cost[k]).any()}
+    spans = {
+        cid: (float(ct[ccodes == k].min()), float(ct[ccodes == k].max()))
+        for k, cid in enumerate(cids)
+        if np.isfinite(cost[k]).any()
+    }
     _match_fragments(assoc, cost, gate_m, cids, rids, spans)
     return assoc
 
 
-def _match_fragments(assoc: Association, cost: NDArray, gate: float, cam_ids: list[str],
-                     ref_ids: list[str], spans: dict[str, tuple[float, float]]) -> None:
+def _match_fragments(
+    assoc: Association,
+    cost: NDArray,
+    gate: float,
+    cam_ids: list[str],
+    ref_ids: list[str],
+    spans: dict[str, tuple[float, float]],
+) -> None:
     """Give unmatched camera tracks their best reference track when times do not clash."""
     taken: dict[str, list[tuple[float, float]]] = {}
     for cid, rid in assoc.pairs.items():
@@ -263,7 +309,7 @@ def _match_fragments(assoc: Association, cost: NDArray, gate: float, cam_ids: li
         if len(row) > 1 and row[1] < 1.5 * row[0]:
             continue  # ambiguous
         lo, hi = spans[cid]
-        if any(lo <= h and l <= hi for l, h in taken.get(ref_ids[c], [])):
+        if any(lo <= end and begin <= hi for begin, end in taken.get(ref_ids[c], [])):
             continue
         assoc.pairs[cid] = ref_ids[c]
         assoc.costs[cid] = float(cost[r, c])

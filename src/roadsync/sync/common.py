@@ -30,8 +30,9 @@ class StartValues:
     source: dict[str, str]
 
 
-def start_values(entry: CameraEntry, cfg: SyncConfig,
-                 network: dict[str, float] | None = None) -> StartValues:
+def start_values(
+    entry: CameraEntry, cfg: SyncConfig, network: dict[str, float] | None = None
+) -> StartValues:
     """Initial values: the site file first, then the calibration network, then defaults."""
     init = entry.initial
     src: dict[str, str] = {}
@@ -64,8 +65,12 @@ def errors_summary(pred_en: NDArray, ref_en: NDArray) -> dict[str, float]:
     distances and bearings measured from the camera (the origin)."""
     ok = np.isfinite(pred_en).all(axis=1) & np.isfinite(ref_en).all(axis=1)
     if not ok.any():
-        return {"rmse_d_m": float("nan"), "rmse_a_deg": float("nan"), "rmse_l_m": float("nan"),
-                "n": 0}
+        return {
+            "rmse_d_m": float("nan"),
+            "rmse_a_deg": float("nan"),
+            "rmse_l_m": float("nan"),
+            "n": 0,
+        }
     pb, pd_ = bearing_distance_from_enu(pred_en[ok])
     rb, rd = bearing_distance_from_enu(ref_en[ok])
     return {
@@ -96,5 +101,4 @@ def focal_for(vfov_deg: float, height: int) -> float:
 
 def frame_points(df: pd.DataFrame) -> tuple[NDArray, NDArray]:
     """Bottom centre (u, v) of boxes."""
-    return ((df["x1"].to_numpy(float) + df["x2"].to_numpy(float)) / 2.0,
-            df["y2"].to_numpy(float))
+    return ((df["x1"].to_numpy(float) + df["x2"].to_numpy(float)) / 2.0, df["y2"].to_numpy(float))

@@ -40,7 +40,10 @@ def filter_lidar_tracks(ref_local: pd.DataFrame, heading_deg: float, cfg: SyncCo
     speed = df["speed_mps"].to_numpy(float)
     kept = []
     for a, b in zip(*segments(ids), strict=True):
-        if abs(float(wrap_deg(_circular_mean_deg(heading[a:b]) - heading_deg))) > cfg.lidar_max_angle_deg:
+        if (
+            abs(float(wrap_deg(_circular_mean_deg(heading[a:b]) - heading_deg)))
+            > cfg.lidar_max_angle_deg
+        ):
             continue
         if dist[a:b].min() > cfg.lidar_max_dist_m:
             continue

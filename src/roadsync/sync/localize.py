@@ -85,8 +85,14 @@ def _derolled(cam: PinholeCamera, u: FloatArray, v: FloatArray) -> tuple[FloatAr
     return c * du + s * dv, -s * du + c * dv
 
 
-def footprint_centres(cam: PinholeCamera, boxes_px: ArrayLike, heading_deg: ArrayLike,
-                      length_m: ArrayLike, width_m: ArrayLike, height_m: ArrayLike) -> FloatArray:
+def footprint_centres(
+    cam: PinholeCamera,
+    boxes_px: ArrayLike,
+    heading_deg: ArrayLike,
+    length_m: ArrayLike,
+    width_m: ArrayLike,
+    height_m: ArrayLike,
+) -> FloatArray:
     """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
 
     NaN for boxes whose bottom lies at or above the horizon.
@@ -175,9 +181,15 @@ def _fill_within(values: FloatArray, lo: NDArray, hi: NDArray) -> FloatArray:
     return out
 
 
-def track_headings(track_ids: ArrayLike, times: ArrayLike, points_en: FloatArray,
-                   default_deg: float, *, half_window_s: float = 1.5,
-                   min_move_m: float = 5.0) -> FloatArray:
+def track_headings(
+    track_ids: ArrayLike,
+    times: ArrayLike,
+    points_en: FloatArray,
+    default_deg: float,
+    *,
+    half_window_s: float = 1.5,
+    min_move_m: float = 5.0,
+) -> FloatArray:
     """Direction of travel per row from the track's local motion on the road (vectorised).
 
     The displacement between the rows ``half_window_s`` before and after (clamped to the
@@ -240,16 +252,22 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
     plane = TangentPlane(camera.lat, camera.lon)
     if camera.model == "paper-lphi":
         p = PaperParams(camera.vfov_deg, camera.pitch_deg, camera.height_m, camera.heading_deg)
-        d, a = paper_distance_bearing(0.5 * (boxes[:, 0] + boxes[:, 2]), boxes[:, 3],
-                                      camera.width, camera.height, p)
+        d, a = paper_distance_bearing(
+            0.5 * (boxes[:, 0] + boxes[:, 2]), boxes[:, 3], camera.width, camera.height, p
+        )
         lat, lon = paper_geodetic(d, a, camera.lat, camera.lon)
         en = plane.enu(lat, lon)
     else:
         en = track_footprints(cam, tracks)
         lat, lon = plane.geodetic(en[:, 0], en[:, 1])
-    out = pd.DataFrame({
-        "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
-        "track_id": tracks["track_id"].to_numpy(),
-        "lat": lat, "lon": lon, "east_m": en[:, 0], "north_m": en[:, 1],
-    })
+    out = pd.DataFrame(
+        {
+            "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
+            "track_id": tracks["track_id"].to_numpy(),
+            "lat": lat,
+            "lon": lon,
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+        }
+    )
     return out

@@ -21,8 +21,16 @@ __all__ = ["BoxData", "FitSpace", "LsqFit", "box_residuals", "fit_camera", "proj
 
 FloatArray = NDArray[np.float64]
 
-NAMES = ("focal_px", "pitch_deg", "roll_deg", "height_m", "heading_deg", "east_m", "north_m",
-         "time_offset_s")
+NAMES = (
+    "focal_px",
+    "pitch_deg",
+    "roll_deg",
+    "height_m",
+    "heading_deg",
+    "east_m",
+    "north_m",
+    "time_offset_s",
+)
 
 
 @dataclass(frozen=True)
@@ -36,8 +44,18 @@ class FitSpace:
     upper: tuple[float, ...]
 
     def pack(self, cam: PinholeCamera, time_offset_s: float) -> FloatArray:
-        full = np.array([cam.focal_px, cam.pitch_deg, cam.roll_deg, cam.height_m,
-                         cam.heading_deg, cam.east_m, cam.north_m, time_offset_s])
+        full = np.array(
+            [
+                cam.focal_px,
+                cam.pitch_deg,
+                cam.roll_deg,
+                cam.height_m,
+                cam.heading_deg,
+                cam.east_m,
+                cam.north_m,
+                time_offset_s,
+            ]
+        )
         return full[np.array(self.free)]
 
     def full(self, x: FloatArray, base: PinholeCamera, base_offset_s: float) -> FloatArray:
@@ -47,16 +65,36 @@ class FitSpace:
 
     @staticmethod
     def pack_all(cam: PinholeCamera, time_offset_s: float) -> FloatArray:
-        return np.array([cam.focal_px, cam.pitch_deg, cam.roll_deg, cam.height_m,
-                         cam.heading_deg, cam.east_m, cam.north_m, time_offset_s])
+        return np.array(
+            [
+                cam.focal_px,
+                cam.pitch_deg,
+                cam.roll_deg,
+                cam.height_m,
+                cam.heading_deg,
+                cam.east_m,
+                cam.north_m,
+                time_offset_s,
+            ]
+        )
 
-    def unpack(self, x: FloatArray, base: PinholeCamera, base_offset_s: float
-               ) -> tuple[PinholeCamera, float]:
+    def unpack(
+        self, x: FloatArray, base: PinholeCamera, base_offset_s: float
+    ) -> tuple[PinholeCamera, float]:
         v = self.full(x, base, base_offset_s)
-        cam = PinholeCamera(width=self.width, height=self.height, focal_px=float(v[0]),
-                            pitch_deg=float(v[1]), roll_deg=float(v[2]), height_m=float(v[3]),
-                            heading_deg=float(v[4]), east_m=float(v[5]), north_m=float(v[6]),
-                            cx=base.cx, cy=base.cy)
+        cam = PinholeCamera(
+            width=self.width,
+            height=self.height,
+            focal_px=float(v[0]),
+            pitch_deg=float(v[1]),
+            roll_deg=float(v[2]),
+            height_m=float(v[3]),
+            heading_deg=float(v[4]),
+            east_m=float(v[5]),
+            north_m=float(v[6]),
+            cx=base.cx,
+            cy=base.cy,
+        )
         return cam, float(v[7])
 
     def bounds(self) -> tuple[FloatArray, FloatArray]:
@@ -84,8 +122,9 @@ class BoxData:
 _CORNERS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (0, 1)])
 
 
-def _corners_rel(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
-                 size_m: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _corners_rel(
+    cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray, size_m: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """East, north, up (n, 8 each) of the box corners relative to the optical centre."""
     psi = np.radians(heading_deg)[:, None]
     s, c = np.sin(psi), np.cos(psi)
@@ -97,9 +136,13 @@ def _corners_rel(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatAr
     return e, n, up
 
 
-def _boxes_and_jacobian(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
-                        size_m: FloatArray, velocity_en: FloatArray | None = None
-                        ) -> tuple[FloatArray, FloatArray | None]:
+def _boxes_and_jacobian(
+    cam: PinholeCamera,
+    centre_en: FloatArray,
+    heading_deg: FloatArray,
+    size_m: FloatArray,
+    velocity_en: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray | None]:
     """2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 8) over NAMES.
 
     The bounding box edges are the extreme projected corners, so each edge's derivative
@@ -117,10 +160,15 @@ def _boxes_and_jacobian(cam: PinholeCamera, centre_en: FloatArray, heading_deg: 
     u = f * xc / zc + cam.cx
     v = f * yc / zc + cam.cy
     with np.errstate(invalid="ignore"):
-        sel = np.stack([np.nanargmin(np.nan_to_num(u, nan=np.inf), axis=1),
-                        np.nanargmin(np.nan_to_num(v, nan=np.inf), axis=1),
-                        np.nanargmax(np.nan_to_num(u, nan=-np.inf), axis=1),
-                        np.nanargmax(np.nan_to_num(v, nan=-np.inf), axis=1)], axis=1)
+        sel = np.stack(
+            [
+                np.nanargmin(np.nan_to_num(u, nan=np.inf), axis=1),
+                np.nanargmin(np.nan_to_num(v, nan=np.inf), axis=1),
+                np.nanargmax(np.nan_to_num(u, nan=-np.inf), axis=1),
+                np.nanargmax(np.nan_to_num(v, nan=-np.inf), axis=1),
+            ],
+            axis=1,
+        )
     boxes = np.stack([u.min(axis=1), v.min(axis=1), u.max(axis=1), v.max(axis=1)], axis=1)
     if velocity_en is None:
         return boxes, None
@@ -128,7 +176,7 @@ def _boxes_and_jacobian(cam: PinholeCamera, centre_en: FloatArray, heading_deg: 
     es, ns, us, xs, ys, zs = (take(a) for a in (e, n, up, xc, yc, zc))
     is_u = np.array([True, False, True, False])[None, :]
     a_sel = np.where(is_u, xs, ys)
-    jac = np.zeros(boxes.shape + (len(NAMES),))
+    jac = np.zeros((*boxes.shape, len(NAMES)))
     jac[:, :, 0] = a_sel / zs
 
     def edge(dx: FloatArray, dy: FloatArray, dz: FloatArray) -> FloatArray:
@@ -136,29 +184,41 @@ def _boxes_and_jacobian(cam: PinholeCamera, centre_en: FloatArray, heading_deg: 
 
     h = 1e-4  # degrees, for the 3x3 rotation derivative
     for k, name in ((1, "pitch_deg"), (2, "roll_deg"), (4, "heading_deg")):
-        angles = {"heading_deg": cam.heading_deg, "pitch_deg": cam.pitch_deg,
-                  "roll_deg": cam.roll_deg}
+        angles = {
+            "heading_deg": cam.heading_deg,
+            "pitch_deg": cam.pitch_deg,
+            "roll_deg": cam.roll_deg,
+        }
         hi = dict(angles, **{name: angles[name] + h})
         lo = dict(angles, **{name: angles[name] - h})
-        dr = (rotation_enu_to_cam(hi["heading_deg"], hi["pitch_deg"], hi["roll_deg"])
-              - rotation_enu_to_cam(lo["heading_deg"], lo["pitch_deg"], lo["roll_deg"])) / (2 * h)
-        jac[:, :, k] = edge(dr[0, 0] * es + dr[0, 1] * ns + dr[0, 2] * us,
-                            dr[1, 0] * es + dr[1, 1] * ns + dr[1, 2] * us,
-                            dr[2, 0] * es + dr[2, 1] * ns + dr[2, 2] * us)
+        dr = (
+            rotation_enu_to_cam(hi["heading_deg"], hi["pitch_deg"], hi["roll_deg"])
+            - rotation_enu_to_cam(lo["heading_deg"], lo["pitch_deg"], lo["roll_deg"])
+        ) / (2 * h)
+        jac[:, :, k] = edge(
+            dr[0, 0] * es + dr[0, 1] * ns + dr[0, 2] * us,
+            dr[1, 0] * es + dr[1, 1] * ns + dr[1, 2] * us,
+            dr[2, 0] * es + dr[2, 1] * ns + dr[2, 2] * us,
+        )
     for k, col in ((3, 2), (5, 0), (6, 1)):  # height, east, north move the centre
         jac[:, :, k] = edge(-r[0, col], -r[1, col], -r[2, col])
     ve, vn = -velocity_en[:, 0:1], -velocity_en[:, 1:2]
-    jac[:, :, 7] = edge(r[0, 0] * ve + r[0, 1] * vn, r[1, 0] * ve + r[1, 1] * vn,
-                        r[2, 0] * ve + r[2, 1] * vn)
+    jac[:, :, 7] = edge(
+        r[0, 0] * ve + r[0, 1] * vn, r[1, 0] * ve + r[1, 1] * vn, r[2, 0] * ve + r[2, 1] * vn
+    )
     return boxes, jac
 
 
-def project_boxes(cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray,
-                  size_m: FloatArray) -> FloatArray:
+def project_boxes(
+    cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray, size_m: FloatArray
+) -> FloatArray:
     """2D bounding boxes (n, 4: x1 y1 x2 y2) of 3D vehicle boxes standing on the road."""
-    return _boxes_and_jacobian(cam, np.asarray(centre_en, float).reshape(-1, 2),
-                               np.asarray(heading_deg, float).reshape(-1),
-                               np.asarray(size_m, float).reshape(-1, 3))[0]
+    return _boxes_and_jacobian(
+        cam,
+        np.asarray(centre_en, float).reshape(-1, 2),
+        np.asarray(heading_deg, float).reshape(-1),
+        np.asarray(size_m, float).reshape(-1, 3),
+    )[0]
 
 
 def box_residuals(cam: PinholeCamera, time_offset_s: float, data: BoxData) -> FloatArray:
@@ -188,8 +248,16 @@ class LsqFit:
     bounds: dict[str, tuple[float, float]]
 
 
-def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space: FitSpace,
-               *, loss: str = "soft_l1", f_scale: float = 2.0, max_nfev: int = 200) -> LsqFit:
+def fit_camera(
+    data: BoxData,
+    start: PinholeCamera,
+    start_offset_s: float,
+    space: FitSpace,
+    *,
+    loss: str = "soft_l1",
+    f_scale: float = 2.0,
+    max_nfev: int = 200,
+) -> LsqFit:
     """Solve for the free parameters from ``start``."""
     lo, hi = space.bounds()
     x0 = np.clip(space.pack(start, start_offset_s), lo + 1e-9, hi - 1e-9)
@@ -203,8 +271,9 @@ def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space
     def model(x: FloatArray) -> tuple[FloatArray, FloatArray]:
         cam, dt = space.unpack(x, start, start_offset_s)
         centre = data.centre_en - data.velocity_en * dt
-        boxes, jac = _boxes_and_jacobian(cam, centre, data.heading_deg, data.size_m,
-                                         data.velocity_en)
+        boxes, jac = _boxes_and_jacobian(
+            cam, centre, data.heading_deg, data.size_m, data.velocity_en
+        )
         assert jac is not None
         return boxes, jac
 
@@ -214,29 +283,49 @@ def fit_camera(data: BoxData, start: PinholeCamera, start_offset_s: float, space
         return np.nan_to_num(r[mask], nan=50.0)
 
     def jac(x: FloatArray) -> FloatArray:
-        boxes, j = model(x)
+        _, j = model(x)
         j = j[:, :, free] * w[:, :, None]
         j = j[mask]
         return np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0)
 
-    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), loss=loss, f_scale=f_scale,
-                        x_scale="jac", max_nfev=max_nfev, method="trf")
+    sol = least_squares(
+        fun,
+        x0,
+        jac=jac,
+        bounds=(lo, hi),
+        loss=loss,
+        f_scale=f_scale,
+        x_scale="jac",
+        max_nfev=max_nfev,
+        method="trf",
+    )
     cam, dt = space.unpack(sol.x, start, start_offset_s)
     res = box_residuals(cam, dt, data)
     r = res[data.edge_ok]
-    jac = sol.jac
-    rank = int(np.linalg.matrix_rank(jac))
+    jac_sol = np.asarray(sol.jac)
+    rank = int(np.linalg.matrix_rank(jac_sol))
     # robust scale (MAD) of the weighted residuals, covariance = s^2 (J^T J)^-1
     rw = (res * w)[data.edge_ok]
     rw = rw[np.isfinite(rw)]
     s = 1.4826 * float(np.median(np.abs(rw - np.median(rw)))) if len(rw) else float("nan")
-    jtj = jac.T @ jac
+    jtj = jac_sol.T @ jac_sol
     try:
         cov = np.linalg.inv(jtj) * s * s
     except np.linalg.LinAlgError:
         cov = np.full(jtj.shape, np.inf)
     names = tuple(n for n, f in zip(NAMES, space.free, strict=True) if f)
     bounds = {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi, strict=True)}
-    return LsqFit(cam, dt, float(sol.cost), float(np.sqrt(np.mean(r * r))) if len(r) else np.nan,
-                  int(sol.nfev), bool(sol.success), cov, rank, res,
-                  res / data.sigma_px[:, None], names, bounds)
+    return LsqFit(
+        cam,
+        dt,
+        float(sol.cost),
+        float(np.sqrt(np.mean(r * r))) if len(r) else np.nan,
+        int(sol.nfev),
+        bool(sol.success),
+        cov,
+        rank,
+        res,
+        res / data.sigma_px[:, None],
+        names,
+        bounds,
+    )

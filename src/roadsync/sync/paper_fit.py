@@ -30,8 +30,15 @@ class PaperFit:
     converged: bool
 
 
-def paper_loss(x_px: NDArray, y_px: NDArray, d_ref: NDArray, a_ref: NDArray, width: int,
-               height: int, p: PaperParams) -> tuple[float, NDArray]:
+def paper_loss(
+    x_px: NDArray,
+    y_px: NDArray,
+    d_ref: NDArray,
+    a_ref: NDArray,
+    width: int,
+    height: int,
+    p: PaperParams,
+) -> tuple[float, NDArray]:
     """The loss and its gradient with respect to (vfov, pitch, H, heading)."""
     d, a, jd, ja = paper_distance_bearing(x_px, y_px, width, height, p, jacobian=True)
     ok = np.isfinite(d)
@@ -45,10 +52,22 @@ def paper_loss(x_px: NDArray, y_px: NDArray, d_ref: NDArray, a_ref: NDArray, wid
     return loss, grad
 
 
-def adam_fit(x_px: NDArray, y_px: NDArray, d_ref: NDArray, a_ref: NDArray, width: int,
-             height: int, start: PaperParams, lower: NDArray, upper: NDArray, *,
-             lr: float = 1e-3, max_iter: int = 30000, tol: float = 1e-5,
-             window: int = 500) -> PaperFit:
+def adam_fit(
+    x_px: NDArray,
+    y_px: NDArray,
+    d_ref: NDArray,
+    a_ref: NDArray,
+    width: int,
+    height: int,
+    start: PaperParams,
+    lower: NDArray,
+    upper: NDArray,
+    *,
+    lr: float = 1e-3,
+    max_iter: int = 30000,
+    tol: float = 1e-5,
+    window: int = 500,
+) -> PaperFit:
     """Projected Adam from ``start`` within [lower, upper]."""
     x = np.clip(start.as_array(), lower, upper)
     m = np.zeros(4)

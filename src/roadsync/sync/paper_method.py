@@ -19,7 +19,13 @@ from roadsync.geometry.paper import PaperParams, paper_distance_bearing
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
 from roadsync.sync.association import associate_first_frame, reference_at
-from roadsync.sync.common import CameraOutcome, errors_summary, focal_for, frame_points, start_values
+from roadsync.sync.common import (
+    CameraOutcome,
+    errors_summary,
+    focal_for,
+    frame_points,
+    start_values,
+)
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.filtering import filter_camera_tracks, filter_lidar_tracks
 from roadsync.sync.heading import HeadingEstimate, estimate_heading
@@ -29,8 +35,9 @@ from roadsync.sync.prepare import reference_local
 __all__ = ["heading_for", "startup_windows", "sync_camera_paper"]
 
 
-def heading_for(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfig
-                ) -> tuple[float, str, HeadingEstimate]:
+def heading_for(
+    entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfig
+) -> tuple[float, str, HeadingEstimate]:
     """Algorithm 1, falling back to the site file's heading; raises when neither exists."""
     est = estimate_heading(ref_local, cfg)
     if est.heading_deg is not None:
@@ -40,14 +47,19 @@ def heading_for(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfig
     raise CameraFitError(
         "no heading: no LiDAR vehicle qualifies for Algorithm 1 (straight, standing "
         f"> {cfg.static_min_s:g} s within {cfg.heading_max_dist_m:g} m of the camera) and "
-        "the site file gives no initial heading_deg")
+        "the site file gives no initial heading_deg"
+    )
 
 
-def startup_windows(est: HeadingEstimate, heading_deg: float, cfg: SyncConfig,
-                    t_range: tuple[float, float]) -> list[tuple[float, float]]:
+def startup_windows(
+    est: HeadingEstimate, heading_deg: float, cfg: SyncConfig, t_range: tuple[float, float]
+) -> list[tuple[float, float]]:
     """Windows of ``window_s`` from each start-up of queued vehicles along the heading."""
-    times = sorted(t for t, h in zip(est.startup_times, est.headings_deg, strict=True)
-                   if abs(float(wrap_deg(h - heading_deg))) <= cfg.lidar_max_angle_deg)
+    times = sorted(
+        t
+        for t, h in zip(est.startup_times, est.headings_deg, strict=True)
+        if abs(float(wrap_deg(h - heading_deg))) <= cfg.lidar_max_angle_deg
+    )
     if not times:
         return [t_range]
     windows: list[tuple[float, float]] = []
@@ -67,9 +79,14 @@ def _localise_paper(cam: pd.DataFrame, entry: CameraEntry, p: PaperParams) -> pd
     return out
 
 
-def _collect(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame,
-             windows: list[tuple[float, float]], p: PaperParams, cfg: SyncConfig
-             ) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
+def _collect(
+    entry: CameraEntry,
+    cam: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    windows: list[tuple[float, float]],
+    p: PaperParams,
+    cfg: SyncConfig,
+) -> tuple[pd.DataFrame, list[dict[str, Any]]]:
     """Filter and associate in every window; the matched camera rows with their LiDAR values."""
     rows, assocs = [], []
     for w, (t0, t1) in enumerate(windows):
@@ -80,11 +97,25 @@ def _collect(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame,
         cam_ids = filter_camera_tracks(c, entry.height, cfg)
         ref_ids = filter_lidar_tracks(r, p.heading_deg, cfg)
         loc = _localise_paper(c, entry, p)
-        assoc = associate_first_frame(loc, r, cam_ids, ref_ids, k1=cfg.k1, k2=cfg.k2,
-                                      gate=cfg.gate_cost, max_gap_s=cfg.max_time_gap_s)
-        assocs.append({"window": [t0, t1], "camera_ids": assoc.camera_ids,
-                       "reference_ids": assoc.reference_ids, "matrix": assoc.matrix.tolist(),
-                       "pairs": assoc.pairs})
+        assoc = associate_first_frame(
+            loc,
+            r,
+            cam_ids,
+            ref_ids,
+            k1=cfg.k1,
+            k2=cfg.k2,
+            gate=cfg.gate_cost,
+            max_gap_s=cfg.max_time_gap_s,
+        )
+        assocs.append(
+            {
+                "window": [t0, t1],
+                "camera_ids": assoc.camera_ids,
+                "reference_ids": assoc.reference_ids,
+                "matrix": assoc.matrix.tolist(),
+                "pairs": assoc.pairs,
+            }
+        )
         sel = c[c["track_id"].isin(list(assoc.pairs))].copy()
         sel["ref_id"] = sel["track_id"].map(assoc.pairs)
         sel["window"] = w
@@ -92,8 +123,13 @@ def _collect(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame,
     if not rows:
         return cam.iloc[0:0].assign(ref_id=[], window=[]), assocs
     pts = pd.concat(rows, ignore_index=True)
-    vals = reference_at(ref_local, pts["ref_id"].to_numpy(), pts["timestamp"].to_numpy(),
-                        max_gap_s=0.5, columns=("east_m", "north_m", "distance_m", "bearing_deg"))
+    vals = reference_at(
+        ref_local,
+        pts["ref_id"].to_numpy(),
+        pts["timestamp"].to_numpy(),
+        max_gap_s=0.5,
+        columns=("east_m", "north_m", "distance_m", "bearing_deg"),
+    )
     pts = pd.concat([pts.reset_index(drop=True), vals], axis=1)
     return pts[np.isfinite(pts["distance_m"])].reset_index(drop=True), assocs
 
@@ -103,8 +139,13 @@ def _ground_en(d: np.ndarray, a_deg: np.ndarray) -> np.ndarray:
     return np.stack([d * np.sin(a), d * np.cos(a)], axis=-1)
 
 
-def sync_camera_paper(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
-                      cfg: SyncConfig, network: dict[str, float] | None = None) -> CameraOutcome:
+def sync_camera_paper(
+    entry: CameraEntry,
+    cam: pd.DataFrame,
+    ref: pd.DataFrame,
+    cfg: SyncConfig,
+    network: dict[str, float] | None = None,
+) -> CameraOutcome:
     """Synchronise one camera with the paper's method."""
     t_start = time.perf_counter()
     plane = TangentPlane(entry.lat, entry.lon)
@@ -119,18 +160,40 @@ def sync_camera_paper(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
     windows = startup_windows(est, heading, cfg, t_range)
     p, fit, pairs_prev, rounds = p0, None, None, 0
     pts, assocs = _collect(entry, cam, ref_local, windows, p, cfg)
-    for rounds in range(1, cfg.reassociate_rounds + 1):
+    for rounds in range(1, cfg.reassociate_rounds + 1):  # noqa: B007 (reported after)
         if len(pts) == 0:
-            raise CameraFitError("no camera track could be associated with a LiDAR track "
-                                 f"in {len(windows)} time window(s)")
-        pairs = set(map(tuple, pts[["window", "track_id", "ref_id"]].drop_duplicates()
-                        .astype(str).to_numpy().tolist()))
+            raise CameraFitError(
+                "no camera track could be associated with a LiDAR track "
+                f"in {len(windows)} time window(s)"
+            )
+        pairs = set(
+            map(
+                tuple,
+                pts[["window", "track_id", "ref_id"]]
+                .drop_duplicates()
+                .astype(str)
+                .to_numpy()
+                .tolist(),
+            )
+        )
         if pairs == pairs_prev:
             break
         u, v = frame_points(pts)
-        fit = adam_fit(u, v, pts["distance_m"].to_numpy(), pts["bearing_deg"].to_numpy(),
-                       entry.width, entry.height, p, lower, upper, lr=cfg.adam_lr,
-                       max_iter=cfg.adam_max_iter, tol=cfg.adam_tol, window=cfg.adam_window)
+        fit = adam_fit(
+            u,
+            v,
+            pts["distance_m"].to_numpy(),
+            pts["bearing_deg"].to_numpy(),
+            entry.width,
+            entry.height,
+            p,
+            lower,
+            upper,
+            lr=cfg.adam_lr,
+            max_iter=cfg.adam_max_iter,
+            tol=cfg.adam_tol,
+            window=cfg.adam_window,
+        )
         pairs_prev, p = pairs, fit.params
         # the association is repeated with the refined camera until it no longer changes
         pts_new, assocs_new = _collect(entry, cam, ref_local, windows, p, cfg)
@@ -141,8 +204,12 @@ def sync_camera_paper(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
         raise CameraFitError("the optimisation did not run")
     u, v = frame_points(pts)
     ref_en = pts[["east_m", "north_m"]].to_numpy()
-    before = errors_summary(_ground_en(*paper_distance_bearing(u, v, entry.width, entry.height, p0)), ref_en)
-    after = errors_summary(_ground_en(*paper_distance_bearing(u, v, entry.width, entry.height, p)), ref_en)
+    before = errors_summary(
+        _ground_en(*paper_distance_bearing(u, v, entry.width, entry.height, p0)), ref_en
+    )
+    after = errors_summary(
+        _ground_en(*paper_distance_bearing(u, v, entry.width, entry.height, p)), ref_en
+    )
     n_tracks = int(pts["track_id"].nunique())
     status, reasons = "ok", []
     if n_tracks < cfg.min_matched_tracks:
@@ -154,22 +221,50 @@ def sync_camera_paper(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
     if reasons:
         status = "degraded"
     camera = CalibratedCamera(
-        id=entry.id, lat=entry.lat, lon=entry.lon, width=entry.width, height=entry.height,
-        height_m=p.height_m, heading_deg=p.heading_deg % 360.0, pitch_deg=p.pitch_deg,
-        roll_deg=0.0, focal_px=focal_for(p.vfov_deg, entry.height), cx=entry.width / 2.0,
-        cy=entry.height / 2.0, time_offset_s=0.0, model="paper-lphi", fit={})
+        id=entry.id,
+        lat=entry.lat,
+        lon=entry.lon,
+        width=entry.width,
+        height=entry.height,
+        height_m=p.height_m,
+        heading_deg=p.heading_deg % 360.0,
+        pitch_deg=p.pitch_deg,
+        roll_deg=0.0,
+        focal_px=focal_for(p.vfov_deg, entry.height),
+        cx=entry.width / 2.0,
+        cy=entry.height / 2.0,
+        time_offset_s=0.0,
+        model="paper-lphi",
+        fit={},
+    )
     fitd: dict[str, Any] = {
-        "status": status, "reasons": reasons, "method": "paper",
-        "matched_tracks": n_tracks, "points": int(len(pts)), "rmse_m": after["rmse_l_m"],
-        "iterations": fit.iterations, "converged": fit.converged,
-        "association_rounds": rounds, "loss_initial": fit.loss_initial,
-        "loss_final": fit.loss_final, "heading_source": heading_src,
-        "heading_algorithm1_deg": est.heading_deg, "start": {**p0.__dict__, "source": sv.source},
-        "before": before, "after": after, "seconds": time.perf_counter() - t_start,
+        "status": status,
+        "reasons": reasons,
+        "method": "paper",
+        "matched_tracks": n_tracks,
+        "points": len(pts),
+        "rmse_m": after["rmse_l_m"],
+        "iterations": fit.iterations,
+        "converged": fit.converged,
+        "association_rounds": rounds,
+        "loss_initial": fit.loss_initial,
+        "loss_final": fit.loss_final,
+        "heading_source": heading_src,
+        "heading_algorithm1_deg": est.heading_deg,
+        "start": {**p0.__dict__, "source": sv.source},
+        "before": before,
+        "after": after,
+        "seconds": time.perf_counter() - t_start,
     }
     camera = CalibratedCamera(**{**camera.__dict__, "fit": fitd})
-    diag = {"heading": {"kept": est.track_ids, "headings_deg": est.headings_deg,
-                        "mode_deg": est.heading_deg}, "windows": windows,
-            "associations": assocs,
-            "pairs": pts[["timestamp", "track_id", "ref_id"]].to_dict(orient="list")}
+    diag = {
+        "heading": {
+            "kept": est.track_ids,
+            "headings_deg": est.headings_deg,
+            "mode_deg": est.heading_deg,
+        },
+        "windows": windows,
+        "associations": assocs,
+        "pairs": pts[["timestamp", "track_id", "ref_id"]].to_dict(orient="list"),
+    }
     return CameraOutcome(entry.id, camera, fitd, diag)

@@ -58,25 +58,31 @@ def load_reference(site: Site) -> pd.DataFrame:
 def load_camera_tracks(site: Site, entry: CameraEntry, detector: str | None = None) -> pd.DataFrame:
     """The camera's tracks: from its track file, or by detecting and tracking its video."""
     if entry.tracks is not None:
-        return read_camera_tracks(site.path(entry.tracks), fps=entry.fps,
-                                  start_time=entry.start_time)
+        return read_camera_tracks(
+            site.path(entry.tracks), fps=entry.fps, start_time=entry.start_time
+        )
     assert entry.video is not None  # the site model guarantees tracks or video
     if detector is None:
-        raise InputError("the camera has only 'video'; tracking it needs a detector model "
-                         "(--detector MODEL.onnx)", file=str(site.path(entry.video)))
+        raise InputError(
+            "the camera has only 'video'; tracking it needs a detector model "
+            "(--detector MODEL.onnx)",
+            file=str(site.path(entry.video)),
+        )
     from roadsync.io.tracks import validate_camera_tracks
     from roadsync.video import track_video
 
-    df = track_video(site.path(entry.video), detector, fps=entry.fps,
-                     start_time=entry.start_time or 0.0)
+    df = track_video(
+        site.path(entry.video), detector, fps=entry.fps, start_time=entry.start_time or 0.0
+    )
     return validate_camera_tracks(df, str(site.path(entry.video)))
 
 
 def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
     """Calibration-network start values for a camera with an image and no initial values."""
     init = entry.initial
-    if entry.image is None or (init.pitch_deg is not None and
-                               (init.vfov_deg is not None or init.focal_px is not None)):
+    if entry.image is None or (
+        init.pitch_deg is not None and (init.vfov_deg is not None or init.focal_px is not None)
+    ):
         return None
     try:
         from roadsync.calib import estimate_from_image
@@ -87,8 +93,9 @@ def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
     return {"pitch_deg": est.pitch_deg, "roll_deg": est.roll_deg, "vfov_deg": est.vfov_deg}
 
 
-def sync_camera(site: Site, entry: CameraEntry, ref: pd.DataFrame, cfg: SyncConfig,
-                detector: str | None = None) -> CameraOutcome:
+def sync_camera(
+    site: Site, entry: CameraEntry, ref: pd.DataFrame, cfg: SyncConfig, detector: str | None = None
+) -> CameraOutcome:
     """Synchronise one camera; any roadsync error becomes a failed outcome."""
     t0 = time.perf_counter()
     try:
@@ -103,14 +110,26 @@ def sync_camera(site: Site, entry: CameraEntry, ref: pd.DataFrame, cfg: SyncConf
         return sync_camera_roadsync(entry, cam, ref, cfg, network)
     except RoadsyncError as exc:
         log.warning("camera %s failed: %s", entry.id, exc)
-        return CameraOutcome(entry.id, None, {"status": "failed", "reason": str(exc),
-                                              "method": cfg.method,
-                                              "seconds": time.perf_counter() - t0})
+        return CameraOutcome(
+            entry.id,
+            None,
+            {
+                "status": "failed",
+                "reason": str(exc),
+                "method": cfg.method,
+                "seconds": time.perf_counter() - t0,
+            },
+        )
 
 
-def sync_site(site: Site, cfg: SyncConfig | None = None, *, jobs: int | None = None,
-              detector: str | None = None,
-              on_done: Callable[[CameraOutcome], None] | None = None) -> SiteSync:
+def sync_site(
+    site: Site,
+    cfg: SyncConfig | None = None,
+    *,
+    jobs: int | None = None,
+    detector: str | None = None,
+    on_done: Callable[[CameraOutcome], None] | None = None,
+) -> SiteSync:
     """Synchronise every camera of ``site`` in parallel (``jobs`` processes; default one
     per core, at most one per camera)."""
     cfg = cfg or SyncConfig()
@@ -125,8 +144,9 @@ def sync_site(site: Site, cfg: SyncConfig | None = None, *, jobs: int | None = N
                 on_done(outcomes[entry.id])
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(sync_camera, site, e, ref, cfg, detector): e.id
-                       for e in site.cameras}
+            futures = {
+                pool.submit(sync_camera, site, e, ref, cfg, detector): e.id for e in site.cameras
+            }
             for fut in as_completed(futures):
                 out = fut.result()
                 outcomes[out.camera_id] = out
@@ -141,14 +161,34 @@ def metrics_of(result: SiteSync) -> dict[str, Any]:
     cams = {}
     for cid, out in result.outcomes.items():
         f = out.fit
-        cams[cid] = {k: f.get(k) for k in (
-            "status", "reason", "reasons", "method", "matched_tracks", "points", "before",
-            "after", "iterations", "seconds", "time_offset_s", "uncertainty") if k in f}
+        cams[cid] = {
+            k: f.get(k)
+            for k in (
+                "status",
+                "reason",
+                "reasons",
+                "method",
+                "matched_tracks",
+                "points",
+                "before",
+                "after",
+                "iterations",
+                "seconds",
+                "time_offset_s",
+                "uncertainty",
+            )
+            if k in f
+        }
     statuses = [o.status for o in result.outcomes.values()]
-    return {"site": result.site, "method": result.method, "seconds": result.seconds,
-            "jobs": result.jobs, "cameras": cams,
-            "summary": {s: statuses.count(s) for s in ("ok", "degraded", "failed")},
-            **result.extra}
+    return {
+        "site": result.site,
+        "method": result.method,
+        "seconds": result.seconds,
+        "jobs": result.jobs,
+        "cameras": cams,
+        "summary": {s: statuses.count(s) for s in ("ok", "degraded", "failed")},
+        **result.extra,
+    }
 
 
 def write_outputs(result: SiteSync, out_dir: str | Path) -> dict[str, Path]:
@@ -159,9 +199,9 @@ def write_outputs(result: SiteSync, out_dir: str | Path) -> dict[str, Path]:
     failed = {cid: o.fit for cid, o in result.outcomes.items() if o.camera is None}
     paths = {}
     for cid, o in result.outcomes.items():
-        paths[f"diagnostics/{cid}"] = write_json_atomic(out / "diagnostics" / f"{cid}.json",
-                                                        {"camera": cid, "fit": o.fit,
-                                                         **o.diagnostics})
+        paths[f"diagnostics/{cid}"] = write_json_atomic(
+            out / "diagnostics" / f"{cid}.json", {"camera": cid, "fit": o.fit, **o.diagnostics}
+        )
     paths["metrics"] = write_json_atomic(out / "metrics.json", metrics_of(result))
     paths["cameras"] = write_cameras_json(out / "cameras.json", result.site, cams, failed)
     return paths

@@ -22,8 +22,9 @@ def segments(sorted_ids: NDArray | pd.Series) -> tuple[NDArray[np.int64], NDArra
     return starts, stops
 
 
-def reference_local(ref: pd.DataFrame, lat0_deg: float, lon0_deg: float,
-                    plane: TangentPlane | None = None) -> pd.DataFrame:
+def reference_local(
+    ref: pd.DataFrame, lat0_deg: float, lon0_deg: float, plane: TangentPlane | None = None
+) -> pd.DataFrame:
     """Add east_m, north_m, distance_m, bearing_deg relative to (lat0, lon0)."""
     plane = plane or TangentPlane(lat0_deg, lon0_deg)
     en = plane.enu(ref["lat"].to_numpy(), ref["lon"].to_numpy())

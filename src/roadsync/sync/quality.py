@@ -36,8 +36,7 @@ def _centre(cam: PinholeCamera, boxes: NDArray, psi: NDArray, size: NDArray) -> 
     return footprint_centres(cam, boxes, psi, size[:, 0], size[:, 1], size[:, 2])
 
 
-def _empirical(dist_m: NDArray, err_m: NDArray, min_rows: int = 30
-               ) -> tuple[NDArray, NDArray]:
+def _empirical(dist_m: NDArray, err_m: NDArray, min_rows: int = 30) -> tuple[NDArray, NDArray]:
     """RMS and 90 % quantile of measured errors in bins around DISTANCES_M (NaN if few)."""
     edges = np.concatenate([[0.0], 0.5 * (DISTANCES_M[1:] + DISTANCES_M[:-1]), [np.inf]])
     rms = np.full(len(DISTANCES_M), np.nan)
@@ -61,8 +60,9 @@ def _p90_of(cov: NDArray) -> NDArray:
     return np.asarray(out)
 
 
-def position_error_model(fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None = None,
-                         residual_m: NDArray | None = None) -> dict[str, list[float]]:
+def position_error_model(
+    fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None = None, residual_m: NDArray | None = None
+) -> dict[str, list[float]]:
     """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M."""
     cam = fit.camera
     h = np.radians(cam.heading_deg)
@@ -105,9 +105,14 @@ def position_error_model(fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None 
     rms = np.sqrt(box_rms**2 + cal_rms**2)
     p90 = np.sqrt(box_p90**2 + cal_p90**2)
     ok = np.isfinite(base).all(axis=1)
-    return {"distance_m": DISTANCES_M[ok].tolist(), "rms_m": rms[ok].tolist(),
-            "p90_m": p90[ok].tolist(), "calibration_rms_m": cal_rms[ok].tolist(),
-            "measured": np.isfinite(emp_rms)[ok].tolist(), "pixel_sigma": s_px}
+    return {
+        "distance_m": DISTANCES_M[ok].tolist(),
+        "rms_m": rms[ok].tolist(),
+        "p90_m": p90[ok].tolist(),
+        "calibration_rms_m": cal_rms[ok].tolist(),
+        "measured": np.isfinite(emp_rms)[ok].tolist(),
+        "pixel_sigma": s_px,
+    }
 
 
 def robust_sigma(fit: LsqFit) -> float:
@@ -122,8 +127,13 @@ def robust_px(fit: LsqFit) -> float:
     return float(1.4826 * np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
 
 
-def assess(fit: LsqFit, data: BoxData, pairs: dict[str, str], cfg: SyncConfig,
-           error_model: dict[str, list[float]]) -> dict[str, Any]:
+def assess(
+    fit: LsqFit,
+    data: BoxData,
+    pairs: dict[str, str],
+    cfg: SyncConfig,
+    error_model: dict[str, list[float]],
+) -> dict[str, Any]:
     """``ok`` / ``degraded`` / ``failed`` with the reasons, and the uncertainty table."""
     reasons: list[str] = []
     failed: list[str] = []
@@ -134,14 +144,18 @@ def assess(fit: LsqFit, data: BoxData, pairs: dict[str, str], cfg: SyncConfig,
         reasons.append(f"only {n_tracks} matched vehicles (< {cfg.min_matched_tracks})")
     if len(data) < cfg.min_points:
         reasons.append(f"only {len(data)} matched boxes (< {cfg.min_points})")
-    dist = np.hypot(data.centre_en[:, 0] - fit.camera.east_m, data.centre_en[:, 1] - fit.camera.north_m)
+    dist = np.hypot(
+        data.centre_en[:, 0] - fit.camera.east_m, data.centre_en[:, 1] - fit.camera.north_m
+    )
     spread = float(np.percentile(dist, 90) - np.percentile(dist, 10)) if len(dist) else 0.0
     if spread < 10.0:
         reasons.append(f"no spread in distance (10-90 % range {spread:.1f} m < 10 m)")
     robust = robust_sigma(fit)
     if not np.isfinite(robust) or robust > cfg.good_robust_sigma:
-        reasons.append(f"large residuals (robust scale {robust:.1f} x the expected noise "
-                       f"> {cfg.good_robust_sigma:g})")
+        reasons.append(
+            f"large residuals (robust scale {robust:.1f} x the expected noise "
+            f"> {cfg.good_robust_sigma:g})"
+        )
     if robust > 4.0 * cfg.good_robust_sigma:
         failed.append(f"residuals far too large ({robust:.1f} x the expected noise)")
     if fit.jacobian_rank < len(fit.free_names):
@@ -155,11 +169,25 @@ def assess(fit: LsqFit, data: BoxData, pairs: dict[str, str], cfg: SyncConfig,
     if p90.get(60.0, 0.0) > 3.0:
         reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")
     status = "failed" if failed else ("degraded" if reasons else "ok")
-    return {"status": status, "reasons": failed + reasons, "uncertainty": error_model,
-            "distance_spread_m": spread, "robust_sigma": robust, "robust_px": robust_px(fit)}
+    return {
+        "status": status,
+        "reasons": failed + reasons,
+        "uncertainty": error_model,
+        "distance_spread_m": spread,
+        "robust_sigma": robust,
+        "robust_px": robust_px(fit),
+    }
 
 
 def _values(fit: LsqFit) -> list[float]:
     c = fit.camera
-    return [c.focal_px, c.pitch_deg, c.roll_deg, c.height_m, c.heading_deg, c.east_m,
-            c.north_m, fit.time_offset_s]
+    return [
+        c.focal_px,
+        c.pitch_deg,
+        c.roll_deg,
+        c.height_m,
+        c.heading_deg,
+        c.east_m,
+        c.north_m,
+        fit.time_offset_s,
+    ]

@@ -30,7 +30,7 @@ from roadsync.sync.common import CameraOutcome, errors_summary, start_values
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.heading import estimate_heading
 from roadsync.sync.localize import PRIOR_COLUMNS, track_footprints, with_size_prior
-from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, fit_camera
+from roadsync.sync.lsq_fit import BoxData, FitSpace, LsqFit, fit_camera
 from roadsync.sync.prepare import reference_local, segments
 from roadsync.sync.quality import assess, position_error_model, robust_sigma
 from roadsync.sync.search import coarse_search
@@ -43,9 +43,14 @@ FloatArray = NDArray[np.float64]
 def camera_ground(cam: PinholeCamera, tracks: pd.DataFrame, time_offset_s: float) -> pd.DataFrame:
     """Footprint centres of camera boxes (class size priors, heading from the track)."""
     en = track_footprints(cam, tracks)
-    return pd.DataFrame({"timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
-                         "track_id": tracks["track_id"].to_numpy(), "east_m": en[:, 0],
-                         "north_m": en[:, 1]})
+    return pd.DataFrame(
+        {
+            "timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
+            "track_id": tracks["track_id"].to_numpy(),
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+        }
+    )
 
 
 def _subsample(tracks: pd.DataFrame, per_track: int) -> pd.DataFrame:
@@ -58,8 +63,14 @@ def _subsample(tracks: pd.DataFrame, per_track: int) -> pd.DataFrame:
     return tracks[keep]
 
 
-def _box_data(cam_rows: pd.DataFrame, ref_local: pd.DataFrame, pairs: dict[str, str],
-              offset_s: float, camera: PinholeCamera, cfg: SyncConfig) -> BoxData:
+def _box_data(
+    cam_rows: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    pairs: dict[str, str],
+    offset_s: float,
+    camera: PinholeCamera,
+    cfg: SyncConfig,
+) -> BoxData:
     rows = cam_rows[cam_rows["track_id"].isin(list(pairs))]
     t_site = rows["timestamp"].to_numpy(float) - offset_s
     vals = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_site)
@@ -71,19 +82,40 @@ def _box_data(cam_rows: pd.DataFrame, ref_local: pd.DataFrame, pairs: dict[str, 
     vel = np.stack([speed * np.sin(psi), speed * np.cos(psi)], axis=1)
     centre = vals[["east_m", "north_m"]].to_numpy() + vel * offset_s
     prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
-    size = np.stack([vals.get(c, pd.Series(np.nan, index=vals.index)).to_numpy(float)
-                     for c in ("length_m", "width_m", "height_m")], axis=1)
+    size = np.stack(
+        [
+            vals.get(c, pd.Series(np.nan, index=vals.index)).to_numpy(float)
+            for c in ("length_m", "width_m", "height_m")
+        ],
+        axis=1,
+    )
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
     boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
     m = 2.0
-    edge_ok = np.stack([boxes[:, 0] > m, boxes[:, 1] > m, boxes[:, 2] < camera.width - m,
-                        boxes[:, 3] < camera.height - m], axis=1)
+    edge_ok = np.stack(
+        [
+            boxes[:, 0] > m,
+            boxes[:, 1] > m,
+            boxes[:, 2] < camera.width - m,
+            boxes[:, 3] < camera.height - m,
+        ],
+        axis=1,
+    )
     dist = np.hypot(centre[:, 0] - camera.east_m, centre[:, 1] - camera.north_m)
     # expected pixel noise: the detector's, and the reference position noise seen at range
-    sigma = np.hypot(cfg.detector_sigma_px,
-                     camera.focal_px * cfg.reference_sigma_m / np.maximum(dist, 1.0))
-    return BoxData(boxes, centre, vel, vals["heading_deg"].to_numpy(), size, edge_ok,
-                   rows["track_id"].to_numpy(), sigma)
+    sigma = np.hypot(
+        cfg.detector_sigma_px, camera.focal_px * cfg.reference_sigma_m / np.maximum(dist, 1.0)
+    )
+    return BoxData(
+        boxes,
+        centre,
+        vel,
+        vals["heading_deg"].to_numpy(),
+        size,
+        edge_ok,
+        rows["track_id"].to_numpy(),
+        sigma,
+    )
 
 
 def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
@@ -91,17 +123,42 @@ def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
     f_lo = float(focal_from_vfov(b.vfov_deg[1], entry.height))
     f_hi = float(focal_from_vfov(b.vfov_deg[0], entry.height))
     r = b.position_radius_m
-    free = (True, True, cfg.estimate_roll, True, True, cfg.estimate_position,
-            cfg.estimate_position, cfg.estimate_time_offset)
-    lower = (f_lo, b.pitch_deg[0], b.roll_deg[0], b.height_m[0],
-             heading_deg - b.heading_window_deg, -r, -r, b.time_offset_s[0])
-    upper = (f_hi, b.pitch_deg[1], b.roll_deg[1], b.height_m[1],
-             heading_deg + b.heading_window_deg, r, r, b.time_offset_s[1])
+    free = (
+        True,
+        True,
+        cfg.estimate_roll,
+        True,
+        True,
+        cfg.estimate_position,
+        cfg.estimate_position,
+        cfg.estimate_time_offset,
+    )
+    lower = (
+        f_lo,
+        b.pitch_deg[0],
+        b.roll_deg[0],
+        b.height_m[0],
+        heading_deg - b.heading_window_deg,
+        -r,
+        -r,
+        b.time_offset_s[0],
+    )
+    upper = (
+        f_hi,
+        b.pitch_deg[1],
+        b.roll_deg[1],
+        b.height_m[1],
+        heading_deg + b.heading_window_deg,
+        r,
+        r,
+        b.time_offset_s[1],
+    )
     return FitSpace(entry.width, entry.height, free, lower, upper)
 
 
-def _initial_heading(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfig
-                     ) -> tuple[float | None, str, Any]:
+def _initial_heading(
+    entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfig
+) -> tuple[float | None, str, Any]:
     est = estimate_heading(ref_local, cfg)
     if entry.initial.heading_deg is not None:
         return entry.initial.heading_deg, "site", est
@@ -110,27 +167,44 @@ def _initial_heading(entry: CameraEntry, ref_local: pd.DataFrame, cfg: SyncConfi
     return None, "search", est
 
 
-def _associate(camera: PinholeCamera, rows: pd.DataFrame, offset: float,
-               ref_local: pd.DataFrame, grid: tuple, gate: float, cfg: SyncConfig
-               ) -> dict[str, str]:
-    return associate_trajectories(camera_ground(camera, rows, offset), ref_local, gate_m=gate,
-                                  grid=grid, origin_en=(camera.east_m, camera.north_m),
-                                  range_scale_m=cfg.range_scale_m).pairs
+def _associate(
+    camera: PinholeCamera,
+    rows: pd.DataFrame,
+    offset: float,
+    ref_local: pd.DataFrame,
+    grid: tuple,
+    gate: float,
+    cfg: SyncConfig,
+) -> dict[str, str]:
+    return associate_trajectories(
+        camera_ground(camera, rows, offset),
+        ref_local,
+        gate_m=gate,
+        grid=grid,
+        origin_en=(camera.east_m, camera.north_m),
+        range_scale_m=cfg.range_scale_m,
+    ).pairs
 
 
-def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start: PinholeCamera,
-           cfg: SyncConfig) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float]]:
+def _solve(
+    entry: CameraEntry,
+    cam: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    start: PinholeCamera,
+    cfg: SyncConfig,
+) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float]]:
     """Associate -> fit -> re-associate until the matching is stable, then free the
     clock offset and the pole position (which trade off against range while the camera
     is still rough), re-associate once more and fit on more boxes per track."""
     rows = _subsample(cam, cfg.association_boxes_per_track)
     full = _space(entry, cfg, start.heading_deg)
-    early = replace(full, free=full.free[:5] + (False, False, False))
+    early = replace(full, free=(*full.free[:5], False, False, False))
     grid = _bucket_grid(ref_local)
-    camera, offset, pairs, fit = start, 0.0, {}, None
+    camera, offset, fit = start, 0.0, None
+    pairs: dict[str, str] = {}
     gates: list[float] = []
     rounds = 0
-    for rounds in range(1, cfg.max_rounds + 1):
+    for rounds in range(1, cfg.max_rounds + 1):  # noqa: B007 (reported after)
         # a wide gate from the coarse start, the working gate once the camera is fitted
         gate = cfg.gate_m * (2.0 if fit is None else 1.0)
         gates.append(gate)
@@ -145,30 +219,39 @@ def _solve(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame, start
         data = _box_data(rows, ref_local, pairs, offset, camera, cfg)
         if len(data) < 4:
             break
-        fit = fit_camera(data, camera, offset, early, loss=cfg.robust_loss,
-                         f_scale=cfg.robust_scale, max_nfev=30)
+        fit = fit_camera(
+            data, camera, offset, early, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=30
+        )
         camera, offset = fit.camera, fit.time_offset_s
     if fit is None:
-        raise CameraFitError("no camera track could be associated with a reference track "
-                             f"(gate {gates[0] if gates else cfg.gate_m:g} m after the coarse "
-                             "search): does the camera see the reference sensor's area?")
+        raise CameraFitError(
+            "no camera track could be associated with a reference track "
+            f"(gate {gates[0] if gates else cfg.gate_m:g} m after the coarse "
+            "search): does the camera see the reference sensor's area?"
+        )
     if full.free != early.free:
         data = _box_data(rows, ref_local, pairs, offset, camera, cfg)
-        fit = fit_camera(data, camera, offset, full, loss=cfg.robust_loss,
-                         f_scale=cfg.robust_scale, max_nfev=30)
+        fit = fit_camera(
+            data, camera, offset, full, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=30
+        )
         camera, offset = fit.camera, fit.time_offset_s
         pairs = _associate(camera, rows, offset, ref_local, grid, cfg.gate_m, cfg) or pairs
         gates.append(cfg.gate_m)
     final_rows = _subsample(cam, cfg.max_boxes_per_track)
     data = _box_data(final_rows, ref_local, pairs, offset, camera, cfg)
-    fit = fit_camera(data, camera, offset, full, loss=cfg.robust_loss,
-                     f_scale=cfg.robust_scale, max_nfev=50)
+    fit = fit_camera(
+        data, camera, offset, full, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=50
+    )
     return fit, pairs, data, rounds, gates
 
 
-def _solve_from(entry: CameraEntry, cam: pd.DataFrame, ref_local: pd.DataFrame,
-                starts: list[PinholeCamera], cfg: SyncConfig
-                ) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float], int]:
+def _solve_from(
+    entry: CameraEntry,
+    cam: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    starts: list[PinholeCamera],
+    cfg: SyncConfig,
+) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float], int]:
     """Solve from the first start; move on to the next while the fit is clearly bad
     (few matched vehicles or large robust residuals), keep the best."""
     best: tuple[float, Any] | None = None
@@ -199,8 +282,13 @@ def _fit_summary(fit: LsqFit) -> dict[str, Any]:
     return {name: float(s) for name, s in zip(fit.free_names, sigma, strict=True)}
 
 
-def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame,
-                         cfg: SyncConfig, network: dict[str, float] | None = None) -> CameraOutcome:
+def sync_camera_roadsync(
+    entry: CameraEntry,
+    cam: pd.DataFrame,
+    ref: pd.DataFrame,
+    cfg: SyncConfig,
+    network: dict[str, float] | None = None,
+) -> CameraOutcome:
     """Synchronise one camera with roadsync's method."""
     t_start = time.perf_counter()
     plane = TangentPlane(entry.lat, entry.lon)
@@ -217,41 +305,86 @@ def sync_camera_roadsync(entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFram
     rows = cam[cam["track_id"].isin(list(pairs))]
     t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s
     ref_after = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_after)
-    ref_before = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(),
-                              rows["timestamp"].to_numpy(float))
-    start_cam = PinholeCamera(entry.width, entry.height, float(focal_from_vfov(sv.vfov_deg, entry.height)),
-                              heading if heading is not None else start.heading_deg,
-                              sv.pitch_deg, sv.roll_deg, sv.height_m)
-    before = errors_summary(camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
-                            ref_before[["east_m", "north_m"]].to_numpy())
-    pred_after = camera_ground(fit.camera, rows, fit.time_offset_s)[["east_m", "north_m"]].to_numpy()
+    ref_before = reference_at(
+        ref_local, rows["track_id"].map(pairs).to_numpy(), rows["timestamp"].to_numpy(float)
+    )
+    start_cam = PinholeCamera(
+        entry.width,
+        entry.height,
+        float(focal_from_vfov(sv.vfov_deg, entry.height)),
+        heading if heading is not None else start.heading_deg,
+        sv.pitch_deg,
+        sv.roll_deg,
+        sv.height_m,
+    )
+    before = errors_summary(
+        camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
+        ref_before[["east_m", "north_m"]].to_numpy(),
+    )
+    pred_after = camera_ground(fit.camera, rows, fit.time_offset_s)[
+        ["east_m", "north_m"]
+    ].to_numpy()
     ref_en = ref_after[["east_m", "north_m"]].to_numpy()
     after = errors_summary(pred_after, ref_en)
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
-    quality = assess(fit, data, pairs, cfg,
-                     position_error_model(fit, data, ref_dist_m, residual_m))
+    quality = assess(fit, data, pairs, cfg, position_error_model(fit, data, ref_dist_m, residual_m))
     c = fit.camera
     lat, lon = plane.geodetic(c.east_m, c.north_m)
     fitd: dict[str, Any] = {
-        "status": quality["status"], "reasons": quality["reasons"], "method": "roadsync",
-        "matched_tracks": int(len(set(data.track))), "points": int(len(data)),
-        "rmse_m": after["rmse_l_m"], "rms_px": fit.rms_px, "nfev": fit.nfev,
-        "association_rounds": rounds, "gates_m": gates, "heading_source": heading_src,
-        "heading_algorithm1_deg": est.heading_deg, "search": search,
-        "start": {"vfov_deg": sv.vfov_deg, "pitch_deg": sv.pitch_deg, "height_m": sv.height_m,
-                  "roll_deg": sv.roll_deg, "heading_deg": heading, "source": sv.source},
-        "position_offset_m": [c.east_m, c.north_m], "time_offset_s": fit.time_offset_s,
-        "sigma": _fit_summary(fit), "uncertainty": quality["uncertainty"],
-        "before": before, "after": after, "seconds": time.perf_counter() - t_start,
+        "status": quality["status"],
+        "reasons": quality["reasons"],
+        "method": "roadsync",
+        "matched_tracks": len(set(data.track)),
+        "points": len(data),
+        "rmse_m": after["rmse_l_m"],
+        "rms_px": fit.rms_px,
+        "nfev": fit.nfev,
+        "association_rounds": rounds,
+        "gates_m": gates,
+        "heading_source": heading_src,
+        "heading_algorithm1_deg": est.heading_deg,
+        "search": search,
+        "start": {
+            "vfov_deg": sv.vfov_deg,
+            "pitch_deg": sv.pitch_deg,
+            "height_m": sv.height_m,
+            "roll_deg": sv.roll_deg,
+            "heading_deg": heading,
+            "source": sv.source,
+        },
+        "position_offset_m": [c.east_m, c.north_m],
+        "time_offset_s": fit.time_offset_s,
+        "sigma": _fit_summary(fit),
+        "uncertainty": quality["uncertainty"],
+        "before": before,
+        "after": after,
+        "seconds": time.perf_counter() - t_start,
     }
     camera = CalibratedCamera(
-        id=entry.id, lat=float(lat), lon=float(lon), width=entry.width, height=entry.height,
-        height_m=c.height_m, heading_deg=c.heading_deg % 360.0, pitch_deg=c.pitch_deg,
-        roll_deg=c.roll_deg, focal_px=c.focal_px, cx=float(c.cx or entry.width / 2),
-        cy=float(c.cy or entry.height / 2), time_offset_s=fit.time_offset_s,
-        model="pinhole-ground-plane", fit=fitd)
-    diag = {"heading": {"kept": est.track_ids, "headings_deg": est.headings_deg,
-                        "mode_deg": est.heading_deg}, "pairs": pairs,
-            "residuals_px": np.round(fit.residuals_px, 2).tolist()[:2000]}
+        id=entry.id,
+        lat=float(lat),
+        lon=float(lon),
+        width=entry.width,
+        height=entry.height,
+        height_m=c.height_m,
+        heading_deg=c.heading_deg % 360.0,
+        pitch_deg=c.pitch_deg,
+        roll_deg=c.roll_deg,
+        focal_px=c.focal_px,
+        cx=float(c.cx or entry.width / 2),
+        cy=float(c.cy or entry.height / 2),
+        time_offset_s=fit.time_offset_s,
+        model="pinhole-ground-plane",
+        fit=fitd,
+    )
+    diag = {
+        "heading": {
+            "kept": est.track_ids,
+            "headings_deg": est.headings_deg,
+            "mode_deg": est.heading_deg,
+        },
+        "pairs": pairs,
+        "residuals_px": np.round(fit.residuals_px, 2).tolist()[:2000],
+    }
     return CameraOutcome(entry.id, camera, fitd, diag)

@@ -26,8 +26,14 @@ __all__ = ["coarse_search"]
 
 
 class _Scorer:
-    def __init__(self, entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFrame,
-                 tau_m: float, range_scale_m: float) -> None:
+    def __init__(
+        self,
+        entry: CameraEntry,
+        rows: pd.DataFrame,
+        ref_local: pd.DataFrame,
+        tau_m: float,
+        range_scale_m: float,
+    ) -> None:
         self.range_scale_m = range_scale_m
         t0, step, self.pe, self.pn, _, _, _, _ = _bucket_grid(ref_local)
         b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
@@ -39,18 +45,32 @@ class _Scorer:
         self.entry = entry
         self.tau = tau_m
 
-    def camera(self, heading: float, pitch: float, vfov: float, height: float,
-               roll: float) -> PinholeCamera:
+    def camera(
+        self, heading: float, pitch: float, vfov: float, height: float, roll: float
+    ) -> PinholeCamera:
         e = self.entry
-        return PinholeCamera(e.width, e.height, float(focal_from_vfov(vfov, e.height)),
-                             heading % 360.0, pitch, roll, height)
+        return PinholeCamera(
+            e.width,
+            e.height,
+            float(focal_from_vfov(vfov, e.height)),
+            heading % 360.0,
+            pitch,
+            roll,
+            height,
+        )
 
     def score(self, cam: PinholeCamera) -> float:
         if len(self.b) == 0:
             return float("inf")
         en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size)
-        d = scaled_distance(self.pe[self.b], self.pn[self.b], en[:, 0:1], en[:, 1:2],
-                            (cam.east_m, cam.north_m), self.range_scale_m)
+        d = scaled_distance(
+            self.pe[self.b],
+            self.pn[self.b],
+            en[:, 0:1],
+            en[:, 1:2],
+            (cam.east_m, cam.north_m),
+            self.range_scale_m,
+        )
         with np.errstate(invalid="ignore"):
             best = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1)
         return float(np.mean(np.minimum(best, self.tau)))
@@ -60,10 +80,16 @@ def _grid(centre: float | None, known: list[float], unknown: list[float]) -> lis
     return unknown if centre is None else [centre + k for k in known]
 
 
-def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFrame,
-                  sv: StartValues, heading_deg: float | None, cfg: SyncConfig,
-                  tau_m: float = 8.0, n_candidates: int = 3
-                  ) -> tuple[list[PinholeCamera], dict[str, Any]]:
+def coarse_search(
+    entry: CameraEntry,
+    rows: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    sv: StartValues,
+    heading_deg: float | None,
+    cfg: SyncConfig,
+    tau_m: float = 8.0,
+    n_candidates: int = 3,
+) -> tuple[list[PinholeCamera], dict[str, Any]]:
     """Start cameras on a coarse grid around what is known, best first: the best grid
     point, then the best ones that differ clearly from those already taken, then the
     site file's values as they are."""
@@ -74,8 +100,15 @@ def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFram
     height_c = sv.height_m if src.get("height_m") != "default" else None
     headings = _grid(heading_deg, [-8, -4, 0, 4, 8], list(np.arange(0.0, 360.0, 6.0)))
     pitches = _grid(pitch_c, [-3, 0, 3], list(np.arange(3.0, 45.0, 3.0)))
-    vfovs = [v for v in _grid(vfov_c, [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
-                              [6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 55.0, 75.0]) if v > 1]
+    vfovs = [
+        v
+        for v in _grid(
+            vfov_c,
+            [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
+            [6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 55.0, 75.0],
+        )
+        if v > 1
+    ]
     heights = _grid(height_c, [-1, 0, 1], [5.0, 7.0, 9.0, 12.0, 16.0])
     roll = sv.roll_deg
     v0 = vfov_c or cfg.default_vfov_deg
@@ -112,18 +145,26 @@ def coarse_search(entry: CameraEntry, rows: pd.DataFrame, ref_local: pd.DataFram
             break
         if all(_distinct(cand, c) for c in chosen):
             chosen.append(cand)
-    site = (heading_deg if heading_deg is not None else h_b, sv.pitch_deg, sv.vfov_deg,
-            sv.height_m)
+    site = (heading_deg if heading_deg is not None else h_b, sv.pitch_deg, sv.vfov_deg, sv.height_m)
     if all(_distinct(site, c) for c in chosen):
         chosen.append(site)
     starts = [sc.camera(h, p, v, hh, roll) for h, p, v, hh in chosen]
-    summary = {"score_m": best[0], "evaluated": evaluated, "heading_deg": h_b % 360.0,
-               "pitch_deg": p_b, "vfov_deg": v_b, "height_m": hh_b, "samples": len(sc.b),
-               "candidates": len(starts)}
+    summary = {
+        "score_m": best[0],
+        "evaluated": evaluated,
+        "heading_deg": h_b % 360.0,
+        "pitch_deg": p_b,
+        "vfov_deg": v_b,
+        "height_m": hh_b,
+        "samples": len(sc.b),
+        "candidates": len(starts),
+    }
     return starts, summary
 
 
 def _distinct(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
     """Two start points differ clearly (heading, pitch, vfov, height)."""
     dh = abs((a[0] - b[0] + 180.0) % 360.0 - 180.0)
-    return dh > 3.0 or abs(a[1] - b[1]) > 2.0 or abs(a[2] / b[2] - 1.0) > 0.1 or abs(a[3] - b[3]) > 0.8
+    return (
+        dh > 3.0 or abs(a[1] - b[1]) > 2.0 or abs(a[2] / b[2] - 1.0) > 0.1 or abs(a[3] - b[3]) > 0.8
+    )
