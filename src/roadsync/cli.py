@@ -74,6 +74,8 @@ def calib_train(
     lr: float = typer.Option(1e-3),
     threads: int = typer.Option(1, help="CPU threads for torch."),
     seed: int = typer.Option(0),
+    init: str = typer.Option("", help="Model file to fine-tune from; default: random weights."),
+    roll_weight: float = typer.Option(1.0, help="Weight of the roll term (paper: 1)."),
 ) -> None:
     """Train the single-image calibration network on synthetic road scenes (calib extra)."""
     import logging
@@ -85,7 +87,8 @@ def calib_train(
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     cfg = TrainConfig(backbone=backbone, short_side=short_side, max_long_side=max_long_side,
                       batch_size=batch_size, minutes=minutes, pool_size=pool_size, lr=lr,
-                      threads=threads, seed=seed, out=out)
+                      threads=threads, seed=seed, out=out, init=init,
+                      loss_weights=(1.0, roll_weight, 1.0))
     meta = train(cfg)
     typer.echo(f"wrote {out} after {meta['steps']} steps in {meta['train_s']} s")
 

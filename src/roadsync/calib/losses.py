@@ -18,8 +18,13 @@ def vfov_loss(pred: Any, truth: Any) -> Any:
     return torch.where(pred <= truth, d2 / (d2 + 1.0), d2)
 
 
-def calib_loss(pred: dict[str, Any], truth: dict[str, Any]) -> Any:
-    """Mean over the batch of (pitch error)^2 + (roll error)^2 + vfov_loss, radians."""
+def calib_loss(pred: dict[str, Any], truth: dict[str, Any],
+               weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Any:
+    """Mean over the batch of (pitch error)^2 + (roll error)^2 + vfov_loss, radians.
+
+    ``weights`` (pitch, roll, vfov) scale the three terms; (1, 1, 1) is the paper's loss.
+    """
     pitch = (pred["pitch"] - truth["pitch"]) ** 2
     roll = (pred["roll"] - truth["roll"]) ** 2
-    return (pitch + roll + vfov_loss(pred["vfov"], truth["vfov"])).mean()
+    vfov = vfov_loss(pred["vfov"], truth["vfov"])
+    return (weights[0] * pitch + weights[1] * roll + weights[2] * vfov).mean()

@@ -44,6 +44,8 @@ class TrainConfig:
     threads: int = 1
     seed: int = 0
     out: str = "calib_model.pt"
+    init: str = ""  # model file to start from (fine-tuning); "" = random weights
+    loss_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # pitch, roll, vfov; paper = 1s
 
 
 def _size(aspect: float, cfg: TrainConfig) -> tuple[int, int]:
@@ -113,7 +115,12 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     t0 = time.time()
     pool = _Pool(cfg, rng)
     log.info("rendered a pool of %d scenes in %.0f s", cfg.pool_size, time.time() - t0)
-    model = CalibNet(cfg.backbone)
+    if cfg.init:
+        from roadsync.calib.infer import load_model
+
+        model = load_model(cfg.init).net
+    else:
+        model = CalibNet(cfg.backbone)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     budget_s, start = cfg.minutes * 60.0, time.time()
     step, history = 0, []
@@ -129,7 +136,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             truth[flip, 1] *= -1.0
             t = torch.tensor(truth, dtype=torch.float32)
             pred = model.angles(normalise(imgs))
-            loss = calib_loss(pred, {"pitch": t[:, 0], "roll": t[:, 1], "vfov": t[:, 2]})
+            loss = calib_loss(pred, {"pitch": t[:, 0], "roll": t[:, 1], "vfov": t[:, 2]},
+                              cfg.loss_weights)
             opt.zero_grad()
             loss.backward()
             opt.step()
