@@ -90,9 +90,14 @@ def synthetic_eval(model: object, n: int, seed: int = 10_000) -> dict[str, objec
         pred.append([est.pitch_deg, est.roll_deg, est.vfov_deg])
     t, e = np.array(truth), np.array(pred)
     inside = (np.abs(t[:, 0]) < 34.4) & (np.abs(t[:, 1]) < 34.4)
+    prior = np.median(t, axis=0)  # a blind guess: the median truth, for comparison
     return {"n": n, "seed": seed, "image_sizes": sizes,
             "pitch": _stats(e[:, 0] - t[:, 0]), "roll": _stats(e[:, 1] - t[:, 1]),
-            "vfov": _stats(e[:, 2] - t[:, 2]), "all_inside_bins": bool(inside.all())}
+            "vfov": _stats(e[:, 2] - t[:, 2]), "all_inside_bins": bool(inside.all()),
+            "blind_guess_baseline": {
+                "guess_deg": [round(float(x), 2) for x in prior],
+                "pitch": _stats(prior[0] - t[:, 0]), "roll": _stats(prior[1] - t[:, 1]),
+                "vfov": _stats(prior[2] - t[:, 2])}}
 
 
 def main() -> None:

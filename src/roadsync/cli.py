@@ -113,6 +113,8 @@ def calibrate_image(
     est = estimate_from_image(image, model)
     typer.echo(f"pitch_deg: {est.pitch_deg:.2f}\nroll_deg: {est.roll_deg:.2f}\n"
                f"vfov_deg: {est.vfov_deg:.2f}\nfocal_px: {est.focal_px:.1f}")
+    (_, left), (_, right) = est.horizon_px()
+    typer.echo(f"horizon_row_px: left {left:.1f}, right {right:.1f}")
     target = Path(out) if out else Path(image).with_suffix(".horizon.jpg")
     bgr = cv2.imread(image, cv2.IMREAD_COLOR)
     cv2.imwrite(str(target), draw_horizon(bgr[..., ::-1], est)[..., ::-1])

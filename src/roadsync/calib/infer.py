@@ -204,6 +204,10 @@ def draw_horizon(image: NDArray[np.uint8], est: CalibEstimate,
         p1 = (int(x1), int(np.clip(y1, -clip, clip)))
         cv2.line(out, p0, p1, colour, thick, cv2.LINE_AA)
     text = f"pitch {est.pitch_deg:.1f} roll {est.roll_deg:.1f} vfov {est.vfov_deg:.1f} deg"
+    if max(y0, y1) < 0:
+        text += " (horizon above the image)"
+    elif min(y0, y1) > est.height:
+        text += " (horizon below the image)"
     scale = max(0.5, est.height / 1000)
     cv2.putText(out, text, (10, int(30 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, colour,
                 thick, cv2.LINE_AA)
