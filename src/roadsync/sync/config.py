@@ -63,6 +63,9 @@ class SyncConfig:
     reference_sigma_m: float = 0.15  # position noise of the reference sensor
     gate_m: float = 6.0  # trajectory association gate (truncated mean ground distance)
     range_scale_m: float = 40.0  # gates widen along the line of sight beyond this range
+    early_loss: str = "cauchy"  # while the camera is rough: many wrong matches, less pull
+    min_kept_fraction: float = 0.3  # of the vehicles matched in the first round
+    outlier_track_sigma: float = 4.0  # a match whose median residual exceeds this is dropped
     good_robust_sigma: float = 3.0  # residuals this many times the expected noise: suspect
     min_matched_tracks: int = 3
     min_points: int = 30

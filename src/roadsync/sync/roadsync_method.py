@@ -192,7 +192,7 @@ def _solve(
     ref_local: pd.DataFrame,
     start: PinholeCamera,
     cfg: SyncConfig,
-) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float]]:
+) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float], int]:
     """Associate -> fit -> re-associate until the matching is stable, then free the
     clock offset and the pole position (which trade off against range while the camera
     is still rough), re-associate once more and fit on more boxes per track."""
@@ -203,7 +203,7 @@ def _solve(
     camera, offset, fit = start, 0.0, None
     pairs: dict[str, str] = {}
     gates: list[float] = []
-    rounds = 0
+    rounds = first_pairs = 0
     for rounds in range(1, cfg.max_rounds + 1):  # noqa: B007 (reported after)
         # a wide gate from the coarse start, the working gate once the camera is fitted
         gate = cfg.gate_m * (2.0 if fit is None else 1.0)
@@ -211,6 +211,7 @@ def _solve(
         new = _associate(camera, rows, offset, ref_local, grid, gate, cfg)
         if not new:
             break
+        first_pairs = first_pairs or len(new)
         changed = len(set(new.items()) ^ set(pairs.items()))
         stable = changed <= cfg.stable_fraction * max(len(pairs), 1)
         pairs = new
@@ -220,7 +221,7 @@ def _solve(
         if len(data) < 4:
             break
         fit = fit_camera(
-            data, camera, offset, early, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=30
+            data, camera, offset, early, loss=cfg.early_loss, f_scale=cfg.robust_scale, max_nfev=30
         )
         camera, offset = fit.camera, fit.time_offset_s
     if fit is None:
@@ -242,7 +243,32 @@ def _solve(
     fit = fit_camera(
         data, camera, offset, full, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=50
     )
-    return fit, pairs, data, rounds, gates
+    bad = _outlier_tracks(fit, data, cfg)
+    if bad and len(bad) <= 0.2 * len(
+        pairs
+    ):  # matches that the fitted camera contradicts: drop them and solve once more
+        pairs = {c: r for c, r in pairs.items() if c not in bad}
+        data = _box_data(final_rows, ref_local, pairs, fit.time_offset_s, fit.camera, cfg)
+        fit = fit_camera(
+            data,
+            fit.camera,
+            fit.time_offset_s,
+            full,
+            loss=cfg.robust_loss,
+            f_scale=cfg.robust_scale,
+            max_nfev=50,
+        )
+    return fit, pairs, data, rounds, gates, first_pairs
+
+
+def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
+    """Camera tracks whose median residual is far beyond the others' (wrong matches)."""
+    r = np.abs(fit.residuals_sigma)
+    r = np.where(np.isfinite(r), r, np.where(data.edge_ok, 1e3, np.nan))
+    per_box = np.nanmedian(r, axis=1)
+    per_track = pd.Series(per_box).groupby(data.track).median()
+    limit = max(cfg.outlier_track_sigma, 3.0 * float(per_track.median()))
+    return {str(t) for t in per_track.index[per_track.to_numpy() > limit]}
 
 
 def _solve_from(
@@ -264,13 +290,16 @@ def _solve_from(
         except CameraFitError as exc:
             errors.append(str(exc))
             continue
-        fit, _, data = out[0], out[1], out[2]
+        fit, data, first_pairs = out[0], out[2], out[5]
         robust = robust_sigma(fit)
         n_tracks = len(set(data.track))
-        badness = robust if n_tracks >= cfg.min_matched_tracks else robust + 1e3
+        # a fit that kept only a small share of the vehicles first matched has most
+        # likely locked onto a few of them with a wrong camera
+        enough = n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * first_pairs)
+        badness = robust if enough else robust + 1e3
         if best is None or badness < best[0]:
-            best = (badness, out)
-        if robust <= cfg.good_robust_sigma and n_tracks >= cfg.min_matched_tracks:
+            best = (badness, out[:5])
+        if robust <= cfg.good_robust_sigma and enough:
             break
     if best is None:
         raise CameraFitError(errors[0] if errors else "no start value to solve from")

@@ -98,8 +98,12 @@ def coarse_search(
     pitch_c = sv.pitch_deg if src.get("pitch_deg") != "default" else None
     vfov_c = sv.vfov_deg if src.get("vfov_deg") != "default" else None
     height_c = sv.height_m if src.get("height_m") != "default" else None
+    # angular steps follow the field of view: 1 degree is 25 px with a 40-degree lens,
+    # 140 px with an 8-degree one
+    step = float(np.clip((vfov_c or cfg.default_vfov_deg) / 12.0, 0.5, 1.5))
+    span = np.arange(-3.0, 3.0 + 1e-9, step)
     headings = _grid(heading_deg, [-8, -4, 0, 4, 8], list(np.arange(0.0, 360.0, 6.0)))
-    pitches = _grid(pitch_c, [-3, 0, 3], list(np.arange(3.0, 45.0, 3.0)))
+    pitches = _grid(pitch_c, list(span), list(np.arange(3.0, 45.0, 3.0)))
     vfovs = [
         v
         for v in _grid(
@@ -125,7 +129,7 @@ def coarse_search(
             best = (s, (h, p, v0, h0))
     # 2) field of view x height x pitch near the best
     h_b, p_b, _, _ = best[1]
-    for v, hh, dp in itertools.product(vfovs, heights, (-3.0, 0.0, 3.0)):
+    for v, hh, dp in itertools.product(vfovs, heights, (-2 * step, 0.0, 2 * step)):
         s = sc.score(sc.camera(h_b, p_b + dp, v, hh, roll))
         evaluated += 1
         seen.append((s, (h_b, p_b + dp, v, hh)))
@@ -133,7 +137,9 @@ def coarse_search(
             best = (s, (h_b, p_b + dp, v, hh))
     # 3) a finer pass over heading and pitch
     h_b, p_b, v_b, hh_b = best[1]
-    for dh, dp in itertools.product((-2.0, -1.0, 0.0, 1.0, 2.0), (-1.0, 0.0, 1.0)):
+    for dh, dp in itertools.product(
+        (-2.0, -1.0, 0.0, 1.0, 2.0), (-step, -step / 2, 0.0, step / 2, step)
+    ):
         s = sc.score(sc.camera(h_b + dh, p_b + dp, v_b, hh_b, roll))
         evaluated += 1
         if s < best[0]:
