@@ -130,6 +130,11 @@ def test_spec_checkpoint_loads_and_matches(tmp_path) -> None:
         a, b = ref.angles(x), model.net.angles(x)
     for name in ("vfov", "pitch", "roll"):
         assert torch.allclose(a[name], b[name], atol=1e-6)
+    from roadsync.calib.spec_checkpoint import load_spec_checkpoint
+
+    flipped = load_spec_checkpoint(ckpt, roll_sign=-1.0)
+    with torch.no_grad():
+        assert torch.allclose(flipped.net.angles(x)["roll"], -a["roll"], atol=1e-6)
     est = estimate_from_image(np.full((120, 200, 3), 128, np.uint8), model)
     assert est.width == 200 and est.height == 120 and 15.0 <= est.vfov_deg <= 120.3
 

@@ -105,7 +105,7 @@ def preprocess(image_rgb: NDArray[np.uint8], short_side: int, max_long_side: int
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
     resized = cv2.resize(image_rgb, size, interpolation=interp)
-    return normalise(resized)
+    return normalise(np.asarray(resized, dtype=np.uint8))
 
 
 def save_model(net: Any, path: str | Path, *, short_side: int, max_long_side: int,

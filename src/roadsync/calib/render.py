@@ -204,6 +204,6 @@ def _post(img: NDArray[np.float32], rng: np.random.Generator) -> UInt8Image:
     out = np.clip(img * gain * tint, 0, 1) ** rng.uniform(0.7, 1.4)
     if rng.random() < 0.5:
         k = int(rng.choice([3, 5]))
-        out = cv2.GaussianBlur(out, (k, k), 0)
+        out = np.asarray(cv2.GaussianBlur(out, (k, k), 0), dtype=np.float64)
     out = out + rng.normal(0, rng.uniform(0.0, 0.05), out.shape)
     return (np.clip(out, 0, 1) * 255).astype(np.uint8)

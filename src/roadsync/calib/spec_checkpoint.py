@@ -61,6 +61,6 @@ def load_spec_checkpoint(payload: Any, name: str = "spec-camcalib", roll_sign: f
     net = CalibNet(_backbone_of(state))
     net.load_state_dict(state, strict=True)
     if roll_sign < 0:
-        net.bins_roll = -net.bins_roll
+        net.register_buffer("bins_roll", -torch.as_tensor(net.bins_roll), persistent=False)
     net.eval()
     return LoadedModel(net, SPEC_SHORT_SIDE, SPEC_MAX_LONG_SIDE, name, {"source": "SPEC CamCalib"})
