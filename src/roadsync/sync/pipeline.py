@@ -89,18 +89,50 @@ def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
     except ImportError:
         log.info("camera %s: roadsync[calib] not installed; no network start values", entry.id)
         return None
-    est = estimate_from_image(site.path(entry.image))
+    path = site.path(entry.image)
+    try:
+        est = estimate_from_image(path)
+    except ImportError as exc:
+        log.info("camera %s: no network start values (%s)", entry.id, exc)
+        return None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot use the camera's image: {exc}", file=str(path)) from None
     return {"pitch_deg": est.pitch_deg, "roll_deg": est.roll_deg, "vfov_deg": est.vfov_deg}
 
 
+def network_starts(site: Site) -> dict[str, dict[str, float] | RoadsyncError]:
+    """Network start values of every camera that needs them, computed here, in the parent
+    process: the model is loaded once and torch never runs in a forked worker."""
+    out: dict[str, dict[str, float] | RoadsyncError] = {}
+    for entry in site.cameras:
+        try:
+            value = _network_start(site, entry)
+        except RoadsyncError as exc:
+            out[entry.id] = exc
+            continue
+        if value is not None:
+            out[entry.id] = value
+    return out
+
+
 def sync_camera(
-    site: Site, entry: CameraEntry, ref: pd.DataFrame, cfg: SyncConfig, detector: str | None = None
+    site: Site,
+    entry: CameraEntry,
+    ref: pd.DataFrame,
+    cfg: SyncConfig,
+    detector: str | None = None,
+    network: dict[str, float] | RoadsyncError | None = None,
 ) -> CameraOutcome:
-    """Synchronise one camera; any roadsync error becomes a failed outcome."""
+    """Synchronise one camera; any roadsync error becomes a failed outcome.
+
+    ``network``: start values from the calibration network (see ``network_starts``), or
+    the error that computing them raised.
+    """
     t0 = time.perf_counter()
     try:
+        if isinstance(network, RoadsyncError):
+            raise network
         cam = load_camera_tracks(site, entry, detector)
-        network = _network_start(site, entry)
         if cfg.method == "paper":
             from roadsync.sync.paper_method import sync_camera_paper
 
@@ -135,17 +167,19 @@ def sync_site(
     cfg = cfg or SyncConfig()
     t0 = time.perf_counter()
     ref = load_reference(site)
+    nets = network_starts(site)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(site.cameras)))
     outcomes: dict[str, CameraOutcome] = {}
     if jobs == 1:
         for entry in site.cameras:
-            outcomes[entry.id] = sync_camera(site, entry, ref, cfg, detector)
+            outcomes[entry.id] = sync_camera(site, entry, ref, cfg, detector, nets.get(entry.id))
             if on_done:
                 on_done(outcomes[entry.id])
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futures = {
-                pool.submit(sync_camera, site, e, ref, cfg, detector): e.id for e in site.cameras
+                pool.submit(sync_camera, site, e, ref, cfg, detector, nets.get(e.id)): e.id
+                for e in site.cameras
             }
             for fut in as_completed(futures):
                 out = fut.result()
