@@ -25,8 +25,9 @@ def _site(demo_run: dict[str, Any], tmp: Path, image: str) -> Path:
     return tmp / "site.yaml"
 
 
-def test_missing_image_fails_that_camera_with_the_file_named(demo_run: dict[str, Any],
-                                                              tmp_path: Path) -> None:
+def test_missing_image_fails_that_camera_with_the_file_named(
+    demo_run: dict[str, Any], tmp_path: Path
+) -> None:
     pytest.importorskip("torch")
     res = sync_site(load_site(_site(demo_run, tmp_path, "nowhere.jpg")), SyncConfig(), jobs=1)
     out = res.outcomes["cam-east"]
@@ -40,8 +41,9 @@ def test_network_values_are_the_start(demo_run: dict[str, Any], tmp_path: Path) 
 
     t = yaml.safe_load((Path(demo_run["site_file"]).parent / "truth" / "truth.json").read_text())
     c = t["cameras"]["cam-east"]
-    img = render_scene(SceneParams(c["pitch_deg"], c["roll_deg"], c["vfov_deg"], c["height_m"],
-                                   0.0, 7), 1920, 1080)
+    img = render_scene(
+        SceneParams(c["pitch_deg"], c["roll_deg"], c["vfov_deg"], c["height_m"], 0.0, 7), 1920, 1080
+    )
     cv2.imwrite(str(tmp_path / "east.jpg"), img[..., ::-1])
     res = sync_site(load_site(_site(demo_run, tmp_path, "east.jpg")), SyncConfig(), jobs=2)
     out = res.outcomes["cam-east"]

@@ -26,21 +26,24 @@ def _video_site(demo_run: dict[str, Any], tmp: Path) -> Path:
     return tmp / "site.yaml"
 
 
-def test_video_camera_without_detector_fails_with_reason(demo_run: dict[str, Any],
-                                                         tmp_path: Path) -> None:
+def test_video_camera_without_detector_fails_with_reason(
+    demo_run: dict[str, Any], tmp_path: Path
+) -> None:
     res = sync_site(load_site(_video_site(demo_run, tmp_path)), SyncConfig(), jobs=1)
     out = res.outcomes["cam-east"]
     assert out.status == "failed"
     assert "--detector" in out.fit["reason"] and "cam-east.mp4" in out.fit["reason"]
 
 
-def test_video_camera_is_tracked_then_synchronised(demo_run: dict[str, Any], tmp_path: Path,
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_video_camera_is_tracked_then_synchronised(
+    demo_run: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     pytest.importorskip("cv2")
     import roadsync.video
 
-    tracks = pd.read_csv(Path(demo_run["site_file"]).parent / "cam-east.csv",
-                         dtype={"track_id": str, "class": str})
+    tracks = pd.read_csv(
+        Path(demo_run["site_file"]).parent / "cam-east.csv", dtype={"track_id": str, "class": str}
+    )
     calls: list[tuple[Any, ...]] = []
 
     def fake_track_video(video: Path, detector: str, **kw: Any) -> pd.DataFrame:
@@ -48,7 +51,8 @@ def test_video_camera_is_tracked_then_synchronised(demo_run: dict[str, Any], tmp
         return tracks
 
     monkeypatch.setattr(roadsync.video, "track_video", fake_track_video)
-    res = sync_site(load_site(_video_site(demo_run, tmp_path)), SyncConfig(), jobs=1,
-                    detector="model.onnx")
+    res = sync_site(
+        load_site(_video_site(demo_run, tmp_path)), SyncConfig(), jobs=1, detector="model.onnx"
+    )
     assert calls == [("cam-east.mp4", "model.onnx", 10.0)]
     assert res.outcomes["cam-east"].status == "ok"

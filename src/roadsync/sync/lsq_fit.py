@@ -44,19 +44,8 @@ class FitSpace:
     upper: tuple[float, ...]
 
     def pack(self, cam: PinholeCamera, time_offset_s: float) -> FloatArray:
-        full = np.array(
-            [
-                cam.focal_px,
-                cam.pitch_deg,
-                cam.roll_deg,
-                cam.height_m,
-                cam.heading_deg,
-                cam.east_m,
-                cam.north_m,
-                time_offset_s,
-            ]
-        )
-        return full[np.array(self.free)]
+        """The free parameters of a camera, in NAMES order."""
+        return self.pack_all(cam, time_offset_s)[np.array(self.free)]
 
     def full(self, x: FloatArray, base: PinholeCamera, base_offset_s: float) -> FloatArray:
         out = self.pack_all(base, base_offset_s)
