@@ -94,3 +94,13 @@ def test_outputs_written(demo_run: dict[str, Any]) -> None:
     paper = read_cameras_json(out / "paper" / "cameras.json")
     assert all(c.model == "paper-lphi" for c in paper.values())
     assert (out / "demo.json").is_file()
+
+
+def test_report_of_the_paper_method(demo_run: dict[str, Any]) -> None:
+    from roadsync.report import build_report
+
+    page = build_report(demo_run["out"] / "paper", demo_run["site_file"], progress=False)
+    html = page.read_text()
+    assert "cam-east" in html and "paper" in html
+    for img in (demo_run["out"] / "paper" / "report").glob("*.png"):
+        assert img.stat().st_size > 1000
