@@ -247,6 +247,29 @@ def localize(
     typer.echo(f"wrote {out}: {len(res)} rows, {n_ok} localised")
 
 
+def _demo_table(method: str, res: dict) -> object:
+    """One method's demo results: a column per camera, a row per figure."""
+    from rich.table import Table
+
+    fit, truth = res["fit"], res["truth"]
+    cams = list(fit)
+    table = Table(title=f"{method} method ({res['seconds']:.1f} s): before → after")
+    table.add_column("")
+    for cid in cams:
+        table.add_column(cid, no_wrap=True)
+    for label, key in (("RMSE-D m", "rmse_d_m"), ("RMSE-A °", "rmse_a_deg"),
+                       ("RMSE-L m", "rmse_l_m")):
+        table.add_row(label, *[f"{_fmt(fit[c].get('before', {}).get(key), 1)}→"
+                               f"{_fmt(fit[c].get('after', {}).get(key))}" for c in cams])
+    table.add_row("truth m", *[f"{_fmt(truth[c].get('truth_before_rmse_m'), 1)}→"
+                               f"{_fmt(truth[c].get('truth_rmse_m'))}" for c in cams])
+    table.add_row("oracle m", *[_fmt(truth[c].get("oracle_rmse_m")) for c in cams])
+    table.add_row("assoc.", *[_fmt(truth[c].get("association", {}).get("precision"), 3)
+                              for c in cams])
+    table.add_row("status", *[str(fit[c].get("status", "?")) for c in cams])
+    return table
+
+
 @app.command()
 def demo(
     out: str = typer.Option("roadsync-demo", "--out", help="Folder for the scene and outputs."),
@@ -257,7 +280,6 @@ def demo(
 ) -> None:
     """Simulate the default intersection, synchronise it, print the result table."""
     from rich.console import Console
-    from rich.table import Table
 
     from roadsync.demo import run_demo
 
@@ -265,26 +287,13 @@ def demo(
     with console.status("simulating and synchronising the default intersection ..."):
         summary = run_demo(out, seed=seed, jobs=jobs, compare_paper=paper, report=report)
     for method, res in summary["methods"].items():
-        table = Table(title=f"{method} method ({res['seconds']:.1f} s)")
-        for col in ("camera", "status", "RMSE-D m", "RMSE-A °", "RMSE-L m",
-                    "truth m", "oracle m", "assoc."):
-            table.add_column(col, no_wrap=True)
-        for cid, f in res["fit"].items():
-            t = res["truth"][cid]
-            a, b = f.get("after", {}), f.get("before", {})
-            assoc = t.get("association", {})
-            table.add_row(cid, f.get("status", "?"),
-                          f"{_fmt(b.get('rmse_d_m'), 1)}→{_fmt(a.get('rmse_d_m'))}",
-                          f"{_fmt(b.get('rmse_a_deg'), 1)}→{_fmt(a.get('rmse_a_deg'))}",
-                          f"{_fmt(b.get('rmse_l_m'), 1)}→{_fmt(a.get('rmse_l_m'))}",
-                          _fmt(t.get("truth_rmse_m")), _fmt(t.get("oracle_rmse_m")),
-                          _fmt(assoc.get("precision"), 3))
-        console.print(table)
-    console.print(f"RMSE before→after: against the matched LiDAR positions. truth: RMSE of "
+        console.print(_demo_table(method, res))
+    console.print(f"RMSE-D/A/L: against the matched LiDAR positions. truth: RMSE of "
                   f"footprint centres within 60 m of the camera against the generator's truth; "
                   f"oracle: the same localiser given the true camera; assoc.: share of "
                   f"camera-LiDAR pairs that are the same vehicle.\n"
-                  f"outputs in {out}/roadsync and {out}/paper (report.html in each); "
+                  f"outputs in {out}/roadsync and {out}/paper"
+                  f"{' (report.html in each)' if report else ''}; "
                   f"total {summary['seconds']:.1f} s")
 
 

@@ -7,7 +7,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from roadsync.io.cameras_json import write_json_atomic
+from roadsync.geometry.camera import focal_from_vfov
+from roadsync.io.cameras_json import CalibratedCamera, write_json_atomic
 from roadsync.io.site import load_site
 from roadsync.sim import simulate_to
 from roadsync.sim.truth_eval import Truth, association_precision, localisation_errors, oracle_camera
@@ -24,6 +25,34 @@ def _pairs(diag: dict[str, Any]) -> dict[str, str]:
     return dict(pairs)
 
 
+def start_camera(
+    fit: dict[str, Any], truth: Truth, cam_id: str, model: str
+) -> CalibratedCamera | None:
+    """The camera as the optimisation started it (start values at the reported pole)."""
+    start = fit.get("start") or {}
+    heading = start.get("heading_deg")
+    if heading is None:
+        heading = (fit.get("search") or {}).get("heading_deg")
+    if heading is None or start.get("vfov_deg") is None:
+        return None
+    t = truth.meta["cameras"][cam_id]
+    return CalibratedCamera(
+        id=cam_id,
+        lat=t["reported_lat"],
+        lon=t["reported_lon"],
+        width=t["width"],
+        height=t["height"],
+        height_m=start["height_m"],
+        heading_deg=heading,
+        pitch_deg=start["pitch_deg"],
+        roll_deg=start.get("roll_deg", 0.0),
+        focal_px=float(focal_from_vfov(start["vfov_deg"], t["height"])),
+        cx=t["width"] / 2,
+        cy=t["height"] / 2,
+        model=model,
+    )
+
+
 def compare_with_truth(result: SiteSync, truth: Truth) -> dict[str, dict[str, Any]]:
     """Per camera: localisation error within 60 m against truth, oracle, association."""
     out: dict[str, dict[str, Any]] = {}
@@ -32,6 +61,9 @@ def compare_with_truth(result: SiteSync, truth: Truth) -> dict[str, dict[str, An
         if o.camera is not None:
             err = localisation_errors(truth, o.camera)
             orc = localisation_errors(truth, oracle_camera(truth, cid))
+            before = start_camera(o.fit, truth, cid, o.camera.model)
+            if before is not None:
+                row["truth_before_rmse_m"] = localisation_errors(truth, before)["rmse_m"]
             row.update(
                 truth_rmse_m=err["rmse_m"],
                 truth_p90_m=err["p90_m"],
