@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.report.data import CameraView, SiteView, camera_to_site, fov_polygon
+from roadsync.sync.config import SyncConfig
 
 __all__ = ["association", "camera_birdseye", "camera_frame", "error_distance",
            "heading_estimate", "site_overview"]
@@ -207,6 +208,9 @@ def camera_birdseye(view: SiteView, cam: CameraView, path: Path) -> Path:
     return _save(fig, path)
 
 
+HEADING_BIN_DEG = SyncConfig().heading_bin_deg
+
+
 def distance_bins(max_distance_m: float) -> FloatArray:
     """Bin edges (m) for errors against distance: 10 m wide, 20 m beyond 100 m of range."""
     top = max(20.0, float(np.ceil(max_distance_m / 10.0) * 10.0))
@@ -288,7 +292,7 @@ def heading_estimate(view: SiteView, cam: CameraView, path: Path) -> Path:
         centre = float(mode if mode is not None else np.median(headings))
         rel = (headings - centre + 180.0) % 360.0 - 180.0
         span = max(10.0, float(np.ceil(np.abs(rel).max() / 5.0) * 5.0) + 5.0)
-        bins = np.arange(-span, span + 1e-9, 1.0) + centre
+        bins = np.arange(-span, span + 1e-9, HEADING_BIN_DEG) + centre
         ax_hist.hist(centre + rel, bins=bins.tolist(), color=cam.colour, alpha=0.8,
                      label="headings of kept trajectories")
         ax_hist.set_xlim(centre - span, centre + span)
@@ -307,7 +311,7 @@ def heading_estimate(view: SiteView, cam: CameraView, path: Path) -> Path:
     ax_hist.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax_hist.set_xlabel("heading (degrees clockwise from north)")
     ax_hist.set_ylabel("trajectories")
-    ax_hist.set_title("histogram of headings (1° bins)")
+    ax_hist.set_title(f"histogram of headings ({HEADING_BIN_DEG:g}° bins, as Algorithm 1)")
     fig.suptitle(f"{cam.id}: heading estimate (Algorithm 1)")
     return _save(fig, path)
 
