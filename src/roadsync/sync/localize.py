@@ -122,8 +122,22 @@ def footprint_centres(
     rel = np.radians(rel, out=rel) if rel.ndim and rel.flags.writeable else np.radians(rel)
     half_l = 0.5 * np.asarray(length_m, dtype=float)
     half_w = 0.5 * np.asarray(width_m, dtype=float)
-    f_c += half_l * np.abs(np.cos(rel))
-    f_c += half_w * np.abs(np.sin(rel))
+    half_d = half_l * np.abs(np.cos(rel))  # centre to nearest/farthest corner, forward
+    half_d += half_w * np.abs(np.sin(rel))
+    f_c += half_d
+    # a box cut by the image's bottom edge has no bottom: use its top, the far roof corner
+    cut = (b[:, 3] >= cam.height - 1.5) & (b[:, 1] > 1.5)
+    if cut.any():
+        hv = np.broadcast_to(np.asarray(height_m, dtype=float), (len(b),))[cut]
+        wt = cr * (b[cut, 1] - cam.cy) - sr * du[cut]
+        den_t = wt * cp + f * sp
+        f_far = np.where(
+            (den_t > 1e-9) & (cam.height_m > hv + 0.3),
+            (cam.height_m - hv) * (f * cp - wt * sp) / den_t,
+            np.nan,
+        )
+        alt = f_far - np.broadcast_to(half_d, (len(b),))[cut]
+        f_c[cut] = np.where(np.isfinite(alt), alt, f_c[cut])
     depth = f_c * cp
     depth += (cam.height_m - 0.5 * np.asarray(height_m, dtype=float)) * sp
     s_c = du_c
