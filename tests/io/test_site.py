@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from io_checks import assert_names_place as _check
 
 from roadsync.errors import InputError
 from roadsync.io.site import load_site
@@ -40,21 +41,6 @@ def _site(tmp_path: Path, text: str) -> Path:
     p = tmp_path / "site.yaml"
     p.write_text(text, encoding="utf-8")
     return p
-
-
-def _check(
-    exc: pytest.ExceptionInfo[InputError], path: Path, row: int | None, column: str | None
-) -> None:
-    err = exc.value
-    assert err.file == str(path)
-    assert err.row == row
-    assert err.column == column
-    msg = str(err)
-    assert str(path) in msg
-    if row is not None:
-        assert f"row {row}" in msg
-    if column is not None:
-        assert repr(column) in msg
 
 
 def test_valid_site(tmp_path: Path) -> None:

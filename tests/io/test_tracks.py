@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from io_checks import assert_names_place as _check
 
 from roadsync.errors import InputError
 from roadsync.io.tracks import read_camera_tracks, read_reference_tracks
@@ -31,21 +32,6 @@ def _write(tmp_path: Path, name: str, header: str | None, rows: list[str]) -> Pa
     lines = ([header] if header is not None else []) + rows
     p.write_text("\n".join(lines) + ("\n" if lines else ""), encoding="utf-8")
     return p
-
-
-def _check(
-    exc: pytest.ExceptionInfo[InputError], path: Path, row: int | None, column: str | None
-) -> None:
-    err = exc.value
-    assert err.file == str(path)
-    assert err.row == row
-    assert err.column == column
-    msg = str(err)
-    assert str(path) in msg
-    if row is not None:
-        assert f"row {row}" in msg
-    if column is not None:
-        assert repr(column) in msg
 
 
 def _ref_with(row_index: int, column: str, value: str) -> list[str]:

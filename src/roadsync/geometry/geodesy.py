@@ -122,34 +122,9 @@ class TangentPlane:
 
     def geodetic(self, east_m: ArrayLike, north_m: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """(lat, lon) in degrees of road-plane points."""
-        e = np.asarray(east_m, dtype=float)
-        n = np.asarray(north_m, dtype=float)
-        c = self._coef
-        e2, n2, en = e * e, n * n, e * n
-        lat = self.lat0_deg + (
-            c[0, 0]
-            + c[1, 0] * e
-            + c[2, 0] * n
-            + c[3, 0] * e2
-            + c[4, 0] * en
-            + c[5, 0] * n2
-            + c[6, 0] * e2 * e
-            + c[7, 0] * e2 * n
-            + c[8, 0] * e * n2
-            + c[9, 0] * n2 * n
-        )
-        lon = self.lon0_deg + (
-            c[0, 1]
-            + c[1, 1] * e
-            + c[2, 1] * n
-            + c[3, 1] * e2
-            + c[4, 1] * en
-            + c[5, 1] * n2
-            + c[6, 1] * e2 * e
-            + c[7, 1] * e2 * n
-            + c[8, 1] * e * n2
-            + c[9, 1] * n2 * n
-        )
+        d = _design(np.asarray(east_m, dtype=float), np.asarray(north_m, dtype=float)) @ self._coef
+        lat = self.lat0_deg + d[..., 0]
+        lon = self.lon0_deg + d[..., 1]
         return lat, lon
 
     def enu(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> FloatArray:
