@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from roadsync.geometry.camera import PinholeCamera
-from roadsync.sync.localize import bottom_centres, footprint_centres
+from roadsync.sync import localize
+from roadsync.sync.localize import bottom_centres, footprint_centres, track_headings
 from roadsync.sync.lsq_fit import project_boxes
 
 CAM = PinholeCamera(1920, 1080, 1500.0, 0.0, 14.0, 0.6, 8.0)
+LEVEL = PinholeCamera(1920, 1080, 1500.0, 0.0, 14.0, 0.0, 8.0)  # no roll
 
 
 def _scene(n: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -46,3 +48,73 @@ def test_box_cut_by_the_image_bottom_uses_its_top() -> None:
 def test_above_the_horizon_is_nan() -> None:
     box = np.array([[900.0, 10.0, 1000.0, 40.0]])  # bottom above the horizon row
     assert np.isnan(footprint_centres(CAM, box, [0.0], [4.6], [1.85], [1.55])).all()
+
+
+def _mixed_scene(n: int = 3000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(1)
+    centre = np.stack([rng.uniform(-40, 40, n), rng.uniform(15, 60, n)], axis=1)
+    heading = rng.uniform(0, 360, n)
+    bus = rng.random(n)[:, None] < 0.5
+    size = np.where(bus, [12.0, 2.55, 3.2], [4.6, 1.85, 1.55])
+    return centre, heading, size
+
+
+def test_footprint_is_exact_for_a_level_camera() -> None:
+    # without roll each box edge is one corner's projection: the closed form inverts it
+    centre, heading, size = _mixed_scene()
+    boxes = project_boxes(LEVEL, centre, heading, size)
+    inside = (boxes[:, 0] > 0) & (boxes[:, 2] < 1920) & (boxes[:, 3] < 1080)
+    assert inside.sum() > 1000
+    est = footprint_centres(LEVEL, boxes[inside], heading[inside], *size[inside].T)
+    assert np.abs(est - centre[inside]).max() < 1e-6
+
+
+def test_box_cut_by_the_image_side_is_placed_from_its_other_edge() -> None:
+    centre, heading, size = _mixed_scene()
+    for cam, tol in ((LEVEL, 1e-6), (CAM, 1.0)):
+        boxes = project_boxes(cam, centre, heading, size)
+        below = boxes[:, 3] < 1080
+        cut_left = below & (boxes[:, 0] < 0) & (boxes[:, 2] > 100)
+        cut_right = below & (boxes[:, 2] > 1920) & (boxes[:, 0] < 1820)
+        assert cut_left.sum() > 100 and cut_right.sum() > 100
+        clipped = np.clip(boxes, 0.0, [1920, 1080, 1920, 1080])
+        est = footprint_centres(cam, clipped, heading, *size.T)
+        err = np.hypot(*(est - centre).T)
+        for cut in (cut_left, cut_right):
+            assert err[cut].max() < tol
+            # the clipped box's centre column is not the vehicle's: 2.5 m off on average
+            naive = footprint_centres(
+                cam, clipped[cut] + [-5000, 0, 5000, 0], heading[cut], *size[cut].T
+            )
+            assert np.sqrt(np.mean(np.hypot(*(naive - centre[cut]).T) ** 2)) > 1.0
+
+
+def test_long_inputs_are_done_in_chunks_with_the_same_result(monkeypatch) -> None:
+    centre, heading, size = _mixed_scene(500)
+    boxes = project_boxes(CAM, centre, heading, size)
+    whole = footprint_centres(CAM, boxes, heading, 4.6, 1.85, 1.55)  # scalar sizes
+    monkeypatch.setattr(localize, "CHUNK_ROWS", 7)
+    chunked = footprint_centres(CAM, boxes, heading, 4.6, 1.85, 1.55)
+    np.testing.assert_array_equal(whole, chunked)
+
+
+def test_a_vehicle_that_never_moves_takes_the_heading_of_its_lane() -> None:
+    # three vehicles drive east along y = 30; a fourth stands in that lane all along
+    t = np.arange(0.0, 10.0, 0.1)
+    ids, times, pts = [], [], []
+    for k in range(3):
+        ids += [f"m{k}"] * len(t)
+        times.append(t)
+        pts.append(np.stack([-20.0 + 8.0 * t + 3.0 * k, np.full(len(t), 30.0 + 0.5 * k)], 1))
+    ids += ["s"] * len(t)
+    times.append(t)
+    pts.append(np.stack([np.full(len(t), 12.0), np.full(len(t), 30.3)], 1))
+    # and one alone on a road where nothing drives
+    ids += ["far"] * len(t)
+    times.append(t)
+    pts.append(np.tile([200.0, 200.0], (len(t), 1)))
+    ids_a, t_a, p_a = np.array(ids), np.concatenate(times), np.concatenate(pts)
+    head = track_headings(ids_a, t_a, p_a, default_deg=0.0)
+    standing = head[ids_a == "s"]
+    assert np.allclose(np.abs(((standing - 90.0) + 90.0) % 180.0 - 90.0), 0.0, atol=2.0)
+    assert np.allclose(head[ids_a == "far"], 0.0)  # nothing nearby: the default

@@ -48,6 +48,9 @@ SIZE_PRIORS: dict[str, tuple[float, float, float]] = {
 }
 
 
+# a box edge this close to the image border is taken as cut by it
+BORDER_MARGIN_PX = 2.0
+
 PRIOR_COLUMNS = ("prior_length_m", "prior_width_m", "prior_height_m")
 
 
@@ -85,6 +88,9 @@ def _derolled(cam: PinholeCamera, u: FloatArray, v: FloatArray) -> tuple[FloatAr
     return c * du + s * dv, -s * du + c * dv
 
 
+CHUNK_ROWS = 1 << 12  # rows per pass: the temporaries of one chunk stay in the CPU cache
+
+
 def footprint_centres(
     cam: PinholeCamera,
     boxes_px: ArrayLike,
@@ -98,56 +104,166 @@ def footprint_centres(
     NaN for boxes whose bottom lies at or above the horizon.
     """
     b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    n = len(b)
+    per_row = [
+        np.broadcast_to(np.asarray(x, dtype=float), (n,))
+        for x in (heading_deg, length_m, width_m, height_m)
+    ]
+    out = np.empty((n, 2))
+    for a in range(0, n, CHUNK_ROWS):
+        z = slice(a, a + CHUNK_ROWS)
+        out[z] = _footprint_chunk(cam, b[z], *(x[z] for x in per_row))
+    return out
+
+
+def _footprint_chunk(
+    cam: PinholeCamera,
+    b: FloatArray,
+    heading_deg: FloatArray,
+    length_m: FloatArray,
+    width_m: FloatArray,
+    height_m: FloatArray,
+) -> FloatArray:
     f, p, r = cam.focal_px, math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
     cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
     assert cam.cx is not None and cam.cy is not None
-    du = b[:, 0] + b[:, 2]
-    du *= 0.5
-    du -= cam.cx  # u of the box centre, from the principal point
-    dv_mid = b[:, 1] + b[:, 3]
-    dv_mid *= 0.5
-    dv_mid -= cam.cy
-    # roll removed: rotate pixel offsets by -roll about the principal point
-    du_c = cr * du + sr * dv_mid
-    w = b[:, 3] - cam.cy
-    w *= cr
-    w -= sr * du
+    n, hc = len(b), cam.height_m
+    x1, y1, x2, y2 = (np.ascontiguousarray(b[:, k]) for k in range(4))
+    # roll removed: pixel offsets rotated by -roll about the principal point, each edge
+    # at the box's middle row or column
+    rolled = sr != 0.0
+    if rolled:
+        du = x1 + x2
+        du *= 0.5
+        du -= cam.cx  # u of the box centre, from the principal point
+        dv_mid = y1 + y2
+        dv_mid *= 0.5
+        dv_mid -= cam.cy
+        dv_mid *= sr
+    w = y2 - cam.cy
+    if rolled:
+        w *= cr
+        w -= sr * du
+    # forward distance of the nearest ground corner, from the bottom row
     den = w * cp
     den += f * sp
     num = w * (-sp)
     num += f * cp
-    num *= cam.height_m
-    f_c = np.divide(num, den, out=np.full(len(b), np.nan), where=den > 1e-9)  # F_near
-    rel = np.asarray(heading_deg, dtype=float) - cam.heading_deg
-    rel = np.radians(rel, out=rel) if rel.ndim and rel.flags.writeable else np.radians(rel)
-    half_l = 0.5 * np.asarray(length_m, dtype=float)
-    half_w = 0.5 * np.asarray(width_m, dtype=float)
-    half_d = half_l * np.abs(np.cos(rel))  # centre to nearest/farthest corner, forward
-    half_d += half_w * np.abs(np.sin(rel))
+    num *= hc
+    f_c = np.divide(num, den, out=np.full(n, np.nan), where=den > 1e-9)
+    rel = heading_deg - cam.heading_deg
+    np.radians(rel, out=rel)
+    cd, sd = np.cos(rel), np.sin(rel)
+    half_l = 0.5 * length_m
+    half_w = 0.5 * width_m
+    c_ = half_l * cd  # C = L/2 cos, A = L/2 sin, B = W/2 cos, D = W/2 sin
+    a_ = half_l * sd
+    b_ = half_w * cd
+    d_ = half_w * sd
+    half_d = np.abs(c_)  # centre to nearest/farthest corner, forward
+    half_d += np.abs(d_)
     f_c += half_d
     # a box cut by the image's bottom edge has no bottom: use its top, the far roof corner
-    cut = (b[:, 3] >= cam.height - 1.5) & (b[:, 1] > 1.5)
+    cut = (y2 >= cam.height - 1.5) & (y1 > 1.5)
     if cut.any():
-        hv = np.broadcast_to(np.asarray(height_m, dtype=float), (len(b),))[cut]
-        wt = cr * (b[cut, 1] - cam.cy) - sr * du[cut]
+        hv = height_m[cut]
+        wt = y1[cut] - cam.cy
+        if rolled:
+            wt = cr * wt - sr * du[cut]
         den_t = wt * cp + f * sp
         f_far = np.where(
-            (den_t > 1e-9) & (cam.height_m > hv + 0.3),
-            (cam.height_m - hv) * (f * cp - wt * sp) / den_t,
+            (den_t > 1e-9) & (hc > hv + 0.3),
+            (hc - hv) * (f * cp - wt * sp) / den_t,
             np.nan,
         )
-        alt = f_far - np.broadcast_to(half_d, (len(b),))[cut]
+        alt = f_far - half_d[cut]
         f_c[cut] = np.where(np.isfinite(alt), alt, f_c[cut])
-    depth = f_c * cp
-    depth += (cam.height_m - 0.5 * np.asarray(height_m, dtype=float)) * sp
-    s_c = du_c
-    s_c *= depth
-    s_c /= f
+    # sideways: each vertical box edge is the vehicle's extreme projected corner on that
+    # side; a box cut by the image's left or right edge is placed from the other one
+    cmd = c_ - d_
+    cpd = c_ + d_
+    apb = a_ + b_
+    amb = a_ - b_
+    base = f_c * cp  # depth of the centre's ground point
+    base += hc * sp
+    roof = height_m * (-sp)  # the roof corners' change of depth
+    u1 = x1 - cam.cx
+    u2 = x2 - cam.cx
+    if rolled:
+        u1 *= cr
+        u1 += dv_mid
+        u2 *= cr
+        u2 += dv_mid
+    s_x1 = _edge_lateral(u1, f, cp, base, roof, cmd, cpd, apb, amb, -1.0)
+    s_x2 = _edge_lateral(u2, f, cp, base, roof, cmd, cpd, apb, amb, 1.0)
+    left = x1 <= BORDER_MARGIN_PX
+    right = x2 >= cam.width - BORDER_MARGIN_PX
+    s_c = s_x1 + s_x2
+    s_c *= 0.5
+    np.copyto(s_c, s_x2, where=left)
+    np.copyto(s_c, s_x1, where=right)
+    both = left & right  # wider than the image: the centre column, at mid-height depth
+    if both.any():
+        mid = 0.5 * (u1[both] + u2[both])
+        s_c[both] = mid * (base[both] + 0.5 * roof[both]) / f
     h = math.radians(cam.heading_deg)
     ch, sh = math.cos(h), math.sin(h)
-    out = np.empty((len(b), 2))
-    out[:, 0] = cam.east_m + s_c * ch + f_c * sh
-    out[:, 1] = cam.north_m - s_c * sh + f_c * ch
+    out = np.empty((n, 2))
+    e = s_c * ch
+    e += cam.east_m
+    e += f_c * sh
+    out[:, 0] = e
+    s_c *= -sh
+    s_c += cam.north_m
+    f_c *= ch
+    s_c += f_c
+    out[:, 1] = s_c
+    return out
+
+
+def _edge_lateral(
+    u: FloatArray,
+    f: float,
+    cos_p: float,
+    base: FloatArray,
+    roof: FloatArray,
+    cmd: FloatArray,
+    cpd: FloatArray,
+    apb: FloatArray,
+    amb: FloatArray,
+    side: float,
+) -> FloatArray:
+    """Sideways offset S_c of footprint centres from one vertical box edge at derolled
+    column offset ``u``: the right edge (``side`` +1, the vehicle's rightmost projected
+    corner) or the left one (-1, the leftmost).
+
+    Corner k (lateral a_k, forward b_k, up z_k from the centre) projects to
+    u_k = f (S + a_k) / d_k with depth d_k = (F_c + b_k) cos p + (H - z_k) sin p
+    (``base`` is d at the centre's ground point, ``roof`` the roof's change of it). Every
+    u_k grows with S, so the rightmost corner meets ``u`` at S = min_k (u d_k / f - a_k),
+    the leftmost at the max. With g = u cos p / f the four ground corners give
+    u base / f +- X and +- Y, X = g (C - D) - (A + B), Y = g (C + D) - (A - B)
+    (A = L/2 sin, B = W/2 cos, C = L/2 cos, D = W/2 sin of the heading relative to the
+    camera's): closed form, exact for a camera without roll.
+    """
+    uf = u / f
+    g = uf * cos_p
+    x = g * cmd
+    x -= apb
+    np.abs(x, out=x)
+    y = g * cpd
+    y -= amb
+    np.abs(y, out=y)
+    np.maximum(x, y, out=x)  # the extreme ground corner's reach
+    z = uf * roof  # the roof corners' change of u d_k / f
+    out = uf * base
+    if side > 0:
+        out -= x
+        np.minimum(z, 0.0, out=z)
+    else:
+        out += x
+        np.maximum(z, 0.0, out=z)
+    out += z
     return out
 
 
@@ -181,6 +297,36 @@ def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float)
     return np.where(straight, np.degrees(np.pi / 2.0 - theta), np.nan)
 
 
+def _flow_headings(
+    points: FloatArray, heading_deg: FloatArray, query: FloatArray, cell_m: float
+) -> FloatArray:
+    """Mean axis (degrees, sign-free) of the ``heading_deg`` rows at ``points`` in the 3 x 3
+    grid cells of ``cell_m`` around each ``query`` point; NaN where there are none."""
+    ok = np.isfinite(points).all(axis=1) & np.isfinite(heading_deg)
+    out = np.full(len(query), np.nan)
+    if not ok.any():
+        return out
+    cells = np.floor(points[ok] / cell_m).astype(np.int64)
+    key = cells[:, 0] * 1_000_003 + cells[:, 1]
+    uniq, inv = np.unique(key, return_inverse=True)
+    two = np.radians(2.0 * heading_deg[ok])
+    c_sum = np.bincount(inv, np.cos(two), len(uniq))
+    s_sum = np.bincount(inv, np.sin(two), len(uniq))
+    q_ok = np.isfinite(query).all(axis=1)
+    qc = np.floor(np.where(q_ok[:, None], query, 0.0) / cell_m).astype(np.int64)
+    c_tot, s_tot = np.zeros(len(query)), np.zeros(len(query))
+    for de in (-1, 0, 1):
+        for dn in (-1, 0, 1):
+            k = (qc[:, 0] + de) * 1_000_003 + (qc[:, 1] + dn)
+            i = np.clip(np.searchsorted(uniq, k), 0, len(uniq) - 1)
+            hit = uniq[i] == k
+            c_tot[hit] += c_sum[i[hit]]
+            s_tot[hit] += s_sum[i[hit]]
+    some = q_ok & (np.hypot(c_tot, s_tot) > 1e-9)
+    out[some] = 0.5 * np.degrees(np.arctan2(s_tot[some], c_tot[some]))
+    return out
+
+
 def _fill_within(values: FloatArray, lo: NDArray, hi: NDArray) -> FloatArray:
     """Forward- then backward-fill NaNs inside each segment [lo, hi] (vectorised)."""
     idx = np.arange(len(values))
@@ -203,16 +349,18 @@ def track_headings(
     *,
     half_window_s: float = 1.5,
     min_move_m: float = 5.0,
+    flow_cell_m: float = 4.0,
 ) -> FloatArray:
     """Direction of travel per row from the track's local motion on the road (vectorised).
 
     The displacement between the rows ``half_window_s`` before and after (clamped to the
     track); where the vehicle moved less than ``min_move_m`` in that window, the principal
     axis of the track if it runs straight, else the heading of the nearest row in time
-    where it moved; for a track that never moves,
-    ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly travel
-    along its view). The
-    sign is irrelevant to the footprint model, so no attempt is made to orient it.
+    where it moved; for a track that never moves, the mean axis of travel of the moving
+    rows within about ``flow_cell_m`` (the lane it stands in), and where nothing moved
+    nearby ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly
+    travel along its view). The sign is irrelevant to the footprint model, so no attempt
+    is made to orient it.
     """
     ids = np.asarray(track_ids)
     t = np.asarray(times, dtype=float)
@@ -237,6 +385,11 @@ def track_headings(
     straight = _straight_headings(sc, sp, min_move_m)[sc]
     standing = np.where(np.isfinite(straight), straight, filled)
     best = np.where(moved, local, standing)
+    # a track that never moves (a parked or queued vehicle seen only while it stands)
+    # stands in a lane: take the way the other vehicles drive there
+    alone = ~np.isfinite(best)
+    if alone.any() and moved.any():
+        best[alone] = _flow_headings(sp[moved], local[moved], sp[alone], flow_cell_m)
     out = np.empty(len(sc))
     out[order] = np.where(np.isfinite(best), best, float(default_deg))
     return out

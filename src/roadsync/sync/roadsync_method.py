@@ -29,7 +29,12 @@ from roadsync.sync.association import _bucket_grid, associate_trajectories, refe
 from roadsync.sync.common import CameraOutcome, errors_summary, start_values
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.heading import estimate_heading
-from roadsync.sync.localize import PRIOR_COLUMNS, track_footprints, with_size_prior
+from roadsync.sync.localize import (
+    BORDER_MARGIN_PX,
+    PRIOR_COLUMNS,
+    track_footprints,
+    with_size_prior,
+)
 from roadsync.sync.lsq_fit import BoxData, FitSpace, LsqFit, fit_camera
 from roadsync.sync.prepare import reference_local, segments
 from roadsync.sync.quality import assess, position_error_model, robust_sigma
@@ -91,7 +96,7 @@ def _box_data(
     )
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
     boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    m = 2.0
+    m = BORDER_MARGIN_PX
     edge_ok = np.stack(
         [
             boxes[:, 0] > m,
