@@ -118,3 +118,33 @@ def test_a_vehicle_that_never_moves_takes_the_heading_of_its_lane() -> None:
     standing = head[ids_a == "s"]
     assert np.allclose(np.abs(((standing - 90.0) + 90.0) % 180.0 - 90.0), 0.0, atol=2.0)
     assert np.allclose(head[ids_a == "far"], 0.0)  # nothing nearby: the default
+
+
+def test_box_cut_at_the_bottom_takes_its_depth_from_its_width_when_height_is_unsure(
+    monkeypatch,
+) -> None:
+    # a long lens on a low pole: near trucks are cut by the image bottom; their height
+    # differs from the prior by 0.5 m, which misplaces the top-row estimate by metres
+    cam = PinholeCamera(1920, 1080, 7600.0, 0.0, 3.2, 0.0, 5.3)
+    n = 40
+    centre = np.stack([np.linspace(-1.5, 1.5, n), np.linspace(30.0, 40.0, n)], axis=1)
+    heading = np.where(np.arange(n) % 2 == 0, 0.0, 180.0) + np.linspace(-2.0, 2.0, n)
+    true_size = np.tile([9.0, 2.5, 3.8], (n, 1))
+    boxes = project_boxes(cam, centre, heading, true_size)
+    assert (boxes[:, 3] > 1080).all() and (boxes[:, 0] > 0).all() and (boxes[:, 2] < 1920).all()
+    cut = np.clip(boxes, 0.0, [1920, 1080, 1920, 1080])
+    prior = (np.full(n, 9.0), np.full(n, 2.5), np.full(n, 3.3))
+    truck_sd = (np.full(n, 2.0), np.full(n, 0.08), np.full(n, 0.4))
+
+    def error(sd: tuple[np.ndarray, ...]) -> np.ndarray:
+        return np.hypot(*(footprint_centres(cam, cut, heading, *prior, size_sd_m=sd) - centre).T)
+
+    # the top row alone (a height the prior is sure of, a width it is not) is far off
+    top_only = error((truck_sd[0], np.full(n, 5.0), np.full(n, 1e-3)))
+    assert np.median(top_only) > 3.0
+    # the class spreads, with headings of travel 3 degrees unsure: the width gets a share
+    mixed = error(truck_sd)
+    assert np.median(mixed) < 0.7 * np.median(top_only)
+    # with headings known exactly the width, known to 3 %, decides
+    monkeypatch.setattr(localize, "HEADING_SIGMA_DEG", 0.0)
+    assert error(truck_sd).max() < 1.0

@@ -29,6 +29,7 @@ from roadsync.sync.prepare import segments
 
 __all__ = [
     "SIZE_PRIORS",
+    "SIZE_PRIOR_SD",
     "footprint_centres",
     "localize_tracks",
     "size_prior",
@@ -48,8 +49,25 @@ SIZE_PRIORS: dict[str, tuple[float, float, float]] = {
 }
 
 
-# a box edge this close to the image border is taken as cut by it
-BORDER_MARGIN_PX = 2.0
+# a box edge this close to the image border is taken as cut by it (a detector's edges are
+# noisy by 1-1.5 px, so a clipped edge can land a few pixels inside)
+BORDER_MARGIN_PX = 4.0
+# the noise of a box edge, for weighting the depth of boxes cut at the bottom
+PIXEL_SIGMA_PX = 1.5
+# and the error of a heading of travel taken from a track (degrees)
+HEADING_SIGMA_DEG = 3.0
+
+# how much vehicles of a class differ in length, width and height (standard deviations,
+# metres): widths are held to a narrow band (lanes, legal limits), heights and the lengths
+# of trucks and buses are not
+SIZE_PRIOR_SD: dict[str, tuple[float, float, float]] = {
+    "car": (0.4, 0.1, 0.15),
+    "bus": (1.5, 0.05, 0.15),
+    "truck": (2.0, 0.08, 0.4),
+    "motorcycle": (0.2, 0.1, 0.1),
+    "bicycle": (0.15, 0.1, 0.1),
+}
+DEFAULT_SIZE_SD = (0.1, 0.05, 0.1)  # relative, where nothing better is known
 
 PRIOR_COLUMNS = ("prior_length_m", "prior_width_m", "prior_height_m")
 
@@ -67,16 +85,20 @@ def _sizes(tracks: pd.DataFrame) -> tuple[FloatArray, FloatArray, FloatArray]:
     return tuple(t[c].to_numpy(float) for c in PRIOR_COLUMNS)  # type: ignore[return-value]
 
 
-def size_prior(classes: ArrayLike | None, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Length, width, height arrays from class names (unknown classes: car)."""
-    car = SIZE_PRIORS["car"]
+def size_prior(
+    classes: ArrayLike | None, n: int, table: dict[str, tuple[float, float, float]] | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Length, width, height arrays from class names (unknown classes: car), from
+    ``table`` (default ``SIZE_PRIORS``; ``SIZE_PRIOR_SD`` gives their spreads)."""
+    table = SIZE_PRIORS if table is None else table
+    car = table["car"]
     if classes is None:
         return np.full(n, car[0]), np.full(n, car[1]), np.full(n, car[2])
     cls = pd.Series(np.asarray(classes, dtype=object)).astype(str).str.lower()
     out = []
     for k in range(3):
-        table = {name: size[k] for name, size in SIZE_PRIORS.items()}
-        out.append(cls.map(table).fillna(car[k]).to_numpy(float))
+        column = {name: size[k] for name, size in table.items()}
+        out.append(cls.map(column).fillna(car[k]).to_numpy(float))
     return out[0], out[1], out[2]
 
 
@@ -98,16 +120,24 @@ def footprint_centres(
     length_m: ArrayLike,
     width_m: ArrayLike,
     height_m: ArrayLike,
+    *,
+    size_sd_m: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
 ) -> FloatArray:
     """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
 
-    NaN for boxes whose bottom lies at or above the horizon.
+    ``size_sd_m``: how uncertain the length, width and height are (standard deviations),
+    used only to weigh the two depths of a box cut by the image's bottom edge; by default
+    ``DEFAULT_SIZE_SD`` times the size. NaN for boxes whose bottom lies at or above the
+    horizon.
     """
     b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
     n = len(b)
+    sizes = [np.asarray(x, dtype=float) for x in (length_m, width_m, height_m)]
+    if size_sd_m is None:
+        size_sd_m = tuple(k * x for k, x in zip(DEFAULT_SIZE_SD, sizes, strict=True))  # type: ignore[assignment]
+    assert size_sd_m is not None
     per_row = [
-        np.broadcast_to(np.asarray(x, dtype=float), (n,))
-        for x in (heading_deg, length_m, width_m, height_m)
+        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (heading_deg, *sizes, *size_sd_m)
     ]
     out = np.empty((n, 2))
     for a in range(0, n, CHUNK_ROWS):
@@ -123,6 +153,9 @@ def _footprint_chunk(
     length_m: FloatArray,
     width_m: FloatArray,
     height_m: FloatArray,
+    length_sd: FloatArray,
+    width_sd: FloatArray,
+    height_sd: FloatArray,
 ) -> FloatArray:
     f, p, r = cam.focal_px, math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
     cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
@@ -163,29 +196,8 @@ def _footprint_chunk(
     half_d = np.abs(c_)  # centre to nearest/farthest corner, forward
     half_d += np.abs(d_)
     f_c += half_d
-    # a box cut by the image's bottom edge has no bottom: use its top, the far roof corner
-    cut = (y2 >= cam.height - 1.5) & (y1 > 1.5)
-    if cut.any():
-        hv = height_m[cut]
-        wt = y1[cut] - cam.cy
-        if rolled:
-            wt = cr * wt - sr * du[cut]
-        den_t = wt * cp + f * sp
-        f_far = np.where(
-            (den_t > 1e-9) & (hc > hv + 0.3),
-            (hc - hv) * (f * cp - wt * sp) / den_t,
-            np.nan,
-        )
-        alt = f_far - half_d[cut]
-        f_c[cut] = np.where(np.isfinite(alt), alt, f_c[cut])
     # sideways: each vertical box edge is the vehicle's extreme projected corner on that
-    # side; a box cut by the image's left or right edge is placed from the other one
-    cmd = c_ - d_
-    cpd = c_ + d_
-    apb = a_ + b_
-    amb = a_ - b_
-    base = f_c * cp  # depth of the centre's ground point
-    base += hc * sp
+    # side, S = (u / f) d + k with d the depth of the centre's ground point
     roof = height_m * (-sp)  # the roof corners' change of depth
     u1 = x1 - cam.cx
     u2 = x2 - cam.cx
@@ -194,14 +206,43 @@ def _footprint_chunk(
         u1 += dv_mid
         u2 *= cr
         u2 += dv_mid
-    s_x1 = _edge_lateral(u1, f, cp, base, roof, cmd, cpd, apb, amb, -1.0)
-    s_x2 = _edge_lateral(u2, f, cp, base, roof, cmd, cpd, apb, amb, 1.0)
+    corners = (c_ - d_, c_ + d_, a_ + b_, a_ - b_)
+    k1 = _edge_offset(u1, f, cp, roof, *corners, -1.0)
+    k2 = _edge_offset(u2, f, cp, roof, *corners, 1.0)
     left = x1 <= BORDER_MARGIN_PX
     right = x2 >= cam.width - BORDER_MARGIN_PX
-    s_c = s_x1 + s_x2
-    s_c *= 0.5
-    np.copyto(s_c, s_x2, where=left)
-    np.copyto(s_c, s_x1, where=right)
+    # a box cut by the image's bottom edge has no bottom: its depth from its top (the far
+    # roof corner, through the vehicle's height) and from its width (both sides in view,
+    # through the vehicle's size), weighted by how well the size prior knows each
+    cut = (y2 >= cam.height - BORDER_MARGIN_PX) & (y1 > BORDER_MARGIN_PX)
+    if cut.any():
+        f_cut = _depth_of_cut_boxes(
+            cam,
+            (y1[cut] - cam.cy) if not rolled else (cr * (y1[cut] - cam.cy) - sr * du[cut]),
+            u1[cut],
+            u2[cut],
+            k1[cut],
+            k2[cut],
+            ~(left | right)[cut],
+            half_d[cut],
+            height_m[cut],
+            np.abs(sd[cut]) * length_sd[cut],
+            np.abs(cd[cut]) * width_sd[cut],
+            height_sd[cut],
+            np.abs(a_[cut]) + np.abs(b_[cut]),
+        )
+        f_c[cut] = np.where(np.isfinite(f_cut), f_cut, f_c[cut])
+    base = f_c * cp  # depth of the centre's ground point
+    base += hc * sp
+    s_x1 = u1 / f
+    s_x1 *= base
+    s_x1 += k1
+    s_c = u2 / f
+    s_c *= base
+    s_c += k2  # from the right edge
+    np.copyto(s_c, s_x1, where=right)  # a box cut on one side: placed from the other
+    s_c[~(left | right)] += s_x1[~(left | right)]
+    s_c[~(left | right)] *= 0.5
     both = left & right  # wider than the image: the centre column, at mid-height depth
     if both.any():
         mid = 0.5 * (u1[both] + u2[both])
@@ -221,11 +262,10 @@ def _footprint_chunk(
     return out
 
 
-def _edge_lateral(
+def _edge_offset(
     u: FloatArray,
     f: float,
     cos_p: float,
-    base: FloatArray,
     roof: FloatArray,
     cmd: FloatArray,
     cpd: FloatArray,
@@ -233,18 +273,18 @@ def _edge_lateral(
     amb: FloatArray,
     side: float,
 ) -> FloatArray:
-    """Sideways offset S_c of footprint centres from one vertical box edge at derolled
-    column offset ``u``: the right edge (``side`` +1, the vehicle's rightmost projected
-    corner) or the left one (-1, the leftmost).
+    """k in S_c = (u / f) d + k: the sideways offset of footprint centres from one vertical
+    box edge at derolled column offset ``u``, the right edge (``side`` +1, the vehicle's
+    rightmost projected corner) or the left one (-1, the leftmost); d is the depth of the
+    centre's ground point.
 
     Corner k (lateral a_k, forward b_k, up z_k from the centre) projects to
-    u_k = f (S + a_k) / d_k with depth d_k = (F_c + b_k) cos p + (H - z_k) sin p
-    (``base`` is d at the centre's ground point, ``roof`` the roof's change of it). Every
-    u_k grows with S, so the rightmost corner meets ``u`` at S = min_k (u d_k / f - a_k),
-    the leftmost at the max. With g = u cos p / f the four ground corners give
-    u base / f +- X and +- Y, X = g (C - D) - (A + B), Y = g (C + D) - (A - B)
-    (A = L/2 sin, B = W/2 cos, C = L/2 cos, D = W/2 sin of the heading relative to the
-    camera's): closed form, exact for a camera without roll.
+    u_k = f (S + a_k) / d_k with depth d_k = d + b_k cos p - z_k sin p (``roof`` is the
+    roof's change of depth). Every u_k grows with S, so the rightmost corner meets ``u``
+    at S = min_k (u d_k / f - a_k), the leftmost at the max. With g = u cos p / f the
+    four ground corners give u d / f +- X and +- Y, X = g (C - D) - (A + B),
+    Y = g (C + D) - (A - B) (A = L/2 sin, B = W/2 cos, C = L/2 cos, D = W/2 sin of the
+    heading relative to the camera's): closed form, exact for a camera without roll.
     """
     uf = u / f
     g = uf * cos_p
@@ -256,15 +296,65 @@ def _edge_lateral(
     np.abs(y, out=y)
     np.maximum(x, y, out=x)  # the extreme ground corner's reach
     z = uf * roof  # the roof corners' change of u d_k / f
-    out = uf * base
     if side > 0:
-        out -= x
         np.minimum(z, 0.0, out=z)
+        z -= x
     else:
-        out += x
         np.maximum(z, 0.0, out=z)
-    out += z
-    return out
+        z += x
+    return z
+
+
+def _depth_of_cut_boxes(
+    cam: PinholeCamera,
+    w_top: FloatArray,
+    u1: FloatArray,
+    u2: FloatArray,
+    k1: FloatArray,
+    k2: FloatArray,
+    sides_in_view: NDArray[np.bool_],
+    half_d: FloatArray,
+    height: FloatArray,
+    sd_length_across: FloatArray,
+    sd_width_across: FloatArray,
+    sd_height: FloatArray,
+    half_across: FloatArray,
+) -> FloatArray:
+    """Forward distance of the centres of boxes whose bottom is cut by the image border.
+
+    From the top row ``w_top`` (derolled, from the principal point): the far roof corner,
+    F = (H - Hv)(f cos p - w sin p) / (w cos p + f sin p) - half_d, whose error is about
+    sd(Hv) F / (H - Hv). From the two sides where both are in view: the left and right
+    edges must give one centre, (u1 / f) d + k1 = (u2 / f) d + k2, so
+    d = f (k1 - k2) / (u2 - u1), whose relative error is that of the vehicle's extent
+    across the view (L |sin| + W |cos|, from the size prior and the heading) and of the
+    box width. The
+    two are averaged by inverse variance; NaN where neither can be had.
+    """
+    f, p = cam.focal_px, math.radians(cam.pitch_deg)
+    cp, sp, hc = math.cos(p), math.sin(p), cam.height_m
+    den_t = w_top * cp + f * sp
+    above = hc - height
+    top_ok = (den_t > 1e-9) & (above > 0.3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_top = np.where(top_ok, above * (f * cp - w_top * sp) / den_t, np.nan) - half_d
+        var_top = (sd_height * f_top / above) ** 2
+        span = u2 - u1
+        d_w = f * (k1 - k2) / span
+        f_w = (d_w - hc * sp) / cp
+        rel_w = (sd_length_across**2 + sd_width_across**2) / (2.0 * half_across) ** 2
+        rel_w += 2.0 * (PIXEL_SIGMA_PX / span) ** 2
+        # a heading error d turns the extent by up to (L |cos| + W |sin|) d = 2 half_d d
+        rel_w += (half_d * math.radians(HEADING_SIGMA_DEG) / half_across) ** 2
+        var_w = rel_w * (d_w / cp) ** 2
+    w_ok = sides_in_view & (span > 1.0) & np.isfinite(f_w) & (f_w > 0)
+    top_ok &= np.isfinite(f_top) & (f_top > 0)
+    wt_top = np.where(top_ok, 1.0 / np.maximum(var_top, 1e-6), 0.0)
+    wt_w = np.where(w_ok, 1.0 / np.maximum(var_w, 1e-6), 0.0)
+    total = wt_top + wt_w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mixed = (wt_top * np.where(top_ok, f_top, 0.0) + wt_w * np.where(w_ok, f_w, 0.0)) / total
+    return np.where(total > 0, mixed, np.nan)  # the caller keeps the bottom's estimate
 
 
 def bottom_centres(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
@@ -401,10 +491,12 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     length, width, height = _sizes(tracks)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
+    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
+    spread = size_prior(classes, len(tracks), SIZE_PRIOR_SD)
     points = bottom_centres(cam, boxes)
     for _ in range(max(1, passes)):
         heading = track_headings(ids, times, points, cam.heading_deg)
-        points = footprint_centres(cam, boxes, heading, length, width, height)
+        points = footprint_centres(cam, boxes, heading, length, width, height, size_sd_m=spread)
     return points
 
 
