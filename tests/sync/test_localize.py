@@ -59,19 +59,23 @@ def _mixed_scene(n: int = 3000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return centre, heading, size
 
 
-def test_footprint_is_exact_for_a_level_camera() -> None:
-    # without roll each box edge is one corner's projection: the closed form inverts it
+ROLLED = PinholeCamera(1920, 1080, 1500.0, 0.0, 14.0, -2.0, 8.0)
+
+
+def test_footprint_is_exact_roll_included() -> None:
+    # each box edge is one corner's projection: the closed form inverts it
     centre, heading, size = _mixed_scene()
-    boxes = project_boxes(LEVEL, centre, heading, size)
-    inside = (boxes[:, 0] > 0) & (boxes[:, 2] < 1920) & (boxes[:, 3] < 1080)
-    assert inside.sum() > 1000
-    est = footprint_centres(LEVEL, boxes[inside], heading[inside], *size[inside].T)
-    assert np.abs(est - centre[inside]).max() < 1e-6
+    for cam in (LEVEL, CAM, ROLLED):
+        boxes = project_boxes(cam, centre, heading, size)
+        inside = (boxes[:, 0] > 0) & (boxes[:, 2] < 1920) & (boxes[:, 3] < 1080)
+        assert inside.sum() > 1000
+        est = footprint_centres(cam, boxes[inside], heading[inside], *size[inside].T)
+        assert np.abs(est - centre[inside]).max() < 1e-6
 
 
 def test_box_cut_by_the_image_side_is_placed_from_its_other_edge() -> None:
     centre, heading, size = _mixed_scene()
-    for cam, tol in ((LEVEL, 1e-6), (CAM, 1.0)):
+    for cam in (LEVEL, CAM, ROLLED):
         boxes = project_boxes(cam, centre, heading, size)
         below = boxes[:, 3] < 1080
         cut_left = below & (boxes[:, 0] < 0) & (boxes[:, 2] > 100)
@@ -81,7 +85,7 @@ def test_box_cut_by_the_image_side_is_placed_from_its_other_edge() -> None:
         est = footprint_centres(cam, clipped, heading, *size.T)
         err = np.hypot(*(est - centre).T)
         for cut in (cut_left, cut_right):
-            assert err[cut].max() < tol
+            assert err[cut].max() < 1e-6
             # the clipped box's centre column is not the vehicle's: 2.5 m off on average
             naive = footprint_centres(
                 cam, clipped[cut] + [-5000, 0, 5000, 0], heading[cut], *size[cut].T

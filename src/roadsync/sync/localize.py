@@ -1,16 +1,20 @@
 """Pixel boxes -> footprint centres on the road, and the ``localize`` step.
 
-Footprint-aware (roadsync): the bottom row of a box belongs to the vehicle's nearest
-ground corner, not its centre. For a camera with no roll, an image row is a line of
-constant forward distance F on the road (F measured along the camera heading), so
+Footprint-aware (roadsync): a 2D box is the bounding rectangle of the vehicle's 3D box, so
+each of its edges is the projection of one corner: the bottom row the lowest ground
+corner, the side columns the outermost corners, not the vehicle's centre. Given the
+camera, the vehicle's heading of travel (from its track) and its size (class prior), each
+edge is linear in the centre's forward distance F and sideways offset S once the corner is
+known, and which corner it is follows from the heading alone:
 
-    F_near = H (f cos p - w sin p) / (w cos p + f sin p),   w = v - cy
-    F_c    = F_near + L/2 |cos(psi - h)| + W/2 |sin(psi - h)|
-    S_c    = (u_mid - cx) (F_c cos p + (H - Hv/2) sin p) / f
+    S = F g + H h + k            (from the side edges; g, h from the column, k the corner)
+    F = max_j F_j(S)             (from the bottom row; F_j linear in S)
 
-with psi the vehicle's heading and L, W, Hv its size; roll is removed first by rotating
-pixels about the principal point. Closed form, vectorised: millions of boxes a second.
-The paper's model (``model: paper-lphi``) uses L_phi on the box bottom centre instead.
+so F and S come in closed form, exact for a pinhole camera over a flat road, roll
+included (see ``_edge_terms`` and ``_row_depth``). A box cut by the image's left or right
+edge is placed from its other side; one cut at the bottom from its top row and its width.
+Vectorised and chunked: millions of boxes a second. The paper's model
+(``model: paper-lphi``) uses L_phi on the box bottom centre instead.
 """
 
 from __future__ import annotations
@@ -157,33 +161,12 @@ def _footprint_chunk(
     width_sd: FloatArray,
     height_sd: FloatArray,
 ) -> FloatArray:
+    """The closed form on one chunk of rows; see ``_edge_terms`` and ``_row_depth``."""
     f, p, r = cam.focal_px, math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
     cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
     assert cam.cx is not None and cam.cy is not None
     n, hc = len(b), cam.height_m
     x1, y1, x2, y2 = (np.ascontiguousarray(b[:, k]) for k in range(4))
-    # roll removed: pixel offsets rotated by -roll about the principal point, each edge
-    # at the box's middle row or column
-    rolled = sr != 0.0
-    if rolled:
-        du = x1 + x2
-        du *= 0.5
-        du -= cam.cx  # u of the box centre, from the principal point
-        dv_mid = y1 + y2
-        dv_mid *= 0.5
-        dv_mid -= cam.cy
-        dv_mid *= sr
-    w = y2 - cam.cy
-    if rolled:
-        w *= cr
-        w -= sr * du
-    # forward distance of the nearest ground corner, from the bottom row
-    den = w * cp
-    den += f * sp
-    num = w * (-sp)
-    num += f * cp
-    num *= hc
-    f_c = np.divide(num, den, out=np.full(n, np.nan), where=den > 1e-9)
     rel = heading_deg - cam.heading_deg
     np.radians(rel, out=rel)
     cd, sd = np.cos(rel), np.sin(rel)
@@ -193,62 +176,72 @@ def _footprint_chunk(
     a_ = half_l * sd
     b_ = half_w * cd
     d_ = half_w * sd
-    half_d = np.abs(c_)  # centre to nearest/farthest corner, forward
-    half_d += np.abs(d_)
-    f_c += half_d
-    # sideways: each vertical box edge is the vehicle's extreme projected corner on that
-    # side, S = (u / f) d + k with d the depth of the centre's ground point
-    roof = height_m * (-sp)  # the roof corners' change of depth
-    u1 = x1 - cam.cx
-    u2 = x2 - cam.cx
-    if rolled:
-        u1 *= cr
-        u1 += dv_mid
-        u2 *= cr
-        u2 += dv_mid
     corners = (c_ - d_, c_ + d_, a_ + b_, a_ - b_)
-    k1 = _edge_offset(u1, f, cp, roof, *corners, -1.0)
-    k2 = _edge_offset(u2, f, cp, roof, *corners, 1.0)
+    # sideways, from each vertical edge: S = F g + H h + k
+    g1, h1, k1 = _edge_terms(x1 - cam.cx, f, cp, sp, cr, sr, height_m, *corners, -1.0)
+    g2, h2, k2 = _edge_terms(x2 - cam.cx, f, cp, sp, cr, sr, height_m, *corners, 1.0)
     left = x1 <= BORDER_MARGIN_PX
     right = x2 >= cam.width - BORDER_MARGIN_PX
+    g = g1 + g2
+    g *= 0.5
+    h = h1 + h2
+    h *= 0.5
+    k = k1 + k2
+    k *= 0.5
+    both = left & right  # wider than the image: the ray through the middle, mid-height
+    if both.any():
+        k[both] = -0.5 * height_m[both] * h[both]
+    one = left ^ right  # cut on one side: the other edge
+    if one.any():
+        for dst, a, c in ((g, g1, g2), (h, h1, h2), (k, k1, k2)):
+            dst[one] = np.where(left[one], c[one], a[one])
+    # forward distance: the bottom row is the lowest ground corner
+    f_c = _row_depth(y2 - cam.cy, hc, hc, f, cp, sp, cr, sr, g, h, k, corners, lowest=True)
     # a box cut by the image's bottom edge has no bottom: its depth from its top (the far
     # roof corner, through the vehicle's height) and from its width (both sides in view,
     # through the vehicle's size), weighted by how well the size prior knows each
     cut = (y2 >= cam.height - BORDER_MARGIN_PX) & (y1 > BORDER_MARGIN_PX)
     if cut.any():
-        f_cut = _depth_of_cut_boxes(
-            cam,
-            (y1[cut] - cam.cy) if not rolled else (cr * (y1[cut] - cam.cy) - sr * du[cut]),
-            u1[cut],
-            u2[cut],
-            k1[cut],
-            k2[cut],
-            ~(left | right)[cut],
-            half_d[cut],
-            height_m[cut],
+        hv = height_m[cut]
+        f_top = _row_depth(
+            y1[cut] - cam.cy,
+            hc - hv,
+            hc,
+            f,
+            cp,
+            sp,
+            cr,
+            sr,
+            g[cut],
+            h[cut],
+            k[cut],
+            tuple(x[cut] for x in corners),
+            lowest=False,
+        )
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f_w = (k2[cut] - k1[cut] + hc * (h2[cut] - h1[cut])) / (g1[cut] - g2[cut])
+        half_d = np.abs(c_[cut]) + np.abs(d_[cut])
+        f_cut = _mix_depths(
+            f_top,
+            f_w,
+            ~(left | right)[cut] & (x2[cut] - x1[cut] > 1.0) & (hc > hv + 0.3),
+            (x2[cut] - x1[cut]),
+            cp,
+            sp,
+            hc,
+            hv,
+            half_d,
             np.abs(sd[cut]) * length_sd[cut],
             np.abs(cd[cut]) * width_sd[cut],
             height_sd[cut],
             np.abs(a_[cut]) + np.abs(b_[cut]),
         )
         f_c[cut] = np.where(np.isfinite(f_cut), f_cut, f_c[cut])
-    base = f_c * cp  # depth of the centre's ground point
-    base += hc * sp
-    s_x1 = u1 / f
-    s_x1 *= base
-    s_x1 += k1
-    s_c = u2 / f
-    s_c *= base
-    s_c += k2  # from the right edge
-    np.copyto(s_c, s_x1, where=right)  # a box cut on one side: placed from the other
-    s_c[~(left | right)] += s_x1[~(left | right)]
-    s_c[~(left | right)] *= 0.5
-    both = left & right  # wider than the image: the centre column, at mid-height depth
-    if both.any():
-        mid = 0.5 * (u1[both] + u2[both])
-        s_c[both] = mid * (base[both] + 0.5 * roof[both]) / f
-    h = math.radians(cam.heading_deg)
-    ch, sh = math.cos(h), math.sin(h)
+    s_c = f_c * g
+    s_c += hc * h
+    s_c += k
+    hd = math.radians(cam.heading_deg)
+    ch, sh = math.cos(hd), math.sin(hd)
     out = np.empty((n, 2))
     e = s_c * ch
     e += cam.east_m
@@ -262,32 +255,41 @@ def _footprint_chunk(
     return out
 
 
-def _edge_offset(
+def _edge_terms(
     u: FloatArray,
     f: float,
-    cos_p: float,
-    roof: FloatArray,
+    cp: float,
+    sp: float,
+    cr: float,
+    sr: float,
+    height: FloatArray,
     cmd: FloatArray,
     cpd: FloatArray,
     apb: FloatArray,
     amb: FloatArray,
     side: float,
-) -> FloatArray:
-    """k in S_c = (u / f) d + k: the sideways offset of footprint centres from one vertical
-    box edge at derolled column offset ``u``, the right edge (``side`` +1, the vehicle's
-    rightmost projected corner) or the left one (-1, the leftmost); d is the depth of the
-    centre's ground point.
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(g, h, k) with S_c = F_c g + H h + k: the sideways offset of footprint centres at
+    forward distance F_c from one vertical box edge at column offset ``u`` (from the
+    principal point), the right edge (``side`` +1, the vehicle's rightmost projected
+    corner) or the left one (-1, the leftmost).
 
-    Corner k (lateral a_k, forward b_k, up z_k from the centre) projects to
-    u_k = f (S + a_k) / d_k with depth d_k = d + b_k cos p - z_k sin p (``roof`` is the
-    roof's change of depth). Every u_k grows with S, so the rightmost corner meets ``u``
-    at S = min_k (u d_k / f - a_k), the leftmost at the max. With g = u cos p / f the
-    four ground corners give u d / f +- X and +- Y, X = g (C - D) - (A + B),
-    Y = g (C + D) - (A - B) (A = L/2 sin, B = W/2 cos, C = L/2 cos, D = W/2 sin of the
-    heading relative to the camera's): closed form, exact for a camera without roll.
+    In the camera without roll (x right, y down, z forward) corner j of the vehicle
+    (lateral a_j, forward b_j, up z_j from the centre) sits at x = S + a_j,
+    y = (H - z_j) cos p - (F + b_j) sin p, z = (F + b_j) cos p + (H - z_j) sin p, and the
+    rolled image column is u_j = f (cos r x - sin r y) / z. Every u_j grows with S, so
+    the rightmost corner meets ``u`` at S = min_j S_j, the leftmost at the max, where
+    S_j = F g + (H - z_j) h + g b_j - a_j with g = (u cos p / f - sin r sin p) / cos r and
+    h = (u sin p / f + sin r cos p) / cos r. Over the four ground corners g b_j - a_j takes
+    the values +-X and +-Y, X = g (C - D) - (A + B), Y = g (C + D) - (A - B)
+    (A = L/2 sin, B = W/2 cos, C = L/2 cos, D = W/2 sin of the heading relative to the
+    camera's); the roof adds -Hv h. Closed form and exact, roll included.
     """
     uf = u / f
-    g = uf * cos_p
+    g = uf * (cp / cr)
+    g -= sr * sp / cr
+    h = uf * (sp / cr)
+    h += sr * cp / cr
     x = g * cmd
     x -= apb
     np.abs(x, out=x)
@@ -295,60 +297,101 @@ def _edge_offset(
     y -= amb
     np.abs(y, out=y)
     np.maximum(x, y, out=x)  # the extreme ground corner's reach
-    z = uf * roof  # the roof corners' change of u d_k / f
+    z = h * -height  # the roof corners' change of S_j
     if side > 0:
         np.minimum(z, 0.0, out=z)
         z -= x
     else:
         np.maximum(z, 0.0, out=z)
         z += x
-    return z
+    return g, h, z
 
 
-def _depth_of_cut_boxes(
-    cam: PinholeCamera,
-    w_top: FloatArray,
-    u1: FloatArray,
-    u2: FloatArray,
-    k1: FloatArray,
-    k2: FloatArray,
-    sides_in_view: NDArray[np.bool_],
+def _row_depth(
+    w: FloatArray,
+    above: float | FloatArray,
+    hc: float,
+    f: float,
+    cp: float,
+    sp: float,
+    cr: float,
+    sr: float,
+    g: FloatArray,
+    h: FloatArray,
+    k: FloatArray,
+    corners: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    *,
+    lowest: bool,
+) -> FloatArray:
+    """Forward distance F_c of footprint centres from a horizontal box edge at row offset
+    ``w``: the bottom (``lowest``: the lowest ground corner, ``above`` = H) or the top
+    (the highest roof corner, ``above`` = H - Hv), with S_c = F_c g + H h + k (H = ``hc``,
+    the camera's height).
+
+    Corner j's rolled row is v_j = f (sin r x + cos r y) / z (see ``_edge_terms``); it
+    falls as F grows, and v_j = w at F_j = (f sin r (S + a_j) + P) / Q - b_j with
+    Q = w cos p + f cos r sin p and P = above (f cos r cos p - w sin p). The lowest corner
+    meets the bottom row at F = max_j F_j, the highest the top row at the min; with
+    t = f sin r / Q the corner terms t a_j - b_j are +-(t (A + B) - (C - D)) and
+    +-(t (A - B) - (C + D)). S depends on F linearly, so F comes in closed form.
+    NaN at or above the horizon.
+    """
+    cmd, cpd, apb, amb = corners
+    q = w * cp
+    q += f * cr * sp
+    ok = q > 1e-9
+    q = np.where(ok, q, np.nan)
+    pq = w * -sp
+    pq += f * cr * cp
+    pq *= above
+    pq /= q
+    t = (f * sr) / q
+    x = t * apb
+    x -= cmd
+    np.abs(x, out=x)
+    y = t * amb
+    y -= cpd
+    np.abs(y, out=y)
+    np.maximum(x, y, out=x)
+    if not lowest:
+        x *= -1.0
+    num = h * hc
+    num += k
+    num *= t
+    num += pq
+    num += x
+    den = 1.0 - t * g
+    return num / den
+
+
+def _mix_depths(
+    f_top: FloatArray,
+    f_w: FloatArray,
+    w_ok: NDArray[np.bool_],
+    span_px: FloatArray,
+    cp: float,
+    sp: float,
+    hc: float,
+    hv: FloatArray,
     half_d: FloatArray,
-    height: FloatArray,
     sd_length_across: FloatArray,
     sd_width_across: FloatArray,
     sd_height: FloatArray,
     half_across: FloatArray,
 ) -> FloatArray:
-    """Forward distance of the centres of boxes whose bottom is cut by the image border.
-
-    From the top row ``w_top`` (derolled, from the principal point): the far roof corner,
-    F = (H - Hv)(f cos p - w sin p) / (w cos p + f sin p) - half_d, whose error is about
-    sd(Hv) F / (H - Hv). From the two sides where both are in view: the left and right
-    edges must give one centre, (u1 / f) d + k1 = (u2 / f) d + k2, so
-    d = f (k1 - k2) / (u2 - u1), whose relative error is that of the vehicle's extent
-    across the view (L |sin| + W |cos|, from the size prior and the heading) and of the
-    box width. The
-    two are averaged by inverse variance; NaN where neither can be had.
-    """
-    f, p = cam.focal_px, math.radians(cam.pitch_deg)
-    cp, sp, hc = math.cos(p), math.sin(p), cam.height_m
-    den_t = w_top * cp + f * sp
-    above = hc - height
-    top_ok = (den_t > 1e-9) & (above > 0.3)
+    """Inverse-variance mean of the depth of a bottom-cut box from its top row (error about
+    sd(Hv) F / (H - Hv)) and from its width (relative error that of the vehicle's extent
+    across the view, L |sin| + W |cos|, from the size prior, the heading and the box
+    width); NaN where neither can be had."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        f_top = np.where(top_ok, above * (f * cp - w_top * sp) / den_t, np.nan) - half_d
-        var_top = (sd_height * f_top / above) ** 2
-        span = u2 - u1
-        d_w = f * (k1 - k2) / span
-        f_w = (d_w - hc * sp) / cp
+        var_top = (sd_height * f_top / (hc - hv)) ** 2
         rel_w = (sd_length_across**2 + sd_width_across**2) / (2.0 * half_across) ** 2
-        rel_w += 2.0 * (PIXEL_SIGMA_PX / span) ** 2
+        rel_w += 2.0 * (PIXEL_SIGMA_PX / span_px) ** 2
         # a heading error d turns the extent by up to (L |cos| + W |sin|) d = 2 half_d d
         rel_w += (half_d * math.radians(HEADING_SIGMA_DEG) / half_across) ** 2
-        var_w = rel_w * (d_w / cp) ** 2
-    w_ok = sides_in_view & (span > 1.0) & np.isfinite(f_w) & (f_w > 0)
-    top_ok &= np.isfinite(f_top) & (f_top > 0)
+        var_w = rel_w * (f_w + hc * sp / cp) ** 2
+    top_ok = np.isfinite(f_top) & (f_top > 0) & (hc > hv + 0.3)
+    w_ok = w_ok & np.isfinite(f_w) & (f_w > 0)
     wt_top = np.where(top_ok, 1.0 / np.maximum(var_top, 1e-6), 0.0)
     wt_w = np.where(w_ok, 1.0 / np.maximum(var_w, 1e-6), 0.0)
     total = wt_top + wt_w
