@@ -107,17 +107,22 @@ def calibrate_image(
     _need_calib_extra()
 
     import cv2
+    import numpy as np
 
     from roadsync.calib.infer import draw_horizon, estimate_from_image
 
-    est = estimate_from_image(image, model)
+    bgr = cv2.imread(image, cv2.IMREAD_COLOR)
+    if bgr is None:
+        typer.echo(f"error: {image}: cannot be read as an image", err=True)
+        raise typer.Exit(2)
+    rgb = np.ascontiguousarray(bgr[..., ::-1], dtype=np.uint8)
+    est = estimate_from_image(rgb, model)
     typer.echo(f"pitch_deg: {est.pitch_deg:.2f}\nroll_deg: {est.roll_deg:.2f}\n"
                f"vfov_deg: {est.vfov_deg:.2f}\nfocal_px: {est.focal_px:.1f}")
     (_, left), (_, right) = est.horizon_px()
     typer.echo(f"horizon_row_px: left {left:.1f}, right {right:.1f}")
     target = Path(out) if out else Path(image).with_suffix(".horizon.jpg")
-    bgr = cv2.imread(image, cv2.IMREAD_COLOR)
-    cv2.imwrite(str(target), draw_horizon(bgr[..., ::-1], est)[..., ::-1])
+    cv2.imwrite(str(target), draw_horizon(rgb, est)[..., ::-1])
     typer.echo(f"horizon drawn in {target}")
 
 

@@ -80,3 +80,16 @@ def test_tumtraf_frame_runs() -> None:
     est = estimate_from_image(TUMTRAF / "s110_camera_basler_south2_8mm.jpg")
     assert (est.width, est.height) == (1920, 1200)
     assert -34.5 < est.pitch_deg < 34.5 and 15.0 <= est.vfov_deg <= 120.3
+
+
+def test_cli_calibrate_image_refuses_an_unreadable_image(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from roadsync.cli import app
+
+    bad = tmp_path / "not-an-image.png"
+    bad.write_text("hello")
+    result = CliRunner().invoke(app, ["calibrate-image", str(bad)])
+    assert result.exit_code == 2
+    assert "not-an-image.png" in result.output and "cannot be read" in result.output
+    assert not (tmp_path / "not-an-image.horizon.jpg").exists()

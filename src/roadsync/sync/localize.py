@@ -215,7 +215,7 @@ def _footprint_chunk(
             g[cut],
             h[cut],
             k[cut],
-            tuple(x[cut] for x in corners),
+            (corners[0][cut], corners[1][cut], corners[2][cut], corners[3][cut]),
             lowest=False,
         )
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -445,7 +445,7 @@ def _flow_headings(
     two = np.radians(2.0 * heading_deg[ok])
     c_sum = np.bincount(inv, np.cos(two), len(uniq))
     s_sum = np.bincount(inv, np.sin(two), len(uniq))
-    q_ok = np.isfinite(query).all(axis=1)
+    q_ok: NDArray[np.bool_] = np.asarray(np.isfinite(query).all(axis=1))
     qc = np.floor(np.where(q_ok[:, None], query, 0.0) / cell_m).astype(np.int64)
     c_tot, s_tot = np.zeros(len(query)), np.zeros(len(query))
     for de in (-1, 0, 1):
