@@ -74,14 +74,21 @@ SIZE_PRIOR_SD: dict[str, tuple[float, float, float]] = {
 DEFAULT_SIZE_SD = (0.1, 0.05, 0.1)  # relative, where nothing better is known
 
 PRIOR_COLUMNS = ("prior_length_m", "prior_width_m", "prior_height_m")
+PRIOR_SD_COLUMNS = ("prior_length_sd_m", "prior_width_sd_m", "prior_height_sd_m")
 
 
 def with_size_prior(tracks: pd.DataFrame) -> pd.DataFrame:
-    """The tracks with the class size prior as columns (computed once, reused)."""
-    if all(c in tracks.columns for c in PRIOR_COLUMNS):
+    """The tracks with the class size prior and its spread as columns (computed once,
+    reused)."""
+    if all(c in tracks.columns for c in (*PRIOR_COLUMNS, *PRIOR_SD_COLUMNS)):
         return tracks
     classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
-    return tracks.assign(**dict(zip(PRIOR_COLUMNS, size_prior(classes, len(tracks)), strict=True)))
+    size = size_prior(classes, len(tracks))
+    spread = size_prior(classes, len(tracks), SIZE_PRIOR_SD)
+    return tracks.assign(
+        **dict(zip(PRIOR_COLUMNS, size, strict=True)),
+        **dict(zip(PRIOR_SD_COLUMNS, spread, strict=True)),
+    )
 
 
 def _sizes(tracks: pd.DataFrame) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -98,12 +105,10 @@ def size_prior(
     car = table["car"]
     if classes is None:
         return np.full(n, car[0]), np.full(n, car[1]), np.full(n, car[2])
-    cls = pd.Series(np.asarray(classes, dtype=object)).astype(str).str.lower()
-    out = []
-    for k in range(3):
-        column = {name: size[k] for name, size in table.items()}
-        out.append(cls.map(column).fillna(car[k]).to_numpy(float))
-    return out[0], out[1], out[2]
+    names, inv = np.unique(np.asarray(classes, dtype=object).astype(str), return_inverse=True)
+    per_name = np.array([table.get(str(name).lower(), car) for name in names], dtype=float)
+    rows = per_name.reshape(-1, 3)[inv.reshape(-1)]
+    return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy()
 
 
 def _derolled(cam: PinholeCamera, u: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -532,10 +537,10 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
     """Footprint centres (n, 2) of tracked boxes: class size priors, and the heading of
     travel from the track itself (first from the box bottoms, then from the centres)."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    length, width, height = _sizes(tracks)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
-    classes = tracks["class"].to_numpy() if "class" in tracks.columns else None
-    spread = size_prior(classes, len(tracks), SIZE_PRIOR_SD)
+    with_prior = with_size_prior(tracks)
+    length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
+    spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
     points = bottom_centres(cam, boxes)
     for _ in range(max(1, passes)):
         heading = track_headings(ids, times, points, cam.heading_deg)

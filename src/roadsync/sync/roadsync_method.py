@@ -60,11 +60,14 @@ def camera_ground(cam: PinholeCamera, tracks: pd.DataFrame, time_offset_s: float
 
 def _subsample(tracks: pd.DataFrame, per_track: int) -> pd.DataFrame:
     """At most ``per_track`` evenly spread rows of every track (tracks are id-sorted)."""
-    ids = tracks["track_id"].to_numpy()
-    keep = np.zeros(len(ids), bool)
-    for a, b in zip(*segments(ids), strict=True):
-        k = np.unique(np.linspace(a, b - 1, min(per_track, b - a)).round().astype(int))
-        keep[k] = True
+    starts, stops = segments(tracks["track_id"].to_numpy())
+    length = stops - starts
+    m = np.minimum(per_track, length)
+    first = np.repeat(starts, m)
+    j = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)  # rank within the track
+    step = np.repeat((length - 1) / np.maximum(m - 1, 1), m)
+    keep = np.zeros(len(tracks), bool)
+    keep[first + np.round(j * step).astype(np.int64)] = True
     return tracks[keep]
 
 
@@ -76,26 +79,26 @@ def _box_data(
     camera: PinholeCamera,
     cfg: SyncConfig,
 ) -> BoxData:
-    rows = cam_rows[cam_rows["track_id"].isin(list(pairs))]
-    t_site = rows["timestamp"].to_numpy(float) - offset_s
-    vals = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_site)
-    ok = np.isfinite(vals["east_m"].to_numpy())
-    rows, vals = rows[ok], vals[ok]
-    psi = np.radians(vals["heading_deg"].to_numpy())
-    speed = vals["speed_mps"].to_numpy()
+    # plain arrays: masking a frame with string columns costs more than the fit
+    ids = cam_rows["track_id"].to_numpy()
+    sel = np.flatnonzero(pd.Index(list(pairs)).get_indexer(ids) >= 0)
+    ids = ids[sel]
+    t_site = cam_rows["timestamp"].to_numpy(float)[sel] - offset_s
+    vals = reference_at(ref_local, pd.Series(ids).map(pairs).to_numpy(), t_site)
+    ref = {c: vals[c].to_numpy(float) for c in vals.columns}
+    ok = np.isfinite(ref["east_m"])
+    sel, ids = sel[ok], ids[ok]
+    ref = {c: v[ok] for c, v in ref.items()}
+    psi = np.radians(ref["heading_deg"])
+    speed = ref["speed_mps"]
     # the velocity is used relative to offset_s: centre(dt) = centre - v (dt - offset)
     vel = np.stack([speed * np.sin(psi), speed * np.cos(psi)], axis=1)
-    centre = vals[["east_m", "north_m"]].to_numpy() + vel * offset_s
-    prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
-    size = np.stack(
-        [
-            vals.get(c, pd.Series(np.nan, index=vals.index)).to_numpy(float)
-            for c in ("length_m", "width_m", "height_m")
-        ],
-        axis=1,
-    )
+    centre = np.stack([ref["east_m"], ref["north_m"]], axis=1) + vel * offset_s
+    prior = with_size_prior(cam_rows)[list(PRIOR_COLUMNS)].to_numpy(float)[sel]
+    nan = np.full(len(sel), np.nan)
+    size = np.stack([ref.get(c, nan) for c in ("length_m", "width_m", "height_m")], axis=1)
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
-    boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    boxes = cam_rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[sel]
     m = BORDER_MARGIN_PX
     edge_ok = np.stack(
         [
@@ -115,10 +118,10 @@ def _box_data(
         boxes,
         centre,
         vel,
-        vals["heading_deg"].to_numpy(),
+        ref["heading_deg"],
         size,
         edge_ok,
-        rows["track_id"].to_numpy(),
+        ids,
         sigma,
     )
 

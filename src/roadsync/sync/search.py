@@ -39,6 +39,8 @@ class _Scorer:
         b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
         ok = (b >= 0) & (b < self.pe.shape[0])
         self.b = b[ok]
+        # the reference positions each box could match, gathered once for every score
+        self.ref_e, self.ref_n = self.pe[self.b], self.pn[self.b]
         self.boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[ok]
         sizes = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)[ok]
         self.size = (sizes[:, 0], sizes[:, 1], sizes[:, 2])
@@ -64,8 +66,8 @@ class _Scorer:
             return float("inf")
         en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size)
         d = scaled_distance(
-            self.pe[self.b],
-            self.pn[self.b],
+            self.ref_e,
+            self.ref_n,
             en[:, 0:1],
             en[:, 1:2],
             (cam.east_m, cam.north_m),
