@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.sync import localize
@@ -152,3 +153,86 @@ def test_box_cut_at_the_bottom_takes_its_depth_from_its_width_when_height_is_uns
     # with headings known exactly the width, known to 3 %, decides
     monkeypatch.setattr(localize, "HEADING_SIGMA_DEG", 0.0)
     assert error(truck_sd).max() < 1.0
+
+
+def test_weak_rows_are_bridged_from_their_own_track() -> None:
+    from roadsync.sync.localize import bridge_weak_rows
+
+    t = np.round(np.arange(0.0, 6.0, 0.1), 6)
+    true = np.stack([2.0 + 8.0 * t, 30.0 - 1.0 * t], axis=1)  # constant velocity
+    ids = np.array(["a"] * len(t) + ["b"] * len(t))
+    times = np.concatenate([t, t])
+    pts = np.concatenate([true, true + np.array([100.0, 0.0])])
+    reliable = np.ones(len(pts), bool)
+    lead, gap, tail = (t < 0.75), (t > 2.0) & (t < 3.05), (t > 4.45)
+    reliable[: len(t)] = ~(lead | gap | tail)
+    noisy = pts.copy()
+    noisy[~reliable] += 25.0  # what a box cut by the image bottom might give
+    order = np.random.default_rng(0).permutation(len(pts))  # any row order
+    out = np.empty_like(noisy)
+    out[order] = bridge_weak_rows(ids[order], times[order], noisy[order], reliable[order])
+    a = out[: len(t)]
+    np.testing.assert_allclose(a[gap], true[gap], atol=1e-9)  # interpolated
+    np.testing.assert_allclose(a[lead], true[lead], atol=1e-6)  # extrapolated back
+    near_tail = tail & (t <= 4.45 + 1.0 - 0.05)
+    np.testing.assert_allclose(a[near_tail], true[near_tail], atol=1e-6)
+    far_tail = tail & (t > 4.45 + 1.05)  # beyond max_extrap_s: its own estimate
+    assert far_tail.any()
+    np.testing.assert_array_equal(a[far_tail], noisy[: len(t)][far_tail])
+    np.testing.assert_array_equal(out[len(t) :], noisy[len(t) :])  # nothing to bridge
+
+
+def test_truck_cut_by_the_bottom_is_placed_from_its_track() -> None:
+    # a truck drives away from a long lens on a low pole; its first boxes are cut by the
+    # image bottom and it is 0.5 m taller than the class prior
+    cam = PinholeCamera(1920, 1080, 7600.0, 0.0, 3.2, -0.3, 5.3)
+    t = np.round(np.arange(0.0, 4.0, 0.1), 6)
+    centre = np.stack([np.full(len(t), 0.8), 32.0 + 15.0 * t], axis=1)
+    heading = np.zeros(len(t))
+    boxes = project_boxes(cam, centre, heading, np.tile([9.0, 2.5, 3.8], (len(t), 1)))
+    cut = boxes[:, 3] > 1080
+    assert 3 <= cut.sum() < len(t) - 10
+    tracks = pd.DataFrame(
+        {
+            "timestamp": t,
+            "track_id": "7",
+            "class": "truck",
+            **dict(
+                zip(["x1", "y1", "x2", "y2"], np.clip(boxes, 0, [1920, 1080] * 2).T, strict=True)
+            ),
+        }
+    )
+    err = np.hypot(*(localize.track_footprints(cam, tracks) - centre).T)
+    assert err[cut].max() < 0.5
+    alone = footprint_centres(
+        cam, tracks[["x1", "y1", "x2", "y2"]].to_numpy(), heading, 9.0, 2.5, 3.3
+    )
+    assert np.hypot(*(alone - centre).T)[cut].max() > 3.0  # what the box alone gives
+
+
+def test_rolled_camera_far_side_below_the_tilted_horizon_is_placed() -> None:
+    # with 4 degrees of roll the horizon tilts: this box is 42 px below it at its column,
+    # though its row is above the horizon's row at the principal point
+    cam = PinholeCamera(1920, 1080, 1000.0, 0.0, 5.0, 4.0, 4.0)
+    centre = np.array([[-60.0, 100.0]])
+    box = project_boxes(cam, centre, [0.0], np.array([[4.6, 1.85, 1.55]]))
+    assert box[0, 3] < float(cam.horizon_row(cam.cx)) and box[0, 0] > 0
+    est = footprint_centres(cam, box, [0.0], 4.6, 1.85, 1.55)
+    np.testing.assert_allclose(est, centre, atol=1e-6)
+
+
+def test_rolled_camera_box_above_the_tilted_horizon_is_nan() -> None:
+    cam = PinholeCamera(1920, 1080, 1000.0, 0.0, 5.0, 4.0, 4.0)
+    box = np.array([[1700.0, 475.8, 1750.0, 500.8]])
+    assert box[0, 3] < float(cam.horizon_row(1725.0))
+    assert np.isnan(footprint_centres(cam, box, [0.0], 4.6, 1.85, 1.55)).all()
+
+
+def test_bus_taller_than_the_pole_cut_at_the_bottom_is_placed_from_its_width() -> None:
+    cam = PinholeCamera(1920, 1080, 2500.0, 0.0, 3.0, 0.0, 3.0)  # a 3 m pole, a 3.2 m bus
+    centre = np.array([[0.0, 14.0]])
+    box = project_boxes(cam, centre, [0.0], np.array([[12.0, 2.55, 3.2]]))
+    assert box[0, 3] > 1080 and box[0, 0] > 0 and box[0, 2] < 1920
+    cut = np.clip(box, 0.0, [1920, 1080, 1920, 1080])
+    est = footprint_centres(cam, cut, [0.0], 12.0, 2.55, 3.2)
+    np.testing.assert_allclose(est, centre, atol=1e-6)

@@ -12,8 +12,9 @@ known, and which corner it is follows from the heading alone:
 
 so F and S come in closed form, exact for a pinhole camera over a flat road, roll
 included (see ``_edge_terms`` and ``_row_depth``). A box cut by the image's left or right
-edge is placed from its other side; one cut at the bottom from its top row and its width.
-Vectorised and chunked: millions of boxes a second. The paper's model
+edge is placed from its other side; one cut at the bottom from its top row and its width,
+and, in a track, from the track's whole boxes a moment before or after
+(``bridge_weak_rows``). Vectorised and chunked: millions of boxes a second. The paper's model
 (``model: paper-lphi``) uses L_phi on the box bottom centre instead.
 """
 
@@ -34,6 +35,7 @@ from roadsync.sync.prepare import segments
 __all__ = [
     "SIZE_PRIORS",
     "SIZE_PRIOR_SD",
+    "bridge_weak_rows",
     "footprint_centres",
     "localize_tracks",
     "size_prior",
@@ -91,11 +93,6 @@ def with_size_prior(tracks: pd.DataFrame) -> pd.DataFrame:
     )
 
 
-def _sizes(tracks: pd.DataFrame) -> tuple[FloatArray, FloatArray, FloatArray]:
-    t = with_size_prior(tracks)
-    return tuple(t[c].to_numpy(float) for c in PRIOR_COLUMNS)  # type: ignore[return-value]
-
-
 def size_prior(
     classes: ArrayLike | None, n: int, table: dict[str, tuple[float, float, float]] | None = None
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -109,14 +106,6 @@ def size_prior(
     per_name = np.array([table.get(str(name).lower(), car) for name in names], dtype=float)
     rows = per_name.reshape(-1, 3)[inv.reshape(-1)]
     return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy()
-
-
-def _derolled(cam: PinholeCamera, u: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
-    r = math.radians(cam.roll_deg)
-    assert cam.cx is not None and cam.cy is not None
-    du, dv = u - cam.cx, v - cam.cy
-    c, s = math.cos(r), math.sin(r)
-    return c * du + s * dv, -s * du + c * dv
 
 
 CHUNK_ROWS = 1 << 12  # rows per pass: the temporaries of one chunk stay in the CPU cache
@@ -229,7 +218,7 @@ def _footprint_chunk(
         f_cut = _mix_depths(
             f_top,
             f_w,
-            ~(left | right)[cut] & (x2[cut] - x1[cut] > 1.0) & (hc > hv + 0.3),
+            ~(left | right)[cut] & (x2[cut] - x1[cut] > 1.0),
             (x2[cut] - x1[cut]),
             cp,
             sp,
@@ -333,40 +322,39 @@ def _row_depth(
     (the highest roof corner, ``above`` = H - Hv), with S_c = F_c g + H h + k (H = ``hc``,
     the camera's height).
 
-    Corner j's rolled row is v_j = f (sin r x + cos r y) / z (see ``_edge_terms``); it
-    falls as F grows, and v_j = w at F_j = (f sin r (S + a_j) + P) / Q - b_j with
-    Q = w cos p + f cos r sin p and P = above (f cos r cos p - w sin p). The lowest corner
-    meets the bottom row at F = max_j F_j, the highest the top row at the min; with
-    t = f sin r / Q the corner terms t a_j - b_j are +-(t (A + B) - (C - D)) and
-    +-(t (A - B) - (C + D)). S depends on F linearly, so F comes in closed form.
-    NaN at or above the horizon.
+    Corner j's rolled row is v_j = f (sin r x + cos r y) / z (see ``_edge_terms``), and
+    v_j = w where (F + b_j) Q = f sin r (S + a_j) + P, with Q = w cos p + f cos r sin p
+    and P = above (f cos r cos p - w sin p). With S = F g + H h + k this gives
+    F_j = (f sin r (H h + k) + P + e_j) / D, D = Q - f sin r g, e_j = f sin r a_j - Q b_j.
+    Every v_j falls as F grows, so the lowest corner meets the bottom row at
+    F = max_j F_j and the highest the top row at the min; over the four corners e_j is
+    +-(f sin r (A + B) - Q (C - D)) and +-(f sin r (A - B) - Q (C + D)). Closed form;
+    NaN where D <= 0 (the row is at or above the horizon at that column, roll included).
     """
     cmd, cpd, apb, amb = corners
+    fs = f * sr
     q = w * cp
     q += f * cr * sp
-    ok = q > 1e-9
-    q = np.where(ok, q, np.nan)
-    pq = w * -sp
-    pq += f * cr * cp
-    pq *= above
-    pq /= q
-    t = (f * sr) / q
-    x = t * apb
-    x -= cmd
+    x = q * cmd
+    np.subtract(fs * apb, x, out=x)
     np.abs(x, out=x)
-    y = t * amb
-    y -= cpd
+    y = q * cpd
+    np.subtract(fs * amb, y, out=y)
     np.abs(y, out=y)
-    np.maximum(x, y, out=x)
+    np.maximum(x, y, out=x)  # the extreme corner's e_j
     if not lowest:
         x *= -1.0
     num = h * hc
     num += k
-    num *= t
-    num += pq
+    num *= fs
+    pp = w * -sp
+    pp += f * cr * cp
+    pp *= above
+    num += pp
     num += x
-    den = 1.0 - t * g
-    return num / den
+    den = q
+    den -= fs * g
+    return np.divide(num, den, out=np.full(len(num), np.nan), where=den > 1e-9)
 
 
 def _mix_depths(
@@ -545,7 +533,88 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
     for _ in range(max(1, passes)):
         heading = track_headings(ids, times, points, cam.heading_deg)
         points = footprint_centres(cam, boxes, heading, length, width, height, size_sd_m=spread)
+    # a box cut by the image bottom (or wider than the image) is placed through the
+    # vehicle's height or size prior, metres off for a truck under a low pole: where the
+    # same track has whole boxes a moment before or after, its motion places it better
+    # (twice the margin at the bottom: a noisy clipped edge that lands just inside must
+    # not anchor its neighbours)
+    m = BORDER_MARGIN_PX
+    weak = (boxes[:, 3] >= cam.height - 2.0 * m) | (
+        (boxes[:, 0] <= m) & (boxes[:, 2] >= cam.width - m)
+    )
+    if weak.any():
+        points = bridge_weak_rows(ids, times, points, ~weak)
     return points
+
+
+def bridge_weak_rows(
+    track_ids: ArrayLike,
+    times: ArrayLike,
+    points_en: FloatArray,
+    reliable: NDArray[np.bool_],
+    *,
+    max_interp_s: float = 2.0,
+    max_extrap_s: float = 1.0,
+    velocity_window_s: float = 0.5,
+) -> FloatArray:
+    """Positions (n, 2) with the rows that are not ``reliable`` replaced from the reliable
+    rows of their own track (vectorised over all tracks).
+
+    Between reliable rows at most ``max_interp_s`` away on both sides: interpolated
+    linearly in time. On one side only, within ``max_extrap_s``: extrapolated with the
+    velocity of the reliable rows there (over ``velocity_window_s`` either side). Other
+    rows keep their own position.
+    """
+    ids = np.asarray(track_ids)
+    t = np.asarray(times, dtype=float)
+    out = np.array(points_en, dtype=float, copy=True)
+    good = np.asarray(reliable, dtype=bool) & np.isfinite(out).all(axis=1)
+    if good.all() or not good.any():
+        return out
+    _, codes = np.unique(ids, return_inverse=True)
+    order = np.lexsort((t, codes))
+    sc, st, sp, sg = codes[order], t[order], out[order], good[order]
+    starts, stops = segments(sc)
+    seg = np.repeat(np.arange(len(starts)), stops - starts)
+    lo, hi = starts[seg], stops[seg] - 1
+    idx = np.arange(len(sc))
+    prev = np.maximum.accumulate(np.where(sg, idx, -1))
+    nxt = np.minimum.accumulate(np.where(sg, idx, len(sc))[::-1])[::-1]
+    has_prev = (prev >= lo) & (prev >= 0)
+    has_next = (nxt <= hi) & (nxt < len(sc))
+    p_i, n_i = np.where(has_prev, prev, 0), np.where(has_next, nxt, 0)
+    has_prev &= st - st[p_i] <= max_interp_s
+    has_next &= st[n_i] - st <= max_interp_s
+    # velocity of each reliable row from the reliable rows of its track around it
+    g_idx = np.flatnonzero(sg)
+    gc, gt, gp = sc[g_idx], st[g_idx], sp[g_idx]
+    key = gc * 1e7 + (gt - gt.min())
+    ahead = np.searchsorted(key, key + velocity_window_s, side="right") - 1
+    behind = np.searchsorted(key, key - velocity_window_s, side="left")
+    same = (gc[ahead] == gc) & (gc[behind] == gc)
+    ahead, behind = (
+        np.where(same, ahead, np.arange(len(gc))),
+        np.where(same, behind, np.arange(len(gc))),
+    )
+    dt = gt[ahead] - gt[behind]
+    vel = np.full((len(sc), 2), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        vel[g_idx] = np.where((dt > 0.2)[:, None], (gp[ahead] - gp[behind]) / dt[:, None], np.nan)
+    fix = ~sg
+    both = fix & has_prev & has_next
+    w = np.where(both, (st - st[p_i]) / np.maximum(st[n_i] - st[p_i], 1e-9), 0.0)[:, None]
+    inter = sp[p_i] + w * (sp[n_i] - sp[p_i])
+    back = sp[p_i] + vel[p_i] * (st - st[p_i])[:, None]
+    fwd = sp[n_i] + vel[n_i] * (st - st[n_i])[:, None]
+    only_prev = fix & has_prev & ~has_next & (st - st[p_i] <= max_extrap_s)
+    only_next = fix & has_next & ~has_prev & (st[n_i] - st <= max_extrap_s)
+    new = sp.copy()
+    new[both] = inter[both]
+    new[only_prev] = back[only_prev]
+    new[only_next] = fwd[only_next]
+    new = np.where(np.isfinite(new), new, sp)
+    out[order] = new
+    return out
 
 
 def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:
