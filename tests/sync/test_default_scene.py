@@ -61,7 +61,7 @@ def test_roadsync_error_bands(demo_run: dict[str, Any], cam: str) -> None:
     assert fit["status"] == "ok", fit["reasons"]
     assert 0.3 < fit["after"]["rmse_l_m"] < 4.0  # every matched box, far ones too
     assert fit["after"]["rmse_a_deg"] < 2.5
-    assert truth["truth_rmse_m"] < 1.1  # footprint centres within 60 m
+    assert truth["truth_rmse_m"] < 1.0  # footprint centres within 60 m
     assert truth["truth_rmse_m"] < 1.15 * truth["oracle_rmse_m"]
 
 

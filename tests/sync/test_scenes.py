@@ -46,7 +46,7 @@ def test_clock_offset_estimated(tmp_path: Path) -> None:
         true_dt = truth.meta["cameras"][cid]["clock_offset_s"]
         assert o.camera.time_offset_s == pytest.approx(true_dt, abs=0.03), cid
     assert truth.meta["cameras"]["cam-north"]["clock_offset_s"] == pytest.approx(0.3)
-    _check(truth, res, 60.0, 1.3)
+    _check(truth, res, 60.0, 1.0)
 
 
 def test_highway_without_stopping_vehicles(tmp_path: Path) -> None:
@@ -61,9 +61,10 @@ def test_long_focus_camera(tmp_path: Path) -> None:
     o = res.outcomes["cam-long"]
     assert o.camera.vfov_deg < 10.0
     # it looks 50-200 m down the road: measured within 200 m
-    _check(truth, res, 200.0, 5.0)  # 1 px of row is ~0.8 m of range at 180 m
+    # 1 px of row is ~0.8 m of range at 180 m: the error there is mostly pixel noise
+    _check(truth, res, 200.0, 1.5)
 
 
 def test_rotated_intersection(tmp_path: Path) -> None:
     truth, res = _run(tmp_path, "rotated", duration_s=120.0)
-    _check(truth, res, 60.0, 1.3)
+    _check(truth, res, 60.0, 1.0)
