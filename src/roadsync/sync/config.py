@@ -67,7 +67,10 @@ class SyncConfig:
     min_kept_fraction: float = 0.3  # of the vehicles matched in the first round
     outlier_track_sigma: float = 4.0  # a match whose median residual exceeds this is dropped
     good_robust_sigma: float = 3.0  # residuals this many times the expected noise: suspect
-    min_matched_tracks: int = 3
+    min_matched_tracks: int = 3  # fewer matched vehicles: no fit
+    min_ok_tracks: int = 10  # fewer: degraded (one wrong match would go unnoticed)
+    min_residual_coverage: float = 0.75  # matched rows within the predicted 90 % bound
+    failed_residual_coverage: float = 0.3  # below this the fit does not describe the data
     min_points: int = 30
     estimate_time_offset: bool = True
     estimate_position: bool = True

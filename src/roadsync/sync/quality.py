@@ -22,7 +22,7 @@ from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
 from roadsync.sync.lsq_fit import NAMES, BoxData, LsqFit, project_boxes
 
-__all__ = ["assess", "position_error_model", "robust_px", "robust_sigma"]
+__all__ = ["assess", "position_error_model", "residual_coverage", "robust_px", "robust_sigma"]
 
 SIZE_SIGMA_M = np.array([0.45, 0.12, 0.12])  # spread of car length, width, height
 DISTANCES_M = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0])
@@ -127,14 +127,34 @@ def robust_px(fit: LsqFit) -> float:
     return float(1.4826 * np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
 
 
+def residual_coverage(
+    error_model: dict[str, list[float]], ref_dist_m: NDArray, residual_m: NDArray
+) -> float:
+    """Share of the matched rows whose position residual (fitted camera against the
+    reference) lies within the predicted 90 % bound at their distance; NaN if none."""
+    d, r = np.asarray(ref_dist_m, float), np.asarray(residual_m, float)
+    ok = np.isfinite(d) & np.isfinite(r)
+    if not ok.any() or not error_model["distance_m"]:
+        return float("nan")
+    bound = np.interp(d[ok], error_model["distance_m"], error_model["p90_m"])
+    return float(np.mean(r[ok] <= bound))
+
+
 def assess(
     fit: LsqFit,
     data: BoxData,
     pairs: dict[str, str],
     cfg: SyncConfig,
     error_model: dict[str, list[float]],
+    ref_dist_m: NDArray | None = None,
+    residual_m: NDArray | None = None,
 ) -> dict[str, Any]:
-    """``ok`` / ``degraded`` / ``failed`` with the reasons, and the uncertainty table."""
+    """``ok`` / ``degraded`` / ``failed`` with the reasons, and the uncertainty table.
+
+    ``ref_dist_m`` / ``residual_m``: distance and position residual of every row of the
+    matched vehicles under the fitted camera; a fit whose own matched vehicles are not
+    within its predicted error is not reported as good.
+    """
     reasons: list[str] = []
     failed: list[str] = []
     n_tracks = len(set(data.track))
@@ -142,6 +162,19 @@ def assess(
         failed.append(f"only {n_tracks} matched vehicle")
     elif n_tracks < cfg.min_matched_tracks:
         reasons.append(f"only {n_tracks} matched vehicles (< {cfg.min_matched_tracks})")
+    elif n_tracks < cfg.min_ok_tracks:
+        reasons.append(
+            f"only {n_tracks} matched vehicles (< {cfg.min_ok_tracks}): one wrong match "
+            "would go unnoticed"
+        )
+    coverage = float("nan")
+    if ref_dist_m is not None and residual_m is not None:
+        coverage = residual_coverage(error_model, ref_dist_m, residual_m)
+        within = f"only {100 * coverage:.0f} % of the matched positions within the predicted"
+        if coverage < cfg.failed_residual_coverage:
+            failed.append(f"{within} 90 % error: the fit does not describe its data")
+        elif coverage < cfg.min_residual_coverage:
+            reasons.append(f"{within} 90 % error (< {100 * cfg.min_residual_coverage:.0f} %)")
     if len(data) < cfg.min_points:
         reasons.append(f"only {len(data)} matched boxes (< {cfg.min_points})")
     dist = np.hypot(
@@ -165,9 +198,14 @@ def assess(
             lo, hi = fit.bounds[name]
             if value - lo < 1e-3 * (hi - lo) or hi - value < 1e-3 * (hi - lo):
                 reasons.append(f"{name} at its bound ({value:.3g} in [{lo:.3g}, {hi:.3g}])")
-    p90 = dict(zip(error_model["distance_m"], error_model["p90_m"], strict=True))
-    if p90.get(60.0, 0.0) > 3.0:
-        reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")
+    near = [
+        (d, e)
+        for d, e in zip(error_model["distance_m"], error_model["p90_m"], strict=True)
+        if d <= 60.0
+    ]
+    worst = max(near, key=lambda de: de[1], default=None)
+    if worst is not None and worst[1] > 3.0:
+        reasons.append(f"predicted 90 % error at {worst[0]:g} m is {worst[1]:.1f} m (> 3 m)")
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return {
         "status": status,
@@ -176,6 +214,7 @@ def assess(
         "distance_spread_m": spread,
         "robust_sigma": robust,
         "robust_px": robust_px(fit),
+        "residual_coverage_p90": coverage,
     }
 
 

@@ -365,7 +365,8 @@ def sync_camera_roadsync(
     after = errors_summary(pred_after, ref_en)
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
-    quality = assess(fit, data, pairs, cfg, position_error_model(fit, data, ref_dist_m, residual_m))
+    model = position_error_model(fit, data, ref_dist_m, residual_m)
+    quality = assess(fit, data, pairs, cfg, model, ref_dist_m, residual_m)
     c = fit.camera
     lat, lon = plane.geodetic(c.east_m, c.north_m)
     fitd: dict[str, Any] = {
@@ -394,6 +395,7 @@ def sync_camera_roadsync(
         "time_offset_s": fit.time_offset_s,
         "sigma": _fit_summary(fit),
         "uncertainty": quality["uncertainty"],
+        "residual_coverage_p90": quality["residual_coverage_p90"],
         "before": before,
         "after": after,
         "seconds": time.perf_counter() - t_start,
