@@ -164,6 +164,15 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(2)
 
 
+def _os_error(exc: OSError, default: str) -> Exception:
+    """An operating-system error (a path that is a file, a folder not writable, ...) as an
+    input error naming the path."""
+    from roadsync.errors import InputError
+
+    return InputError(f"cannot use this path ({exc.strerror or exc})",
+                      file=str(exc.filename or default))
+
+
 def _fmt(x: object, nd: int = 2) -> str:
     return "-" if not isinstance(x, int | float) or x != x else f"{x:.{nd}f}"
 
@@ -205,6 +214,8 @@ def sync_cmd(
             paths["report"] = build_report(out, site_file)
     except RoadsyncError as exc:
         _fail(exc)
+    except OSError as exc:
+        _fail(_os_error(exc, out))
     table = Table(title=f"{site.name}: {method} method, {result.seconds:.1f} s, {result.jobs} jobs")
     for col in ("camera", "status", "tracks", "RMSE-D m", "RMSE-A deg", "RMSE-L m", "note"):
         table.add_column(col)
@@ -248,6 +259,8 @@ def localize(
         write_csv_atomic(res, out)
     except RoadsyncError as exc:
         _fail(exc)
+    except OSError as exc:
+        _fail(_os_error(exc, out))
     n_ok = int(res["lat"].notna().sum())
     typer.echo(f"wrote {out}: {len(res)} rows, {n_ok} localised")
 

@@ -44,3 +44,17 @@ class InputError(RoadsyncError, ValueError):
 
 class CameraFitError(RoadsyncError):
     """One camera could not be synchronised; the others go on."""
+
+
+def read_text_file(path: str, what: str) -> str:
+    """The UTF-8 text of a file, or an InputError naming it (unreadable, not UTF-8)."""
+    from pathlib import Path
+
+    try:
+        return Path(path).read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"the {what} is not UTF-8 text (byte {exc.start}: {exc.reason})", file=str(path)
+        ) from None
+    except OSError as exc:
+        raise InputError(f"cannot read the {what} ({exc.strerror})", file=str(path)) from None

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from roadsync import __version__
-from roadsync.errors import InputError
+from roadsync.errors import InputError, read_text_file
 from roadsync.geometry.camera import PinholeCamera
 
 __all__ = ["CalibratedCamera", "read_cameras_json", "write_cameras_json", "write_json_atomic"]
@@ -104,6 +104,10 @@ class CalibratedCamera:
                 file=file,
                 column="model",
             )
+        _check_numbers(cam_id, d, file)
+        fit = d.get("fit", {})
+        if not isinstance(fit, dict):
+            raise InputError(f"camera {cam_id!r}: 'fit' must be an object", file=file, column="fit")
         return cls(
             id=cam_id,
             lat=float(d["lat"]),
@@ -119,8 +123,44 @@ class CalibratedCamera:
             cy=float(d.get("cy", d["height"] / 2.0)),
             time_offset_s=float(d.get("time_offset_s", 0.0)),
             model=model,
-            fit=dict(d.get("fit", {})),
+            fit=dict(fit),
         )
+
+
+# (key, lowest, highest, whether the ends themselves are excluded) of a camera's numbers
+_NUMBERS = (
+    ("lat", -90.0, 90.0, False, False),
+    ("lon", -180.0, 180.0, False, False),
+    ("width", 0.0, 1e6, True, False),
+    ("height", 0.0, 1e6, True, False),
+    ("height_m", 0.0, 1e4, True, False),
+    ("heading_deg", -360.0, 720.0, False, False),
+    ("pitch_deg", -90.0, 90.0, True, True),
+    ("roll_deg", -90.0, 90.0, True, True),
+    ("focal_px", 0.0, 1e7, True, False),
+    ("cx", -1e6, 1e6, False, False),
+    ("cy", -1e6, 1e6, False, False),
+    ("time_offset_s", -1e6, 1e6, False, False),
+)
+
+
+def _check_numbers(cam_id: str, d: dict[str, Any], file: str) -> None:
+    """Every number of a camera's entry a finite number in its range, or an InputError
+    naming the camera and the key."""
+    for key, lo, hi, lo_open, hi_open in _NUMBERS:
+        if key not in d:
+            continue
+        v = d[key]
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        if ok:
+            ok = (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
+        if not ok:
+            span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+            raise InputError(
+                f"camera {cam_id!r}: expected a number in {span}, got {v!r}",
+                file=file,
+                column=key,
+            )
 
 
 def _clean(obj: Any) -> Any:
@@ -145,6 +185,7 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(_clean(data), fh, indent=2, allow_nan=False)
             fh.write("\n")
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; outputs are for others to read
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -173,14 +214,17 @@ def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:
     if not p.is_file():
         raise InputError("the file does not exist", file=str(p))
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = json.loads(read_text_file(str(p), "cameras file"))
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", file=str(p), row=exc.lineno) from None
     cams = data.get("cameras") if isinstance(data, dict) else None
     if not isinstance(cams, dict):
         raise InputError("expected an object with 'cameras'", file=str(p), column="cameras")
-    return {
-        cid: CalibratedCamera.from_dict(cid, d, str(p))
-        for cid, d in cams.items()
-        if isinstance(d, dict) and "lat" in d
-    }
+    out = {}
+    for cid, d in cams.items():
+        if not isinstance(d, dict):
+            raise InputError(f"camera {cid!r}: expected an object", file=str(p), column=cid)
+        if d.get("status") == "failed" and "lat" not in d:
+            continue  # an older file's way of listing a failed camera
+        out[cid] = CalibratedCamera.from_dict(cid, d, str(p))
+    return out

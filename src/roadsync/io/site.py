@@ -12,7 +12,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from roadsync.errors import InputError
+from roadsync.errors import InputError, read_text_file
 
 __all__ = ["CameraEntry", "InitialValues", "ReferenceEntry", "Site", "load_site"]
 
@@ -119,7 +119,7 @@ def load_site(path: str | Path) -> Site:
     p = Path(path)
     if not p.is_file():
         raise InputError("the site file does not exist", file=str(p))
-    text = p.read_text(encoding="utf-8")
+    text = read_text_file(str(p), "site file")
     if not text.strip():
         raise InputError("the site file is empty", file=str(p))
     try:

@@ -22,6 +22,7 @@ def write_csv_atomic(df: pd.DataFrame, path: str | Path) -> Path:
             df.to_parquet(tmp, index=False)
         else:
             df.to_csv(tmp, index=False)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; outputs are for others to read
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from roadsync.io.names import file_stem
 from roadsync.report.data import CameraView, SiteView, association_matrix, load_site_view
 
 __all__ = ["build_report"]
@@ -142,4 +143,4 @@ def build_report(out_dir: str | Path, site_path: str | Path | None = None, *,
 
 def _safe(name: str) -> str:
     """A file-name-safe version of a camera id."""
-    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+    return file_stem(name)

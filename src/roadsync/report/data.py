@@ -22,6 +22,7 @@ from roadsync.errors import InputError, RoadsyncError
 from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
+from roadsync.io.names import file_stem
 from roadsync.io.site import CameraEntry, Site, load_site
 
 __all__ = ["CameraView", "SiteView", "association_matrix", "camera_to_site", "fov_polygon",
@@ -181,7 +182,7 @@ def _errors(view: SiteView, cam: CameraView, tracks: pd.DataFrame) -> pd.DataFra
 def _camera_view(view: SiteView, site: Site | None, cid: str, k: int,
                  cameras: dict[str, Any], failed: dict[str, Any]) -> CameraView:
     metrics = (view.metrics.get("cameras") or {}).get(cid, {})
-    diag_path = view.out_dir / "diagnostics" / f"{cid}.json"
+    diag_path = view.out_dir / "diagnostics" / f"{file_stem(cid)}.json"
     diag = _read_json(diag_path) if diag_path.is_file() else {}
     status = str(metrics.get("status") or (failed.get(cid) or {}).get("status") or
                  ("ok" if cid in cameras else "failed"))

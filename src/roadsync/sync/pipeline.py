@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,6 +23,7 @@ import pandas as pd
 
 from roadsync.errors import InputError, RoadsyncError
 from roadsync.io.cameras_json import write_cameras_json, write_json_atomic
+from roadsync.io.names import file_stem
 from roadsync.io.site import CameraEntry, Site
 from roadsync.io.tracks import read_camera_tracks, read_reference_tracks
 from roadsync.sync.common import CameraOutcome
@@ -133,6 +136,7 @@ def sync_camera(
         if isinstance(network, RoadsyncError):
             raise network
         cam = load_camera_tracks(site, entry, detector)
+        _check_time_overlap(site, entry, cam, ref, cfg)
         if cfg.method == "paper":
             from roadsync.sync.paper_method import sync_camera_paper
 
@@ -142,15 +146,41 @@ def sync_camera(
         return sync_camera_roadsync(entry, cam, ref, cfg, network)
     except RoadsyncError as exc:
         log.warning("camera %s failed: %s", entry.id, exc)
-        return CameraOutcome(
-            entry.id,
-            None,
-            {
-                "status": "failed",
-                "reason": str(exc),
-                "method": cfg.method,
-                "seconds": time.perf_counter() - t0,
-            },
+        reason = str(exc)
+    except Exception as exc:  # one camera's bug or odd input must not stop the others
+        log.exception("camera %s failed", entry.id)
+        reason = f"internal error while synchronising ({type(exc).__name__}: {exc})"
+    return CameraOutcome(
+        entry.id,
+        None,
+        {
+            "status": "failed",
+            "reason": reason,
+            "method": cfg.method,
+            "seconds": time.perf_counter() - t0,
+        },
+    )
+
+
+def _check_time_overlap(
+    site: Site, entry: CameraEntry, cam: pd.DataFrame, ref: pd.DataFrame, cfg: SyncConfig
+) -> None:
+    """Refuse a camera whose tracks do not overlap the reference tracks in time, even
+    with the largest clock offset the fit may find."""
+    if cam.empty or ref.empty:
+        return
+    t_cam = cam["timestamp"].to_numpy(float)
+    t_ref = ref["timestamp"].to_numpy(float)
+    lo, hi = cfg.bounds.time_offset_s
+    c0, c1, r0, r1 = t_cam.min(), t_cam.max(), t_ref.min(), t_ref.max()
+    if c1 - hi < r0 or c0 - lo > r1:
+        source = entry.tracks or entry.video or entry.id
+        refs = ", ".join(str(r.tracks) for r in site.reference)
+        raise InputError(
+            f"no overlap in time with the reference tracks ({refs}: {r0:.3f} to {r1:.3f} s; "
+            f"this camera: {c0:.3f} to {c1:.3f} s, clock offset allowed {lo:g} to {hi:g} s)",
+            file=str(source),
+            column="timestamp",
         )
 
 
@@ -226,16 +256,45 @@ def metrics_of(result: SiteSync) -> dict[str, Any]:
 
 
 def write_outputs(result: SiteSync, out_dir: str | Path) -> dict[str, Path]:
-    """Write cameras.json, metrics.json and diagnostics/<camera>.json into ``out_dir``."""
+    """Write cameras.json, metrics.json and diagnostics/<camera>.json into ``out_dir``.
+
+    Everything is written into a staging folder first and moved into place only once all
+    of it is written, so a failure leaves ``out_dir`` as it was. Cameras whose fit failed
+    go under cameras.json's ``failed`` key, never under ``cameras``.
+    """
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError("the output folder is a file", file=str(out))
+    usable = {
+        cid: o.camera
+        for cid, o in result.outcomes.items()
+        if o.camera is not None and o.status != "failed"
+    }
+    failed = {cid: o.fit for cid, o in result.outcomes.items() if cid not in usable}
     out.mkdir(parents=True, exist_ok=True)
-    cams = {cid: o.camera for cid, o in result.outcomes.items() if o.camera is not None}
-    failed = {cid: o.fit for cid, o in result.outcomes.items() if o.camera is None}
-    paths = {}
-    for cid, o in result.outcomes.items():
-        paths[f"diagnostics/{cid}"] = write_json_atomic(
-            out / "diagnostics" / f"{cid}.json", {"camera": cid, "fit": o.fit, **o.diagnostics}
-        )
-    paths["metrics"] = write_json_atomic(out / "metrics.json", metrics_of(result))
-    paths["cameras"] = write_cameras_json(out / "cameras.json", result.site, cams, failed)
-    return paths
+    stage = Path(tempfile.mkdtemp(prefix=".roadsync-", dir=out))
+    try:
+        names: dict[str, Path] = {}
+        for cid, o in result.outcomes.items():
+            rel = Path("diagnostics") / f"{file_stem(cid)}.json"
+            write_json_atomic(stage / rel, {"camera": cid, "fit": o.fit, **o.diagnostics})
+            names[f"diagnostics/{cid}"] = rel
+        write_json_atomic(stage / "metrics.json", metrics_of(result))
+        names["metrics"] = Path("metrics.json")
+        write_cameras_json(stage / "cameras.json", result.site, usable, failed)  # type: ignore[arg-type]
+        names["cameras"] = Path("cameras.json")
+        for rel in names.values():  # each a rename within one file system
+            target = out / rel
+            if target.is_dir():
+                raise InputError("an output file's place is taken by a folder", file=str(target))
+        old = out / "diagnostics"
+        if old.is_dir():  # diagnostics of cameras no longer in the site would mislead
+            for f in old.glob("*.json"):
+                if f.name not in {p.name for p in names.values()}:
+                    f.unlink()
+        for rel in names.values():
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(stage / rel, out / rel)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return {key: out / rel for key, rel in names.items()}

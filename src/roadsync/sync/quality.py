@@ -198,14 +198,9 @@ def assess(
             lo, hi = fit.bounds[name]
             if value - lo < 1e-3 * (hi - lo) or hi - value < 1e-3 * (hi - lo):
                 reasons.append(f"{name} at its bound ({value:.3g} in [{lo:.3g}, {hi:.3g}])")
-    near = [
-        (d, e)
-        for d, e in zip(error_model["distance_m"], error_model["p90_m"], strict=True)
-        if d <= 60.0
-    ]
-    worst = max(near, key=lambda de: de[1], default=None)
-    if worst is not None and worst[1] > 3.0:
-        reasons.append(f"predicted 90 % error at {worst[0]:g} m is {worst[1]:.1f} m (> 3 m)")
+    p90 = dict(zip(error_model["distance_m"], error_model["p90_m"], strict=True))
+    if p90.get(60.0, 0.0) > 3.0:
+        reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return {
         "status": status,
