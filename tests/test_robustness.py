@@ -212,3 +212,27 @@ def test_hand_edited_cameras_json_is_refused_by_key(
     assert res.exit_code == 2, _output(res)
     assert f"'{key}'" in _output(res) and "cam-east" in _output(res)
     assert not (tmp_path / "p.csv").exists()
+
+
+@pytest.mark.parametrize("kind", ["datetime", "bool"])
+def test_columns_that_are_not_numbers_are_refused(tmp_path: Path, kind: str) -> None:
+    from roadsync.errors import InputError
+    from roadsync.io.tracks import read_camera_tracks
+
+    df = pd.DataFrame(
+        {
+            "timestamp": [0.0, 0.1],
+            "track_id": ["1", "1"],
+            "x1": [10.0, 11.0],
+            "y1": [20.0, 21.0],
+            "x2": [50.0, 51.0],
+            "y2": [60.0, 61.0],
+        }
+    )
+    column = "timestamp" if kind == "datetime" else "x1"
+    df[column] = pd.to_datetime([0, 100_000_000]) if kind == "datetime" else [True, False]
+    path = tmp_path / "cam.parquet"
+    df.to_parquet(path)
+    with pytest.raises(InputError) as err:
+        read_camera_tracks(path)
+    assert err.value.column == column and "cam.parquet" in str(err.value)

@@ -59,6 +59,15 @@ def _numeric(df: pd.DataFrame, columns: Sequence[str], file: str, required: bool
                     column=col,
                 )
             continue
+        kind = df[col].dtype.kind
+        if kind in "mMb":  # datetimes, durations, booleans: not numbers in the contract's units
+            raise InputError(
+                f"expected numbers, got a column of {df[col].dtype} "
+                "(timestamps are seconds, boxes pixels, sizes metres)",
+                file=file,
+                row=1,
+                column=col,
+            )
         values = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
         bad = ~np.isfinite(values)
         if bad.any():
