@@ -236,3 +236,17 @@ def test_columns_that_are_not_numbers_are_refused(tmp_path: Path, kind: str) -> 
     with pytest.raises(InputError) as err:
         read_camera_tracks(path)
     assert err.value.column == column and "cam.parquet" in str(err.value)
+
+
+def test_boxes_outside_the_image_fail_their_camera_by_row(scene: Path, tmp_path: Path) -> None:
+    def edit(site: dict, dst: Path) -> None:
+        _two_cameras(site, dst)
+        path = dst / "cam-east.csv"
+        df = pd.read_csv(path, dtype={"track_id": str, "class": str})
+        df.loc[5, ["x1", "x2"]] += 5000.0
+        df.to_csv(path, index=False)
+
+    res = sync_site(load_site(_copy(scene, tmp_path / "s", edit)), SyncConfig(), jobs=1)
+    reason = res.outcomes["cam-east"].fit["reason"]
+    assert "outside" in reason and "row 6" in reason and "cam-east.csv" in reason
+    assert res.outcomes["cam-north"].status in ("ok", "degraded")

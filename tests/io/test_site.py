@@ -162,6 +162,17 @@ def test_duplicate_camera_ids(tmp_path: Path) -> None:
         load_site(p)
     assert exc.value.file == str(p)
     assert "cam-east" in str(exc.value) and str(p) in str(exc.value)
+    line = GOOD.splitlines().index("  - id: cam-west") + 1
+    assert exc.value.row == line and exc.value.column == "cameras[1].id"
+    assert "{" not in str(exc.value)  # not the whole site dumped into the message
+
+
+def test_duplicate_reference_ids(tmp_path: Path) -> None:
+    text = GOOD.replace("reference:\n", "reference:\n  - id: lidar-1\n    tracks: lidar-1.csv\n", 1)
+    p = _site(tmp_path, text)
+    with pytest.raises(InputError, match="appears twice in 'reference'") as exc:
+        load_site(p)
+    assert exc.value.column == "reference[1].id"
 
 
 def test_unknown_key(tmp_path: Path) -> None:

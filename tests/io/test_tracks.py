@@ -288,3 +288,22 @@ def test_mot_too_few_fields_and_missing(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="does not exist") as exc:
         read_camera_tracks(missing, fps=10.0)
     _check(exc, missing, None, None)
+
+
+def test_blank_optional_cells_are_unknown_but_text_is_refused(tmp_path: Path) -> None:
+    sizes = [",4.5", ",", ",4.6", ","]
+    path = _write(
+        tmp_path,
+        "ref.csv",
+        REF_HEADER + ",length_m",
+        [r + s for r, s in zip(REF_ROWS, sizes, strict=True)],
+    )
+    df = read_reference_tracks(path)
+    assert np.isnan(df["length_m"]).tolist() == [False, True, False, True]
+    bad = _write(tmp_path, "bad.csv", REF_HEADER + ",length_m", [r + ",long" for r in REF_ROWS])
+    with pytest.raises(InputError) as exc:
+        read_reference_tracks(bad)
+    _check(exc, bad, 1, "length_m")
+    inf = _write(tmp_path, "inf.csv", REF_HEADER + ",length_m", [r + ",inf" for r in REF_ROWS])
+    with pytest.raises(InputError):
+        read_reference_tracks(inf)

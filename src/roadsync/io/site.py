@@ -76,14 +76,16 @@ class Site(_Strict):
     cameras: list[CameraEntry] = Field(min_length=1)
     root: Path = Path(".")
 
-    @model_validator(mode="after")
-    def _unique_ids(self) -> Site:
-        seen: set[str] = set()
-        for cam in self.cameras:
-            if cam.id in seen:
-                raise ValueError(f"camera id {cam.id!r} appears twice")
-            seen.add(cam.id)
-        return self
+    def duplicate_id(self) -> tuple[str, int, str] | None:
+        """(section, index, id) of the first id that an earlier entry of the same section
+        already has (camera ids name outputs; reference ids prefix track ids)."""
+        for section in ("reference", "cameras"):
+            seen: set[str] = set()
+            for k, entry in enumerate(getattr(self, section)):
+                if entry.id in seen:
+                    return section, k, entry.id
+                seen.add(entry.id)
+        return None
 
     def path(self, relative: str) -> Path:
         p = Path(relative)
@@ -133,7 +135,7 @@ def load_site(path: str | Path) -> Site:
     if not isinstance(data, dict):
         raise InputError("expected a mapping with 'reference' and 'cameras'", file=str(p))
     try:
-        return Site(**data, root=p.resolve().parent)
+        site = Site(**data, root=p.resolve().parent)
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = tuple(err["loc"])
@@ -143,3 +145,14 @@ def load_site(path: str | Path) -> Site:
             row=_line_of(node, loc),
             column=_loc_str(loc) or None,
         ) from None
+    dup = site.duplicate_id()
+    if dup is not None:
+        section, k, ident = dup
+        loc = (section, k, "id")
+        raise InputError(
+            f"id {ident!r} appears twice in '{section}'",
+            file=str(p),
+            row=_line_of(node, loc),
+            column=_loc_str(loc),
+        )
+    return site

@@ -70,6 +70,8 @@ def _numeric(df: pd.DataFrame, columns: Sequence[str], file: str, required: bool
             )
         values = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
         bad = ~np.isfinite(values)
+        if not required:  # a blank optional cell means "not known": the prior is used
+            bad &= ~df[col].isna().to_numpy()
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise InputError(

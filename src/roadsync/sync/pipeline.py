@@ -61,9 +61,10 @@ def load_reference(site: Site) -> pd.DataFrame:
 def load_camera_tracks(site: Site, entry: CameraEntry, detector: str | None = None) -> pd.DataFrame:
     """The camera's tracks: from its track file, or by detecting and tracking its video."""
     if entry.tracks is not None:
-        return read_camera_tracks(
-            site.path(entry.tracks), fps=entry.fps, start_time=entry.start_time
-        )
+        path = site.path(entry.tracks)
+        df = read_camera_tracks(path, fps=entry.fps, start_time=entry.start_time)
+        _check_in_image(df, entry, str(path))
+        return df
     assert entry.video is not None  # the site model guarantees tracks or video
     if detector is None:
         raise InputError(
@@ -78,6 +79,30 @@ def load_camera_tracks(site: Site, entry: CameraEntry, detector: str | None = No
         site.path(entry.video), detector, fps=entry.fps, start_time=entry.start_time or 0.0
     )
     return validate_camera_tracks(df, str(site.path(entry.video)))
+
+
+def _check_in_image(df: pd.DataFrame, entry: CameraEntry, file: str) -> None:
+    """Refuse a box that lies wholly outside the image the site file describes (a box
+    partly outside is a vehicle cut by the border, and fine)."""
+    if df.empty:
+        return
+    outside = (
+        (df["x2"].to_numpy() <= 0)
+        | (df["y2"].to_numpy() <= 0)
+        | (df["x1"].to_numpy() >= entry.width)
+        | (df["y1"].to_numpy() >= entry.height)
+    )
+    if outside.any():
+        i = int(outside.argmax())
+        row = df.iloc[i]
+        raise InputError(
+            f"box ({row['x1']:g}, {row['y1']:g}, {row['x2']:g}, {row['y2']:g}) lies wholly "
+            f"outside the {entry.width}x{entry.height} image of the site file (pixels "
+            "expected; are width and height right?)",
+            file=file,
+            row=int(row["row"]) if "row" in df.columns else i + 1,
+            column="x1",
+        )
 
 
 def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
