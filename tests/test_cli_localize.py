@@ -9,6 +9,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from cli_checks import flat as _flat
+from cli_checks import localize as _localize
+from cli_checks import output as _output
 from roadsync.cli import app
 from roadsync.geometry.geodesy import enu_from_geodetic, geodetic_from_enu
 from roadsync.io.cameras_json import CalibratedCamera, write_cameras_json
@@ -33,20 +36,6 @@ CAM = CalibratedCamera(
     time_offset_s=OFFSET_S,
     fit={"status": "ok"},
 )
-
-
-def _flat(text: str) -> str:
-    """Output without whitespace (rich folds long paths over lines)."""
-    return "".join(text.split())
-
-
-def _output(res) -> str:  # type: ignore[no-untyped-def]
-    out = res.output
-    try:
-        out += res.stderr
-    except (ValueError, AttributeError):
-        pass
-    return out
 
 
 def _scene() -> tuple[pd.DataFrame, np.ndarray]:
@@ -104,23 +93,6 @@ def files(tmp_path: Path) -> tuple[Path, Path, pd.DataFrame, np.ndarray]:
     tracks = tmp_path / "new.csv"
     df.to_csv(tracks, index=False)
     return cams, tracks, df, centres
-
-
-def _localize(cams: Path, camera: str, tracks: Path, out: Path):  # type: ignore[no-untyped-def]
-    return CliRunner().invoke(
-        app,
-        [
-            "localize",
-            "--cameras",
-            str(cams),
-            "--camera",
-            camera,
-            "--tracks",
-            str(tracks),
-            "--out",
-            str(out),
-        ],
-    )
 
 
 def test_localize_writes_positions(files, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

@@ -13,6 +13,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from cli_checks import flat, localize, output
 from roadsync.cli import app
 from roadsync.io.names import file_stem
 from roadsync.io.site import load_site
@@ -21,12 +22,7 @@ from roadsync.sync import SyncConfig, sync_site, write_outputs
 
 
 def _output(res) -> str:  # type: ignore[no-untyped-def]
-    out = res.output
-    try:
-        out += res.stderr
-    except (ValueError, AttributeError):
-        pass
-    return "".join(out.split())
+    return flat(output(res))
 
 
 @pytest.fixture(scope="module")
@@ -87,19 +83,8 @@ def test_a_failed_fit_is_not_published_as_a_camera(scene: Path, tmp_path: Path) 
     data = json.loads((out / "cameras.json").read_text())
     assert "cam-east" not in data["cameras"] and data["failed"]["cam-east"]["status"] == "failed"
     assert "cam-north" in data["cameras"]
-    loc = CliRunner().invoke(
-        app,
-        [
-            "localize",
-            "--cameras",
-            str(out / "cameras.json"),
-            "--camera",
-            "cam-east",
-            "--tracks",
-            str(scene / "cam-east.csv"),
-            "--out",
-            str(tmp_path / "p.csv"),
-        ],
+    loc = localize(
+        out / "cameras.json", "cam-east", scene / "cam-east.csv", str(tmp_path / "p.csv")
     )
     assert loc.exit_code == 2 and not (tmp_path / "p.csv").exists()
 
@@ -151,20 +136,7 @@ def test_localize_into_a_folder_exits_2(scene: Path, tmp_path: Path) -> None:
     site = load_site(_copy(scene, tmp_path / "s", _two_cameras))
     out = tmp_path / "out"
     write_outputs(sync_site(site, SyncConfig(), jobs=1), out)
-    res = CliRunner().invoke(
-        app,
-        [
-            "localize",
-            "--cameras",
-            str(out / "cameras.json"),
-            "--camera",
-            "cam-east",
-            "--tracks",
-            str(scene / "cam-east.csv"),
-            "--out",
-            str(tmp_path),
-        ],
-    )
+    res = localize(out / "cameras.json", "cam-east", scene / "cam-east.csv", str(tmp_path))
     assert res.exit_code == 2, _output(res)
 
 
@@ -195,19 +167,8 @@ def test_hand_edited_cameras_json_is_refused_by_key(
     data = json.loads((out / "cameras.json").read_text())
     data["cameras"]["cam-east"][key] = value
     (out / "cameras.json").write_text(json.dumps(data))
-    res = CliRunner().invoke(
-        app,
-        [
-            "localize",
-            "--cameras",
-            str(out / "cameras.json"),
-            "--camera",
-            "cam-east",
-            "--tracks",
-            str(scene / "cam-east.csv"),
-            "--out",
-            str(tmp_path / "p.csv"),
-        ],
+    res = localize(
+        out / "cameras.json", "cam-east", scene / "cam-east.csv", str(tmp_path / "p.csv")
     )
     assert res.exit_code == 2, _output(res)
     assert f"'{key}'" in _output(res) and "cam-east" in _output(res)

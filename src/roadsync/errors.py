@@ -6,7 +6,9 @@ Every refusal of user input is a :class:`RoadsyncError`; data-contract violation
 
 from __future__ import annotations
 
-__all__ = ["CameraFitError", "InputError", "RoadsyncError"]
+from pathlib import Path
+
+__all__ = ["CameraFitError", "InputError", "RoadsyncError", "read_text_file"]
 
 
 class RoadsyncError(Exception):
@@ -48,8 +50,6 @@ class CameraFitError(RoadsyncError):
 
 def read_text_file(path: str, what: str) -> str:
     """The UTF-8 text of a file, or an InputError naming it (unreadable, not UTF-8)."""
-    from pathlib import Path
-
     try:
         return Path(path).read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:

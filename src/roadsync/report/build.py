@@ -125,7 +125,7 @@ def build_report(out_dir: str | Path, site_path: str | Path | None = None, *,
         for cam in view.cameras:
             figs[cam.id] = {}
             for kind, draw in jobs[cam.id]:
-                name = f"{_safe(cam.id)}-{kind}.png"
+                name = f"{file_stem(cam.id)}-{kind}.png"
                 bar.advance(f"{cam.id} {kind}")
                 try:
                     draw(fig_dir / name)
@@ -139,8 +139,3 @@ def build_report(out_dir: str | Path, site_path: str | Path | None = None, *,
         tmp.write_text(render_html(view, site_fig, figs), encoding="utf-8")
         tmp.replace(page)
     return page
-
-
-def _safe(name: str) -> str:
-    """A file-name-safe version of a camera id."""
-    return file_stem(name)

@@ -131,11 +131,13 @@ def footprint_centres(
     b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
     n = len(b)
     sizes = [np.asarray(x, dtype=float) for x in (length_m, width_m, height_m)]
-    if size_sd_m is None:
-        size_sd_m = tuple(k * x for k, x in zip(DEFAULT_SIZE_SD, sizes, strict=True))  # type: ignore[assignment]
-    assert size_sd_m is not None
+    spread = (
+        [k * x for k, x in zip(DEFAULT_SIZE_SD, sizes, strict=True)]
+        if size_sd_m is None
+        else list(size_sd_m)
+    )
     per_row = [
-        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (heading_deg, *sizes, *size_sd_m)
+        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (heading_deg, *sizes, *spread)
     ]
     out = np.empty((n, 2))
     for a in range(0, n, CHUNK_ROWS):
@@ -453,16 +455,50 @@ def _flow_headings(
     return out
 
 
+def _by_track(
+    track_ids: ArrayLike, times: ArrayLike
+) -> tuple[NDArray, NDArray, FloatArray, NDArray, NDArray]:
+    """Rows sorted by (track, time): the order, the sorted track codes and times, and the
+    first and last sorted index of each row's track."""
+    t = np.asarray(times, dtype=float)
+    _, codes = np.unique(np.asarray(track_ids), return_inverse=True)
+    order = np.lexsort((t, codes))
+    sc = codes[order]
+    starts, stops = segments(sc)
+    seg = np.repeat(np.arange(len(starts)), stops - starts)
+    return order, sc, t[order], starts[seg], stops[seg] - 1
+
+
+def _window(codes: NDArray, t: FloatArray, half_s: float) -> tuple[NDArray, NDArray]:
+    """First and last index of the rows of each row's own track within ``half_s`` of it
+    (rows sorted by (track, time); tracks are kept apart by a large key offset)."""
+    key = codes * 1e7 + (t - (t.min() if len(t) else 0.0))
+    ahead = np.searchsorted(key, key + half_s, side="right") - 1
+    behind = np.searchsorted(key, key - half_s, side="left")
+    return behind, ahead
+
+
+def _nearest_valid(
+    valid: NDArray[np.bool_], lo: NDArray, hi: NDArray
+) -> tuple[NDArray, NDArray[np.bool_], NDArray, NDArray[np.bool_]]:
+    """Per row, the nearest valid row at or before it and at or after it within its
+    segment [lo, hi]: (previous index, has one, next index, has one); indices are 0
+    where there is none."""
+    n = len(valid)
+    idx = np.arange(n)
+    prev = np.maximum.accumulate(np.where(valid, idx, -1))
+    nxt = np.minimum.accumulate(np.where(valid, idx, n)[::-1])[::-1]
+    has_prev = (prev >= lo) & (prev >= 0)
+    has_next = (nxt <= hi) & (nxt < n)
+    return np.where(has_prev, prev, 0), has_prev, np.where(has_next, nxt, 0), has_next
+
+
 def _fill_within(values: FloatArray, lo: NDArray, hi: NDArray) -> FloatArray:
     """Forward- then backward-fill NaNs inside each segment [lo, hi] (vectorised)."""
-    idx = np.arange(len(values))
-    valid = np.isfinite(values)
-    last = np.maximum.accumulate(np.where(valid, idx, -1))
-    nxt = np.minimum.accumulate(np.where(valid, idx, len(values))[::-1])[::-1]
+    prev, has_prev, nxt, has_next = _nearest_valid(np.isfinite(values), lo, hi)
     out = np.full(len(values), np.nan)
-    use_last = (last >= lo) & (last >= 0)
-    out[use_last] = values[last[use_last]]
-    use_next = ~use_last & (nxt <= hi) & (nxt < len(values))
+    out[has_prev] = values[prev[has_prev]]
+    use_next = ~has_prev & has_next
     out[use_next] = values[nxt[use_next]]
     return out
 
@@ -488,20 +524,9 @@ def track_headings(
     travel along its view). The sign is irrelevant to the footprint model, so no attempt
     is made to orient it.
     """
-    ids = np.asarray(track_ids)
-    t = np.asarray(times, dtype=float)
-    _, codes = np.unique(ids, return_inverse=True)
-    order = np.lexsort((t, codes))
-    sc, st, sp = codes[order], t[order], points_en[order]
-    starts, stops = segments(sc)
-    seg = np.repeat(np.arange(len(starts)), stops - starts)
-    lo_i, hi_i = starts[seg], stops[seg] - 1
-    idx = np.arange(len(sc))
-    key = sc * 1e7 + (st - (st.min() if len(st) else 0.0))
-    ahead = np.clip(np.searchsorted(key, key + half_window_s, side="right") - 1, lo_i, hi_i)
-    behind = np.clip(np.searchsorted(key, key - half_window_s, side="left"), lo_i, hi_i)
-    ahead = np.maximum(ahead, idx)
-    behind = np.minimum(behind, idx)
+    order, sc, st, lo_i, hi_i = _by_track(track_ids, times)
+    sp = points_en[order]
+    behind, ahead = _window(sc, st, half_window_s)
     d = sp[ahead] - sp[behind]
     local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
     moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
@@ -565,37 +590,19 @@ def bridge_weak_rows(
     velocity of the reliable rows there (over ``velocity_window_s`` either side). Other
     rows keep their own position.
     """
-    ids = np.asarray(track_ids)
-    t = np.asarray(times, dtype=float)
     out = np.array(points_en, dtype=float, copy=True)
     good = np.asarray(reliable, dtype=bool) & np.isfinite(out).all(axis=1)
     if good.all() or not good.any():
         return out
-    _, codes = np.unique(ids, return_inverse=True)
-    order = np.lexsort((t, codes))
-    sc, st, sp, sg = codes[order], t[order], out[order], good[order]
-    starts, stops = segments(sc)
-    seg = np.repeat(np.arange(len(starts)), stops - starts)
-    lo, hi = starts[seg], stops[seg] - 1
-    idx = np.arange(len(sc))
-    prev = np.maximum.accumulate(np.where(sg, idx, -1))
-    nxt = np.minimum.accumulate(np.where(sg, idx, len(sc))[::-1])[::-1]
-    has_prev = (prev >= lo) & (prev >= 0)
-    has_next = (nxt <= hi) & (nxt < len(sc))
-    p_i, n_i = np.where(has_prev, prev, 0), np.where(has_next, nxt, 0)
+    order, sc, st, lo, hi = _by_track(track_ids, times)
+    sp, sg = out[order], good[order]
+    p_i, has_prev, n_i, has_next = _nearest_valid(sg, lo, hi)
     has_prev &= st - st[p_i] <= max_interp_s
     has_next &= st[n_i] - st <= max_interp_s
     # velocity of each reliable row from the reliable rows of its track around it
     g_idx = np.flatnonzero(sg)
-    gc, gt, gp = sc[g_idx], st[g_idx], sp[g_idx]
-    key = gc * 1e7 + (gt - gt.min())
-    ahead = np.searchsorted(key, key + velocity_window_s, side="right") - 1
-    behind = np.searchsorted(key, key - velocity_window_s, side="left")
-    same = (gc[ahead] == gc) & (gc[behind] == gc)
-    ahead, behind = (
-        np.where(same, ahead, np.arange(len(gc))),
-        np.where(same, behind, np.arange(len(gc))),
-    )
+    gt, gp = st[g_idx], sp[g_idx]
+    behind, ahead = _window(sc[g_idx], gt, velocity_window_s)
     dt = gt[ahead] - gt[behind]
     vel = np.full((len(sc), 2), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -314,8 +314,9 @@ def write_outputs(result: SiteSync, out_dir: str | Path) -> dict[str, Path]:
                 raise InputError("an output file's place is taken by a folder", file=str(target))
         old = out / "diagnostics"
         if old.is_dir():  # diagnostics of cameras no longer in the site would mislead
+            keep = {rel.name for rel in names.values()}
             for f in old.glob("*.json"):
-                if f.name not in {p.name for p in names.values()}:
+                if f.name not in keep:
                     f.unlink()
         for rel in names.values():
             (out / rel).parent.mkdir(parents=True, exist_ok=True)
