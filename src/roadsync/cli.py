@@ -85,10 +85,20 @@ def calib_train(
     from roadsync.calib.train import TrainConfig, train
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    cfg = TrainConfig(backbone=backbone, short_side=short_side, max_long_side=max_long_side,
-                      batch_size=batch_size, minutes=minutes, pool_size=pool_size, lr=lr,
-                      threads=threads, seed=seed, out=out, init=init,
-                      loss_weights=(1.0, roll_weight, 1.0))
+    cfg = TrainConfig(
+        backbone=backbone,
+        short_side=short_side,
+        max_long_side=max_long_side,
+        batch_size=batch_size,
+        minutes=minutes,
+        pool_size=pool_size,
+        lr=lr,
+        threads=threads,
+        seed=seed,
+        out=out,
+        init=init,
+        loss_weights=(1.0, roll_weight, 1.0),
+    )
     meta = train(cfg)
     typer.echo(f"wrote {out} after {meta['steps']} steps in {meta['train_s']} s")
 
@@ -97,9 +107,11 @@ def calib_train(
 def calibrate_image(
     image: str = typer.Argument(..., help="One frame of the camera (jpg, png)."),
     model: str | None = typer.Option(
-        None, help="Model file or SPEC CamCalib checkpoint; default: the shipped model."),
+        None, help="Model file or SPEC CamCalib checkpoint; default: the shipped model."
+    ),
     out: str | None = typer.Option(
-        None, help="Image to write with the horizon drawn; default IMAGE.horizon.jpg"),
+        None, help="Image to write with the horizon drawn; default IMAGE.horizon.jpg"
+    ),
 ) -> None:
     """Estimate pitch, roll, vfov and focal length from one image (calib extra)."""
     from pathlib import Path
@@ -117,8 +129,10 @@ def calibrate_image(
         raise typer.Exit(2)
     rgb = np.ascontiguousarray(bgr[..., ::-1], dtype=np.uint8)
     est = estimate_from_image(rgb, model)
-    typer.echo(f"pitch_deg: {est.pitch_deg:.2f}\nroll_deg: {est.roll_deg:.2f}\n"
-               f"vfov_deg: {est.vfov_deg:.2f}\nfocal_px: {est.focal_px:.1f}")
+    typer.echo(
+        f"pitch_deg: {est.pitch_deg:.2f}\nroll_deg: {est.roll_deg:.2f}\n"
+        f"vfov_deg: {est.vfov_deg:.2f}\nfocal_px: {est.focal_px:.1f}"
+    )
     (_, left), (_, right) = est.horizon_px()
     typer.echo(f"horizon_row_px: left {left:.1f}, right {right:.1f}")
     target = Path(out) if out else Path(image).with_suffix(".horizon.jpg")
@@ -131,7 +145,8 @@ def simulate(
     out: str = typer.Option(..., "--out", help="Folder to write the site into."),
     seed: int = typer.Option(0, "--seed", help="Random seed; the same seed, the same scene."),
     preset: str = typer.Option(
-        "default", "--preset", help="default | rotated | clock-offset | highway | long-focus"),
+        "default", "--preset", help="default | rotated | clock-offset | highway | long-focus"
+    ),
     duration: float | None = typer.Option(None, "--duration", help="Scene length in seconds."),
 ) -> None:
     """Generate a scene with known ground truth and write it as a site folder."""
@@ -140,8 +155,9 @@ def simulate(
     from roadsync.sim import PRESETS, simulate_to
 
     if preset not in PRESETS:
-        raise typer.BadParameter(f"expected one of {', '.join(sorted(PRESETS))}, got {preset!r}",
-                                 param_hint="--preset")
+        raise typer.BadParameter(
+            f"expected one of {', '.join(sorted(PRESETS))}, got {preset!r}", param_hint="--preset"
+        )
     site = simulate_to(out, preset=preset, seed=seed, duration_s=duration)
     for path in sorted(p for p in Path(site).parent.rglob("*") if p.is_file()):
         typer.echo(str(path))
@@ -152,8 +168,11 @@ def _need_calib_extra() -> None:
 
     missing = [m for m in ("torch", "torchvision", "cv2") if importlib.util.find_spec(m) is None]
     if missing:
-        typer.echo(f"error: needs {', '.join(missing)}: pip install 'roadsync[calib]' "
-                   "opencv-python-headless", err=True)
+        typer.echo(
+            f"error: needs {', '.join(missing)}: pip install 'roadsync[calib]' "
+            "opencv-python-headless",
+            err=True,
+        )
         raise typer.Exit(2)
 
 
@@ -169,8 +188,9 @@ def _os_error(exc: OSError, default: str) -> Exception:
     input error naming the path."""
     from roadsync.errors import InputError
 
-    return InputError(f"cannot use this path ({exc.strerror or exc})",
-                      file=str(exc.filename or default))
+    return InputError(
+        f"cannot use this path ({exc.strerror or exc})", file=str(exc.filename or default)
+    )
 
 
 def _fmt(x: object, nd: int = 2) -> str:
@@ -183,8 +203,9 @@ def sync_cmd(
     out: str = typer.Option(..., "--out", help="Folder for cameras.json, metrics.json, ..."),
     method: str = typer.Option("roadsync", "--method", help="roadsync (default) | paper"),
     jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
-    detector: str | None = typer.Option(None, "--detector",
-                                        help="YOLOX ONNX model, for cameras given as video."),
+    detector: str | None = typer.Option(
+        None, "--detector", help="YOLOX ONNX model, for cameras given as video."
+    ),
     report: bool = typer.Option(True, "--report/--no-report", help="Write DIR/report.html."),
 ) -> None:
     """Synchronise every camera of a site in parallel; write DIR/cameras.json."""
@@ -202,8 +223,13 @@ def sync_cmd(
         site = load_site(site_file)
         with Progress(transient=True) as bar:
             task = bar.add_task("synchronising cameras", total=len(site.cameras))
-            result = sync_site(site, SyncConfig(method=method), jobs=jobs, detector=detector,
-                               on_done=lambda _o: bar.advance(task))
+            result = sync_site(
+                site,
+                SyncConfig(method=method),
+                jobs=jobs,
+                detector=detector,
+                on_done=lambda _o: bar.advance(task),
+            )
         from pathlib import Path
 
         result.extra["site_file"] = str(Path(site_file).resolve())
@@ -222,15 +248,21 @@ def sync_cmd(
     for cid, o in result.outcomes.items():
         f = o.fit
         a, b = f.get("after", {}), f.get("before", {})
-        table.add_row(cid, f.get("status", "?"), str(f.get("matched_tracks", "-")),
-                      f"{_fmt(b.get('rmse_d_m'))} -> {_fmt(a.get('rmse_d_m'))}",
-                      f"{_fmt(b.get('rmse_a_deg'))} -> {_fmt(a.get('rmse_a_deg'))}",
-                      f"{_fmt(b.get('rmse_l_m'))} -> {_fmt(a.get('rmse_l_m'))}",
-                      f.get("reason") or "; ".join(f.get("reasons", [])))
+        table.add_row(
+            cid,
+            f.get("status", "?"),
+            str(f.get("matched_tracks", "-")),
+            f"{_fmt(b.get('rmse_d_m'))} -> {_fmt(a.get('rmse_d_m'))}",
+            f"{_fmt(b.get('rmse_a_deg'))} -> {_fmt(a.get('rmse_a_deg'))}",
+            f"{_fmt(b.get('rmse_l_m'))} -> {_fmt(a.get('rmse_l_m'))}",
+            f.get("reason") or "; ".join(f.get("reasons", [])),
+        )
     console = Console()
     console.print(table)
-    console.print(f"wrote {paths['cameras']} and {paths['metrics']}"
-                  + (f", report {paths['report']}" if "report" in paths else ""))
+    console.print(
+        f"wrote {paths['cameras']} and {paths['metrics']}"
+        + (f", report {paths['report']}" if "report" in paths else "")
+    )
 
 
 @app.command()
@@ -252,8 +284,11 @@ def localize(
     try:
         cams = read_cameras_json(cameras)
         if camera not in cams:
-            raise InputError(f"no usable camera {camera!r} (cameras: {', '.join(cams) or 'none'})",
-                             file=cameras, column="cameras")
+            raise InputError(
+                f"no usable camera {camera!r} (cameras: {', '.join(cams) or 'none'})",
+                file=cameras,
+                column="cameras",
+            )
         df = read_camera_tracks(tracks, fps=fps, start_time=start_time)
         res = localize_tracks(cams[camera], df.sort_values("row"))
         write_csv_atomic(res, out)
@@ -275,15 +310,30 @@ def _demo_table(method: str, res: dict) -> object:
     table.add_column("")
     for cid in cams:
         table.add_column(cid, no_wrap=True)
-    for label, key in (("RMSE-D m", "rmse_d_m"), ("RMSE-A °", "rmse_a_deg"),
-                       ("RMSE-L m", "rmse_l_m")):
-        table.add_row(label, *[f"{_fmt(fit[c].get('before', {}).get(key), 1)}→"
-                               f"{_fmt(fit[c].get('after', {}).get(key))}" for c in cams])
-    table.add_row("truth m", *[f"{_fmt(truth[c].get('truth_before_rmse_m'), 1)}→"
-                               f"{_fmt(truth[c].get('truth_rmse_m'))}" for c in cams])
+    for label, key in (
+        ("RMSE-D m", "rmse_d_m"),
+        ("RMSE-A °", "rmse_a_deg"),
+        ("RMSE-L m", "rmse_l_m"),
+    ):
+        table.add_row(
+            label,
+            *[
+                f"{_fmt(fit[c].get('before', {}).get(key), 1)}→"
+                f"{_fmt(fit[c].get('after', {}).get(key))}"
+                for c in cams
+            ],
+        )
+    table.add_row(
+        "truth m",
+        *[
+            f"{_fmt(truth[c].get('truth_before_rmse_m'), 1)}→{_fmt(truth[c].get('truth_rmse_m'))}"
+            for c in cams
+        ],
+    )
     table.add_row("oracle m", *[_fmt(truth[c].get("oracle_rmse_m")) for c in cams])
-    table.add_row("assoc.", *[_fmt(truth[c].get("association", {}).get("precision"), 3)
-                              for c in cams])
+    table.add_row(
+        "assoc.", *[_fmt(truth[c].get("association", {}).get("precision"), 3) for c in cams]
+    )
     table.add_row("status", *[str(fit[c].get("status", "?")) for c in cams])
     return table
 
@@ -306,13 +356,15 @@ def demo(
         summary = run_demo(out, seed=seed, jobs=jobs, compare_paper=paper, report=report)
     for method, res in summary["methods"].items():
         console.print(_demo_table(method, res))
-    console.print(f"RMSE-D/A/L: against the matched LiDAR positions. truth: RMSE of "
-                  f"footprint centres within 60 m of the camera against the generator's truth; "
-                  f"oracle: the same localiser given the true camera; assoc.: share of "
-                  f"camera-LiDAR pairs that are the same vehicle.\n"
-                  f"outputs in {out}/roadsync and {out}/paper"
-                  f"{' (report.html in each)' if report else ''}; "
-                  f"total {summary['seconds']:.1f} s")
+    console.print(
+        f"RMSE-D/A/L: against the matched LiDAR positions. truth: RMSE of "
+        f"footprint centres within 60 m of the camera against the generator's truth; "
+        f"oracle: the same localiser given the true camera; assoc.: share of "
+        f"camera-LiDAR pairs that are the same vehicle.\n"
+        f"outputs in {out}/roadsync and {out}/paper"
+        f"{' (report.html in each)' if report else ''}; "
+        f"total {summary['seconds']:.1f} s"
+    )
 
 
 @app.command("report")

@@ -57,9 +57,15 @@ class CalibEstimate:
 
     def camera(self, height_m: float = 8.0, heading_deg: float = 0.0) -> PinholeCamera:
         """A PinholeCamera with these angles (height and heading are not estimated)."""
-        return PinholeCamera(width=self.width, height=self.height, focal_px=self.focal_px,
-                             heading_deg=heading_deg, pitch_deg=self.pitch_deg,
-                             roll_deg=self.roll_deg, height_m=height_m)
+        return PinholeCamera(
+            width=self.width,
+            height=self.height,
+            focal_px=self.focal_px,
+            heading_deg=heading_deg,
+            pitch_deg=self.pitch_deg,
+            roll_deg=self.roll_deg,
+            height_m=height_m,
+        )
 
     def horizon_px(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Two points (left and right image border) of the horizon line, pixels."""
@@ -108,15 +114,28 @@ def preprocess(image_rgb: NDArray[np.uint8], short_side: int, max_long_side: int
     return normalise(np.asarray(resized, dtype=np.uint8))
 
 
-def save_model(net: Any, path: str | Path, *, short_side: int, max_long_side: int,
-               meta: dict[str, Any] | None = None) -> None:
+def save_model(
+    net: Any,
+    path: str | Path,
+    *,
+    short_side: int,
+    max_long_side: int,
+    meta: dict[str, Any] | None = None,
+) -> None:
     """Save fp16 weights + metadata (and a .json sidecar with the metadata)."""
     import torch
 
-    info = {"format": FORMAT, "backbone": net.backbone_name, "short_side": short_side,
-            "max_long_side": max_long_side, "meta": meta or {}}
-    state = {k: v.detach().to(torch.float16) if v.is_floating_point() else v
-             for k, v in net.state_dict().items()}
+    info = {
+        "format": FORMAT,
+        "backbone": net.backbone_name,
+        "short_side": short_side,
+        "max_long_side": max_long_side,
+        "meta": meta or {},
+    }
+    state = {
+        k: v.detach().to(torch.float16) if v.is_floating_point() else v
+        for k, v in net.state_dict().items()
+    }
     torch.save({**info, "state_dict": state}, str(path))
     Path(path).with_suffix(".json").write_text(json.dumps(info, indent=1, default=str))
 
@@ -137,11 +156,17 @@ def load_model(model_path: str | Path | None = None) -> LoadedModel:
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path}: not a roadsync calibration model nor a SPEC CamCalib checkpoint")
     net = CalibNet(payload["backbone"])
-    net.load_state_dict({k: v.float() if v.is_floating_point() else v
-                         for k, v in payload["state_dict"].items()})
+    net.load_state_dict(
+        {k: v.float() if v.is_floating_point() else v for k, v in payload["state_dict"].items()}
+    )
     net.eval()
-    return LoadedModel(net, int(payload["short_side"]), int(payload["max_long_side"]), path.name,
-                       payload.get("meta", {}))
+    return LoadedModel(
+        net,
+        int(payload["short_side"]),
+        int(payload["max_long_side"]),
+        path.name,
+        payload.get("meta", {}),
+    )
 
 
 def _read_image(image: str | Path | NDArray[np.uint8]) -> NDArray[np.uint8]:
@@ -155,15 +180,17 @@ def _read_image(image: str | Path | NDArray[np.uint8]) -> NDArray[np.uint8]:
     arr = np.asarray(image)
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
         raise ValueError(
-            f"image: expected a uint8 RGB array (H, W, 3), got {arr.dtype} {arr.shape}")
+            f"image: expected a uint8 RGB array (H, W, 3), got {arr.dtype} {arr.shape}"
+        )
     return arr
 
 
 _CACHE: dict[str, LoadedModel] = {}
 
 
-def estimate_from_image(image: str | Path | NDArray[np.uint8],
-                        model_path: str | Path | LoadedModel | None = None) -> CalibEstimate:
+def estimate_from_image(
+    image: str | Path | NDArray[np.uint8], model_path: str | Path | LoadedModel | None = None
+) -> CalibEstimate:
     """Pitch, roll, vfov (and focal length for the image's size) of one image.
 
     ``image``: a file path or a uint8 RGB array (H, W, 3). ``model_path``: a roadsync
@@ -184,14 +211,20 @@ def estimate_from_image(image: str | Path | NDArray[np.uint8],
         out = model.net.angles(preprocess(rgb, model.short_side, model.max_long_side))
     vfov_deg = math.degrees(float(out["vfov"][0]))
     h, w = rgb.shape[:2]
-    return CalibEstimate(pitch_deg=math.degrees(float(out["pitch"][0])),
-                         roll_deg=math.degrees(float(out["roll"][0])), vfov_deg=vfov_deg,
-                         focal_px=float(focal_from_vfov(vfov_deg, h)), width=w, height=h,
-                         model=model.name)
+    return CalibEstimate(
+        pitch_deg=math.degrees(float(out["pitch"][0])),
+        roll_deg=math.degrees(float(out["roll"][0])),
+        vfov_deg=vfov_deg,
+        focal_px=float(focal_from_vfov(vfov_deg, h)),
+        width=w,
+        height=h,
+        model=model.name,
+    )
 
 
-def draw_horizon(image: NDArray[np.uint8], est: CalibEstimate,
-                 colour: tuple[int, int, int] = (255, 40, 40)) -> NDArray[np.uint8]:
+def draw_horizon(
+    image: NDArray[np.uint8], est: CalibEstimate, colour: tuple[int, int, int] = (255, 40, 40)
+) -> NDArray[np.uint8]:
     """A copy of the RGB image with the estimated horizon drawn and the angles written."""
     import cv2
 
@@ -209,6 +242,14 @@ def draw_horizon(image: NDArray[np.uint8], est: CalibEstimate,
     elif min(y0, y1) > est.height:
         text += " (horizon below the image)"
     scale = max(0.5, est.height / 1000)
-    cv2.putText(out, text, (10, int(30 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale, colour,
-                thick, cv2.LINE_AA)
+    cv2.putText(
+        out,
+        text,
+        (10, int(30 * scale)),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        scale,
+        colour,
+        thick,
+        cv2.LINE_AA,
+    )
     return out

@@ -18,8 +18,11 @@ def vfov_loss(pred: Any, truth: Any) -> Any:
     return torch.where(pred <= truth, d2 / (d2 + 1.0), d2)
 
 
-def calib_loss(pred: dict[str, Any], truth: dict[str, Any],
-               weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Any:
+def calib_loss(
+    pred: dict[str, Any],
+    truth: dict[str, Any],
+    weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
+) -> Any:
     """Mean over the batch of (pitch error)^2 + (roll error)^2 + vfov_loss, radians.
 
     ``weights`` (pitch, roll, vfov) scale the three terms; (1, 1, 1) is the paper's loss.

@@ -37,8 +37,11 @@ class CalibNet(nn.Module):
         self.fc_vfov = nn.Linear(features, N_BINS)
         self.fc_pitch = nn.Linear(features, N_BINS)
         self.fc_roll = nn.Linear(features, N_BINS)
-        for name, rng in (("vfov", VFOV_RANGE_RAD), ("pitch", PITCH_RANGE_RAD),
-                          ("roll", ROLL_RANGE_RAD)):
+        for name, rng in (
+            ("vfov", VFOV_RANGE_RAD),
+            ("pitch", PITCH_RANGE_RAD),
+            ("roll", ROLL_RANGE_RAD),
+        ):
             centres = torch.tensor(bin_centres(*rng), dtype=torch.float32)
             self.register_buffer(f"bins_{name}", centres, persistent=False)
 

@@ -55,8 +55,15 @@ def render_scene(p: SceneParams, width: int, height: int) -> UInt8Image:
     """An RGB uint8 image (height, width, 3) of a road scene seen by the camera ``p``."""
     rng = np.random.default_rng(p.seed)
     focal = float(focal_from_vfov(p.vfov_deg, height))
-    cam = PinholeCamera(width=width, height=height, focal_px=focal, heading_deg=0.0,
-                        pitch_deg=p.pitch_deg, roll_deg=p.roll_deg, height_m=p.height_m)
+    cam = PinholeCamera(
+        width=width,
+        height=height,
+        focal_px=focal,
+        heading_deg=0.0,
+        pitch_deg=p.pitch_deg,
+        roll_deg=p.roll_deg,
+        height_m=p.height_m,
+    )
     img = _sky(cam, rng)
     _ground(img, cam, p, rng)
     _boxes(img, cam, p, rng)
@@ -82,8 +89,9 @@ def _pixel_grid(w: int, h: int) -> NDArray[np.float64]:
     return np.stack([u, v], axis=-1)
 
 
-def _ground(img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams,
-            rng: np.random.Generator) -> None:
+def _ground(
+    img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams, rng: np.random.Generator
+) -> None:
     xyz = cam.ground_from_pixel(_pixel_grid(cam.width, cam.height))
     ok = np.isfinite(xyz[..., 0]) & (np.hypot(xyz[..., 0], xyz[..., 1]) < 2000.0)
     a = math.radians(p.road_angle_deg)
@@ -112,8 +120,9 @@ def _ground(img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams,
     img[ok] = col.astype(np.float32)
 
 
-def _value_noise(e: NDArray[np.float64], n: NDArray[np.float64], rng: np.random.Generator,
-                 cell: float) -> NDArray[np.float64]:
+def _value_noise(
+    e: NDArray[np.float64], n: NDArray[np.float64], rng: np.random.Generator, cell: float
+) -> NDArray[np.float64]:
     table = rng.random(4096)
     ix = np.floor(e / cell).astype(np.int64)
     iy = np.floor(n / cell).astype(np.int64)
@@ -123,9 +132,14 @@ def _value_noise(e: NDArray[np.float64], n: NDArray[np.float64], rng: np.random.
     return 0.5 * fine + 0.5 * coarse
 
 
-def _paint_markings(col: NDArray[np.float64], along: NDArray[np.float64],
-                    across: NDArray[np.float64], lanes: int, lane_w: float,
-                    rng: np.random.Generator) -> NDArray[np.float64]:
+def _paint_markings(
+    col: NDArray[np.float64],
+    along: NDArray[np.float64],
+    across: NDArray[np.float64],
+    lanes: int,
+    lane_w: float,
+    rng: np.random.Generator,
+) -> NDArray[np.float64]:
     white = np.array([0.9, 0.9, 0.88]) * rng.uniform(0.7, 1.0)
     line_w = rng.uniform(0.12, 0.25)
     half = lanes * lane_w
@@ -146,20 +160,23 @@ def _paint_markings(col: NDArray[np.float64], along: NDArray[np.float64],
     return out
 
 
-def _box_faces(centre: NDArray[np.float64], size: NDArray[np.float64],
-               yaw: float) -> list[NDArray[np.float64]]:
+def _box_faces(
+    centre: NDArray[np.float64], size: NDArray[np.float64], yaw: float
+) -> list[NDArray[np.float64]]:
     c, s = math.cos(yaw), math.sin(yaw)
     dx, dy, dz = size / 2
-    corners = np.array([[sx * dx, sy * dy, sz * dz] for sx in (-1, 1) for sy in (-1, 1)
-                        for sz in (-1, 1)])
+    corners = np.array(
+        [[sx * dx, sy * dy, sz * dz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    )
     rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
     pts = corners @ rot.T + centre
     idx = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
     return [pts[list(f)] for f in idx]
 
 
-def _boxes(img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams,
-           rng: np.random.Generator) -> None:
+def _boxes(
+    img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams, rng: np.random.Generator
+) -> None:
     a = math.radians(p.road_angle_deg)
     along_dir = np.array([math.sin(a), math.cos(a), 0.0])
     across_dir = np.array([math.cos(a), -math.sin(a), 0.0])
@@ -172,8 +189,14 @@ def _boxes(img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams,
         size = np.array([rng.uniform(8, 40), rng.uniform(8, 40), rng.uniform(4, 40)])
         side = rng.choice([-1.0, 1.0])
         pos = along_dir * rng.uniform(-50, 300) + across_dir * side * rng.uniform(20, 120)
-        items.append((pos + np.array([0.0, 0.0, size[2] / 2]), size, a + rng.uniform(-0.3, 0.3),
-                      rng.uniform(0.3, 0.9) * np.ones(3) + rng.normal(0, 0.08, 3)))
+        items.append(
+            (
+                pos + np.array([0.0, 0.0, size[2] / 2]),
+                size,
+                a + rng.uniform(-0.3, 0.3),
+                rng.uniform(0.3, 0.9) * np.ones(3) + rng.normal(0, 0.08, 3),
+            )
+        )
     for _ in range(int(rng.integers(0, 6))):  # poles
         size = np.array([0.3, 0.3, rng.uniform(4, 10)])
         pos = along_dir * rng.uniform(0, 80) + across_dir * rng.choice([-1, 1]) * rng.uniform(8, 15)
@@ -193,9 +216,13 @@ def _boxes(img: NDArray[np.float32], cam: PinholeCamera, p: SceneParams,
                 continue
             normal = np.cross(face[1] - face[0], face[3] - face[0])
             shade = 0.55 + 0.45 * abs(float(normal @ light) / (np.linalg.norm(normal) + 1e-9))
-            cv2.fillConvexPoly(img, np.round(uv * scale).astype(np.int32),
-                               tuple(float(x) for x in np.clip(colour * shade, 0, 1)),
-                               lineType=cv2.LINE_AA, shift=4)
+            cv2.fillConvexPoly(
+                img,
+                np.round(uv * scale).astype(np.int32),
+                tuple(float(x) for x in np.clip(colour * shade, 0, 1)),
+                lineType=cv2.LINE_AA,
+                shift=4,
+            )
 
 
 def _post(img: NDArray[np.float32], rng: np.random.Generator) -> UInt8Image:

@@ -27,8 +27,11 @@ def is_spec_checkpoint(payload: Any) -> bool:
 
 def spec_state_dict(payload: dict[str, Any]) -> dict[str, Any]:
     """The ``model.`` entries of a SPEC checkpoint with the prefix removed (no fc of resnet)."""
-    out = {k.removeprefix("model."): v for k, v in payload["state_dict"].items()
-           if k.startswith("model.")}
+    out = {
+        k.removeprefix("model."): v
+        for k, v in payload["state_dict"].items()
+        if k.startswith("model.")
+    }
     return {k: v for k, v in out.items() if not k.startswith("backbone.fc.")}
 
 
@@ -55,8 +58,10 @@ def load_spec_checkpoint(payload: Any, name: str = "spec-camcalib", roll_sign: f
         name = str(payload)
         payload = torch.load(str(payload), map_location="cpu", weights_only=False)
     if not is_spec_checkpoint(payload):
-        raise ValueError(f"{name}: expected a SPEC CamCalib checkpoint with state_dict keys "
-                         "model.fc_vfov.*, model.fc_pitch.*, model.fc_roll.*")
+        raise ValueError(
+            f"{name}: expected a SPEC CamCalib checkpoint with state_dict keys "
+            "model.fc_vfov.*, model.fc_pitch.*, model.fc_roll.*"
+        )
     state = {k: v.float() for k, v in spec_state_dict(payload).items()}
     net = CalibNet(_backbone_of(state))
     net.load_state_dict(state, strict=True)

@@ -92,8 +92,11 @@ class _Pool:
             imgs[idx], truth[idx] = new_imgs, new_truth
 
     def batches(self) -> Any:
-        order = [g for g, (imgs, _) in enumerate(self.groups)
-                 for _ in range(len(imgs) // self.cfg.batch_size)]
+        order = [
+            g
+            for g, (imgs, _) in enumerate(self.groups)
+            for _ in range(len(imgs) // self.cfg.batch_size)
+        ]
         for j in self.rng.permutation(len(order)):
             g = order[j]
             imgs, truth = self.groups[g]
@@ -136,8 +139,9 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             truth[flip, 1] *= -1.0
             t = torch.tensor(truth, dtype=torch.float32)
             pred = model.angles(normalise(imgs))
-            loss = calib_loss(pred, {"pitch": t[:, 0], "roll": t[:, 1], "vfov": t[:, 2]},
-                              cfg.loss_weights)
+            loss = calib_loss(
+                pred, {"pitch": t[:, 0], "roll": t[:, 1], "vfov": t[:, 2]}, cfg.loss_weights
+            )
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -145,16 +149,32 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             if step % 20 == 0:
                 err = (torch.stack([pred["pitch"], pred["roll"], pred["vfov"]], 1) - t).abs()
                 med = np.degrees(err.median(0).values.detach().numpy())
-                history.append({"step": step, "s": round(time.time() - start), "loss": loss.item(),
-                                "median_err_deg": [round(float(x), 2) for x in med]})
-                log.info("step %d %.0fs loss %.4f median err pitch/roll/vfov %s deg", step,
-                         time.time() - start, loss.item(), np.round(med, 2))
+                history.append(
+                    {
+                        "step": step,
+                        "s": round(time.time() - start),
+                        "loss": loss.item(),
+                        "median_err_deg": [round(float(x), 2) for x in med],
+                    }
+                )
+                log.info(
+                    "step %d %.0fs loss %.4f median err pitch/roll/vfov %s deg",
+                    step,
+                    time.time() - start,
+                    loss.item(),
+                    np.round(med, 2),
+                )
             if time.time() - start >= budget_s:
                 break
         pool.refresh()
-    meta = {**asdict(cfg), "steps": step, "train_s": round(time.time() - start),
-            "history": history[-50:]}
-    save_model(model, cfg.out, short_side=cfg.short_side, max_long_side=cfg.max_long_side,
-               meta=meta)
+    meta = {
+        **asdict(cfg),
+        "steps": step,
+        "train_s": round(time.time() - start),
+        "history": history[-50:],
+    }
+    save_model(
+        model, cfg.out, short_side=cfg.short_side, max_long_side=cfg.max_long_side, meta=meta
+    )
     (Path(cfg.out).with_suffix(".log.json")).write_text(json.dumps(meta, indent=1))
     return meta

@@ -62,15 +62,25 @@ class PaperParams:
 
 @overload
 def paper_distance_bearing(
-    x_px: ArrayLike, y_px: ArrayLike, width: int, height: int, params: PaperParams,
-    *, jacobian: Literal[False] = ...,
+    x_px: ArrayLike,
+    y_px: ArrayLike,
+    width: int,
+    height: int,
+    params: PaperParams,
+    *,
+    jacobian: Literal[False] = ...,
 ) -> tuple[FloatArray, FloatArray]: ...
 
 
 @overload
 def paper_distance_bearing(
-    x_px: ArrayLike, y_px: ArrayLike, width: int, height: int, params: PaperParams,
-    *, jacobian: Literal[True],
+    x_px: ArrayLike,
+    y_px: ArrayLike,
+    width: int,
+    height: int,
+    params: PaperParams,
+    *,
+    jacobian: Literal[True],
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]: ...
 
 

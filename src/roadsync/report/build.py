@@ -49,8 +49,13 @@ def _progress(enabled: bool, total: int) -> Iterator[_Bar]:
         TimeElapsedColumn,
     )
 
-    with Progress(TextColumn("report"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), TextColumn("{task.description}")) as bar:
+    with Progress(
+        TextColumn("report"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.description}"),
+    ) as bar:
         yield _Bar(bar, bar.add_task("reading outputs", total=total))
 
 
@@ -70,8 +75,9 @@ def _error_scale(cams: list[CameraView]) -> tuple[np.ndarray, tuple[float, float
     return edges, (float(lo), float(max(hi, lo * 100)))
 
 
-def _camera_jobs(view: SiteView, cam: CameraView, fig_dir: Path, scale: Any
-                 ) -> list[tuple[str, Callable[[Path], Path]]]:
+def _camera_jobs(
+    view: SiteView, cam: CameraView, fig_dir: Path, scale: Any
+) -> list[tuple[str, Callable[[Path], Path]]]:
     """(kind, draw(path)) of every figure this camera has the data for."""
     from roadsync.report import figures as F
 
@@ -84,15 +90,17 @@ def _camera_jobs(view: SiteView, cam: CameraView, fig_dir: Path, scale: Any
     if cam.diagnostics.get("heading") is not None:
         jobs.append(("heading", lambda p: F.heading_estimate(view, cam, p)))
     if has_cam and (cam.pairs or cam.diagnostics.get("associations")):
-        jobs.append(("association",
-                     lambda p: F.association(view, cam, p, association_matrix(view, cam))))
+        jobs.append(
+            ("association", lambda p: F.association(view, cam, p, association_matrix(view, cam)))
+        )
     if cam.image is not None and cam.calibrated is not None:
         jobs.append(("frame", lambda p: F.camera_frame(cam, view, p)))
     return jobs
 
 
-def build_report(out_dir: str | Path, site_path: str | Path | None = None, *,
-                 progress: bool = True) -> Path:
+def build_report(
+    out_dir: str | Path, site_path: str | Path | None = None, *, progress: bool = True
+) -> Path:
     """Write ``out_dir/report.html`` and the PNGs it shows in ``out_dir/report/``.
 
     ``out_dir`` holds what ``roadsync sync`` wrote (cameras.json, metrics.json,

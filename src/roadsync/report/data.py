@@ -25,8 +25,15 @@ from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.names import file_stem
 from roadsync.io.site import CameraEntry, Site, load_site
 
-__all__ = ["CameraView", "SiteView", "association_matrix", "camera_to_site", "fov_polygon",
-           "load_site_view", "start_camera"]
+__all__ = [
+    "CameraView",
+    "SiteView",
+    "association_matrix",
+    "camera_to_site",
+    "fov_polygon",
+    "load_site_view",
+    "start_camera",
+]
 
 log = logging.getLogger(__name__)
 
@@ -36,8 +43,18 @@ MAX_RANGE_M = 250.0  # localised points farther from their camera are not drawn
 FOV_FAR_M = 80.0  # the far edge of the field of view drawn on the ground
 
 # one colour per camera, the same in every figure (matplotlib's tab10, as hex)
-PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-           "#7f7f7f", "#bcbd22", "#17becf")
+PALETTE = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+)
 
 
 @dataclass
@@ -94,8 +111,7 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def _find_site(out_dir: Path, metrics: dict[str, Any], site_path: str | Path | None
-               ) -> Path | None:
+def _find_site(out_dir: Path, metrics: dict[str, Any], site_path: str | Path | None) -> Path | None:
     if site_path is not None:
         p = Path(site_path)
         if not p.is_file():
@@ -123,12 +139,20 @@ def start_camera(entry: CameraEntry, fit: dict[str, Any], method: str) -> Calibr
         return None
     try:
         return CalibratedCamera(
-            id=entry.id, lat=entry.lat, lon=entry.lon, width=entry.width, height=entry.height,
-            height_m=float(height), heading_deg=float(heading) % 360.0, pitch_deg=float(pitch),
+            id=entry.id,
+            lat=entry.lat,
+            lon=entry.lon,
+            width=entry.width,
+            height=entry.height,
+            height_m=float(height),
+            heading_deg=float(heading) % 360.0,
+            pitch_deg=float(pitch),
             roll_deg=float(s.get("roll_deg") or 0.0),
             focal_px=float(focal_from_vfov(float(vfov), entry.height)),
-            cx=entry.width / 2.0, cy=entry.height / 2.0,
-            model="paper-lphi" if method == "paper" else "pinhole-ground-plane")
+            cx=entry.width / 2.0,
+            cy=entry.height / 2.0,
+            model="paper-lphi" if method == "paper" else "pinhole-ground-plane",
+        )
     except ValueError:
         return None
 
@@ -152,9 +176,14 @@ def _localise(view: SiteView, camera: CalibratedCamera, tracks: pd.DataFrame) ->
     pole = view.site_en(camera.lat, camera.lon)
     far = np.hypot(en[:, 0] - pole[0], en[:, 1] - pole[1]) > MAX_RANGE_M
     en[far] = np.nan
-    return pd.DataFrame({"timestamp": loc["timestamp"].to_numpy(float),
-                         "track_id": loc["track_id"].astype(str).to_numpy(),
-                         "east_m": en[:, 0], "north_m": en[:, 1]})
+    return pd.DataFrame(
+        {
+            "timestamp": loc["timestamp"].to_numpy(float),
+            "track_id": loc["track_id"].astype(str).to_numpy(),
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+        }
+    )
 
 
 def _errors(view: SiteView, cam: CameraView, tracks: pd.DataFrame) -> pd.DataFrame | None:
@@ -168,28 +197,43 @@ def _errors(view: SiteView, cam: CameraView, tracks: pd.DataFrame) -> pd.DataFra
     t_cam = tracks["timestamp"].to_numpy(float)[sel]
     assert cam.calibrated is not None
     ref_b = reference_at(view.reference, ref_ids, t_cam, columns=("east_m", "north_m"))
-    ref_a = reference_at(view.reference, ref_ids, t_cam - cam.calibrated.time_offset_s,
-                         columns=("east_m", "north_m"))
+    ref_a = reference_at(
+        view.reference, ref_ids, t_cam - cam.calibrated.time_offset_s, columns=("east_m", "north_m")
+    )
     rb, ra = ref_b[["east_m", "north_m"]].to_numpy(), ref_a[["east_m", "north_m"]].to_numpy()
     pb = cam.before[["east_m", "north_m"]].to_numpy()[sel]
     pa = cam.after[["east_m", "north_m"]].to_numpy()[sel]
     pole = view.site_en(cam.calibrated.lat, cam.calibrated.lon)
-    return pd.DataFrame({
-        "distance_m": np.hypot(ra[:, 0] - pole[0], ra[:, 1] - pole[1]),
-        "before_m": np.hypot(*(pb - rb).T), "after_m": np.hypot(*(pa - ra).T)})
+    return pd.DataFrame(
+        {
+            "distance_m": np.hypot(ra[:, 0] - pole[0], ra[:, 1] - pole[1]),
+            "before_m": np.hypot(*(pb - rb).T),
+            "after_m": np.hypot(*(pa - ra).T),
+        }
+    )
 
 
-def _camera_view(view: SiteView, site: Site | None, cid: str, k: int,
-                 cameras: dict[str, Any], failed: dict[str, Any]) -> CameraView:
+def _camera_view(
+    view: SiteView,
+    site: Site | None,
+    cid: str,
+    k: int,
+    cameras: dict[str, Any],
+    failed: dict[str, Any],
+) -> CameraView:
     metrics = (view.metrics.get("cameras") or {}).get(cid, {})
     diag_path = view.out_dir / "diagnostics" / f"{file_stem(cid)}.json"
     diag = _read_json(diag_path) if diag_path.is_file() else {}
-    status = str(metrics.get("status") or (failed.get(cid) or {}).get("status") or
-                 ("ok" if cid in cameras else "failed"))
+    status = str(
+        metrics.get("status")
+        or (failed.get(cid) or {}).get("status")
+        or ("ok" if cid in cameras else "failed")
+    )
     cam = CameraView(cid, PALETTE[k % len(PALETTE)], status, metrics, diag)
     if cid in cameras:
-        cam.calibrated = CalibratedCamera.from_dict(cid, cameras[cid],
-                                                    str(view.out_dir / "cameras.json"))
+        cam.calibrated = CalibratedCamera.from_dict(
+            cid, cameras[cid], str(view.out_dir / "cameras.json")
+        )
     cam.pairs = _pairs(diag)
     entry = next((e for e in site.cameras if e.id == cid), None) if site else None
     if entry is None or site is None:
@@ -203,8 +247,9 @@ def _camera_view(view: SiteView, site: Site | None, cid: str, k: int,
     from roadsync.io.tracks import read_camera_tracks
 
     try:
-        tracks = read_camera_tracks(site.path(entry.tracks), fps=entry.fps,
-                                    start_time=entry.start_time)
+        tracks = read_camera_tracks(
+            site.path(entry.tracks), fps=entry.fps, start_time=entry.start_time
+        )
     except RoadsyncError as exc:
         view.notes.append(f"{cid}: camera tracks not read ({exc})")
         return cam
@@ -233,13 +278,19 @@ def _reference(view: SiteView, site: Site) -> pd.DataFrame:
 
     ref = load_reference(site)
     en = view.site_en(ref["lat"].to_numpy(), ref["lon"].to_numpy())
-    return pd.DataFrame({"timestamp": ref["timestamp"].to_numpy(float),
-                         "track_id": ref["track_id"].astype(str).to_numpy(),
-                         "east_m": en[:, 0], "north_m": en[:, 1]})
+    return pd.DataFrame(
+        {
+            "timestamp": ref["timestamp"].to_numpy(float),
+            "track_id": ref["track_id"].astype(str).to_numpy(),
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+        }
+    )
 
 
-def load_site_view(out_dir: str | Path, site_path: str | Path | None = None,
-                   advance: Any = None) -> SiteView:
+def load_site_view(
+    out_dir: str | Path, site_path: str | Path | None = None, advance: Any = None
+) -> SiteView:
     """Read cameras.json, metrics.json, diagnostics/ (and the site's inputs when the site
     file is known) and compute what the figures show. ``advance(label)`` is called after
     each step (for a progress bar)."""
@@ -251,12 +302,20 @@ def load_site_view(out_dir: str | Path, site_path: str | Path | None = None,
     failed = cams_json.get("failed") or {}
     site_file = _find_site(out, metrics, site_path)
     site = load_site(site_file) if site_file else None
-    view = SiteView(str(metrics.get("site") or cams_json.get("site") or "site"),
-                    str(metrics.get("method") or "roadsync"), out,
-                    _site_plane(site, cameras), metrics, [], site_file)
+    view = SiteView(
+        str(metrics.get("site") or cams_json.get("site") or "site"),
+        str(metrics.get("method") or "roadsync"),
+        out,
+        _site_plane(site, cameras),
+        metrics,
+        [],
+        site_file,
+    )
     if site is None:
-        view.notes.append("the site file is unknown (pass --site SITE.yaml): trajectories, "
-                          "errors against distance and camera frames are not drawn")
+        view.notes.append(
+            "the site file is unknown (pass --site SITE.yaml): trajectories, "
+            "errors against distance and camera frames are not drawn"
+        )
     else:
         view.reference = _reference(view, site)
     step("reference tracks")
@@ -268,8 +327,7 @@ def load_site_view(out_dir: str | Path, site_path: str | Path | None = None,
     return view
 
 
-def camera_to_site(view: SiteView, camera: CalibratedCamera, en_local: FloatArray
-                   ) -> FloatArray:
+def camera_to_site(view: SiteView, camera: CalibratedCamera, en_local: FloatArray) -> FloatArray:
     """Site ENU (..., 2) of points in a camera's own ENU frame."""
     plane = TangentPlane(camera.lat, camera.lon)
     lat, lon = plane.geodetic(en_local[..., 0], en_local[..., 1])
@@ -314,14 +372,18 @@ def association_matrix(view: SiteView, cam: CameraView) -> dict[str, Any] | None
     if windows:
         best = max(windows, key=lambda w: len(w.get("pairs") or {}))
         t0, t1 = best.get("window", [float("nan")] * 2)
-        matrix = np.array([[np.inf if v is None else v for v in row]
-                           for row in best.get("matrix") or []], float)
-        return {"matrix": matrix, "camera_ids": [str(c) for c in best["camera_ids"]],
-                "reference_ids": [str(r) for r in best["reference_ids"]],
-                "pairs": {str(k): str(v) for k, v in (best.get("pairs") or {}).items()},
-                "unit": "cost k1|Δd| + k2|Δω|",
-                "title": f"cost matrix of window {t0:.0f}-{t1:.0f} s (first common frame)\n"
-                         "(red circles: matched pairs)"}
+        matrix = np.array(
+            [[np.inf if v is None else v for v in row] for row in best.get("matrix") or []], float
+        )
+        return {
+            "matrix": matrix,
+            "camera_ids": [str(c) for c in best["camera_ids"]],
+            "reference_ids": [str(r) for r in best["reference_ids"]],
+            "pairs": {str(k): str(v) for k, v in (best.get("pairs") or {}).items()},
+            "unit": "cost k1|Δd| + k2|Δω|",
+            "title": f"cost matrix of window {t0:.0f}-{t1:.0f} s (first common frame)\n"
+            "(red circles: matched pairs)",
+        }
     if view.reference is None or cam.after is None or not cam.pairs:
         return None
     from roadsync.sync.association import associate_trajectories
@@ -331,8 +393,12 @@ def association_matrix(view: SiteView, cam: CameraView) -> dict[str, Any] | None
     rows = cam.after[np.isfinite(cam.after["east_m"].to_numpy())]
     step = max(1, len(rows) // 20_000)
     assoc = associate_trajectories(rows.iloc[::step], view.reference, gate_m=gate)
-    return {"matrix": assoc.matrix, "camera_ids": assoc.camera_ids,
-            "reference_ids": assoc.reference_ids, "pairs": cam.pairs,
-            "unit": "mean ground distance (m)",
-            "title": f"trajectory costs with the calibrated camera, gate {gate:.1f} m\n"
-                     "(red circles: the fit's pairs)"}
+    return {
+        "matrix": assoc.matrix,
+        "camera_ids": assoc.camera_ids,
+        "reference_ids": assoc.reference_ids,
+        "pairs": cam.pairs,
+        "unit": "mean ground distance (m)",
+        "title": f"trajectory costs with the calibrated camera, gate {gate:.1f} m\n"
+        "(red circles: the fit's pairs)",
+    }

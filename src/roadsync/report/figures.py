@@ -22,8 +22,14 @@ from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.report.data import CameraView, SiteView, camera_to_site, fov_polygon
 from roadsync.sync.config import SyncConfig
 
-__all__ = ["association", "camera_birdseye", "camera_frame", "error_distance",
-           "heading_estimate", "site_overview"]
+__all__ = [
+    "association",
+    "camera_birdseye",
+    "camera_frame",
+    "error_distance",
+    "heading_estimate",
+    "site_overview",
+]
 
 FloatArray = NDArray[np.float64]
 DPI = 110
@@ -67,8 +73,14 @@ def _map_axes(ax: Axes, view: SiteView, limits: tuple[float, float, float, float
     ax.set_axisbelow(True)
 
 
-def _draw_camera(ax: Axes, view: SiteView, cam: CameraView, camera: CalibratedCamera | None,
-                 label: bool = True, fov: bool = True) -> None:
+def _draw_camera(
+    ax: Axes,
+    view: SiteView,
+    cam: CameraView,
+    camera: CalibratedCamera | None,
+    label: bool = True,
+    fov: bool = True,
+) -> None:
     """Pole, heading arrow and the field of view on the ground."""
     if camera is None:
         return
@@ -77,23 +89,48 @@ def _draw_camera(ax: Axes, view: SiteView, cam: CameraView, camera: CalibratedCa
         poly = fov_polygon(camera.pinhole())
         if len(poly):
             p = camera_to_site(view, camera, poly)
-            ax.fill(p[:, 0], p[:, 1], facecolor=to_rgba(cam.colour, 0.10),
-                    edgecolor=to_rgba(cam.colour, 0.8), lw=1.0, ls="--", zorder=2)
+            ax.fill(
+                p[:, 0],
+                p[:, 1],
+                facecolor=to_rgba(cam.colour, 0.10),
+                edgecolor=to_rgba(cam.colour, 0.8),
+                lw=1.0,
+                ls="--",
+                zorder=2,
+            )
     h = np.radians(camera.heading_deg)
     pole_xy = (float(pole[0]), float(pole[1]))
-    ax.annotate("", xy=(pole[0] + 15 * np.sin(h), pole[1] + 15 * np.cos(h)), xytext=pole_xy,
-                arrowprops={"arrowstyle": "-|>", "color": cam.colour, "lw": 2}, zorder=6)
+    ax.annotate(
+        "",
+        xy=(pole[0] + 15 * np.sin(h), pole[1] + 15 * np.cos(h)),
+        xytext=pole_xy,
+        arrowprops={"arrowstyle": "-|>", "color": cam.colour, "lw": 2},
+        zorder=6,
+    )
     ax.plot(*pole, marker="o", ms=8, mfc=cam.colour, mec="black", zorder=7, ls="none")
     if label:
-        ax.annotate(cam.id, pole_xy, xytext=(-6, 6), textcoords="offset points", ha="right",
-                    fontsize=9, fontweight="bold", color=cam.colour, zorder=8,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none",
-                          "alpha": 0.8})
+        ax.annotate(
+            cam.id,
+            pole_xy,
+            xytext=(-6, 6),
+            textcoords="offset points",
+            ha="right",
+            fontsize=9,
+            fontweight="bold",
+            color=cam.colour,
+            zorder=8,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        )
 
 
-def _limits(spread: list[FloatArray], keep: list[FloatArray] | None = None, pad_m: float = 10.0,
-            pct: float = 1.0) -> tuple[float, float, float, float]:
+def _limits(
+    spread: list[FloatArray],
+    keep: list[FloatArray] | None = None,
+    pad_m: float = 10.0,
+    pct: float = 1.0,
+) -> tuple[float, float, float, float]:
     """Limits around robust extents (percentiles) of ``spread`` points and all of ``keep``."""
+
     def stack(points: list[FloatArray]) -> FloatArray:
         arrs = [np.asarray(p, float).reshape(-1, 2) for p in points]
         pts = np.concatenate(arrs) if arrs else np.zeros((0, 2))
@@ -109,8 +146,9 @@ def _limits(spread: list[FloatArray], keep: list[FloatArray] | None = None, pad_
     return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
 
 
-def _layout(limits: tuple[float, float, float, float], n_maps: int, other: bool = False,
-            width: float = 14.0) -> tuple[Figure, list[Axes]]:
+def _layout(
+    limits: tuple[float, float, float, float], n_maps: int, other: bool = False, width: float = 14.0
+) -> tuple[Figure, list[Axes]]:
     """Map panels (equal aspect) side by side, or stacked when the area is wide; ``other``
     adds one non-map panel after them."""
     ratio = (limits[3] - limits[2]) / max(limits[1] - limits[0], 1e-6)
@@ -146,8 +184,12 @@ def _legend_handles(cams: list[CameraView], extra: list[Line2D]) -> list[Line2D]
 def site_overview(view: SiteView, path: Path) -> Path:
     """The whole site: LiDAR trajectories, every camera's localised trajectories before and
     after, the cameras and their fields of view."""
-    poles = [view.site_en(c.lat, c.lon)[None] for cam in view.cameras
-             for c in (cam.calibrated, cam.start) if c is not None]
+    poles = [
+        view.site_en(c.lat, c.lon)[None]
+        for cam in view.cameras
+        for c in (cam.calibrated, cam.start)
+        if c is not None
+    ]
     limits = _limits([_en(view.reference)], poles, pad_m=15.0, pct=0.5)
     fig, axes = _layout(limits, 2, width=15.0)
     for ax, when in zip(axes, ("before", "after"), strict=True):
@@ -157,12 +199,20 @@ def site_overview(view: SiteView, path: Path) -> Path:
             _tracks(ax, df, color=cam.colour, lw=0.6, alpha=0.8, zorder=3)
             _draw_camera(ax, view, cam, cam.start if when == "before" else cam.calibrated)
         _map_axes(ax, view, limits)
-        ax.set_title("before optimisation (start values, reported pole position)"
-                     if when == "before" else "after optimisation (calibrated cameras)")
+        ax.set_title(
+            "before optimisation (start values, reported pole position)"
+            if when == "before"
+            else "after optimisation (calibrated cameras)"
+        )
     lidar = Line2D([], [], color=LIDAR_GREY, lw=2, label="LiDAR trajectories")
     fov = Line2D([], [], color="black", lw=1, ls="--", label="field of view (to 80 m)")
-    fig.legend(handles=_legend_handles(view.cameras, [lidar, fov]), loc="lower center",
-               ncol=min(8, len(view.cameras) + 2), frameon=False, bbox_to_anchor=(0.5, -0.04))
+    fig.legend(
+        handles=_legend_handles(view.cameras, [lidar, fov]),
+        loc="lower center",
+        ncol=min(8, len(view.cameras) + 2),
+        frameon=False,
+        bbox_to_anchor=(0.5, -0.04),
+    )
     fig.suptitle(f"{view.name}: camera trajectories (colour) on the LiDAR trajectories (grey)")
     return _save(fig, path)
 
@@ -172,8 +222,7 @@ def camera_birdseye(view: SiteView, cam: CameraView, path: Path) -> Path:
     camera = cam.calibrated or cam.start
     assert camera is not None
     poly = camera_to_site(view, camera, fov_polygon(camera.pinhole()))
-    poles = [view.site_en(c.lat, c.lon)[None] for c in (cam.calibrated, cam.start)
-             if c is not None]
+    poles = [view.site_en(c.lat, c.lon)[None] for c in (cam.calibrated, cam.start) if c is not None]
     limits = _limits([_en(cam.after)], [poly, *poles], pad_m=10.0)
     fig, axes = _layout(limits, 2)
     matched = None
@@ -193,17 +242,24 @@ def camera_birdseye(view: SiteView, cam: CameraView, path: Path) -> Path:
         if when == "before" and df is not None and len(df):
             e = _en(df)
             ok = np.isfinite(e).all(axis=1)
-            inside = ((e[:, 0] >= limits[0]) & (e[:, 0] <= limits[1]) & (e[:, 1] >= limits[2])
-                      & (e[:, 1] <= limits[3]))
+            inside = (
+                (e[:, 0] >= limits[0])
+                & (e[:, 0] <= limits[1])
+                & (e[:, 1] >= limits[2])
+                & (e[:, 1] <= limits[3])
+            )
             frac = 1.0 - inside[ok].mean() if ok.any() else 0.0
             if frac > 0.01:
                 outside = f" ({frac:.0%} of the 'before' points lie outside this view)"
-    handles = [Line2D([], [], color=LIDAR_GREY, lw=2, label="LiDAR trajectories"),
-               Line2D([], [], color=MATCHED_GREY, lw=2, label="LiDAR, matched to this camera"),
-               Line2D([], [], color=cam.colour, lw=2, label=f"{cam.id}, localised"),
-               Line2D([], [], color=cam.colour, lw=1, ls="--", label="field of view (to 80 m)")]
-    fig.legend(handles=handles, loc="lower center", ncol=4, frameon=False,
-               bbox_to_anchor=(0.5, -0.04))
+    handles = [
+        Line2D([], [], color=LIDAR_GREY, lw=2, label="LiDAR trajectories"),
+        Line2D([], [], color=MATCHED_GREY, lw=2, label="LiDAR, matched to this camera"),
+        Line2D([], [], color=cam.colour, lw=2, label=f"{cam.id}, localised"),
+        Line2D([], [], color=cam.colour, lw=1, ls="--", label="field of view (to 80 m)"),
+    ]
+    fig.legend(
+        handles=handles, loc="lower center", ncol=4, frameon=False, bbox_to_anchor=(0.5, -0.04)
+    )
     fig.suptitle(f"{cam.id}: bird's-eye view{outside}")
     return _save(fig, path)
 
@@ -218,8 +274,9 @@ def distance_bins(max_distance_m: float) -> FloatArray:
     return np.arange(0.0, top + step, step)
 
 
-def error_distance(cam: CameraView, path: Path, edges: FloatArray,
-                   ylim: tuple[float, float]) -> Path:
+def error_distance(
+    cam: CameraView, path: Path, edges: FloatArray, ylim: tuple[float, float]
+) -> Path:
     """Box plots of the ground error per distance bin, before and after, and the
     uncertainty the fit predicts."""
     assert cam.errors is not None
@@ -238,16 +295,24 @@ def error_distance(cam: CameraView, path: Path, edges: FloatArray,
                 data.append(np.clip(v, ylim[0], None))
                 pos.append(c + shift * width * 1.1)
         if data:
-            ax.boxplot(data, positions=pos, widths=width, whis=(5, 95), showfliers=False,
-                       patch_artist=True, manage_ticks=False,
-                       boxprops={"facecolor": colour, "alpha": 0.8},
-                       medianprops={"color": "black"})
+            ax.boxplot(
+                data,
+                positions=pos,
+                widths=width,
+                whis=(5, 95),
+                showfliers=False,
+                patch_artist=True,
+                manage_ticks=False,
+                boxprops={"facecolor": colour, "alpha": 0.8},
+                medianprops={"color": "black"},
+            )
     unc = cam.metrics.get("uncertainty") or cam.fit.get("uncertainty") or {}
     d = np.array([np.nan if x is None else x for x in unc.get("distance_m") or []], float)
     r = np.array([np.nan if x is None else x for x in unc.get("rms_m") or []], float)
     if len(d) and len(d) == len(r) and np.isfinite(r).any():
-        ax.plot(d, r, color="black", ls=":", marker=".",
-                label="predicted RMS from the fit's covariance")
+        ax.plot(
+            d, r, color="black", ls=":", marker=".", label="predicted RMS from the fit's covariance"
+        )
     ax.set_yscale("log")
     ax.set_ylim(*ylim)
     ax.set_xlim(edges[0], edges[-1])
@@ -255,12 +320,15 @@ def error_distance(cam: CameraView, path: Path, edges: FloatArray,
     ax.set_xlabel("distance of the vehicle from the camera (m)")
     ax.set_ylabel("ground position error (m, log scale)")
     ax.grid(True, which="both", color="#e8e8e8", lw=0.6)
-    handles = [Line2D([], [], color="#bbbbbb", lw=8, label="before optimisation"),
-               Line2D([], [], color=cam.colour, lw=8, label="after optimisation")]
+    handles = [
+        Line2D([], [], color="#bbbbbb", lw=8, label="before optimisation"),
+        Line2D([], [], color=cam.colour, lw=8, label="after optimisation"),
+    ]
     handles += ax.get_legend_handles_labels()[0]  # type: ignore[arg-type]
     ax.legend(handles=handles, loc="upper left")
-    ax.set_title(f"{cam.id}: error of matched positions against distance "
-                 "(box 25-75 %, whiskers 5-95 %)")
+    ax.set_title(
+        f"{cam.id}: error of matched positions against distance (box 25-75 %, whiskers 5-95 %)"
+    )
     return _save(fig, path)
 
 
@@ -284,29 +352,47 @@ def heading_estimate(view: SiteView, cam: CameraView, path: Path) -> Path:
         _draw_camera(ax_map, view, cam, camera, fov=True)
     _map_axes(ax_map, view, limits)
     ax_map.set_title(f"{len(kept)} LiDAR trajectories kept by Algorithm 1")
-    ax_map.legend(handles=[Line2D([], [], color=LIDAR_GREY, lw=2, label="LiDAR trajectories"),
-                           Line2D([], [], color=cam.colour, lw=2, label="kept (queued, straight)")],
-                  loc="lower left", fontsize=8)
+    ax_map.legend(
+        handles=[
+            Line2D([], [], color=LIDAR_GREY, lw=2, label="LiDAR trajectories"),
+            Line2D([], [], color=cam.colour, lw=2, label="kept (queued, straight)"),
+        ],
+        loc="lower left",
+        fontsize=8,
+    )
     final = cam.calibrated.heading_deg if cam.calibrated is not None else None
     if len(headings):
         centre = float(mode if mode is not None else np.median(headings))
         rel = (headings - centre + 180.0) % 360.0 - 180.0
         span = max(10.0, float(np.ceil(np.abs(rel).max() / 5.0) * 5.0) + 5.0)
         bins = np.arange(-span, span + 1e-9, HEADING_BIN_DEG) + centre
-        ax_hist.hist(centre + rel, bins=bins.tolist(), color=cam.colour, alpha=0.8,
-                     label="headings of kept trajectories")
+        ax_hist.hist(
+            centre + rel,
+            bins=bins.tolist(),
+            color=cam.colour,
+            alpha=0.8,
+            label="headings of kept trajectories",
+        )
         ax_hist.set_xlim(centre - span, centre + span)
         if mode is not None:
             ax_hist.axvline(mode, color="black", lw=2, label=f"mode {mode % 360.0:.1f}°")
         if final is not None:
             f = centre + ((final - centre + 180.0) % 360.0 - 180.0)
-            ax_hist.axvline(f, color="black", ls="--", lw=1.5,
-                            label=f"calibrated heading {final:.1f}°")
+            ax_hist.axvline(
+                f, color="black", ls="--", lw=1.5, label=f"calibrated heading {final:.1f}°"
+            )
         ax_hist.legend(loc="upper right")
     else:
         src = cam.fit.get("heading_source", "another source")
-        ax_hist.text(0.5, 0.5, f"Algorithm 1 kept no trajectory;\nthe heading came from {src}",
-                     ha="center", va="center", transform=ax_hist.transAxes, fontsize=12)
+        ax_hist.text(
+            0.5,
+            0.5,
+            f"Algorithm 1 kept no trajectory;\nthe heading came from {src}",
+            ha="center",
+            va="center",
+            transform=ax_hist.transAxes,
+            fontsize=12,
+        )
     ax_hist.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x % 360.0:g}"))
     ax_hist.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax_hist.set_xlabel("heading (degrees clockwise from north)")
@@ -316,8 +402,7 @@ def heading_estimate(view: SiteView, cam: CameraView, path: Path) -> Path:
     return _save(fig, path)
 
 
-def association(view: SiteView, cam: CameraView, path: Path,
-                assoc: dict[str, Any] | None) -> Path:
+def association(view: SiteView, cam: CameraView, path: Path, assoc: dict[str, Any] | None) -> Path:
     """Matched pairs on the map (one colour per pair) and the association cost matrix."""
     camera = cam.calibrated or cam.start
     assert camera is not None
@@ -332,21 +417,40 @@ def association(view: SiteView, cam: CameraView, path: Path,
         _tracks(ax_map, view.reference, color=LIDAR_GREY, lw=0.5, zorder=1)
         for i, (cid, rid) in enumerate(shown):
             c = cycle[i % len(cycle)]
-            _tracks(ax_map, view.reference[view.reference["track_id"] == rid], color=c,
-                    lw=3.0, alpha=0.35, zorder=2)
+            _tracks(
+                ax_map,
+                view.reference[view.reference["track_id"] == rid],
+                color=c,
+                lw=3.0,
+                alpha=0.35,
+                zorder=2,
+            )
             _tracks(ax_map, after[after["track_id"] == cid], color=c, lw=1.0, zorder=3)
     _draw_camera(ax_map, view, cam, camera)
     _map_axes(ax_map, view, limits)
-    ax_map.set_title(f"{len(shown)} of {len(cam.pairs)} matched pairs (longest camera tracks)\n"
-                     "one colour per pair")
-    ax_map.legend(handles=[Line2D([], [], color="C0", lw=3, alpha=0.35, label="LiDAR track"),
-                           Line2D([], [], color="C0", lw=1, label="camera track (after)")],
-                  loc="lower left", fontsize=8)
+    ax_map.set_title(
+        f"{len(shown)} of {len(cam.pairs)} matched pairs (longest camera tracks)\n"
+        "one colour per pair"
+    )
+    ax_map.legend(
+        handles=[
+            Line2D([], [], color="C0", lw=3, alpha=0.35, label="LiDAR track"),
+            Line2D([], [], color="C0", lw=1, label="camera track (after)"),
+        ],
+        loc="lower left",
+        fontsize=8,
+    )
     if assoc is not None and np.size(assoc["matrix"]):
         _cost_matrix(fig, ax_mat, assoc)
     else:
-        ax_mat.text(0.5, 0.5, "no cost matrix available", ha="center", va="center",
-                    transform=ax_mat.transAxes)
+        ax_mat.text(
+            0.5,
+            0.5,
+            "no cost matrix available",
+            ha="center",
+            va="center",
+            transform=ax_mat.transAxes,
+        )
         ax_mat.set_axis_off()
     fig.suptitle(f"{cam.id}: association of camera tracks with LiDAR tracks")
     return _save(fig, path)
@@ -379,8 +483,7 @@ def _cost_matrix(fig: Figure, ax: Axes, assoc: dict[str, Any]) -> None:
     pr = [(i, col_of[pairs[c]]) for i, c in enumerate(cids) if pairs.get(c) in col_of]
     if pr:
         y, x = np.array(pr).T
-        ax.scatter(x, y, s=8, facecolors="none", edgecolors="red", lw=1.0,
-                   label="matched pair")
+        ax.scatter(x, y, s=8, facecolors="none", edgecolors="red", lw=1.0, label="matched pair")
         ax.legend(loc="upper right", fontsize=8)
     ax.set_facecolor("#f4f4f4")
     ax.set_xlabel(f"LiDAR tracks with a candidate ({len(rids)})")
@@ -408,21 +511,38 @@ def camera_frame(cam: CameraView, view: SiteView, path: Path) -> Path:
     u = np.array([0.0, float(camera.width)])
     ax.plot(u, pin.horizon_row(u), color="yellow", lw=2, label="estimated horizon")
     if cam.start is not None:
-        ax.plot(u, cam.start.pinhole().horizon_row(u), color="white", lw=1.2, ls="--",
-                label="horizon of the start values")
+        ax.plot(
+            u,
+            cam.start.pinhole().horizon_row(u),
+            color="white",
+            lw=1.2,
+            ls="--",
+            label="horizon of the start values",
+        )
     ax.set_xlim(0, camera.width)
     ax.set_ylim(camera.height, 0)
     ax.set_xlabel("image x (px)")
     ax.set_ylabel("image y (px)")
-    ax.legend(handles=[*ax.get_legend_handles_labels()[0],  # type: ignore[list-item]
-                       Line2D([], [], color="cyan", lw=1, label="ground grid, 10 m squares")],
-              loc="lower right", fontsize=9)
+    ax.legend(
+        handles=[
+            *ax.get_legend_handles_labels()[0],  # type: ignore[list-item]
+            Line2D([], [], color="cyan", lw=1, label="ground grid, 10 m squares"),
+        ],
+        loc="lower right",
+        fontsize=9,
+    )
     ax.set_title(f"{cam.id}: frame through the calibrated camera")
     return _save(fig, path)
 
 
-def _ground_grid(ax: Axes, view: SiteView, camera: CalibratedCamera, pin: PinholeCamera,
-                 spacing_m: float = 10.0, far_m: float = 150.0) -> None:
+def _ground_grid(
+    ax: Axes,
+    view: SiteView,
+    camera: CalibratedCamera,
+    pin: PinholeCamera,
+    spacing_m: float = 10.0,
+    far_m: float = 150.0,
+) -> None:
     """Lines east = const and north = const of the site frame, projected into the image."""
     from roadsync.geometry.geodesy import TangentPlane
 

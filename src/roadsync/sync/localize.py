@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from roadsync.geometry.camera import PinholeCamera
+from roadsync.geometry.camera import PinholeCamera, headings_in_frame, ideal_boxes
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_geodetic
 from roadsync.io.cameras_json import CalibratedCamera
@@ -139,16 +139,34 @@ def footprint_centres(
     per_row = [
         np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (heading_deg, *sizes, *spread)
     ]
+    # which edges the image border cut, on the pixels as detected (before the lens is
+    # taken out)
+    m = BORDER_MARGIN_PX
+    left = b[:, 0] <= m
+    right = b[:, 2] >= cam.width - m
+    cut = (b[:, 3] >= cam.height - m) & (b[:, 1] > m)
+    ideal = ideal_boxes(cam, b)
+    # a tilted road: solve over the level road of the plane's own frame, then rotate back
+    level, q = cam.road_frame()
+    if cam.tilted:
+        per_row[0] = headings_in_frame(per_row[0], q)
     out = np.empty((n, 2))
     for a in range(0, n, CHUNK_ROWS):
         z = slice(a, a + CHUNK_ROWS)
-        out[z] = _footprint_chunk(cam, b[z], *(x[z] for x in per_row))
+        out[z] = _footprint_chunk(
+            level, ideal[z], left[z], right[z], cut[z], *(x[z] for x in per_row)
+        )
+    if cam.tilted:
+        out = (np.column_stack([out, np.zeros(n)]) @ q)[:, :2]  # q^T x, row by row
     return out
 
 
 def _footprint_chunk(
     cam: PinholeCamera,
     b: FloatArray,
+    left: NDArray[np.bool_],
+    right: NDArray[np.bool_],
+    cut: NDArray[np.bool_],
     heading_deg: FloatArray,
     length_m: FloatArray,
     width_m: FloatArray,
@@ -157,8 +175,11 @@ def _footprint_chunk(
     width_sd: FloatArray,
     height_sd: FloatArray,
 ) -> FloatArray:
-    """The closed form on one chunk of rows; see ``_edge_terms`` and ``_row_depth``."""
-    f, p, r = cam.focal_px, math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
+    """The closed form on one chunk of rows (ideal pixels, a level road); see
+    ``_edge_terms`` and ``_row_depth``. ``left``, ``right``, ``cut``: the box's left,
+    right or bottom edge is the image border's."""
+    fx, fy = cam.fx, cam.fy
+    p, r = math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
     cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
     assert cam.cx is not None and cam.cy is not None
     n, hc = len(b), cam.height_m
@@ -173,11 +194,9 @@ def _footprint_chunk(
     b_ = half_w * cd
     d_ = half_w * sd
     corners = (c_ - d_, c_ + d_, a_ + b_, a_ - b_)
-    # sideways, from each vertical edge: S = F g + H h + k
-    g1, h1, k1 = _edge_terms(x1 - cam.cx, f, cp, sp, cr, sr, height_m, *corners, -1.0)
-    g2, h2, k2 = _edge_terms(x2 - cam.cx, f, cp, sp, cr, sr, height_m, *corners, 1.0)
-    left = x1 <= BORDER_MARGIN_PX
-    right = x2 >= cam.width - BORDER_MARGIN_PX
+    # sideways, from each vertical edge: S = F g + H h + k (columns through fx)
+    g1, h1, k1 = _edge_terms(x1 - cam.cx, fx, cp, sp, cr, sr, height_m, *corners, -1.0)
+    g2, h2, k2 = _edge_terms(x2 - cam.cx, fx, cp, sp, cr, sr, height_m, *corners, 1.0)
     g = g1 + g2
     g *= 0.5
     h = h1 + h2
@@ -191,19 +210,18 @@ def _footprint_chunk(
     if one.any():
         for dst, a, c in ((g, g1, g2), (h, h1, h2), (k, k1, k2)):
             dst[one] = np.where(left[one], c[one], a[one])
-    # forward distance: the bottom row is the lowest ground corner
-    f_c = _row_depth(y2 - cam.cy, hc, hc, f, cp, sp, cr, sr, g, h, k, corners, lowest=True)
+    # forward distance: the bottom row is the lowest ground corner (rows through fy)
+    f_c = _row_depth(y2 - cam.cy, hc, hc, fy, cp, sp, cr, sr, g, h, k, corners, lowest=True)
     # a box cut by the image's bottom edge has no bottom: its depth from its top (the far
     # roof corner, through the vehicle's height) and from its width (both sides in view,
     # through the vehicle's size), weighted by how well the size prior knows each
-    cut = (y2 >= cam.height - BORDER_MARGIN_PX) & (y1 > BORDER_MARGIN_PX)
     if cut.any():
         hv = height_m[cut]
         f_top = _row_depth(
             y1[cut] - cam.cy,
             hc - hv,
             hc,
-            f,
+            fy,
             cp,
             sp,
             cr,

@@ -9,13 +9,14 @@ soft-L1 (or Huber) loss; the parameter vector is packed and unpacked in one plac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from roadsync.geometry.camera import PinholeCamera, rotation_enu_to_cam
+from roadsync.geometry.camera import PinholeCamera, headings_in_frame, rotation_enu_to_cam
 
 __all__ = ["BoxData", "FitSpace", "LsqFit", "box_residuals", "fit_camera", "project_boxes"]
 
@@ -30,18 +31,50 @@ NAMES = (
     "east_m",
     "north_m",
     "time_offset_s",
+    "aspect",
+    "cx",
+    "cy",
 )
+_WIDE = {"aspect": (0.5, 2.0), "cx": (-1e5, 1e5), "cy": (-1e5, 1e5)}
 
 
 @dataclass(frozen=True)
 class FitSpace:
-    """Which parameters are free, their bounds, and the fixed image geometry."""
+    """Which parameters are free, their bounds and priors, and the fixed image geometry.
+
+    One entry per NAMES item (tuples of the first 8 are padded: aspect, cx, cy fixed).
+    ``prior_mean`` / ``prior_sd``: a Gaussian prior (the installer's value and tolerance)
+    on a free parameter, NaN for none; it enters the solve as the residual
+    (x - mean) / sd, outside the robust loss (maximum a posteriori).
+    """
 
     width: int
     height: int
-    free: tuple[bool, ...]  # one flag per NAMES entry
+    free: tuple[bool, ...]
     lower: tuple[float, ...]
     upper: tuple[float, ...]
+    prior_mean: tuple[float, ...] = ()
+    prior_sd: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        n = len(NAMES)
+        pad = NAMES[len(self.free) :]
+        object.__setattr__(self, "free", tuple(self.free) + (False,) * len(pad))
+        lo = tuple(self.lower) + tuple(_WIDE[k][0] for k in NAMES[len(self.lower) :])
+        hi = tuple(self.upper) + tuple(_WIDE[k][1] for k in NAMES[len(self.upper) :])
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+        nan = (float("nan"),)
+        object.__setattr__(
+            self, "prior_mean", tuple(self.prior_mean) + nan * (n - len(self.prior_mean))
+        )
+        object.__setattr__(self, "prior_sd", tuple(self.prior_sd) + nan * (n - len(self.prior_sd)))
+        if not all(len(x) == n for x in (self.free, self.lower, self.upper)):
+            raise ValueError(f"FitSpace: expected {n} entries per tuple (NAMES)")
+
+    @property
+    def free_names(self) -> tuple[str, ...]:
+        return tuple(k for k, f in zip(NAMES, self.free, strict=True) if f)
 
     def pack(self, cam: PinholeCamera, time_offset_s: float) -> FloatArray:
         """The free parameters of a camera, in NAMES order."""
@@ -64,6 +97,9 @@ class FitSpace:
                 cam.east_m,
                 cam.north_m,
                 time_offset_s,
+                cam.aspect,
+                float(cam.cx if cam.cx is not None else cam.width / 2.0),
+                float(cam.cy if cam.cy is not None else cam.height / 2.0),
             ]
         )
 
@@ -71,7 +107,8 @@ class FitSpace:
         self, x: FloatArray, base: PinholeCamera, base_offset_s: float
     ) -> tuple[PinholeCamera, float]:
         v = self.full(x, base, base_offset_s)
-        cam = PinholeCamera(
+        cam = replace(
+            base,
             width=self.width,
             height=self.height,
             focal_px=float(v[0]),
@@ -81,8 +118,9 @@ class FitSpace:
             heading_deg=float(v[4]),
             east_m=float(v[5]),
             north_m=float(v[6]),
-            cx=base.cx,
-            cy=base.cy,
+            aspect=float(v[8]),
+            cx=float(v[9]),
+            cy=float(v[10]),
         )
         return cam, float(v[7])
 
@@ -90,10 +128,30 @@ class FitSpace:
         m = np.array(self.free)
         return np.array(self.lower)[m], np.array(self.upper)[m]
 
+    def priors(self) -> tuple[NDArray[np.intp], FloatArray, FloatArray]:
+        """Indices into the free vector, means and sds of the parameters with a prior."""
+        m = np.array(self.free)
+        mean = np.array(self.prior_mean, dtype=float)[m]
+        sd = np.array(self.prior_sd, dtype=float)[m]
+        k = np.flatnonzero(np.isfinite(mean) & np.isfinite(sd) & (sd > 0))
+        return k, mean[k], sd[k]
+
+    def prior_residuals(self, x: FloatArray) -> FloatArray:
+        k, mean, sd = self.priors()
+        d = x[k] - mean
+        heading = np.array(self.free_names)[k] == "heading_deg"
+        d = np.where(heading, (d + 180.0) % 360.0 - 180.0, d)
+        return d / sd
+
 
 @dataclass(frozen=True)
 class BoxData:
-    """Matched samples: the detected box and the reference state at camera time."""
+    """Matched samples: the detected box and the reference state at camera time.
+
+    Boxes are in ideal pixels (the lens distortion, if any, taken out); ``ground_z_m``
+    is the road height under each vehicle in the camera's frame (from the reference's
+    ``alt_m``), or None for the camera's road plane.
+    """
 
     boxes_px: FloatArray  # (n, 4) x1 y1 x2 y2
     centre_en: FloatArray  # (n, 2) reference footprint centre at offset 0
@@ -103,6 +161,7 @@ class BoxData:
     edge_ok: NDArray[np.bool_]  # (n, 4) edges not clipped by the image border
     track: NDArray  # (n,) camera track id
     sigma_px: FloatArray  # (n,) expected pixel noise of each box (detector and reference)
+    ground_z_m: FloatArray | None = None
 
     def __len__(self) -> int:
         return len(self.boxes_px)
@@ -112,7 +171,11 @@ _CORNERS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) fo
 
 
 def _corners_rel(
-    cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray, size_m: FloatArray
+    cam: PinholeCamera,
+    centre_en: FloatArray,
+    heading_deg: FloatArray,
+    size_m: FloatArray,
+    ground_z_m: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """East, north, up (n, 8 each) of the box corners relative to the optical centre."""
     psi = np.radians(heading_deg)[:, None]
@@ -122,6 +185,8 @@ def _corners_rel(
     e = (centre_en[:, 0:1] - cam.east_m) + lx * s + wy * c
     n = (centre_en[:, 1:2] - cam.north_m) + lx * c - wy * s
     up = _CORNERS[:, 2][None, :] * size_m[:, 2:3] - cam.height_m
+    if ground_z_m is not None:
+        up = up + np.asarray(ground_z_m, dtype=float)[:, None]
     return e, n, up
 
 
@@ -131,23 +196,27 @@ def _boxes_and_jacobian(
     heading_deg: FloatArray,
     size_m: FloatArray,
     velocity_en: FloatArray | None = None,
+    ground_z_m: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray | None]:
-    """2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 8) over NAMES.
+    """Ideal-pixel 2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 11)
+    over NAMES, for a camera over a level road (a tilted road's camera is solved in the
+    road plane's own frame, see ``PinholeCamera.road_frame``); ``ground_z_m``: the road's
+    height under each vehicle above that plane.
 
     The bounding box edges are the extreme projected corners, so each edge's derivative
     is that corner's: rotations through the 3x3 derivative of R, translations and the
-    clock offset (the box moves by -velocity per second) through R, the focal length
-    through the projection.
+    clock offset (the box moves by -velocity per second) through R, the focal length,
+    the pixel aspect and the principal point through the projection.
     """
-    e, n, up = _corners_rel(cam, centre_en, heading_deg, size_m)
+    e, n, up = _corners_rel(cam, centre_en, heading_deg, size_m, ground_z_m)
     r = rotation_enu_to_cam(cam.heading_deg, cam.pitch_deg, cam.roll_deg)
     xc = r[0, 0] * e + r[0, 1] * n + r[0, 2] * up
     yc = r[1, 0] * e + r[1, 1] * n + r[1, 2] * up
     zc = r[2, 0] * e + r[2, 1] * n + r[2, 2] * up
     zc = np.where(zc > 0.5, zc, np.nan)
-    f = cam.focal_px
-    u = f * xc / zc + cam.cx
-    v = f * yc / zc + cam.cy
+    fx, fy = cam.fx, cam.fy
+    u = fx * xc / zc + cam.cx
+    v = fy * yc / zc + cam.cy
     with np.errstate(invalid="ignore"):
         sel = np.stack(
             [
@@ -165,11 +234,16 @@ def _boxes_and_jacobian(
     es, ns, us, xs, ys, zs = (take(a) for a in (e, n, up, xc, yc, zc))
     is_u = np.array([True, False, True, False])[None, :]
     a_sel = np.where(is_u, xs, ys)
+    f_edge = np.where(is_u, fx, fy)
     jac = np.zeros((*boxes.shape, len(NAMES)))
-    jac[:, :, 0] = a_sel / zs
+    jac[:, :, 0] = f_edge / cam.focal_px * a_sel / zs
+    # fx = f sqrt(a), fy = f / sqrt(a)
+    jac[:, :, 8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * a_sel / zs
+    jac[:, :, 9] = np.where(is_u, 1.0, 0.0)
+    jac[:, :, 10] = np.where(is_u, 0.0, 1.0)
 
     def edge(dx: FloatArray, dy: FloatArray, dz: FloatArray) -> FloatArray:
-        return f * (np.where(is_u, dx, dy) * zs - a_sel * dz) / (zs * zs)
+        return f_edge * (np.where(is_u, dx, dy) * zs - a_sel * dz) / (zs * zs)
 
     h = 1e-4  # degrees, for the 3x3 rotation derivative
     for k, name in ((1, "pitch_deg"), (2, "roll_deg"), (4, "heading_deg")):
@@ -199,21 +273,41 @@ def _boxes_and_jacobian(
 
 
 def project_boxes(
-    cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray, size_m: FloatArray
+    cam: PinholeCamera,
+    centre_en: FloatArray,
+    heading_deg: FloatArray,
+    size_m: FloatArray,
+    *,
+    lens: bool = False,
 ) -> FloatArray:
-    """2D bounding boxes (n, 4: x1 y1 x2 y2) of 3D vehicle boxes standing on the road."""
-    return _boxes_and_jacobian(
-        cam,
-        np.asarray(centre_en, float).reshape(-1, 2),
-        np.asarray(heading_deg, float).reshape(-1),
-        np.asarray(size_m, float).reshape(-1, 3),
-    )[0]
+    """2D bounding boxes (n, 4: x1 y1 x2 y2) of 3D vehicle boxes standing on the road
+    (on a tilted road they stand on its plane, square to it), in ideal pixels, or with
+    ``lens`` through the lens distortion (the bounding box of the distorted corners)."""
+    centre = np.asarray(centre_en, float).reshape(-1, 2)
+    heading = np.asarray(heading_deg, float).reshape(-1)
+    size = np.asarray(size_m, float).reshape(-1, 3)
+    level, q = cam.road_frame()
+    if cam.tilted:
+        p = np.column_stack([centre, cam.road_z(centre[:, 0], centre[:, 1])]) @ q.T
+        centre = p[:, :2]
+        heading = headings_in_frame(heading, q)
+    if not (lens and cam.dist):
+        return _boxes_and_jacobian(level, centre, heading, size)[0]
+    e, n, up = _corners_rel(level, centre, heading, size)
+    rel = np.stack([e, n, up], axis=-1) @ level.R.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xn = np.where(rel[..., 2] > 0.5, rel[..., 0] / rel[..., 2], np.nan)
+        yn = np.where(rel[..., 2] > 0.5, rel[..., 1] / rel[..., 2], np.nan)
+    uv = level.distorted_pixels(
+        np.stack([xn * level.fx + level.cx, yn * level.fy + level.cy], axis=-1)
+    )
+    return np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
 
 
 def box_residuals(cam: PinholeCamera, time_offset_s: float, data: BoxData) -> FloatArray:
-    """Predicted minus detected box edges (n, 4) in pixels; NaN for clipped edges."""
+    """Predicted minus detected box edges (n, 4) in ideal pixels; NaN for clipped edges."""
     centre = data.centre_en - data.velocity_en * time_offset_s
-    pred = project_boxes(cam, centre, data.heading_deg, data.size_m)
+    pred = _boxes_and_jacobian(cam, centre, data.heading_deg, data.size_m, None, data.ground_z_m)[0]
     res = pred - data.boxes_px
     return np.where(data.edge_ok, res, np.nan)
 
@@ -229,12 +323,46 @@ class LsqFit:
     rms_px: float
     nfev: int
     success: bool
-    covariance: FloatArray  # over the free parameters
+    covariance: FloatArray  # over the free parameters (posterior, with the priors)
     jacobian_rank: int
     residuals_px: FloatArray  # (n, 4)
     residuals_sigma: FloatArray  # (n, 4), divided by the expected noise of each box
     free_names: tuple[str, ...]
     bounds: dict[str, tuple[float, float]]
+    # per free parameter with a prior: 1 - posterior / prior variance (1: the data alone
+    # determined it, 0: only the prior did)
+    data_share: dict[str, float] = field(default_factory=dict)
+
+
+def _split_loss(kind: str, n_data: int) -> Callable[[FloatArray], FloatArray]:
+    """scipy's robust ``kind`` on the first ``n_data`` residuals, plain squares on the
+    rest (the priors: a Gaussian prior is not an outlier to be down-weighted)."""
+
+    def rho(z: FloatArray) -> FloatArray:
+        out = np.empty((3, len(z)))
+        zd = z[:n_data]
+        if kind == "soft_l1":
+            t = 1.0 + zd
+            out[0, :n_data] = 2.0 * (np.sqrt(t) - 1.0)
+            out[1, :n_data] = 1.0 / np.sqrt(t)
+            out[2, :n_data] = -0.5 * t**-1.5
+        elif kind == "cauchy":
+            out[0, :n_data] = np.log1p(zd)
+            out[1, :n_data] = 1.0 / (1.0 + zd)
+            out[2, :n_data] = -1.0 / (1.0 + zd) ** 2
+        elif kind == "huber":
+            small = zd <= 1.0
+            out[0, :n_data] = np.where(small, zd, 2.0 * np.sqrt(zd) - 1.0)
+            out[1, :n_data] = np.where(small, 1.0, 1.0 / np.sqrt(np.maximum(zd, 1e-300)))
+            out[2, :n_data] = np.where(small, 0.0, -0.5 * np.maximum(zd, 1e-300) ** -1.5)
+        elif kind == "linear":
+            out[0, :n_data], out[1, :n_data], out[2, :n_data] = zd, 1.0, 0.0
+        else:
+            raise ValueError(f"loss: expected soft_l1, cauchy, huber or linear, got {kind!r}")
+        out[0, n_data:], out[1, n_data:], out[2, n_data:] = z[n_data:], 1.0, 0.0
+        return out
+
+    return rho
 
 
 def fit_camera(
@@ -247,42 +375,41 @@ def fit_camera(
     f_scale: float = 2.0,
     max_nfev: int = 200,
 ) -> LsqFit:
-    """Solve for the free parameters from ``start``."""
+    """Solve for the free parameters from ``start`` (maximum a posteriori where the space
+    has priors)."""
     lo, hi = space.bounds()
     x0 = np.clip(space.pack(start, start_offset_s), lo + 1e-9, hi - 1e-9)
     # residuals in units of each box's expected noise, so that near and far boxes, short
     # and long lenses weigh alike and ``f_scale`` is in sigmas
     w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
-
     free = np.array(space.free)
     mask = data.edge_ok
-
-    def model(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        cam, dt = space.unpack(x, start, start_offset_s)
-        centre = data.centre_en - data.velocity_en * dt
-        boxes, jac = _boxes_and_jacobian(
-            cam, centre, data.heading_deg, data.size_m, data.velocity_en
-        )
-        assert jac is not None
-        return boxes, jac
+    n_data = int(mask.sum())
+    k_prior, _, sd_prior = space.priors()
+    prior_jac = np.zeros((len(k_prior), len(x0)))
+    prior_jac[np.arange(len(k_prior)), k_prior] = 1.0 / sd_prior
 
     def fun(x: FloatArray) -> FloatArray:
         cam, dt = space.unpack(x, start, start_offset_s)
         r = box_residuals(cam, dt, data) * w
-        return np.nan_to_num(r[mask], nan=50.0)
+        return np.concatenate([np.nan_to_num(r[mask], nan=50.0), space.prior_residuals(x)])
 
     def jac(x: FloatArray) -> FloatArray:
-        _, j = model(x)
-        j = j[:, :, free] * w[:, :, None]
-        j = j[mask]
-        return np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0)
+        cam, dt = space.unpack(x, start, start_offset_s)
+        centre = data.centre_en - data.velocity_en * dt
+        _, j = _boxes_and_jacobian(
+            cam, centre, data.heading_deg, data.size_m, data.velocity_en, data.ground_z_m
+        )
+        assert j is not None
+        j = (j[:, :, free] * w[:, :, None])[mask]
+        return np.vstack([np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0), prior_jac])
 
     sol = least_squares(
         fun,
         x0,
         jac=jac,
         bounds=(lo, hi),
-        loss=loss,
+        loss=_split_loss(loss, n_data) if len(k_prior) else loss,
         f_scale=f_scale,
         x_scale="jac",
         max_nfev=max_nfev,
@@ -291,18 +418,26 @@ def fit_camera(
     cam, dt = space.unpack(sol.x, start, start_offset_s)
     res = box_residuals(cam, dt, data)
     r = res[data.edge_ok]
-    jac_sol = np.asarray(sol.jac)
-    rank = int(np.linalg.matrix_rank(jac_sol))
-    # robust scale (MAD) of the weighted residuals, covariance = s^2 (J^T J)^-1
+    jac_all = np.asarray(sol.jac)
+    jac_data = jac_all[:n_data]
+    rank = int(np.linalg.matrix_rank(jac_data)) if n_data else 0
+    # robust scale (MAD) of the weighted residuals, covariance = s^2 (J^T J)^-1 with the
+    # data's rows scaled by s and the priors' as they are
     rw = (res * w)[data.edge_ok]
     rw = rw[np.isfinite(rw)]
     s = 1.4826 * float(np.median(np.abs(rw - np.median(rw)))) if len(rw) else float("nan")
-    jtj = jac_sol.T @ jac_sol
+    s = s if np.isfinite(s) and s > 0 else 1.0
+    info_data = jac_data.T @ jac_data / (s * s)
+    info = info_data + prior_jac.T @ prior_jac
     try:
-        cov = np.linalg.inv(jtj) * s * s
+        cov = np.linalg.inv(info)
     except np.linalg.LinAlgError:
-        cov = np.full(jtj.shape, np.inf)
-    names = tuple(n for n, f in zip(NAMES, space.free, strict=True) if f)
+        cov = np.full(info.shape, np.inf)
+    names = space.free_names
+    share = {
+        names[k]: float(np.clip(1.0 - cov[k, k] * (1.0 / sd) ** 2, 0.0, 1.0))
+        for k, sd in zip(k_prior, sd_prior, strict=True)
+    }
     bounds = {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi, strict=True)}
     return LsqFit(
         cam,
@@ -317,4 +452,5 @@ def fit_camera(
         res / data.sigma_px[:, None],
         names,
         bounds,
+        share,
     )

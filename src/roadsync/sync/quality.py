@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
-from roadsync.sync.lsq_fit import NAMES, BoxData, LsqFit, project_boxes
+from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, project_boxes
 
 __all__ = ["assess", "position_error_model", "residual_coverage", "robust_px", "robust_sigma"]
 
@@ -214,14 +214,4 @@ def assess(
 
 
 def _values(fit: LsqFit) -> list[float]:
-    c = fit.camera
-    return [
-        c.focal_px,
-        c.pitch_deg,
-        c.roll_deg,
-        c.height_m,
-        c.heading_deg,
-        c.east_m,
-        c.north_m,
-        fit.time_offset_s,
-    ]
+    return [float(v) for v in FitSpace.pack_all(fit.camera, fit.time_offset_s)]

@@ -1,0 +1,65 @@
+"""OpenCV's lens distortion model (k1, k2, p1, p2[, k3]) on normalised image coordinates.
+
+``distort`` is OpenCV's forward model (``cv2.projectPoints``); ``undistort`` its inverse,
+solved by Newton's method on the 2 x 2 Jacobian (exact to 1e-12 for the mild distortion of
+traffic cameras, where OpenCV's fixed-point ``undistortPoints`` stops at its iteration
+count). Both work on the last axis: ``(..., 2)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["check_coefficients", "distort", "undistort"]
+
+FloatArray = NDArray[np.float64]
+
+
+def check_coefficients(dist: ArrayLike) -> tuple[float, float, float, float, float]:
+    """(k1, k2, p1, p2, k3) from 4 or 5 OpenCV coefficients (k3 = 0 when 4 are given)."""
+    d = [float(x) for x in np.asarray(dist, dtype=float).reshape(-1)]
+    if len(d) not in (0, 4, 5):
+        raise ValueError(f"dist: expected 4 or 5 OpenCV coefficients (k1 k2 p1 p2 [k3]), got {d}")
+    if not all(np.isfinite(d)):
+        raise ValueError(f"dist: expected finite numbers, got {d}")
+    d = (d + [0.0] * 5)[:5]
+    return d[0], d[1], d[2], d[3], d[4]
+
+
+def _terms(x: FloatArray, y: FloatArray, c: tuple[float, ...]) -> tuple[FloatArray, ...]:
+    k1, k2, p1, p2, k3 = c
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return r2, radial, xd, yd
+
+
+def distort(xy: ArrayLike, dist: ArrayLike) -> FloatArray:
+    """Distorted normalised coordinates (..., 2) of ideal ones (OpenCV's model)."""
+    c = check_coefficients(dist)
+    p = np.asarray(xy, dtype=float)
+    _, _, xd, yd = _terms(p[..., 0], p[..., 1], c)
+    return np.stack([xd, yd], axis=-1)
+
+
+def undistort(xy_distorted: ArrayLike, dist: ArrayLike, iterations: int = 8) -> FloatArray:
+    """Ideal normalised coordinates (..., 2) whose distortion is ``xy_distorted``."""
+    c = check_coefficients(dist)
+    k1, k2, p1, p2, k3 = c
+    target = np.asarray(xy_distorted, dtype=float)
+    tx, ty = target[..., 0], target[..., 1]
+    x, y = tx.copy(), ty.copy()
+    for _ in range(iterations):
+        r2, radial, xd, yd = _terms(x, y, c)
+        d_radial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
+        a = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x  # d xd / dx
+        b = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y  # d xd / dy (= d yd / dx)
+        d = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x  # d yd / dy
+        ex, ey = xd - tx, yd - ty
+        det = a * d - b * b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = x - (d * ex - b * ey) / det
+            y = y - (a * ey - b * ex) / det
+    return np.stack([x, y], axis=-1)
