@@ -43,10 +43,22 @@ class CalibratedCamera:
     time_offset_s: float = 0.0
     model: str = "pinhole-ground-plane"
     fit: dict[str, Any] = field(default_factory=dict)
+    aspect: float = 1.0  # fx / fy; focal_px = sqrt(fx fy)
+    dist: tuple[float, ...] = ()  # OpenCV k1 k2 p1 p2 [k3]
+    road_slope_e: float = 0.0  # the road plane z = slope_e e + slope_n n (ENU, metres)
+    road_slope_n: float = 0.0
+
+    @property
+    def fx(self) -> float:
+        return self.focal_px * math.sqrt(self.aspect)
+
+    @property
+    def fy(self) -> float:
+        return self.focal_px / math.sqrt(self.aspect)
 
     @property
     def vfov_deg(self) -> float:
-        return math.degrees(2.0 * math.atan(self.height / (2.0 * self.focal_px)))
+        return math.degrees(2.0 * math.atan(self.height / (2.0 * self.fy)))
 
     @property
     def status(self) -> str:
@@ -64,11 +76,15 @@ class CalibratedCamera:
             height_m=self.height_m,
             cx=self.cx,
             cy=self.cy,
+            aspect=self.aspect,
+            dist=self.dist,
+            road_slope_e=self.road_slope_e,
+            road_slope_n=self.road_slope_n,
         )
 
     def to_dict(self) -> dict[str, Any]:
         cam = self.pinhole()
-        return {
+        out = {
             "lat": self.lat,
             "lon": self.lon,
             "height_m": self.height_m,
@@ -86,8 +102,13 @@ class CalibratedCamera:
             "K": cam.K.tolist(),
             "R_enu_to_cam": cam.R.tolist(),
             "t_enu_to_cam": cam.t.tolist(),
+            "fx": cam.fx,
+            "fy": cam.fy,
+            "dist": list(cam.dist) if cam.dist else [0.0, 0.0, 0.0, 0.0, 0.0],
+            "road_slope": [self.road_slope_e, self.road_slope_n],
             "fit": self.fit,
         }
+        return out
 
     @classmethod
     def from_dict(
@@ -105,6 +126,21 @@ class CalibratedCamera:
                 column="model",
             )
         _check_numbers(cam_id, d, file)
+        aspect = 1.0
+        if d.get("fx") is not None or d.get("fy") is not None:
+            if d.get("fx") is None or d.get("fy") is None:
+                raise InputError(
+                    f"camera {cam_id!r}: 'fx' and 'fy' go together", file=file, column="fx"
+                )
+            aspect = float(d["fx"]) / float(d["fy"])
+        dist = _number_list(cam_id, d, "dist", (0, 4, 5), file)
+        slope = _number_list(cam_id, d, "road_slope", (0, 2), file) or (0.0, 0.0)
+        if max(abs(slope[0]), abs(slope[1])) > 0.5:
+            raise InputError(
+                f"camera {cam_id!r}: expected a road slope within +-0.5, got {list(slope)}",
+                file=file,
+                column="road_slope",
+            )
         fit = d.get("fit", {})
         if not isinstance(fit, dict):
             raise InputError(f"camera {cam_id!r}: 'fit' must be an object", file=file, column="fit")
@@ -118,13 +154,42 @@ class CalibratedCamera:
             heading_deg=float(d["heading_deg"]),
             pitch_deg=float(d["pitch_deg"]),
             roll_deg=float(d.get("roll_deg", 0.0)),
-            focal_px=float(d["focal_px"]),
+            focal_px=(
+                math.sqrt(float(d["fx"]) * float(d["fy"]))
+                if d.get("fx") is not None
+                else float(d["focal_px"])
+            ),
             cx=float(d.get("cx", d["width"] / 2.0)),
             cy=float(d.get("cy", d["height"] / 2.0)),
             time_offset_s=float(d.get("time_offset_s", 0.0)),
             model=model,
             fit=dict(fit),
+            aspect=aspect,
+            dist=tuple(dist) if any(dist) else (),
+            road_slope_e=slope[0],
+            road_slope_n=slope[1],
         )
+
+
+def _number_list(
+    cam_id: str, d: dict[str, Any], key: str, lengths: tuple[int, ...], file: str
+) -> tuple[float, ...]:
+    """An optional list of finite numbers of one of ``lengths``, or an InputError."""
+    v = d.get(key)
+    if v is None:
+        return ()
+    ok = isinstance(v, list) and len(v) in lengths
+    ok = ok and all(
+        isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+    )
+    if not ok:
+        raise InputError(
+            f"camera {cam_id!r}: expected a list of {' or '.join(map(str, lengths))} finite "
+            f"numbers, got {v!r}",
+            file=file,
+            column=key,
+        )
+    return tuple(float(x) for x in v)
 
 
 # (key, lowest, highest, whether the ends themselves are excluded) of a camera's numbers
@@ -138,6 +203,8 @@ _NUMBERS = (
     ("pitch_deg", -90.0, 90.0, True, True),
     ("roll_deg", -90.0, 90.0, True, True),
     ("focal_px", 0.0, 1e7, True, False),
+    ("fx", 0.0, 1e7, True, False),
+    ("fy", 0.0, 1e7, True, False),
     ("cx", -1e6, 1e6, False, False),
     ("cy", -1e6, 1e6, False, False),
     ("time_offset_s", -1e6, 1e6, False, False),

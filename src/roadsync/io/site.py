@@ -6,6 +6,7 @@ names the file, the line (``row``) and the key path (``column``).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,15 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from roadsync.errors import InputError, read_text_file
 
-__all__ = ["CameraEntry", "InitialValues", "ReferenceEntry", "Site", "load_site"]
+__all__ = [
+    "CameraEntry",
+    "InitialValues",
+    "Intrinsics",
+    "ReferenceEntry",
+    "Site",
+    "Tolerance",
+    "load_site",
+]
 
 
 class _Strict(BaseModel):
@@ -35,6 +44,47 @@ class InitialValues(_Strict):
     @classmethod
     def _wrap_heading(cls, v: float | None) -> float | None:
         return None if v is None else float(v) % 360.0
+
+
+class Tolerance(_Strict):
+    """How far off each ``initial`` value may be (one standard deviation): the width of
+    the Gaussian prior it becomes in the fit. Defaults as the contract gives them."""
+
+    height_m: float = Field(default=1.0, gt=0, le=100)
+    pitch_deg: float = Field(default=3.0, gt=0, le=90)
+    roll_deg: float = Field(default=2.0, gt=0, le=90)
+    vfov_pct: float = Field(default=15.0, gt=0, le=500)
+    heading_deg: float = Field(default=5.0, gt=0, le=360)
+    position_m: float = Field(default=2.0, gt=0, le=1000)
+
+
+class Intrinsics(_Strict):
+    """A lab calibration of the camera, OpenCV style (pixels; distortion k1 k2 p1 p2 [k3])."""
+
+    fx: float = Field(gt=0, lt=1e6)
+    fy: float = Field(gt=0, lt=1e6)
+    cx: float = Field(gt=-1e5, lt=1e5)
+    cy: float = Field(gt=-1e5, lt=1e5)
+    dist: list[float] | None = None
+
+    @field_validator("dist")
+    @classmethod
+    def _dist(cls, v: list[float] | None) -> list[float] | None:
+        if v is None:
+            return None
+        if len(v) not in (4, 5):
+            raise ValueError(
+                f"expected 4 or 5 OpenCV coefficients (k1 k2 p1 p2 [k3]), got {len(v)}"
+            )
+        if not all(math.isfinite(x) and abs(x) < 100 for x in v):
+            raise ValueError("expected finite coefficients of magnitude < 100")
+        return v
+
+    @model_validator(mode="after")
+    def _aspect(self) -> Intrinsics:
+        if not 0.2 < self.fx / self.fy < 5.0:
+            raise ValueError(f"fx / fy = {self.fx / self.fy:.3g}: expected between 0.2 and 5")
+        return self
 
 
 class ReferenceEntry(_Strict):
@@ -58,9 +108,17 @@ class CameraEntry(_Strict):
     start_time: float | None = None
     image: str | None = None
     initial: InitialValues = InitialValues()
+    tolerance: Tolerance = Tolerance()
+    intrinsics: Intrinsics | None = None
 
     @model_validator(mode="after")
     def _source(self) -> CameraEntry:
+        k = self.intrinsics
+        if k is not None and not (0 <= k.cx <= self.width and 0 <= k.cy <= self.height):
+            raise ValueError(
+                f"intrinsics: principal point ({k.cx:g}, {k.cy:g}) outside the "
+                f"{self.width}x{self.height} image"
+            )
         if self.tracks is None and self.video is None:
             raise ValueError("a camera needs 'tracks' or 'video'")
         if self.tracks and self.tracks.lower().endswith(".txt") and self.fps is None:
