@@ -27,6 +27,7 @@ class Association:
 
     pairs: dict[str, str] = field(default_factory=dict)
     costs: dict[str, float] = field(default_factory=dict)
+    support: dict[str, float] = field(default_factory=dict)  # common samples per pair
     camera_ids: list[str] = field(default_factory=list)
     reference_ids: list[str] = field(default_factory=list)
     matrix: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
@@ -172,12 +173,15 @@ def scaled_distance(
     est_n: NDArray,
     origin_en: tuple[float, float],
     range_scale_m: float,
+    max_scale: float = np.inf,
 ) -> NDArray:
     """Distance between reference and estimated positions with the range component (along
-    the camera's line of sight) divided by max(1, range / range_scale_m).
+    the camera's line of sight) divided by min(max_scale, max(1, range / range_scale_m)).
 
     A monocular camera's range error grows with the range while its bearing error stays
-    small, so gates in plain metres would be too tight far away and too loose near by.
+    small, so gates in plain metres would be too tight far away and too loose near by;
+    ``max_scale`` caps the widening (far away, a gate tens of metres long along the line
+    of sight would let any fragment match any vehicle).
     """
     re_, rn = est_e - origin_en[0], est_n - origin_en[1]
     rng = np.hypot(re_, rn)
@@ -186,7 +190,7 @@ def scaled_distance(
     de, dn = ref_e - est_e, ref_n - est_n
     along = de * ue + dn * un
     across = de * un - dn * ue
-    scale = np.maximum(1.0, rng / range_scale_m)
+    scale = np.clip(rng / range_scale_m, 1.0, max_scale)
     return np.hypot(along / scale, across)
 
 
@@ -231,6 +235,7 @@ def associate_trajectories(
     grid: tuple | None = None,
     origin_en: tuple[float, float] = (0.0, 0.0),
     range_scale_m: float = np.inf,
+    max_range_scale: float = np.inf,
 ) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
@@ -255,7 +260,9 @@ def associate_trajectories(
     inside = (b >= 0) & (b < pe.shape[0])
     ce, cn = cam["east_m"].to_numpy(float), cam["north_m"].to_numpy(float)
     s = np.flatnonzero(inside)
-    dist = scaled_distance(pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en, range_scale_m)
+    dist = scaled_distance(
+        pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en, range_scale_m, max_range_scale
+    )
     near = dist < gate_m
     si, slot = np.nonzero(near)
     pc = ccodes[s[si]]
@@ -277,6 +284,8 @@ def associate_trajectories(
     ok = (n_common >= np.minimum(min_common, track_len)) & (n_near >= min_near_fraction * n_common)
     cost = np.full((len(cids), nref), np.inf)
     cost[uc[ok], ur[ok]] = cost_u[ok]
+    common = np.zeros((len(cids), nref))
+    common[uc[ok], ur[ok]] = n_common[ok]
     assoc = _hungarian(cost, gate_m, cids, rids)
     spans = {
         cid: (float(ct[ccodes == k].min()), float(ct[ccodes == k].max()))
@@ -284,6 +293,9 @@ def associate_trajectories(
         if np.isfinite(cost[k]).any()
     }
     _match_fragments(assoc, cost, gate_m, cids, rids, spans)
+    index = {c: k for k, c in enumerate(cids)}
+    rindex = {r: k for k, r in enumerate(rids)}
+    assoc.support = {c: float(common[index[c], rindex[r]]) for c, r in assoc.pairs.items()}
     return assoc
 
 

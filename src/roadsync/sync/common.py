@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -9,13 +10,20 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from roadsync.geometry.camera import focal_from_vfov, vfov_from_focal
+from roadsync.geometry.camera import PinholeCamera, focal_from_vfov, vfov_from_focal
 from roadsync.geometry.geodesy import bearing_distance_from_enu, wrap_deg
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
 from roadsync.sync.config import SyncConfig
 
-__all__ = ["CameraOutcome", "StartValues", "errors_summary", "start_values"]
+__all__ = [
+    "CameraOutcome",
+    "StartValues",
+    "camera_from",
+    "errors_summary",
+    "lens_of",
+    "start_values",
+]
 
 
 @dataclass(frozen=True)
@@ -51,13 +59,56 @@ def start_values(
     vfov_site = init.vfov_deg
     if vfov_site is None and init.focal_px is not None:
         vfov_site = float(vfov_from_focal(init.focal_px, entry.height))
-    vfov = pick("vfov_deg", vfov_site, cfg.default_vfov_deg)
+    if entry.intrinsics is not None:  # a lab calibration: the field of view is known
+        vfov = float(vfov_from_focal(entry.intrinsics.fy, entry.height))
+        src["vfov_deg"] = "intrinsics"
+    else:
+        vfov = pick("vfov_deg", vfov_site, cfg.default_vfov_deg)
     pitch = pick("pitch_deg", init.pitch_deg, cfg.default_pitch_deg)
     height = pick("height_m", init.height_m, cfg.default_height_m)
     roll = pick("roll_deg", init.roll_deg, 0.0)
     if init.heading_deg is not None:
         src["heading_deg"] = "site"
     return StartValues(vfov, pitch, height, roll, init.heading_deg, src)
+
+
+def lens_of(entry: CameraEntry) -> dict[str, Any]:
+    """The camera's fixed image geometry for :class:`PinholeCamera`: a lab calibration's
+    pixel aspect (fx / fy), principal point and distortion, else square pixels centred."""
+    k = entry.intrinsics
+    if k is None:
+        return {"aspect": 1.0, "cx": entry.width / 2.0, "cy": entry.height / 2.0, "dist": ()}
+    return {"aspect": k.fx / k.fy, "cx": k.cx, "cy": k.cy, "dist": tuple(k.dist or ())}
+
+
+def camera_from(
+    entry: CameraEntry,
+    vfov_deg: float,
+    heading_deg: float,
+    pitch_deg: float,
+    roll_deg: float,
+    height_m: float,
+    **more: Any,
+) -> PinholeCamera:
+    """A camera of ``entry`` (its image size and lens) with these pose values; the focal
+    length from ``vfov_deg`` (the lab calibration's, when the site gives one)."""
+    lens = {**lens_of(entry), **more}
+    k = entry.intrinsics
+    focal = (
+        math.sqrt(k.fx * k.fy)
+        if k is not None
+        else float(focal_from_vfov(vfov_deg, entry.height)) * math.sqrt(lens["aspect"])
+    )
+    return PinholeCamera(
+        entry.width,
+        entry.height,
+        focal,
+        heading_deg % 360.0,
+        pitch_deg,
+        roll_deg,
+        height_m,
+        **lens,
+    )
 
 
 def errors_summary(pred_en: NDArray, ref_en: NDArray) -> dict[str, float]:

@@ -17,7 +17,7 @@ class Bounds:
     pitch_deg: tuple[float, float] = (0.0, 60.0)
     roll_deg: tuple[float, float] = (-15.0, 15.0)
     heading_window_deg: float = 30.0  # heading within +- this of its estimate
-    position_radius_m: float = 3.0  # the pole's GNSS position may be off by this much
+    position_radius_m: float = 3.0  # at least; 3 x the site's position tolerance if wider
     time_offset_s: tuple[float, float] = (-2.0, 2.0)
 
 
@@ -67,7 +67,7 @@ class SyncConfig:
     min_kept_fraction: float = 0.3  # of the vehicles matched in the first round
     outlier_track_sigma: float = 4.0  # a match whose median residual exceeds this is dropped
     good_robust_sigma: float = 3.0  # residuals this many times the expected noise: suspect
-    min_matched_tracks: int = 3  # fewer matched vehicles: no fit
+    min_matched_tracks: int = 5  # fewer matched vehicles: failed
     min_ok_tracks: int = 10  # fewer: degraded (one wrong match would go unnoticed)
     min_residual_coverage: float = 0.75  # matched rows within the predicted 90 % bound
     failed_residual_coverage: float = 0.3  # below this the fit does not describe the data
@@ -75,9 +75,24 @@ class SyncConfig:
     estimate_time_offset: bool = True
     estimate_position: bool = True
     estimate_roll: bool = True
-    association_boxes_per_track: int = 8  # boxes per track while associating
-    max_boxes_per_track: int = 16  # boxes per track in the final solve
-    search_boxes_per_track: int = 4  # boxes per track in the coarse search
+    # --- time-based sampling: one box per step of each track, inside the reference's
+    # time coverage, so that a track counts by how long it is seen
+    association_step_s: float = 0.5
+    association_max_per_track: int = 40
+    fit_step_s: float = 0.5
+    fit_max_per_track: int = 40
+    search_step_s: float = 1.0
+    search_max_per_track: int = 12
+    # --- staged association: tracks seen this long with a reference first, the rest
+    # (fragments, short tracks) only once the camera is fitted
+    first_stage_overlap_s: float = 3.0
+    later_stage_overlap_s: float = 1.0
+    max_range_scale: float = 2.5  # gates widen along the line of sight, at most this much
+    # --- priors (MAP): the site's initial values with its tolerances; where the site
+    # says nothing, these
+    aspect_sd: float = 0.03  # fx / fy of a camera without a lab calibration
+    principal_point_sd: float = 0.025  # of the image width and height
+    estimate_principal_point: bool = True  # free (with the prior) in the final solve
     max_rounds: int = 5  # association <-> fit rounds at most
     stable_fraction: float = 0.05  # the matching is stable when fewer pairs change
     bounds: Bounds = field(default_factory=Bounds)

@@ -41,6 +41,7 @@ __all__ = [
     "size_prior",
     "track_footprints",
     "track_headings",
+    "with_ideal_boxes",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -76,6 +77,19 @@ SIZE_PRIOR_SD: dict[str, tuple[float, float, float]] = {
 DEFAULT_SIZE_SD = (0.1, 0.05, 0.1)  # relative, where nothing better is known
 
 PRIOR_COLUMNS = ("prior_length_m", "prior_width_m", "prior_height_m")
+IDEAL_COLUMNS = ("ideal_x1", "ideal_y1", "ideal_x2", "ideal_y2")
+
+
+def with_ideal_boxes(cam: PinholeCamera, tracks: pd.DataFrame) -> pd.DataFrame:
+    """The tracks with their boxes in ideal pixels (the camera's lens distortion taken
+    out) as columns, for callers that localise the same rows many times; a no-op for a
+    camera without distortion."""
+    if not cam.dist:
+        return tracks
+    ideal = ideal_boxes(cam, tracks[["x1", "y1", "x2", "y2"]].to_numpy(float))
+    return tracks.assign(**{c: ideal[:, k] for k, c in enumerate(IDEAL_COLUMNS)})
+
+
 PRIOR_SD_COLUMNS = ("prior_length_sd_m", "prior_width_sd_m", "prior_height_sd_m")
 
 
@@ -120,8 +134,12 @@ def footprint_centres(
     height_m: ArrayLike,
     *,
     size_sd_m: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    ideal_px: ArrayLike | None = None,
 ) -> FloatArray:
     """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
+
+    ``ideal_px``: the same boxes with the lens distortion taken out
+    (``geometry.camera.ideal_boxes``), when the caller has them already.
 
     ``size_sd_m``: how uncertain the length, width and height are (standard deviations),
     used only to weigh the two depths of a box cut by the image's bottom edge; by default
@@ -145,7 +163,11 @@ def footprint_centres(
     left = b[:, 0] <= m
     right = b[:, 2] >= cam.width - m
     cut = (b[:, 3] >= cam.height - m) & (b[:, 1] > m)
-    ideal = ideal_boxes(cam, b)
+    ideal = (
+        ideal_boxes(cam, b)
+        if ideal_px is None
+        else np.asarray(ideal_px, dtype=float).reshape(-1, 4)
+    )
     # a tilted road: solve over the level road of the plane's own frame, then rotate back
     level, q = cam.road_frame()
     if cam.tilted:
@@ -572,10 +594,18 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
     with_prior = with_size_prior(tracks)
     length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
     spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
-    points = bottom_centres(cam, boxes)
+    if not cam.dist:
+        ideal = boxes
+    elif all(c in tracks.columns for c in IDEAL_COLUMNS):
+        ideal = tracks[list(IDEAL_COLUMNS)].to_numpy(float)
+    else:
+        ideal = ideal_boxes(cam, boxes)
+    points = bottom_centres(cam.without_distortion(), ideal)
     for _ in range(max(1, passes)):
         heading = track_headings(ids, times, points, cam.heading_deg)
-        points = footprint_centres(cam, boxes, heading, length, width, height, size_sd_m=spread)
+        points = footprint_centres(
+            cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
+        )
     # a box cut by the image bottom (or wider than the image) is placed through the
     # vehicle's height or size prior, metres off for a truck under a low pole: where the
     # same track has whole boxes a moment before or after, its motion places it better

@@ -148,20 +148,28 @@ def assess(
     error_model: dict[str, list[float]],
     ref_dist_m: NDArray | None = None,
     residual_m: NDArray | None = None,
+    *,
+    start_cost: float | None = None,
+    fit_cost: float | None = None,
 ) -> dict[str, Any]:
     """``ok`` / ``degraded`` / ``failed`` with the reasons, and the uncertainty table.
 
     ``ref_dist_m`` / ``residual_m``: distance and position residual of every row of the
     matched vehicles under the fitted camera; a fit whose own matched vehicles are not
-    within its predicted error is not reported as good.
+    within its predicted error is not reported as good. ``failed`` (never published as
+    a calibration): fewer than ``cfg.min_matched_tracks`` matched vehicles, two or more
+    parameters at a bound, a fit whose cost on its own matched data is higher than its
+    start's (``start_cost`` > ``fit_cost``: the solve went the wrong way), residuals far
+    beyond the noise, matched positions far outside the predicted error.
     """
     reasons: list[str] = []
     failed: list[str] = []
     n_tracks = len(set(data.track))
-    if n_tracks < 2:
-        failed.append(f"only {n_tracks} matched vehicle")
-    elif n_tracks < cfg.min_matched_tracks:
-        reasons.append(f"only {n_tracks} matched vehicles (< {cfg.min_matched_tracks})")
+    if n_tracks < cfg.min_matched_tracks:
+        failed.append(
+            f"only {n_tracks} matched vehicle{'s' if n_tracks != 1 else ''} "
+            f"(< {cfg.min_matched_tracks}): too few to vouch for a calibration"
+        )
     elif n_tracks < cfg.min_ok_tracks:
         reasons.append(
             f"only {n_tracks} matched vehicles (< {cfg.min_ok_tracks}): one wrong match "
@@ -193,11 +201,21 @@ def assess(
         failed.append(f"residuals far too large ({robust:.1f} x the expected noise)")
     if fit.jacobian_rank < len(fit.free_names):
         reasons.append("parameters not all determined by the data (rank-deficient Jacobian)")
+    at_bound = []
     for name, value in zip(NAMES, _values(fit), strict=True):
         if name in fit.bounds:
             lo, hi = fit.bounds[name]
             if value - lo < 1e-3 * (hi - lo) or hi - value < 1e-3 * (hi - lo):
-                reasons.append(f"{name} at its bound ({value:.3g} in [{lo:.3g}, {hi:.3g}])")
+                at_bound.append(f"{name} at its bound ({value:.3g} in [{lo:.3g}, {hi:.3g}])")
+    if len(at_bound) >= 2:
+        failed.append(f"{len(at_bound)} parameters at their bounds: " + "; ".join(at_bound))
+    else:
+        reasons.extend(at_bound)
+    if start_cost is not None and fit_cost is not None and fit_cost > start_cost * (1 + 1e-6):
+        failed.append(
+            f"the fit is worse than its start on its own matched data (cost {fit_cost:.4g} "
+            f"> {start_cost:.4g})"
+        )
     p90 = dict(zip(error_model["distance_m"], error_model["p90_m"], strict=True))
     if p90.get(60.0, 0.0) > 3.0:
         reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")

@@ -13,34 +13,69 @@
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
 from roadsync.errors import CameraFitError
-from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
+from roadsync.geometry.camera import (
+    PinholeCamera,
+    angles_from_rotation,
+    focal_from_vfov,
+    headings_in_frame,
+    ideal_boxes,
+)
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
-from roadsync.sync.association import _bucket_grid, associate_trajectories, reference_at
-from roadsync.sync.common import CameraOutcome, errors_summary, start_values
+from roadsync.sync.association import (
+    Association,
+    _bucket_grid,
+    associate_trajectories,
+    reference_at,
+)
+from roadsync.sync.common import (
+    CameraOutcome,
+    StartValues,
+    camera_from,
+    errors_summary,
+    start_values,
+)
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.heading import estimate_heading
 from roadsync.sync.localize import (
     BORDER_MARGIN_PX,
+    IDEAL_COLUMNS,
     PRIOR_COLUMNS,
     track_footprints,
+    with_ideal_boxes,
     with_size_prior,
 )
-from roadsync.sync.lsq_fit import BoxData, FitSpace, LsqFit, fit_camera
-from roadsync.sync.prepare import reference_local, segments
+from roadsync.sync.lsq_fit import (
+    EDGE_WEIGHTS,
+    BoxData,
+    FitSpace,
+    LsqFit,
+    box_residuals,
+    fit_camera,
+)
+from roadsync.sync.prepare import reference_local
 from roadsync.sync.quality import assess, position_error_model, robust_sigma
-from roadsync.sync.search import coarse_search
+from roadsync.sync.sampling import sample_in_time
+from roadsync.sync.search import coarse_search, search_rows
 
-__all__ = ["camera_ground", "sync_camera_roadsync"]
+__all__ = [
+    "RoadPlane",
+    "camera_ground",
+    "consensus",
+    "objective",
+    "road_plane",
+    "sync_camera_roadsync",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -58,19 +93,6 @@ def camera_ground(cam: PinholeCamera, tracks: pd.DataFrame, time_offset_s: float
     )
 
 
-def _subsample(tracks: pd.DataFrame, per_track: int) -> pd.DataFrame:
-    """At most ``per_track`` evenly spread rows of every track (tracks are id-sorted)."""
-    starts, stops = segments(tracks["track_id"].to_numpy())
-    length = stops - starts
-    m = np.minimum(per_track, length)
-    first = np.repeat(starts, m)
-    j = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)  # rank within the track
-    step = np.repeat((length - 1) / np.maximum(m - 1, 1), m)
-    keep = np.zeros(len(tracks), bool)
-    keep[first + np.round(j * step).astype(np.int64)] = True
-    return tracks[keep]
-
-
 def _box_data(
     cam_rows: pd.DataFrame,
     ref_local: pd.DataFrame,
@@ -84,7 +106,8 @@ def _box_data(
     sel = np.flatnonzero(pd.Index(list(pairs)).get_indexer(ids) >= 0)
     ids = ids[sel]
     t_site = cam_rows["timestamp"].to_numpy(float)[sel] - offset_s
-    vals = reference_at(ref_local, pd.Series(ids).map(pairs).to_numpy(), t_site)
+    columns = REFERENCE_STATE + (("ground_z_m",) if "ground_z_m" in ref_local.columns else ())
+    vals = reference_at(ref_local, pd.Series(ids).map(pairs).to_numpy(), t_site, columns=columns)
     ref = {c: vals[c].to_numpy(float) for c in vals.columns}
     ok = np.isfinite(ref["east_m"])
     sel, ids = sel[ok], ids[ok]
@@ -98,15 +121,14 @@ def _box_data(
     nan = np.full(len(sel), np.nan)
     size = np.stack([ref.get(c, nan) for c in ("length_m", "width_m", "height_m")], axis=1)
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
-    boxes = cam_rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[sel]
+    raw = cam_rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[sel]
+    if camera.dist and all(c in cam_rows.columns for c in IDEAL_COLUMNS):
+        boxes = cam_rows[list(IDEAL_COLUMNS)].to_numpy(float)[sel]
+    else:
+        boxes = ideal_boxes(camera, raw)
     m = BORDER_MARGIN_PX
     edge_ok = np.stack(
-        [
-            boxes[:, 0] > m,
-            boxes[:, 1] > m,
-            boxes[:, 2] < camera.width - m,
-            boxes[:, 3] < camera.height - m,
-        ],
+        [raw[:, 0] > m, raw[:, 1] > m, raw[:, 2] < camera.width - m, raw[:, 3] < camera.height - m],
         axis=1,
     )
     dist = np.hypot(centre[:, 0] - camera.east_m, centre[:, 1] - camera.north_m)
@@ -114,25 +136,119 @@ def _box_data(
     sigma = np.hypot(
         cfg.detector_sigma_px, camera.focal_px * cfg.reference_sigma_m / np.maximum(dist, 1.0)
     )
-    return BoxData(
-        boxes,
-        centre,
-        vel,
-        ref["heading_deg"],
-        size,
-        edge_ok,
-        ids,
-        sigma,
+    ground = ref.get("ground_z_m")
+    if ground is not None:
+        ground = np.where(np.isfinite(ground), ground, 0.0)
+    return BoxData(boxes, centre, vel, ref["heading_deg"], size, edge_ok, ids, sigma, ground)
+
+
+REFERENCE_STATE = (
+    "east_m",
+    "north_m",
+    "heading_deg",
+    "speed_mps",
+    "length_m",
+    "width_m",
+    "height_m",
+)
+
+
+# ----------------------------------------------------------------------------- road plane
+@dataclass(frozen=True)
+class RoadPlane:
+    """The road plane z = slope_e e + slope_n n + z0 (the camera's ENU frame), from the
+    reference's ``alt_m``; ``q`` rotates ENU into the plane's own frame."""
+
+    slope_e: float
+    slope_n: float
+    z0: float
+    q: FloatArray
+    rms_m: float  # the reference heights' scatter about the plane
+    n: int
+
+
+def road_plane(ref_local: pd.DataFrame, max_dist_m: float = 150.0) -> RoadPlane | None:
+    """A robust plane through the reference footprints' heights (``alt_m``) within
+    ``max_dist_m`` of the camera; None without heights or with too few of them."""
+    if "alt_m" not in ref_local.columns:
+        return None
+    z = ref_local["alt_m"].to_numpy(float)
+    e, n = ref_local["east_m"].to_numpy(float), ref_local["north_m"].to_numpy(float)
+    ok = np.isfinite(z) & (np.hypot(e, n) <= max_dist_m)
+    if ok.sum() < 50 or np.ptp(e[ok]) < 10 or np.ptp(n[ok]) < 10:
+        return None
+    a = np.column_stack([e[ok], n[ok], np.ones(ok.sum())])
+    x0 = np.linalg.lstsq(a, z[ok], rcond=None)[0]
+    sol = least_squares(lambda x: a @ x - z[ok], x0, loss="soft_l1", f_scale=0.2)
+    se, sn, z0 = (float(v) for v in sol.x)
+    if max(abs(se), abs(sn)) > 0.3:
+        return None  # not a road: a reference with heights in another datum
+    probe = PinholeCamera(2, 2, 1.0, 0.0, 10.0, road_slope_e=se, road_slope_n=sn)
+    _, q = probe.road_frame()
+    resid = a @ sol.x - z[ok]
+    rms = float(1.4826 * np.median(np.abs(resid)))
+    return RoadPlane(se, sn, z0, q, rms, int(ok.sum()))
+
+
+def _into_road_frame(ref_local: pd.DataFrame, plane: RoadPlane) -> pd.DataFrame:
+    """Reference positions and headings in the road plane's frame (metres along the
+    plane), with ``ground_z_m``: each footprint's height above the plane."""
+    e, n = ref_local["east_m"].to_numpy(float), ref_local["north_m"].to_numpy(float)
+    zp = plane.slope_e * e + plane.slope_n * n
+    p = np.column_stack([e, n, zp]) @ plane.q.T
+    out = ref_local.copy()
+    out["east_m"], out["north_m"] = p[:, 0], p[:, 1]
+    out["heading_deg"] = headings_in_frame(ref_local["heading_deg"].to_numpy(float), plane.q) % 360
+    out["ground_z_m"] = ref_local["alt_m"].to_numpy(float) - plane.z0 - zp
+    return out
+
+
+def _level_to_enu(cam: PinholeCamera, plane: RoadPlane | None) -> PinholeCamera:
+    """A camera solved over the road plane's level frame, back in ENU with the plane."""
+    if plane is None:
+        return cam
+    heading, pitch, roll = angles_from_rotation(cam.R @ plane.q)
+    c = plane.q.T @ cam.centre_enu
+    ground = plane.slope_e * c[0] + plane.slope_n * c[1]
+    return replace(
+        cam,
+        heading_deg=heading,
+        pitch_deg=pitch,
+        roll_deg=roll,
+        height_m=float(c[2] - ground),
+        east_m=float(c[0]),
+        north_m=float(c[1]),
+        road_slope_e=plane.slope_e,
+        road_slope_n=plane.slope_n,
     )
 
 
-def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
-    b = cfg.bounds
-    f_lo = float(focal_from_vfov(b.vfov_deg[1], entry.height))
-    f_hi = float(focal_from_vfov(b.vfov_deg[0], entry.height))
-    r = b.position_radius_m
+def _enu_to_level(cam: PinholeCamera, plane: RoadPlane | None) -> PinholeCamera:
+    if plane is None:
+        return cam
+    return replace(cam, road_slope_e=plane.slope_e, road_slope_n=plane.slope_n).road_frame()[0]
+
+
+# ----------------------------------------------------------------------------- solve space
+def _space(
+    entry: CameraEntry,
+    cfg: SyncConfig,
+    heading_deg: float,
+    sv: StartValues,
+    heading_from_site: bool,
+    plane: RoadPlane | None,
+) -> FitSpace:
+    """Free parameters, bounds and priors: the site's ``initial:`` values with its
+    ``tolerance:``, the pole position the site reports, a lab calibration's K fixed."""
+    b, tol = cfg.bounds, entry.tolerance
+    known_k = entry.intrinsics is not None
+    r = max(b.position_radius_m, 3.0 * tol.position_m)
+    w, h = entry.width, entry.height
+    f_lo = float(focal_from_vfov(b.vfov_deg[1], h))
+    f_hi = float(focal_from_vfov(b.vfov_deg[0], h))
+    pp = cfg.estimate_principal_point and not known_k
     free = (
-        True,
+        not known_k,
         True,
         cfg.estimate_roll,
         True,
@@ -140,6 +256,9 @@ def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
         cfg.estimate_position,
         cfg.estimate_position,
         cfg.estimate_time_offset,
+        pp,
+        pp,
+        pp,
     )
     lower = (
         f_lo,
@@ -150,6 +269,9 @@ def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
         -r,
         -r,
         b.time_offset_s[0],
+        0.8,
+        0.3 * w,
+        0.3 * h,
     )
     upper = (
         f_hi,
@@ -160,8 +282,50 @@ def _space(entry: CameraEntry, cfg: SyncConfig, heading_deg: float) -> FitSpace:
         r,
         r,
         b.time_offset_s[1],
+        1.25,
+        0.7 * w,
+        0.7 * h,
     )
-    return FitSpace(entry.width, entry.height, free, lower, upper)
+    nan = float("nan")
+    src = sv.source
+    # the installer's angles are against the level; the solve runs over the road plane
+    site = _enu_to_level(
+        camera_from(entry, sv.vfov_deg, heading_deg, sv.pitch_deg, sv.roll_deg, sv.height_m),
+        plane,
+    )
+    mean = (
+        site.focal_px if src.get("vfov_deg") == "site" else nan,
+        site.pitch_deg if src.get("pitch_deg") == "site" else nan,
+        site.roll_deg,  # a camera is mounted about level: the prior holds even unstated
+        sv.height_m if src.get("height_m") == "site" else nan,
+        site.heading_deg if heading_from_site else nan,
+        0.0,
+        0.0,
+        nan,
+        1.0,
+        0.5 * w,
+        0.5 * h,
+    )
+    sd = (
+        site.focal_px * tol.vfov_pct / 100.0,
+        tol.pitch_deg,
+        tol.roll_deg,
+        tol.height_m,
+        tol.heading_deg,
+        tol.position_m,
+        tol.position_m,
+        nan,
+        cfg.aspect_sd,
+        cfg.principal_point_sd * w,
+        cfg.principal_point_sd * h,
+    )
+    if heading_from_site:  # keep the unwrapped heading's prior next to the bounds
+        mean = (
+            *mean[:4],
+            heading_deg + ((mean[4] - heading_deg + 180.0) % 360.0 - 180.0),
+            *mean[5:],
+        )
+    return FitSpace(w, h, free, lower, upper, mean, sd)
 
 
 def _initial_heading(
@@ -175,98 +339,146 @@ def _initial_heading(
     return None, "search", est
 
 
+# ----------------------------------------------------------------------------- one solve
+@dataclass
+class _Context:
+    """What every solve of one camera shares."""
+
+    entry: CameraEntry
+    cfg: SyncConfig
+    ref_local: pd.DataFrame
+    grid: tuple
+    assoc_rows: pd.DataFrame  # time-sampled, for association
+    fit_rows: pd.DataFrame  # time-sampled, for the final solve
+    max_range_m: float  # how far from the pole the reference sees vehicles
+    full: FitSpace
+    early: FitSpace
+
+
+@dataclass
+class _Solved:
+    fit: LsqFit
+    pairs: dict[str, str]
+    data: BoxData
+    rounds: int
+    gates: list[float]
+    first_pairs: int
+    consensus: float
+    start: PinholeCamera
+    start_cost: float
+
+
 def _associate(
-    camera: PinholeCamera,
-    rows: pd.DataFrame,
-    offset: float,
-    ref_local: pd.DataFrame,
-    grid: tuple,
-    gate: float,
-    cfg: SyncConfig,
-) -> dict[str, str]:
+    ctx: _Context, camera: PinholeCamera, offset: float, gate: float, overlap_s: float
+) -> Association:
+    """Trajectory association of the sampled rows whose footprints fall where the
+    reference sees vehicles; a pair needs ``overlap_s`` seconds of common samples."""
+    cfg = ctx.cfg
+    ground = camera_ground(camera, ctx.assoc_rows, offset)
+    rng = np.hypot(ground["east_m"] - camera.east_m, ground["north_m"] - camera.north_m)
+    ground = ground[(rng <= 1.2 * ctx.max_range_m + 10.0).to_numpy()]
     return associate_trajectories(
-        camera_ground(camera, rows, offset),
-        ref_local,
+        ground,
+        ctx.ref_local,
         gate_m=gate,
-        grid=grid,
+        min_common=max(2, round(overlap_s / cfg.association_step_s)),
+        grid=ctx.grid,
         origin_en=(camera.east_m, camera.north_m),
         range_scale_m=cfg.range_scale_m,
-    ).pairs
+        max_range_scale=cfg.max_range_scale,
+    )
 
 
-def _solve(
-    entry: CameraEntry,
-    cam: pd.DataFrame,
-    ref_local: pd.DataFrame,
-    start: PinholeCamera,
-    cfg: SyncConfig,
-) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float], int]:
-    """Associate -> fit -> re-associate until the matching is stable, then free the
-    clock offset and the pole position (which trade off against range while the camera
-    is still rough), re-associate once more and fit on more boxes per track."""
-    rows = _subsample(cam, cfg.association_boxes_per_track)
-    full = _space(entry, cfg, start.heading_deg)
-    early = replace(full, free=(*full.free[:5], False, False, False))
-    grid = _bucket_grid(ref_local)
+def consensus(assoc: Association, gate: float) -> float:
+    """How much of the traffic a camera explains: matched samples, each weighed by how
+    far inside the gate its pair's mean distance lies (a wrong camera explains few)."""
+    return float(sum(n * max(0.0, 1.0 - assoc.costs[c] / gate) for c, n in assoc.support.items()))
+
+
+def _fit(
+    ctx: _Context,
+    rows: pd.DataFrame,
+    pairs: dict[str, str],
+    cam: PinholeCamera,
+    off: float,
+    space: FitSpace,
+    loss: str,
+    nfev: int,
+) -> tuple[LsqFit, BoxData] | None:
+    data = _box_data(rows, ctx.ref_local, pairs, off, cam, ctx.cfg)
+    if len(data) < 4:
+        return None
+    fit = fit_camera(data, cam, off, space, loss=loss, f_scale=ctx.cfg.robust_scale, max_nfev=nfev)
+    return fit, data
+
+
+def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
+    """Staged: (1) only tracks seen with a reference for several seconds, a wide gate from
+    the coarse start, then the working gate, associate -> fit (focal, pose) until the
+    matching is stable, keeping the camera that explains the most traffic (the start
+    included: a good start is never left for a worse camera); (2) from it, every track
+    (fragments and short tracks join), the clock offset, the pole position and the
+    principal point free, re-associated once more, then contradicted matches dropped."""
+    cfg = ctx.cfg
+    gate, first_s, later_s = cfg.gate_m, cfg.first_stage_overlap_s, cfg.later_stage_overlap_s
     camera, offset, fit = start, 0.0, None
+    assoc = _associate(ctx, camera, offset, 2.0 * gate, first_s)
+    start_assoc = _associate(ctx, camera, offset, gate, first_s)
+    best = (consensus(start_assoc, gate), camera, offset, start_assoc)
+    gates = [2.0 * gate]
     pairs: dict[str, str] = {}
-    gates: list[float] = []
-    rounds = first_pairs = 0
+    rounds = 0
+    first_pairs = len(assoc.pairs)
     for rounds in range(1, cfg.max_rounds + 1):  # noqa: B007 (reported after)
-        # a wide gate from the coarse start, the working gate once the camera is fitted
-        gate = cfg.gate_m * (2.0 if fit is None else 1.0)
-        gates.append(gate)
-        new = _associate(camera, rows, offset, ref_local, grid, gate, cfg)
-        if not new:
+        if not assoc.pairs:
             break
-        first_pairs = first_pairs or len(new)
-        changed = len(set(new.items()) ^ set(pairs.items()))
+        changed = len(set(assoc.pairs.items()) ^ set(pairs.items()))
         stable = changed <= cfg.stable_fraction * max(len(pairs), 1)
-        pairs = new
+        pairs = assoc.pairs
         if stable and fit is not None:
             break
-        data = _box_data(rows, ref_local, pairs, offset, camera, cfg)
-        if len(data) < 4:
+        out = _fit(ctx, ctx.assoc_rows, pairs, camera, offset, ctx.early, cfg.early_loss, 30)
+        if out is None:
             break
-        fit = fit_camera(
-            data, camera, offset, early, loss=cfg.early_loss, f_scale=cfg.robust_scale, max_nfev=30
-        )
+        fit = out[0]
         camera, offset = fit.camera, fit.time_offset_s
-    if fit is None:
+        assoc = _associate(ctx, camera, offset, gate, first_s)
+        gates.append(gate)
+        score = consensus(assoc, gate)
+        if score > best[0]:
+            best = (score, camera, offset, assoc)
+    score0, camera, offset, _ = best
+    if score0 <= 0.0:
         raise CameraFitError(
             "no camera track could be associated with a reference track "
-            f"(gate {gates[0] if gates else cfg.gate_m:g} m after the coarse "
-            "search): does the camera see the reference sensor's area?"
+            f"(gate {gates[0]:g} m after the coarse search): does the camera see the "
+            "reference sensor's area?"
         )
-    if full.free != early.free:
-        data = _box_data(rows, ref_local, pairs, offset, camera, cfg)
-        fit = fit_camera(
-            data, camera, offset, full, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=30
-        )
-        camera, offset = fit.camera, fit.time_offset_s
-        pairs = _associate(camera, rows, offset, ref_local, grid, cfg.gate_m, cfg) or pairs
-        gates.append(cfg.gate_m)
-    final_rows = _subsample(cam, cfg.max_boxes_per_track)
-    data = _box_data(final_rows, ref_local, pairs, offset, camera, cfg)
-    fit = fit_camera(
-        data, camera, offset, full, loss=cfg.robust_loss, f_scale=cfg.robust_scale, max_nfev=50
-    )
+    # stage 2: every track, the remaining parameters free
+    assoc = _associate(ctx, camera, offset, gate, later_s)
+    gates.append(gate)
+    out = _fit(ctx, ctx.fit_rows, assoc.pairs, camera, offset, ctx.full, cfg.robust_loss, 30)
+    if out is None:
+        raise CameraFitError("too few matched boxes to solve the camera")
+    camera, offset = out[0].camera, out[0].time_offset_s
+    pairs = _associate(ctx, camera, offset, gate, later_s).pairs or assoc.pairs
+    gates.append(gate)
+    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, ctx.full, cfg.robust_loss, 50)
+    if out is None:
+        raise CameraFitError("too few matched boxes to solve the camera")
+    fit, data = out
     bad = _outlier_tracks(fit, data, cfg)
-    if bad and len(bad) <= 0.2 * len(
-        pairs
-    ):  # matches that the fitted camera contradicts: drop them and solve once more
+    if bad and len(bad) <= 0.2 * len(pairs):
+        # matches that the fitted camera contradicts: drop them and solve once more
         pairs = {c: r for c, r in pairs.items() if c not in bad}
-        data = _box_data(final_rows, ref_local, pairs, fit.time_offset_s, fit.camera, cfg)
-        fit = fit_camera(
-            data,
-            fit.camera,
-            fit.time_offset_s,
-            full,
-            loss=cfg.robust_loss,
-            f_scale=cfg.robust_scale,
-            max_nfev=50,
+        out = _fit(
+            ctx, ctx.fit_rows, pairs, fit.camera, fit.time_offset_s, ctx.full, cfg.robust_loss, 50
         )
-    return fit, pairs, data, rounds, gates, first_pairs
+        if out is not None:
+            fit, data = out
+    final = consensus(_associate(ctx, fit.camera, fit.time_offset_s, gate, first_s), gate)
+    start_cost = objective(data, start, 0.0, ctx.full, cfg.robust_loss, cfg.robust_scale)
+    return _Solved(fit, pairs, data, rounds, gates, first_pairs, final, start, start_cost)
 
 
 def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
@@ -279,44 +491,56 @@ def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
     return {str(t) for t in per_track.index[per_track.to_numpy() > limit]}
 
 
-def _solve_from(
-    entry: CameraEntry,
-    cam: pd.DataFrame,
-    ref_local: pd.DataFrame,
-    starts: list[PinholeCamera],
-    cfg: SyncConfig,
-) -> tuple[LsqFit, dict[str, str], BoxData, int, list[float], int]:
-    """Solve from the first start; move on to the next while the fit is clearly bad
-    (few matched vehicles or large robust residuals), keep the best."""
-    best: tuple[float, Any] | None = None
+def _solve_from(ctx: _Context, starts: list[PinholeCamera]) -> tuple[_Solved, int]:
+    """Solve from each start in turn until one is clearly good; keep the one that
+    explains the most traffic (ties: the smaller robust residuals)."""
+    cfg = ctx.cfg
+    best: tuple[tuple[float, float], _Solved] | None = None
     errors: list[str] = []
     tried = 0
     for start in starts:
         tried += 1
         try:
-            out = _solve(entry, cam, ref_local, start, cfg)
+            out = _solve(ctx, start)
         except CameraFitError as exc:
             errors.append(str(exc))
             continue
-        fit, data, first_pairs = out[0], out[2], out[5]
-        robust = robust_sigma(fit)
-        n_tracks = len(set(data.track))
-        # a fit that kept only a small share of the vehicles first matched has most
-        # likely locked onto a few of them with a wrong camera
-        enough = n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * first_pairs)
-        badness = robust if enough else robust + 1e3
-        if best is None or badness < best[0]:
-            best = (badness, out[:5])
-        if robust <= cfg.good_robust_sigma and enough:
+        robust = robust_sigma(out.fit)
+        n_tracks = len(set(out.data.track))
+        enough = n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * out.first_pairs)
+        key = (out.consensus if enough else out.consensus - 1e9, -robust)
+        if best is None or key > best[0]:
+            best = (key, out)
+        # the first two starts (the search's best and the site's own values) always
+        if robust <= cfg.good_robust_sigma and enough and tried >= min(2, len(starts)):
             break
     if best is None:
         raise CameraFitError(errors[0] if errors else "no start value to solve from")
-    return (*best[1], tried)
+    return best[1], tried
 
 
 def _fit_summary(fit: LsqFit) -> dict[str, Any]:
     sigma = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))
     return {name: float(s) for name, s in zip(fit.free_names, sigma, strict=True)}
+
+
+def objective(
+    data: BoxData, cam: PinholeCamera, offset: float, space: FitSpace, loss: str, f_scale: float
+) -> float:
+    """The solver's cost of a camera on matched data: the robust sum over box edges in
+    units of their noise (``loss``, ``f_scale`` as in the fit) plus the priors' squares."""
+    w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
+    r = (box_residuals(cam, offset, data) * w)[data.edge_ok]
+    r = np.nan_to_num(r, nan=50.0)
+    z = (r / f_scale) ** 2
+    rho = {
+        "soft_l1": lambda z: 2.0 * (np.sqrt(1.0 + z) - 1.0),
+        "cauchy": np.log1p,
+        "linear": lambda z: z,
+        "huber": lambda z: np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0),
+    }[loss](z)
+    x = np.clip(space.pack(cam, offset), *space.bounds())
+    return float(0.5 * (f_scale**2 * np.sum(rho) + np.sum(space.prior_residuals(x) ** 2)))
 
 
 def sync_camera_roadsync(
@@ -328,31 +552,63 @@ def sync_camera_roadsync(
 ) -> CameraOutcome:
     """Synchronise one camera with roadsync's method."""
     t_start = time.perf_counter()
-    plane = TangentPlane(entry.lat, entry.lon)
-    ref_local = reference_local(ref, entry.lat, entry.lon, plane)
-    cam = with_size_prior(cam)
+    geo = TangentPlane(entry.lat, entry.lon)
+    ref_local = reference_local(ref, entry.lat, entry.lon, geo)
+    plane = road_plane(ref_local)
+    if plane is not None:
+        ref_local = _into_road_frame(ref_local, plane)
+    lens_cam = camera_from(entry, 40.0, 0.0, 10.0, 0.0, 8.0)
+    cam = with_ideal_boxes(lens_cam, with_size_prior(cam))
     heading, heading_src, est = _initial_heading(entry, ref_local, cfg)
+    if heading is not None and heading_src == "site" and plane is not None:
+        heading = float(headings_in_frame(heading, plane.q)) % 360.0
     sv = start_values(entry, cfg, network)
-    search_rows = _subsample(cam, cfg.search_boxes_per_track)
-    starts, search = coarse_search(entry, search_rows, ref_local, sv, heading, cfg)
-    fit, pairs, data, rounds, gates, tried = _solve_from(entry, cam, ref_local, starts, cfg)
-    search["starts_tried"] = tried
-    start = starts[0]
+    lo, hi = cfg.bounds.time_offset_s
+    t0, t1 = ref_local["timestamp"].min() + lo, ref_local["timestamp"].max() + hi
+    assoc_rows = sample_in_time(
+        cam, cfg.association_step_s, t_min=t0, t_max=t1, max_per_track=cfg.association_max_per_track
+    )
+    search = search_rows(
+        sample_in_time(
+            cam, cfg.search_step_s, t_min=t0, t_max=t1, max_per_track=cfg.search_max_per_track
+        ),
+        entry.height,
+    )
+    starts, search_summary = coarse_search(entry, search, ref_local, sv, heading, cfg)
+    dist = ref_local["distance_m"].to_numpy(float)
+    space = _space(entry, cfg, starts[0].heading_deg, sv, heading_src == "site", plane)
+    ctx = _Context(
+        entry,
+        cfg,
+        ref_local,
+        _bucket_grid(ref_local),
+        assoc_rows,
+        sample_in_time(
+            cam, cfg.fit_step_s, t_min=t0, t_max=t1, max_per_track=cfg.fit_max_per_track
+        ),
+        float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
+        space,
+        replace(space, free=(*space.free[:5], False, False, False, False, False, False)),
+    )
+    solved, tried = _solve_from(ctx, starts)
+    fit, pairs, data = solved.fit, solved.pairs, solved.data
+    search_summary["starts_tried"] = tried
     # before/after against the matched reference positions (footprint centres)
     rows = cam[cam["track_id"].isin(list(pairs))]
     t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s
-    ref_after = reference_at(ref_local, rows["track_id"].map(pairs).to_numpy(), t_after)
-    ref_before = reference_at(
-        ref_local, rows["track_id"].map(pairs).to_numpy(), rows["timestamp"].to_numpy(float)
-    )
-    start_cam = PinholeCamera(
-        entry.width,
-        entry.height,
-        float(focal_from_vfov(sv.vfov_deg, entry.height)),
-        heading if heading is not None else start.heading_deg,
-        sv.pitch_deg,
-        sv.roll_deg,
-        sv.height_m,
+    ref_ids = rows["track_id"].map(pairs).to_numpy()
+    ref_after = reference_at(ref_local, ref_ids, t_after)
+    ref_before = reference_at(ref_local, ref_ids, rows["timestamp"].to_numpy(float))
+    start_cam = _enu_to_level(
+        camera_from(
+            entry,
+            sv.vfov_deg,
+            heading if heading is not None else solved.start.heading_deg,
+            sv.pitch_deg,
+            sv.roll_deg,
+            sv.height_m,
+        ),
+        plane,
     )
     before = errors_summary(
         camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
@@ -366,9 +622,22 @@ def sync_camera_roadsync(
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
     model = position_error_model(fit, data, ref_dist_m, residual_m)
-    quality = assess(fit, data, pairs, cfg, model, ref_dist_m, residual_m)
-    c = fit.camera
-    lat, lon = plane.geodetic(c.east_m, c.north_m)
+    fit_cost = objective(
+        data, fit.camera, fit.time_offset_s, space, cfg.robust_loss, cfg.robust_scale
+    )
+    quality = assess(
+        fit,
+        data,
+        pairs,
+        cfg,
+        model,
+        ref_dist_m,
+        residual_m,
+        start_cost=solved.start_cost,
+        fit_cost=fit_cost,
+    )
+    c = _level_to_enu(fit.camera, plane)
+    lat, lon = geo.geodetic(c.east_m, c.north_m)
     fitd: dict[str, Any] = {
         "status": quality["status"],
         "reasons": quality["reasons"],
@@ -378,22 +647,35 @@ def sync_camera_roadsync(
         "rmse_m": after["rmse_l_m"],
         "rms_px": fit.rms_px,
         "nfev": fit.nfev,
-        "association_rounds": rounds,
-        "gates_m": gates,
+        "association_rounds": solved.rounds,
+        "gates_m": solved.gates,
         "heading_source": heading_src,
         "heading_algorithm1_deg": est.heading_deg,
-        "search": search,
+        "search": search_summary,
         "start": {
             "vfov_deg": sv.vfov_deg,
             "pitch_deg": sv.pitch_deg,
             "height_m": sv.height_m,
             "roll_deg": sv.roll_deg,
-            "heading_deg": heading,
+            "heading_deg": entry.initial.heading_deg if heading_src == "site" else heading,
             "source": sv.source,
         },
         "position_offset_m": [c.east_m, c.north_m],
         "time_offset_s": fit.time_offset_s,
         "sigma": _fit_summary(fit),
+        "data_share": fit.data_share,
+        "cost": {"fit": fit_cost, "start": solved.start_cost},
+        "consensus": solved.consensus,
+        "intrinsics": "site" if entry.intrinsics is not None else "estimated",
+        "road_plane": None
+        if plane is None
+        else {
+            "slope_e": plane.slope_e,
+            "slope_n": plane.slope_n,
+            "tilt_deg": float(np.degrees(np.arctan(np.hypot(plane.slope_e, plane.slope_n)))),
+            "rms_m": plane.rms_m,
+            "rows": plane.n,
+        },
         "uncertainty": quality["uncertainty"],
         "residual_coverage_p90": quality["residual_coverage_p90"],
         "before": before,
@@ -411,11 +693,15 @@ def sync_camera_roadsync(
         pitch_deg=c.pitch_deg,
         roll_deg=c.roll_deg,
         focal_px=c.focal_px,
-        cx=float(c.cx or entry.width / 2),
-        cy=float(c.cy or entry.height / 2),
+        cx=float(c.cx if c.cx is not None else entry.width / 2),
+        cy=float(c.cy if c.cy is not None else entry.height / 2),
         time_offset_s=fit.time_offset_s,
         model="pinhole-ground-plane",
         fit=fitd,
+        aspect=c.aspect,
+        dist=c.dist,
+        road_slope_e=c.road_slope_e,
+        road_slope_n=c.road_slope_n,
     )
     diag = {
         "heading": {

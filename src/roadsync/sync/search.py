@@ -1,10 +1,15 @@
 """Coarse global search of a camera's start values (roadsync method).
 
 Scores a camera by how well its footprint centres land on reference positions at the
-same time: the mean distance from each (subsampled) camera box to the nearest reference
+same time: the mean distance from each sampled camera box to the nearest reference
 object in the same time bucket, truncated at ``tau_m``. No association is needed, so the
 search works when the heading, pitch or field of view are unknown. Hierarchical: heading
 and pitch first, then field of view and height, then a finer pass.
+
+Clutter (parked vehicles, far fragments, false positives) would dominate such a score,
+so it is taken only on boxes of tracks that move in the image, at times when the
+reference sees some vehicle, and not tiny; starts are "distinct" by how far apart they
+put the image (pixels), not by degrees, and the site's own values are always a start.
 """
 
 from __future__ import annotations
@@ -15,14 +20,36 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from roadsync.geometry.camera import PinholeCamera, focal_from_vfov
+from roadsync.geometry.camera import PinholeCamera, ideal_boxes
 from roadsync.io.site import CameraEntry
 from roadsync.sync.association import _bucket_grid, scaled_distance
-from roadsync.sync.common import StartValues
+from roadsync.sync.common import StartValues, camera_from
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
 
-__all__ = ["coarse_search"]
+__all__ = ["coarse_search", "search_rows"]
+
+
+def search_rows(rows: pd.DataFrame, image_height: int, min_move: float = 0.5) -> pd.DataFrame:
+    """The rows the search scores: tracks whose box moves in the image by at least
+    ``min_move`` of its own height over the track, and boxes at least 1 % of the image
+    height tall (a parked car, a standing fragment near the horizon or a false positive
+    that never moves matches a reference vehicle by chance whatever the camera)."""
+    if rows.empty:
+        return rows
+    b = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    cx, cy, h = 0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3]), b[:, 3] - b[:, 1]
+    g = pd.DataFrame({"t": rows["track_id"].to_numpy(), "cx": cx, "cy": cy, "h": h})
+    agg = g.groupby("t", sort=False).agg(
+        cx0=("cx", "min"),
+        cx1=("cx", "max"),
+        cy0=("cy", "min"),
+        cy1=("cy", "max"),
+        h=("h", "median"),
+    )
+    moves = np.hypot(agg.cx1 - agg.cx0, agg.cy1 - agg.cy0) >= min_move * agg.h
+    keep = rows["track_id"].map(moves).fillna(False).to_numpy(bool) & (h >= 0.01 * image_height)
+    return rows[keep]
 
 
 class _Scorer:
@@ -33,15 +60,21 @@ class _Scorer:
         ref_local: pd.DataFrame,
         tau_m: float,
         range_scale_m: float,
+        max_range_scale: float = np.inf,
     ) -> None:
         self.range_scale_m = range_scale_m
+        self.max_range_scale = max_range_scale
         t0, step, self.pe, self.pn, _, _, _, _ = _bucket_grid(ref_local)
         b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
         ok = (b >= 0) & (b < self.pe.shape[0])
+        # only times when the reference sees some vehicle: elsewhere every camera scores
+        # the cap, which dilutes the differences that matter
+        ok[ok] &= np.isfinite(self.pe[b[ok]]).any(axis=1)
         self.b = b[ok]
         # the reference positions each box could match, gathered once for every score
         self.ref_e, self.ref_n = self.pe[self.b], self.pn[self.b]
         self.boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[ok]
+        self.ideal = ideal_boxes(camera_from(entry, 40.0, 0.0, 10.0, 0.0, 8.0), self.boxes)
         sizes = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)[ok]
         self.size = (sizes[:, 0], sizes[:, 1], sizes[:, 2])
         self.entry = entry
@@ -50,21 +83,12 @@ class _Scorer:
     def camera(
         self, heading: float, pitch: float, vfov: float, height: float, roll: float
     ) -> PinholeCamera:
-        e = self.entry
-        return PinholeCamera(
-            e.width,
-            e.height,
-            float(focal_from_vfov(vfov, e.height)),
-            heading % 360.0,
-            pitch,
-            roll,
-            height,
-        )
+        return camera_from(self.entry, vfov, heading, pitch, roll, height)
 
     def score(self, cam: PinholeCamera) -> float:
         if len(self.b) == 0:
             return float("inf")
-        en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size)
+        en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size, ideal_px=self.ideal)
         d = scaled_distance(
             self.ref_e,
             self.ref_n,
@@ -72,6 +96,7 @@ class _Scorer:
             en[:, 1:2],
             (cam.east_m, cam.north_m),
             self.range_scale_m,
+            self.max_range_scale,
         )
         with np.errstate(invalid="ignore"):
             best = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1)
@@ -95,10 +120,11 @@ def coarse_search(
     """Start cameras on a coarse grid around what is known, best first: the best grid
     point, then the best ones that differ clearly from those already taken, then the
     site file's values as they are."""
-    sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m)
+    sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m, cfg.max_range_scale)
     src = sv.source
     pitch_c = sv.pitch_deg if src.get("pitch_deg") != "default" else None
     vfov_c = sv.vfov_deg if src.get("vfov_deg") != "default" else None
+    vfov_known = src.get("vfov_deg") == "intrinsics"
     height_c = sv.height_m if src.get("height_m") != "default" else None
     # angular steps follow the field of view: 1 degree is 25 px with a 40-degree lens,
     # 140 px with an 8-degree one
@@ -110,7 +136,7 @@ def coarse_search(
         v
         for v in _grid(
             vfov_c,
-            [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
+            [0.0] if vfov_known else [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
             [6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 55.0, 75.0],
         )
         if v > 1
@@ -147,15 +173,18 @@ def coarse_search(
         if s < best[0]:
             best = (s, (h_b + dh, p_b + dp, v_b, hh_b))
     h_b, p_b, v_b, hh_b = best[1]
+    focal = sc.camera(h_b, p_b, v_b, hh_b, roll).fy
     chosen = [best[1]]
-    for _, cand in sorted(seen, key=lambda x: x[0]):
-        if len(chosen) >= n_candidates:
-            break
-        if all(_distinct(cand, c) for c in chosen):
-            chosen.append(cand)
+    # the site's own values are always a start (second: the search's best may be
+    # clutter's), unless they put the image within a few pixels of the best
     site = (heading_deg if heading_deg is not None else h_b, sv.pitch_deg, sv.vfov_deg, sv.height_m)
-    if all(_distinct(site, c) for c in chosen):
+    if _distinct(site, best[1], focal, entry.height, min_px=2.0):
         chosen.append(site)
+    for _, cand in sorted(seen, key=lambda x: x[0]):
+        if len(chosen) >= n_candidates + 1:
+            break
+        if all(_distinct(cand, c, focal, entry.height) for c in chosen):
+            chosen.append(cand)
     starts = [sc.camera(h, p, v, hh, roll) for h, p, v, hh in chosen]
     summary = {
         "score_m": best[0],
@@ -170,9 +199,19 @@ def coarse_search(
     return starts, summary
 
 
-def _distinct(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
-    """Two start points differ clearly (heading, pitch, vfov, height)."""
+def _distinct(
+    a: tuple[float, ...],
+    b: tuple[float, ...],
+    focal_px: float,
+    image_height: int,
+    min_px: float | None = None,
+) -> bool:
+    """Two start points (heading, pitch, vfov, height) put the image clearly apart: by
+    more than ``min_px`` pixels (default 5 % of the image height) through the heading,
+    the pitch or the zoom at the image's edge, or by more than 10 % in height (which
+    moves the ground as a scale, whatever the lens)."""
+    limit = 0.05 * image_height if min_px is None else min_px
     dh = abs((a[0] - b[0] + 180.0) % 360.0 - 180.0)
-    return (
-        dh > 3.0 or abs(a[1] - b[1]) > 2.0 or abs(a[2] / b[2] - 1.0) > 0.1 or abs(a[3] - b[3]) > 0.8
-    )
+    px = focal_px * np.radians(max(dh, abs(a[1] - b[1])))
+    zoom = 0.5 * image_height * abs(np.tan(np.radians(a[2] / 2)) / np.tan(np.radians(b[2] / 2)) - 1)
+    return bool(px > limit or zoom > limit or abs(a[3] / b[3] - 1.0) > 0.1)

@@ -1,0 +1,73 @@
+"""Time-based sampling of camera tracks (association, search and fit all use it).
+
+One box per fixed time step of each track, and only rows inside a time range (the
+reference's coverage, widened by the largest clock offset allowed), so that a track
+counts by how long it is seen with the reference, not one vote per id: a long real track
+that runs beyond the LiDAR's coverage keeps its samples where the LiDAR sees it, and a
+short fragment gets only the few samples its duration earns. A cap per track keeps a
+parked vehicle seen for the whole video from outweighing the traffic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+__all__ = ["sample_in_time", "track_durations"]
+
+
+def sample_in_time(
+    tracks: pd.DataFrame,
+    step_s: float,
+    *,
+    t_min: float = -np.inf,
+    t_max: float = np.inf,
+    max_per_track: int | None = None,
+) -> pd.DataFrame:
+    """The first row of each track in every ``step_s`` bin of its own time, among rows
+    with ``t_min <= timestamp <= t_max``; at most ``max_per_track`` rows per track,
+    spread evenly over the track's kept rows. Row order is kept."""
+    if step_s <= 0:
+        raise ValueError(f"step_s: expected > 0, got {step_s}")
+    t = tracks["timestamp"].to_numpy(float)
+    inside = np.flatnonzero((t >= t_min) & (t <= t_max))
+    if len(inside) == 0:
+        return tracks.iloc[0:0]
+    codes = pd.factorize(tracks["track_id"].to_numpy()[inside])[0]
+    ti = t[inside]
+    first = np.full(codes.max() + 1, np.inf)
+    np.minimum.at(first, codes, ti)
+    bins = np.floor((ti - first[codes]) / step_s + 1e-9).astype(np.int64)
+    # the earliest row of each (track, bin)
+    order = np.lexsort((ti, bins, codes))
+    key_c, key_b = codes[order], bins[order]
+    new = np.ones(len(order), bool)
+    new[1:] = (key_c[1:] != key_c[:-1]) | (key_b[1:] != key_b[:-1])
+    kept = order[new]
+    if max_per_track is not None:
+        kept = _cap(kept, codes[kept], ti[kept], max_per_track)
+    return tracks.iloc[np.sort(inside[kept])]
+
+
+def _cap(rows: NDArray, codes: NDArray, t: NDArray, cap: int) -> NDArray:
+    """At most ``cap`` of each track's rows, evenly spread in its time order."""
+    order = np.lexsort((t, codes))
+    rows, codes = rows[order], codes[order]
+    counts = np.bincount(codes)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(rows)) - start[codes]
+    n = counts[codes]
+    m = np.minimum(n, cap)
+    # the j-th of m evenly spread picks is at rank round(j (n - 1) / (m - 1))
+    step = (n - 1) / np.maximum(m - 1, 1)
+    j = np.round(rank / np.where(step > 0, step, 1.0))
+    keep = (np.abs(j * step - rank) < 0.5 + 1e-9) & (j < m)
+    keep |= n <= cap
+    return rows[keep]
+
+
+def track_durations(tracks: pd.DataFrame) -> pd.Series:
+    """Seconds between each track's first and last row, by track id."""
+    g = tracks.groupby("track_id", sort=False)["timestamp"]
+    return g.max() - g.min()
