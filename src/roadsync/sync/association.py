@@ -8,6 +8,7 @@ uses the median ground distance over every overlapping frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +19,13 @@ from scipy.optimize import linear_sum_assignment
 from roadsync.geometry.geodesy import wrap_deg
 from roadsync.sync.prepare import segments
 
-__all__ = ["Association", "associate_first_frame", "associate_trajectories", "reference_at"]
+__all__ = [
+    "Association",
+    "associate_first_frame",
+    "associate_trajectories",
+    "bucket_values",
+    "reference_at",
+]
 
 
 @dataclass
@@ -194,10 +201,11 @@ def scaled_distance(
     return np.hypot(along / scale, across)
 
 
-def _bucket_grid(
+def _bucket_slots(
     ref_local: pd.DataFrame,
-) -> tuple[float, float, NDArray, NDArray, NDArray, list[str], NDArray, NDArray]:
-    """Reference positions in a padded (time bucket x slot) grid at the sensor's rate."""
+) -> tuple[float, float, NDArray, NDArray, int, int, NDArray, list[str]]:
+    """The (time bucket, slot) of every reference row at the sensor's rate: t0, step,
+    bucket, slot, number of buckets and slots, track codes, track ids."""
     t = ref_local["timestamp"].to_numpy(float)
     codes, ref_ids = pd.factorize(ref_local["track_id"], sort=True)
     order = np.lexsort((t, codes))
@@ -207,9 +215,33 @@ def _bucket_grid(
     step = float(np.median(steps)) if len(steps) else 0.1
     t0 = float(t.min())
     b = np.rint((t - t0) / step).astype(np.int64)
-    nb = int(b.max()) + 1
     slot = pd.Series(b).groupby(b).cumcount().to_numpy()
-    ns = int(slot.max()) + 1
+    return (
+        t0,
+        step,
+        b,
+        slot,
+        int(b.max()) + 1,
+        int(slot.max()) + 1,
+        codes,
+        [str(x) for x in ref_ids],
+    )
+
+
+def bucket_values(ref_local: pd.DataFrame, column: str) -> NDArray:
+    """A reference column in the (time bucket x slot) layout of ``_bucket_grid``."""
+    _, _, b, slot, nb, ns, _, _ = _bucket_slots(ref_local)
+    out = np.full((nb, ns), np.nan)
+    out[b, slot] = ref_local[column].to_numpy(float)
+    return out
+
+
+def _bucket_grid(
+    ref_local: pd.DataFrame,
+) -> tuple[float, float, NDArray, NDArray, NDArray, list[str], NDArray, NDArray]:
+    """Reference positions in a padded (time bucket x slot) grid at the sensor's rate."""
+    t0, step, b, slot, nb, ns, codes, ref_ids = _bucket_slots(ref_local)
+    t = ref_local["timestamp"].to_numpy(float)
     pe = np.full((nb, ns), np.nan)
     pn = np.full((nb, ns), np.nan)
     pid = np.full((nb, ns), -1, np.int64)
@@ -220,7 +252,7 @@ def _bucket_grid(
     last = np.full(len(ref_ids), -np.inf)
     np.minimum.at(first, codes, t)
     np.maximum.at(last, codes, t)
-    return t0, step, pe, pn, pid, [str(x) for x in ref_ids], first, last
+    return t0, step, pe, pn, pid, ref_ids, first, last
 
 
 def associate_trajectories(
@@ -236,6 +268,7 @@ def associate_trajectories(
     origin_en: tuple[float, float] = (0.0, 0.0),
     range_scale_m: float = np.inf,
     max_range_scale: float = np.inf,
+    pair_distance: Callable[[NDArray, NDArray], NDArray] | None = None,
 ) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
@@ -246,10 +279,18 @@ def associate_trajectories(
     fewer than ``min_near_fraction`` of those samples are not candidates.
     Fragments of one vehicle (id switches) that do not overlap in time may share one
     reference track. ``grid`` is ``_bucket_grid(ref_local)``, when the caller keeps it.
+    ``pair_distance(rows, buckets)``: instead of the distance of ``cam_ground``'s
+    positions, the (rows x slots) scaled distances of each row (index into
+    ``cam_ground``) to each reference slot of its time bucket, NaN for none (e.g. the
+    footprint the box would have if it were that reference vehicle, with its size).
     """
     cam = cam_ground if cam_ids is None else cam_ground[cam_ground["track_id"].isin(cam_ids)]
     ref = ref_local if ref_ids is None else ref_local[ref_local["track_id"].isin(ref_ids)]
-    cam = cam[np.isfinite(cam["east_m"].to_numpy(float))]
+    keep = np.isfinite(cam["east_m"].to_numpy(float))
+    cam_index = np.flatnonzero(keep) if cam_ids is None else np.full(keep.sum(), -1)
+    cam = cam[keep]
+    if pair_distance is not None and cam_ids is not None:
+        raise ValueError("pair_distance needs cam_ids=None (rows index cam_ground)")
     if cam.empty or ref.empty:
         return Association(camera_ids=list(cam_ids or []), reference_ids=list(ref_ids or []))
     t0, step, pe, pn, pid, rids, first, last = grid if grid is not None else _bucket_grid(ref)
@@ -260,10 +301,14 @@ def associate_trajectories(
     inside = (b >= 0) & (b < pe.shape[0])
     ce, cn = cam["east_m"].to_numpy(float), cam["north_m"].to_numpy(float)
     s = np.flatnonzero(inside)
-    dist = scaled_distance(
-        pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en, range_scale_m, max_range_scale
-    )
-    near = dist < gate_m
+    if pair_distance is None:
+        dist = scaled_distance(
+            pe[b[s]], pn[b[s]], ce[s, None], cn[s, None], origin_en, range_scale_m, max_range_scale
+        )
+    else:
+        dist = pair_distance(cam_index[s], b[s])
+    with np.errstate(invalid="ignore"):
+        near = dist < gate_m
     si, slot = np.nonzero(near)
     pc = ccodes[s[si]]
     pr = pid[b[s[si]], slot]

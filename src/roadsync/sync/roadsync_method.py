@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -36,7 +36,9 @@ from roadsync.sync.association import (
     Association,
     _bucket_grid,
     associate_trajectories,
+    bucket_values,
     reference_at,
+    scaled_distance,
 )
 from roadsync.sync.common import (
     CameraOutcome,
@@ -51,6 +53,7 @@ from roadsync.sync.localize import (
     BORDER_MARGIN_PX,
     IDEAL_COLUMNS,
     PRIOR_COLUMNS,
+    footprint_centres,
     track_footprints,
     with_ideal_boxes,
     with_size_prior,
@@ -353,6 +356,30 @@ class _Context:
     max_range_m: float  # how far from the pole the reference sees vehicles
     full: FitSpace
     early: FitSpace
+    # the association rows' boxes (as detected, ideal) and class size priors, and the
+    # reference's heading and size in the (time bucket x slot) grid
+    assoc_boxes: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    assoc_ideal: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    assoc_prior: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    ref_heading: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    ref_size: tuple[FloatArray, ...] = ()
+
+    def __post_init__(self) -> None:
+        rows = self.assoc_rows
+        self.assoc_boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
+        self.assoc_ideal = (
+            rows[list(IDEAL_COLUMNS)].to_numpy(float)
+            if all(c in rows.columns for c in IDEAL_COLUMNS)
+            else self.assoc_boxes
+        )
+        self.assoc_prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
+        self.ref_heading = bucket_values(self.ref_local, "heading_deg")
+        self.ref_size = tuple(
+            bucket_values(self.ref_local, c)
+            if c in self.ref_local.columns
+            else np.full(self.ref_heading.shape, np.nan)
+            for c in ("length_m", "width_m", "height_m")
+        )
 
 
 @dataclass
@@ -372,20 +399,70 @@ def _associate(
     ctx: _Context, camera: PinholeCamera, offset: float, gate: float, overlap_s: float
 ) -> Association:
     """Trajectory association of the sampled rows whose footprints fall where the
-    reference sees vehicles; a pair needs ``overlap_s`` seconds of common samples."""
+    reference sees vehicles; a pair needs ``overlap_s`` seconds of common samples. A
+    box is compared with a reference vehicle through the footprint it would have if it
+    were that vehicle (the reference's size and heading), so that class names and
+    class priors (a "truck" of one dataset is a tractor, of another a rigid lorry)
+    do not decide which of two neighbours it is."""
     cfg = ctx.cfg
-    ground = camera_ground(camera, ctx.assoc_rows, offset)
-    rng = np.hypot(ground["east_m"] - camera.east_m, ground["north_m"] - camera.north_m)
-    ground = ground[(rng <= 1.2 * ctx.max_range_m + 10.0).to_numpy()]
+    rows = ctx.assoc_rows
+    ground = camera_ground(camera, rows, offset)
+    origin = (camera.east_m, camera.north_m)
+    rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
+    sel = rng <= 1.2 * ctx.max_range_m + 10.0
+    ground = ground[sel].reset_index(drop=True)
+    boxes, ideal = ctx.assoc_boxes[sel], ctx.assoc_ideal[sel]
+    prior = ctx.assoc_prior[sel]
+    est_e, est_n = ground["east_m"].to_numpy(), ground["north_m"].to_numpy()
+    g = ctx.grid
+
+    def pair_distance(r_idx: NDArray, buckets: NDArray) -> NDArray:
+        pe, pn = g[2][buckets], g[3][buckets]
+        coarse = scaled_distance(
+            pe,
+            pn,
+            est_e[r_idx, None],
+            est_n[r_idx, None],
+            origin,
+            cfg.range_scale_m,
+            cfg.max_range_scale,
+        )
+        with np.errstate(invalid="ignore"):
+            ii, jj = np.nonzero(coarse < 3.0 * gate + 15.0)
+        r, bk = r_idx[ii], buckets[ii]
+        size = np.stack([ctx.ref_size[k][bk, jj] for k in range(3)], axis=1)
+        size = np.where(np.isfinite(size) & (size > 0), size, prior[r])
+        en = footprint_centres(
+            camera,
+            boxes[r],
+            ctx.ref_heading[bk, jj],
+            size[:, 0],
+            size[:, 1],
+            size[:, 2],
+            ideal_px=ideal[r],
+        )
+        out = np.full(pe.shape, np.nan)
+        out[ii, jj] = scaled_distance(
+            pe[ii, jj],
+            pn[ii, jj],
+            en[:, 0],
+            en[:, 1],
+            origin,
+            cfg.range_scale_m,
+            cfg.max_range_scale,
+        )
+        return out
+
     return associate_trajectories(
         ground,
         ctx.ref_local,
         gate_m=gate,
         min_common=max(2, round(overlap_s / cfg.association_step_s)),
         grid=ctx.grid,
-        origin_en=(camera.east_m, camera.north_m),
+        origin_en=origin,
         range_scale_m=cfg.range_scale_m,
         max_range_scale=cfg.max_range_scale,
+        pair_distance=pair_distance,
     )
 
 
