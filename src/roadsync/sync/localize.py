@@ -586,9 +586,14 @@ def track_headings(
     return out
 
 
-def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) -> FloatArray:
-    """Footprint centres (n, 2) of tracked boxes: class size priors, and the heading of
-    travel from the track itself (first from the box bottoms, then from the centres)."""
+def track_footprints(
+    cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1, *, track_sizes: bool = False
+) -> FloatArray:
+    """Footprint centres (n, 2) of tracked boxes: the heading of travel from the track
+    itself (first from the box bottoms, then from the centres), and the vehicle's size
+    from its class prior or, with ``track_sizes``, estimated per track from all its
+    whole boxes (``vehicle_size.estimate_track_sizes``; the class prior, where a known
+    class is given, as a weak prior, a generic vehicle's otherwise)."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     with_prior = with_size_prior(tracks)
@@ -606,6 +611,18 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
         points = footprint_centres(
             cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
         )
+    if track_sizes and len(tracks):
+        heading = track_headings(ids, times, points, cam.heading_deg)
+        codes, size, sd = _track_sizes(cam, tracks, boxes, heading)
+        length, width, height = (size[codes, k] for k in range(3))
+        spread = tuple(sd[codes, k] for k in range(3))
+        points = footprint_centres(
+            cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
+        )
+        heading = track_headings(ids, times, points, cam.heading_deg)
+        points = footprint_centres(
+            cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
+        )
     # a box cut by the image bottom (or wider than the image) is placed through the
     # vehicle's height or size prior, metres off for a truck under a low pole: where the
     # same track has whole boxes a moment before or after, its motion places it better
@@ -618,6 +635,29 @@ def track_footprints(cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1) 
     if weak.any():
         points = bridge_weak_rows(ids, times, points, ~weak)
     return points
+
+
+def _track_sizes(
+    cam: PinholeCamera, tracks: pd.DataFrame, boxes: FloatArray, heading: FloatArray
+) -> tuple[NDArray, FloatArray, FloatArray]:
+    """Track codes per row, and each track's estimated size and its spread."""
+    from roadsync.sync.vehicle_size import GENERIC_SIZE, GENERIC_SIZE_SD, estimate_track_sizes
+
+    codes, _ = pd.factorize(tracks["track_id"].to_numpy())
+    n = int(codes.max()) + 1
+    prior = np.tile(np.array(GENERIC_SIZE), (n, 1))
+    prior_sd = np.tile(np.array(GENERIC_SIZE_SD), (n, 1))
+    if "class" in tracks.columns:
+        first = np.full(n, -1)
+        first[codes[::-1]] = np.arange(len(codes))[::-1]
+        names = tracks["class"].to_numpy()[first].astype(str)
+        for k, name in enumerate(names):
+            cls = name.lower()
+            if cls in SIZE_PRIORS:  # a weak prior: twice the class's spread
+                prior[k] = SIZE_PRIORS[cls]
+                prior_sd[k] = np.maximum(2.0 * np.array(SIZE_PRIOR_SD[cls]), [0.5, 0.15, 0.2])
+    size, sd = estimate_track_sizes(cam, boxes, codes, heading, prior, prior_sd)
+    return codes, size, sd
 
 
 def bridge_weak_rows(
@@ -689,7 +729,7 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
         lat, lon = paper_geodetic(d, a, camera.lat, camera.lon)
         en = plane.enu(lat, lon)
     else:
-        en = track_footprints(cam, tracks)
+        en = track_footprints(cam, tracks, track_sizes=True)
         lat, lon = plane.geodetic(en[:, 0], en[:, 1])
     out = pd.DataFrame(
         {

@@ -1,0 +1,141 @@
+"""Per-track vehicle size from the track's own boxes (class-free).
+
+A 2D box is the bounding rectangle of the vehicle's projected 3D box, so a box gives four
+numbers for five unknowns (the footprint centre's two coordinates and the length, width
+and height); the vehicle's size is the same in every box of its track, and its position
+follows from the box in closed form once the size is known (``footprint_centres``: the
+bottom row and the side columns). What is left over is what the size must explain: the
+top edge (through the height) and the two side edges' agreement (through the length and
+width seen at the vehicle's angle to the view). So for each track the size is solved by
+damped Gauss-Newton on those residuals over all its whole boxes (those not cut by the
+image border), vectorised over tracks, with a prior that is weak when a class is known
+(its typical size) and generic otherwise; a vehicle seen from one angle only leans on the
+prior's tight width, one seen turning or passing determines its size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from roadsync.geometry.camera import PinholeCamera, ideal_boxes
+
+__all__ = ["GENERIC_SIZE", "GENERIC_SIZE_SD", "estimate_track_sizes"]
+
+FloatArray = NDArray[np.float64]
+
+# a class-free vehicle: between a car and a truck, the width held tight (lanes and legal
+# limits), the length and height loose
+GENERIC_SIZE = (5.0, 2.0, 1.9)
+GENERIC_SIZE_SD = (3.0, 0.3, 0.9)
+_LOWER = np.array([1.5, 0.6, 0.8])
+_UPPER = np.array([25.0, 3.2, 5.0])
+_STEP = np.array([0.05, 0.02, 0.02])  # metres, for the numerical Jacobian
+
+
+def estimate_track_sizes(
+    cam: PinholeCamera,
+    boxes_px: FloatArray,
+    codes: NDArray[np.intp],
+    heading_deg: FloatArray,
+    prior_m: FloatArray,
+    prior_sd_m: FloatArray,
+    *,
+    whole: NDArray[np.bool_] | None = None,
+    iterations: int = 6,
+    pixel_sigma_px: float = 1.5,
+    relative_sigma: float = 0.02,
+) -> tuple[FloatArray, FloatArray]:
+    """Length, width, height (n_tracks, 3) and their standard deviations of the tracks
+    ``codes`` (0..n_tracks-1 per row) from their boxes (rows, 4, as detected).
+
+    ``prior_m`` / ``prior_sd_m``: (n_tracks, 3) mean and spread of each track's size;
+    ``whole``: the rows whose four edges are the vehicle's (default: not within the
+    border margin); a track without whole boxes keeps its prior. The box edge noise is
+    ``pixel_sigma_px`` plus ``relative_sigma`` of the box's size.
+    """
+    from roadsync.sync.localize import BORDER_MARGIN_PX, footprint_centres
+    from roadsync.sync.lsq_fit import project_boxes
+
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    n_tracks = len(prior_m)
+    size = np.array(prior_m, dtype=float, copy=True)
+    sd = np.array(prior_sd_m, dtype=float, copy=True)
+    if whole is None:
+        m = BORDER_MARGIN_PX
+        whole = (
+            (b[:, 0] > m) & (b[:, 1] > m) & (b[:, 2] < cam.width - m) & (b[:, 3] < cam.height - m)
+        )
+    rows = np.flatnonzero(whole & np.isfinite(heading_deg))
+    if len(rows) == 0 or n_tracks == 0:
+        return size, sd
+    k = np.asarray(codes)[rows]
+    box = b[rows]
+    ideal = ideal_boxes(cam, box)
+    psi = np.asarray(heading_deg, dtype=float)[rows]
+    span = np.maximum(box[:, 2:] - box[:, :2], 1.0)  # width, height in pixels
+    sigma = pixel_sigma_px + relative_sigma * np.concatenate([span, span], axis=1)[:, [0, 1, 0, 1]]
+    inv_prior = 1.0 / np.maximum(sd, 1e-3) ** 2  # (n_tracks, 3)
+    lam = np.full(n_tracks, 1e-2)
+
+    def residuals(sz: FloatArray) -> FloatArray:
+        s = sz[k]
+        centre = footprint_centres(cam, box, psi, s[:, 0], s[:, 1], s[:, 2], ideal_px=ideal)
+        pred = project_boxes(cam, centre, psi, s)
+        r = (pred - ideal) / sigma
+        return np.where(np.isfinite(r), r, 0.0)
+
+    def cost(sz: FloatArray, r: FloatArray) -> FloatArray:
+        data = np.bincount(k, np.sum(_huber(r), axis=1), minlength=n_tracks)
+        return data + np.sum((sz - prior_m) ** 2 * inv_prior, axis=1)
+
+    r = residuals(size)
+    c = cost(size, r)
+    for _ in range(iterations):
+        jac = np.empty((len(rows), 4, 3))
+        for j in range(3):
+            moved = size.copy()
+            moved[:, j] += _STEP[j]
+            jac[:, :, j] = (residuals(moved) - r) / _STEP[j]
+        w = _huber_weight(r)  # IRLS weights of the robust loss
+        jtj = np.einsum("rei,re,rej->rij", jac, w, jac)
+        jtr = np.einsum("rei,re,re->ri", jac, w, r)
+        a = np.zeros((n_tracks, 3, 3))
+        g = np.zeros((n_tracks, 3))
+        np.add.at(a, k, jtj)
+        np.add.at(g, k, jtr)
+        a_p = a + np.eye(3)[None] * inv_prior[:, None, :]
+        g_p = g + (size - prior_m) * inv_prior
+        damped = (
+            a_p
+            + lam[:, None, None] * np.eye(3)[None] * np.diagonal(a_p, axis1=1, axis2=2)[:, None, :]
+        )
+        step = -np.linalg.solve(damped, g_p[..., None])[..., 0]
+        trial = np.clip(size + step, _LOWER, _UPPER)
+        r_t = residuals(trial)
+        c_t = cost(trial, r_t)
+        better = c_t < c
+        size = np.where(better[:, None], trial, size)
+        c = np.where(better, c_t, c)
+        lam = np.where(better, lam * 0.3, lam * 10.0)
+        r = residuals(size)
+    # spread: the Gauss-Newton curvature with the prior
+    jac = np.empty((len(rows), 4, 3))
+    for j in range(3):
+        moved = size.copy()
+        moved[:, j] += _STEP[j]
+        jac[:, :, j] = (residuals(moved) - r) / _STEP[j]
+    a = np.zeros((n_tracks, 3, 3))
+    np.add.at(a, k, np.einsum("rei,rej->rij", jac, jac))
+    cov = np.linalg.inv(a + np.eye(3)[None] * inv_prior[:, None, :])
+    return size, np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+
+
+def _huber(r: FloatArray, c: float = 2.0) -> FloatArray:
+    a = np.abs(r)
+    return np.where(a <= c, r * r, 2.0 * c * a - c * c)
+
+
+def _huber_weight(r: FloatArray, c: float = 2.0) -> FloatArray:
+    a = np.abs(r)
+    return np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
