@@ -592,8 +592,10 @@ def track_footprints(
     """Footprint centres (n, 2) of tracked boxes: the heading of travel from the track
     itself (first from the box bottoms, then from the centres), and the vehicle's size
     from its class prior or, with ``track_sizes``, estimated per track from all its
-    whole boxes (``vehicle_size.estimate_track_sizes``; the class prior, where a known
-    class is given, as a weak prior, a generic vehicle's otherwise)."""
+    whole boxes (``vehicle_size.estimate_track_sizes``, from a generic vehicle's prior)
+    for the tracks without a known class (measured on generated scenes: with a known
+    class its prior places vehicles better than an estimate from boxes whose heading of
+    travel is a few degrees off; without one, the estimate halves the error)."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     with_prior = with_size_prior(tracks)
@@ -611,11 +613,14 @@ def track_footprints(
         points = footprint_centres(
             cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
         )
-    if track_sizes and len(tracks):
+    unknown = _unknown_class(tracks) if track_sizes else np.zeros(len(tracks), bool)
+    if unknown.any():
         heading = track_headings(ids, times, points, cam.heading_deg)
         codes, size, sd = _track_sizes(cam, tracks, boxes, heading)
-        length, width, height = (size[codes, k] for k in range(3))
-        spread = tuple(sd[codes, k] for k in range(3))
+        length, width, height = (
+            np.where(unknown, size[codes, k], x) for k, x in enumerate((length, width, height))
+        )
+        spread = tuple(np.where(unknown, sd[codes, k], x) for k, x in enumerate(spread))
         points = footprint_centres(
             cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
         )
@@ -637,6 +642,14 @@ def track_footprints(
     return points
 
 
+def _unknown_class(tracks: pd.DataFrame) -> NDArray[np.bool_]:
+    """Rows whose class is not one of SIZE_PRIORS' (or that have no class at all)."""
+    if "class" not in tracks.columns:
+        return np.ones(len(tracks), bool)
+    names = tracks["class"].astype(str).str.lower()
+    return ~names.isin(list(SIZE_PRIORS)).to_numpy()
+
+
 def _track_sizes(
     cam: PinholeCamera, tracks: pd.DataFrame, boxes: FloatArray, heading: FloatArray
 ) -> tuple[NDArray, FloatArray, FloatArray]:
@@ -653,9 +666,9 @@ def _track_sizes(
         names = tracks["class"].to_numpy()[first].astype(str)
         for k, name in enumerate(names):
             cls = name.lower()
-            if cls in SIZE_PRIORS:  # a weak prior: twice the class's spread
+            if cls in SIZE_PRIORS:  # the class prior with its spread
                 prior[k] = SIZE_PRIORS[cls]
-                prior_sd[k] = np.maximum(2.0 * np.array(SIZE_PRIOR_SD[cls]), [0.5, 0.15, 0.2])
+                prior_sd[k] = np.array(SIZE_PRIOR_SD[cls])
     size, sd = estimate_track_sizes(cam, boxes, codes, heading, prior, prior_sd)
     return codes, size, sd
 
@@ -716,21 +729,37 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
     """lat/lon of each row's footprint centre, rows in the input's order.
 
     ``timestamp`` is returned on the site clock (camera time minus time_offset_s). Rows
-    that cannot be localised (at or above the horizon) get NaN lat/lon.
+    that cannot be localised get NaN lat/lon and say why in ``flag``: ``outside_image``
+    (a box wholly outside the camera's image: never extrapolated), ``empty_box`` (zero or
+    negative size, or not finite), ``above_horizon`` (the box's ground point is not on
+    the road); ``flag`` is empty for the others.
     """
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    finite = np.isfinite(boxes).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        empty = ~finite | (boxes[:, 0] >= boxes[:, 2]) | (boxes[:, 1] >= boxes[:, 3])
+        outside = ~empty & (
+            (boxes[:, 2] <= 0)
+            | (boxes[:, 3] <= 0)
+            | (boxes[:, 0] >= camera.width)
+            | (boxes[:, 1] >= camera.height)
+        )
+    ok = ~(empty | outside)
     cam = camera.pinhole()
     plane = TangentPlane(camera.lat, camera.lon)
+    en = np.full((len(tracks), 2), np.nan)
     if camera.model == "paper-lphi":
         p = PaperParams(camera.vfov_deg, camera.pitch_deg, camera.height_m, camera.heading_deg)
         d, a = paper_distance_bearing(
-            0.5 * (boxes[:, 0] + boxes[:, 2]), boxes[:, 3], camera.width, camera.height, p
+            0.5 * (boxes[ok, 0] + boxes[ok, 2]), boxes[ok, 3], camera.width, camera.height, p
         )
-        lat, lon = paper_geodetic(d, a, camera.lat, camera.lon)
-        en = plane.enu(lat, lon)
-    else:
-        en = track_footprints(cam, tracks, track_sizes=True)
-        lat, lon = plane.geodetic(en[:, 0], en[:, 1])
+        lat_ok, lon_ok = paper_geodetic(d, a, camera.lat, camera.lon)
+        en[ok] = np.asarray(plane.enu(lat_ok, lon_ok))[..., :2].reshape(-1, 2)
+    elif ok.any():
+        en[ok] = track_footprints(cam, tracks[ok], track_sizes=True)
+    lat, lon = plane.geodetic(en[:, 0], en[:, 1])
+    flag = np.where(empty, "empty_box", np.where(outside, "outside_image", ""))
+    flag = np.where(ok & ~np.isfinite(en).all(axis=1), "above_horizon", flag)
     out = pd.DataFrame(
         {
             "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
@@ -739,6 +768,7 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
             "lon": lon,
             "east_m": en[:, 0],
             "north_m": en[:, 1],
+            "flag": flag,
         }
     )
     return out

@@ -10,10 +10,15 @@ width seen at the vehicle's angle to the view). So for each track the size is so
 damped Gauss-Newton on those residuals over all its whole boxes (those not cut by the
 image border), vectorised over tracks, with a prior that is weak when a class is known
 (its typical size) and generic otherwise; a vehicle seen from one angle only leans on the
-prior's tight width, one seen turning or passing determines its size.
+prior's tight width, one seen turning or passing determines its size. The heading of
+travel taken from a track is off by a few degrees for slow and standing vehicles, and a
+few degrees turn length into width: each track's heading correction is solved with its
+size (a prior of ``HEADING_SD_DEG``), so that the size does not absorb it.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,7 +35,9 @@ GENERIC_SIZE = (5.0, 2.0, 1.9)
 GENERIC_SIZE_SD = (3.0, 0.3, 0.9)
 _LOWER = np.array([1.5, 0.6, 0.8])
 _UPPER = np.array([25.0, 3.2, 5.0])
-_STEP = np.array([0.05, 0.02, 0.02])  # metres, for the numerical Jacobian
+_STEP = np.array([0.05, 0.02, 0.02, 0.1])  # metres and degrees, numerical Jacobian
+HEADING_SD_DEG = 4.0
+_MAX_TURN_DEG = 15.0
 
 
 def estimate_track_sizes(
@@ -78,57 +85,63 @@ def estimate_track_sizes(
     inv_prior = 1.0 / np.maximum(sd, 1e-3) ** 2  # (n_tracks, 3)
     lam = np.full(n_tracks, 1e-2)
 
-    def residuals(sz: FloatArray) -> FloatArray:
-        s = sz[k]
-        centre = footprint_centres(cam, box, psi, s[:, 0], s[:, 1], s[:, 2], ideal_px=ideal)
-        pred = project_boxes(cam, centre, psi, s)
+    def residuals(theta: FloatArray) -> FloatArray:
+        s = theta[k, :3]
+        turned = psi + theta[k, 3]
+        centre = footprint_centres(cam, box, turned, s[:, 0], s[:, 1], s[:, 2], ideal_px=ideal)
+        pred = project_boxes(cam, centre, turned, s)
         r = (pred - ideal) / sigma
         return np.where(np.isfinite(r), r, 0.0)
 
-    def cost(sz: FloatArray, r: FloatArray) -> FloatArray:
+    def cost(theta: FloatArray, r: FloatArray) -> FloatArray:
         data = np.bincount(k, np.sum(_huber(r), axis=1), minlength=n_tracks)
-        return data + np.sum((sz - prior_m) ** 2 * inv_prior, axis=1)
+        return data + np.sum((theta - prior4) ** 2 * inv4, axis=1)
 
-    r = residuals(size)
-    c = cost(size, r)
+    theta = np.column_stack([size, np.zeros(n_tracks)])  # length, width, height, turn
+    prior4 = np.column_stack([np.asarray(prior_m, dtype=float), np.zeros(n_tracks)])
+    inv4 = np.column_stack([inv_prior, np.full(n_tracks, 1.0 / HEADING_SD_DEG**2)])
+    lower = np.append(_LOWER, -_MAX_TURN_DEG)
+    upper = np.append(_UPPER, _MAX_TURN_DEG)
+    r = residuals(theta)
+    c = cost(theta, r)
     for _ in range(iterations):
-        jac = np.empty((len(rows), 4, 3))
-        for j in range(3):
-            moved = size.copy()
-            moved[:, j] += _STEP[j]
-            jac[:, :, j] = (residuals(moved) - r) / _STEP[j]
+        jac = _jacobian(residuals, theta, r)
         w = _huber_weight(r)  # IRLS weights of the robust loss
-        jtj = np.einsum("rei,re,rej->rij", jac, w, jac)
-        jtr = np.einsum("rei,re,re->ri", jac, w, r)
-        a = np.zeros((n_tracks, 3, 3))
-        g = np.zeros((n_tracks, 3))
-        np.add.at(a, k, jtj)
-        np.add.at(g, k, jtr)
-        a_p = a + np.eye(3)[None] * inv_prior[:, None, :]
-        g_p = g + (size - prior_m) * inv_prior
-        damped = (
-            a_p
-            + lam[:, None, None] * np.eye(3)[None] * np.diagonal(a_p, axis1=1, axis2=2)[:, None, :]
-        )
+        a = np.zeros((n_tracks, 4, 4))
+        g = np.zeros((n_tracks, 4))
+        np.add.at(a, k, np.einsum("rei,re,rej->rij", jac, w, jac))
+        np.add.at(g, k, np.einsum("rei,re,re->ri", jac, w, r))
+        a_p = a + np.eye(4)[None] * inv4[:, None, :]
+        g_p = g + (theta - prior4) * inv4
+        diag = np.diagonal(a_p, axis1=1, axis2=2)
+        damped = a_p + lam[:, None, None] * np.eye(4)[None] * diag[:, None, :]
         step = -np.linalg.solve(damped, g_p[..., None])[..., 0]
-        trial = np.clip(size + step, _LOWER, _UPPER)
+        trial = np.clip(theta + step, lower, upper)
         r_t = residuals(trial)
         c_t = cost(trial, r_t)
         better = c_t < c
-        size = np.where(better[:, None], trial, size)
+        theta = np.where(better[:, None], trial, theta)
         c = np.where(better, c_t, c)
         lam = np.where(better, lam * 0.3, lam * 10.0)
-        r = residuals(size)
+        r = residuals(theta)
     # spread: the Gauss-Newton curvature with the prior
-    jac = np.empty((len(rows), 4, 3))
-    for j in range(3):
-        moved = size.copy()
+    jac = _jacobian(residuals, theta, r)
+    a = np.zeros((n_tracks, 4, 4))
+    np.add.at(a, k, np.einsum("rei,rej->rij", jac, jac))
+    cov = np.linalg.inv(a + np.eye(4)[None] * inv4[:, None, :])
+    spread = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+    return theta[:, :3], spread[:, :3]
+
+
+def _jacobian(
+    residuals: Callable[[FloatArray], FloatArray], theta: FloatArray, r: FloatArray
+) -> FloatArray:
+    jac = np.empty((*r.shape, theta.shape[1]))
+    for j in range(theta.shape[1]):
+        moved = theta.copy()
         moved[:, j] += _STEP[j]
         jac[:, :, j] = (residuals(moved) - r) / _STEP[j]
-    a = np.zeros((n_tracks, 3, 3))
-    np.add.at(a, k, np.einsum("rei,rej->rij", jac, jac))
-    cov = np.linalg.inv(a + np.eye(3)[None] * inv_prior[:, None, :])
-    return size, np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+    return jac
 
 
 def _huber(r: FloatArray, c: float = 2.0) -> FloatArray:
