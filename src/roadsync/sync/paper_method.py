@@ -134,6 +134,104 @@ def _collect(
     return pts[np.isfinite(pts["distance_m"])].reset_index(drop=True), assocs
 
 
+def _trajectory_check(
+    entry: CameraEntry,
+    cam: pd.DataFrame,
+    ref_local: pd.DataFrame,
+    pts: pd.DataFrame,
+    p: PaperParams,
+    rmse_m: float,
+    cfg: SyncConfig,
+) -> dict[str, Any]:
+    """Each matched pair over the whole time both tracks exist, not only the window's
+    frames the fit saw: the median distance between the camera track localised with the
+    fitted L_phi and its LiDAR track. A pair whose median is beyond max(2 gates, 3 x the
+    fit's own RMSE) contradicts the fit (a wrong match, or a camera fitted to one)."""
+    pairs = pts[["track_id", "ref_id"]].drop_duplicates("track_id")
+    rows = cam[cam["track_id"].isin(pairs["track_id"])]
+    ref_ids = rows["track_id"].map(dict(zip(pairs["track_id"], pairs["ref_id"], strict=True)))
+    loc = _localise_paper(rows, entry, p)
+    est = _ground_en(loc["distance_m"].to_numpy(), loc["bearing_deg"].to_numpy())
+    ref = reference_at(
+        ref_local, ref_ids.to_numpy(), rows["timestamp"].to_numpy(float), max_gap_s=0.5
+    )
+    d = np.hypot(est[:, 0] - ref["east_m"].to_numpy(), est[:, 1] - ref["north_m"].to_numpy())
+    per_pair = pd.Series(d).groupby(rows["track_id"].to_numpy()).median().dropna()
+    limit = max(2.0 * cfg.gate_m, 3.0 * (rmse_m if np.isfinite(rmse_m) else 0.0))
+    bad = per_pair[per_pair > limit]
+    return {
+        "rmse_m": rmse_m,
+        "pairs": len(per_pair),
+        "contradicted": len(bad),
+        "limit_m": limit,
+        "median_m": float(per_pair.median()) if len(per_pair) else float("nan"),
+    }
+
+
+def _paper_status(
+    fit: Any,
+    p: PaperParams,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    n_tracks: int,
+    n_points: int,
+    check: dict[str, Any],
+    cfg: SyncConfig,
+) -> tuple[str, list[str]]:
+    """The same rules as roadsync's fits (``quality.assess``) where the paper's model has
+    the figures: too few vehicles, parameters at their bounds, a fit that made its own
+    loss worse, matched trajectories the fit contradicts."""
+    failed: list[str] = []
+    reasons: list[str] = []
+    if n_tracks < cfg.min_matched_tracks:
+        failed.append(
+            f"only {n_tracks} matched vehicles (< {cfg.min_matched_tracks}): too few to "
+            "vouch for a calibration"
+        )
+    elif n_tracks < cfg.min_ok_tracks:
+        reasons.append(
+            f"only {n_tracks} matched vehicles (< {cfg.min_ok_tracks}): one wrong match "
+            "would go unnoticed"
+        )
+    if n_points < cfg.min_points:
+        reasons.append(f"only {n_points} matched points (< {cfg.min_points})")
+    if not fit.converged:
+        reasons.append(f"Adam did not settle in {fit.iterations} iterations")
+    values = np.array([p.vfov_deg, p.pitch_deg, p.height_m, p.heading_deg])
+    names = ("vfov_deg", "pitch_deg", "height_m", "heading_deg")
+    span = upper - lower
+    at = [
+        f"{n} at its bound ({v:.3g} in [{lo:.3g}, {hi:.3g}])"
+        for n, v, lo, hi, w in zip(names, values, lower, upper, span, strict=True)
+        if v - lo < 1e-3 * w or hi - v < 1e-3 * w
+    ]
+    (failed if len(at) >= 2 else reasons).extend(
+        [f"{len(at)} parameters at their bounds: " + "; ".join(at)] if len(at) >= 2 else at
+    )
+    if fit.loss_final > fit.loss_initial * (1 + 1e-6):
+        failed.append(
+            f"the fit is worse than its start on its own matched data (loss "
+            f"{fit.loss_final:.4g} > {fit.loss_initial:.4g})"
+        )
+    rmse = check.get("rmse_m", float("nan"))
+    if not np.isfinite(rmse) or rmse > 3.0:
+        reasons.append(
+            f"matched positions are {rmse:.1f} m RMS from the LiDAR under the fitted camera "
+            "(> 3 m)"
+        )
+    share = check["contradicted"] / max(check["pairs"], 1)
+    text = (
+        f"{check['contradicted']} of {check['pairs']} matched trajectories are more than "
+        f"{check['limit_m']:.1f} m from their LiDAR track under the fitted camera"
+    )
+    if share > 0.5:
+        failed.append(text + ": the fit does not describe its data")
+    elif share > 0.2:
+        reasons.append(text)
+    status = "failed" if failed else ("degraded" if reasons else "ok")
+    return status, failed + reasons
+
+
 def _ground_en(d: np.ndarray, a_deg: np.ndarray) -> np.ndarray:
     a = np.radians(a_deg)
     return np.stack([d * np.sin(a), d * np.cos(a)], axis=-1)
@@ -211,15 +309,8 @@ def sync_camera_paper(
         _ground_en(*paper_distance_bearing(u, v, entry.width, entry.height, p)), ref_en
     )
     n_tracks = int(pts["track_id"].nunique())
-    status, reasons = "ok", []
-    if n_tracks < cfg.min_matched_tracks:
-        reasons.append(f"only {n_tracks} matched tracks (< {cfg.min_matched_tracks})")
-    if len(pts) < cfg.min_points:
-        reasons.append(f"only {len(pts)} matched points (< {cfg.min_points})")
-    if not fit.converged:
-        reasons.append(f"Adam did not settle in {fit.iterations} iterations")
-    if reasons:
-        status = "degraded"
+    check = _trajectory_check(entry, cam, ref_local, pts, p, after["rmse_l_m"], cfg)
+    status, reasons = _paper_status(fit, p, lower, upper, n_tracks, len(pts), check, cfg)
     camera = CalibratedCamera(
         id=entry.id,
         lat=entry.lat,
@@ -249,6 +340,7 @@ def sync_camera_paper(
         "association_rounds": rounds,
         "loss_initial": fit.loss_initial,
         "loss_final": fit.loss_final,
+        "trajectory_check": check,
         "heading_source": heading_src,
         "heading_algorithm1_deg": est.heading_deg,
         "start": {**p0.__dict__, "source": sv.source},
