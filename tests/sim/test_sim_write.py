@@ -65,7 +65,8 @@ def test_site_folder_follows_the_contract(default_site: Path) -> None:
         df = pd.read_csv(out / cam["tracks"])
         _check_columns(df, CAMERA, cam["tracks"])
         ids = pd.read_csv(out / "truth" / f"{cam['id']}_ids.csv")
-        assert list(ids.columns) == ["timestamp", "track_id", "vehicle_id"]
+        assert list(ids.columns) == ["timestamp", "track_id", "vehicle_id", "kind"]
+        assert set(ids["kind"]) == {"moving"}  # a clean scene: every row a moving vehicle
         assert len(ids) == len(df)
         np.testing.assert_array_equal(ids["track_id"], df["track_id"])
     lidar = pd.read_csv(out / "lidar-1.csv")

@@ -11,6 +11,7 @@ import pandas as pd
 
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.geometry.geodesy import geodetic_from_enu
+from roadsync.sim.background import far_road_vehicles, parked_vehicles
 from roadsync.sim.scenario import ScenarioConfig
 from roadsync.sim.sensors import observe_camera, observe_lidar
 from roadsync.sim.traffic import highway_routes, intersection_routes, simulate_traffic
@@ -26,9 +27,11 @@ class Scenario:
 
     ``vehicles``: the true states every ``dt_s`` on the site clock (timestamp, vehicle_id,
     east_m, north_m, lat, lon, heading_deg, speed_mps, length_m, width_m, height_m, class,
-    and route, movement, lane_group, s_m). ``lidar_tracks`` / ``camera_tracks[id]`` are in
-    the contract's columns (camera timestamps on the camera's clock); ``lidar_ids`` maps
-    track_id to vehicle_id and ``camera_ids[id]`` gives vehicle_id row by row.
+    route, movement, lane_group, s_m, kind: 'moving', 'parked' or 'far', and up_m: the
+    road's height at the footprint centre). ``lidar_tracks`` / ``camera_tracks[id]`` are
+    in the contract's columns (camera timestamps on the camera's clock); ``lidar_ids``
+    maps track_id to vehicle_id and ``camera_ids[id]`` gives vehicle_id (-1 for a false
+    positive) and kind row by row.
     """
 
     config: ScenarioConfig
@@ -40,8 +43,28 @@ class Scenario:
     elapsed_s: float = 0.0
 
     def camera(self, camera_id: str) -> PinholeCamera:
-        """The true camera of ``camera_id`` in the site ENU frame."""
-        return self.config.camera(camera_id).camera()
+        """The true camera of ``camera_id`` in the site ENU frame, over the site's road."""
+        return self.config.true_camera(camera_id)
+
+
+def _world(traffic: pd.DataFrame, config: ScenarioConfig) -> pd.DataFrame:
+    """The traffic with the parked vehicles and those of the far roads (ids after the
+    traffic's), every row's ``kind`` and the road's height ``up_m`` under it."""
+    traffic["kind"] = "moving"
+    first = int(traffic["vehicle_id"].max()) + 1
+    parked = parked_vehicles(config, first, np.random.default_rng([config.seed, 6]))
+    if parked is not None:
+        first = int(parked["vehicle_id"].max()) + 1
+    far = far_road_vehicles(config, first, np.random.default_rng([config.seed, 7]))
+    extras = [df for df in (parked, far) if df is not None]
+    vehicles = traffic
+    if extras:
+        vehicles = pd.concat([traffic, *extras], ignore_index=True)
+        vehicles = vehicles.sort_values(["timestamp", "vehicle_id"], kind="stable")
+        vehicles = vehicles.reset_index(drop=True)
+    east, north = vehicles["east_m"].to_numpy(), vehicles["north_m"].to_numpy()
+    vehicles["up_m"] = config.road_slope_e * east + config.road_slope_n * north
+    return vehicles
 
 
 def simulate(config: ScenarioConfig) -> Scenario:
@@ -50,7 +73,9 @@ def simulate(config: ScenarioConfig) -> Scenario:
     routes = (
         intersection_routes(config) if config.layout == "intersection" else highway_routes(config)
     )
-    vehicles = simulate_traffic(routes, config, np.random.default_rng([config.seed, 1]))
+    vehicles = _world(
+        simulate_traffic(routes, config, np.random.default_rng([config.seed, 1])), config
+    )
     geo = geodetic_from_enu(
         vehicles[["east_m", "north_m"]].to_numpy(), config.origin_lat_deg, config.origin_lon_deg
     )

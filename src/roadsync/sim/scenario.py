@@ -1,49 +1,44 @@
-"""What a generated scene is made of: cameras, the LiDAR, traffic settings, and presets.
+"""What a generated scene is made of: cameras, the LiDAR, the road, traffic and the tracker.
 
 Everything is a frozen dataclass. Positions are in the *site ENU* frame: metres east and
 north of the site origin (``origin_lat_deg``/``origin_lon_deg``, the intersection centre or
-the middle of the road), on the road surface (z = 0). Headings are compass degrees
-(clockwise from north), pitch is positive looking down, as in shared/spec/data-format.md.
+the middle of the road). The road is the plane ``up = road_slope_e * east + road_slope_n *
+north`` through the origin (level by default); vehicles stand on it, square to it. Headings
+are compass degrees (clockwise from north), pitch is positive looking down (against the
+level, gravity frame), as in shared/spec/data-format.md.
 
-Presets (each a function of the seed, which draws the camera parameters and the errors
-of the installer's ``initial:`` values):
-
-* :func:`default_intersection`: four approaches, 2 lanes each way, 60 s signal cycle,
-  four cameras (one per approach, on a pole beside the inbound lanes, facing the centre)
-  and one LiDAR at the centre.
-* :func:`rotated_intersection`: the same, rotated 35 deg clockwise off north.
-* :func:`clock_offset_intersection`: the same, with ``cam-north``'s clock 0.3 s ahead.
-* :func:`highway`: a straight 3+3-lane road in free flow, two cameras, one LiDAR.
-* :func:`long_focus_highway`: the highway seen by a long-focus camera (vfov 8 deg) on a
-  5.5 m pole looking 50-200 m down the road.
+Beyond the clean defaults, a config can make the scene look like what a real roadside
+tracker reports (every option off by default, so the presets of before are unchanged):
+parked vehicles (:class:`ParkingSpec`), roads beyond the LiDAR's range near the cameras'
+horizon (:class:`FarRoad`), sparse traffic (``total_vehicles``), a tilted road, a LiDAR
+that reports ``alt_m``, real-camera intrinsics and a detector's box bias per camera
+(:class:`CameraSpec`), and what the detector and tracker do to the boxes: id fragments,
+misses and jitter of far boxes, false positives, degenerate rows (:class:`TrackerSpec`).
+The presets are in :mod:`roadsync.sim.presets`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Literal
 
-import numpy as np
-
-from roadsync.geometry.camera import PinholeCamera, focal_from_vfov, vfov_from_focal
+from roadsync.geometry.camera import PinholeCamera, vfov_from_focal
+from roadsync.sim.lens import check_lens
 
 __all__ = [
-    "PRESETS",
     "CameraSpec",
+    "FarRoad",
     "LidarSpec",
+    "ParkingSpec",
     "ScenarioConfig",
     "SignalPlan",
+    "TrackerSpec",
     "VehicleClass",
-    "clock_offset_intersection",
-    "default_intersection",
-    "highway",
-    "long_focus_highway",
-    "preset",
     "rotate_enu",
-    "rotated_intersection",
 ]
+
+Edges = tuple[float, float, float, float]
 
 
 def rotate_enu(east_m: float, north_m: float, rotation_deg: float) -> tuple[float, float]:
@@ -57,12 +52,19 @@ def rotate_enu(east_m: float, north_m: float, rotation_deg: float) -> tuple[floa
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """One camera: its true parameters, its clock, and the errors of what the site file says.
+    """One camera: its true parameters, its clock, its detector's bias, and the errors of
+    what the site file says.
 
-    The optical centre is ``height_m`` above the true pole at (``east_m``, ``north_m``).
+    The optical centre is ``height_m`` above the road under the true pole at (``east_m``,
+    ``north_m``). ``focal_px`` is sqrt(fx fy), ``aspect`` = fx / fy, ``cx``/``cy`` the
+    principal point (None: the image centre), ``dist`` OpenCV's k1 k2 p1 p2 [k3].
+    The detector draws every box of this camera with its edges moved outwards (left, top,
+    right, bottom) by ``box_offset_rel`` times the box's width (left, right) or height
+    (top, bottom) plus ``box_offset_px``; negative values draw tighter boxes.
     The site file reports the pole ``gnss_error_m`` metres away towards
     ``gnss_bearing_deg``, and ``initial:`` values off by the ``initial_*`` errors;
-    ``initial_heading_error_deg=None`` leaves the heading out (null).
+    ``initial_heading_error_deg=None`` leaves the heading out (null). ``lab_calibrated``
+    writes the true ``intrinsics:`` block (fx, fy, cx, cy, dist) into the site file.
     """
 
     id: str
@@ -82,6 +84,13 @@ class CameraSpec:
     initial_pitch_error_deg: float = 0.0
     initial_vfov_scale: float = 1.0
     initial_heading_error_deg: float | None = 0.0
+    aspect: float = 1.0  # fx / fy
+    cx: float | None = None
+    cy: float | None = None
+    dist: tuple[float, ...] = ()
+    box_offset_rel: Edges = (0.0, 0.0, 0.0, 0.0)
+    box_offset_px: Edges = (0.0, 0.0, 0.0, 0.0)
+    lab_calibrated: bool = False
 
     def __post_init__(self) -> None:
         if not self.id or any(c in self.id for c in "/\\ "):
@@ -92,14 +101,26 @@ class CameraSpec:
             raise ValueError(
                 f"initial_vfov_scale: expected in (0, 3), got {self.initial_vfov_scale}"
             )
-        self.camera()  # validates the geometry
+        for name in ("box_offset_rel", "box_offset_px"):
+            edges = getattr(self, name)
+            if len(edges) != 4 or not all(math.isfinite(float(x)) for x in edges):
+                raise ValueError(f"{name}: expected 4 finite numbers (left, top, right, bottom)")
+        if not all(-0.4 < float(x) < 0.4 for x in self.box_offset_rel):
+            raise ValueError(
+                f"box_offset_rel: expected each in (-0.4, 0.4), got {self.box_offset_rel}"
+            )
+        check_lens(self.camera())  # validates the geometry and the lens
 
     @property
     def vfov_deg(self) -> float:
-        return float(vfov_from_focal(self.focal_px, self.height))
+        return float(vfov_from_focal(self.focal_px / math.sqrt(self.aspect), self.height))
 
-    def camera(self) -> PinholeCamera:
-        """The true camera in the site ENU frame."""
+    @property
+    def has_box_offset(self) -> bool:
+        return any(self.box_offset_rel) or any(self.box_offset_px)
+
+    def camera(self, road_slope_e: float = 0.0, road_slope_n: float = 0.0) -> PinholeCamera:
+        """The true camera in the site ENU frame, over the road plane of the given slopes."""
         return PinholeCamera(
             width=self.width,
             height=self.height,
@@ -108,8 +129,14 @@ class CameraSpec:
             pitch_deg=self.pitch_deg,
             roll_deg=self.roll_deg,
             height_m=self.height_m,
+            cx=self.cx,
+            cy=self.cy,
             east_m=self.east_m,
             north_m=self.north_m,
+            aspect=self.aspect,
+            dist=self.dist,
+            road_slope_e=road_slope_e,
+            road_slope_n=road_slope_n,
         )
 
     def reported_enu(self) -> tuple[float, float]:
@@ -138,7 +165,10 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class LidarSpec:
-    """A georeferenced LiDAR reporting noisy footprint centres, heading, speed and size."""
+    """A georeferenced LiDAR reporting noisy footprint centres, heading, speed and size of
+    the vehicles within ``range_m`` (horizontal distance); with ``report_alt_m`` also the
+    contract's optional ``alt_m`` (height of the footprint centre above the site datum,
+    ``ScenarioConfig.origin_alt_m`` at the origin)."""
 
     id: str = "lidar-1"
     east_m: float = 0.0
@@ -153,6 +183,8 @@ class LidarSpec:
     drop_frame_prob: float = 0.01
     miss_prob: float = 0.01  # one object missed in one frame
     first_track_id: int = 1001
+    report_alt_m: bool = False
+    alt_sigma_m: float = 0.05
 
     def __post_init__(self) -> None:
         if self.range_m <= 0 or self.rate_hz <= 0:
@@ -160,11 +192,17 @@ class LidarSpec:
         for name in ("drop_frame_prob", "miss_prob"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name}: expected in [0, 1), got {getattr(self, name)}")
+        if self.alt_sigma_m < 0:
+            raise ValueError(f"alt_sigma_m: expected >= 0, got {self.alt_sigma_m}")
 
 
 @dataclass(frozen=True)
 class VehicleClass:
-    """A vehicle class: share of the traffic and (mean, sd) of its box size in metres."""
+    """A vehicle class: share of the traffic and (mean, sd) of its box size in metres.
+
+    ``label`` is what the cameras' detector calls it (None: its name; a COCO detector
+    calls a van a car and an articulated truck a truck); the LiDAR reports the name.
+    """
 
     name: str
     share: float
@@ -173,6 +211,11 @@ class VehicleClass:
     height_m: tuple[float, float]
     speed_factor: float = 1.0
     max_accel_mps2: float = 1.5
+    label: str | None = None
+
+    @property
+    def camera_label(self) -> str:
+        return self.label or self.name
 
 
 DEFAULT_CLASSES = (
@@ -200,6 +243,110 @@ class SignalPlan:
 
 
 @dataclass(frozen=True)
+class ParkingSpec:
+    """Vehicles standing still for the whole scene beside the road: along the kerb (beside
+    the outer lane, parallel to it) or, a ``bay_share`` of the cars, in a bay square to it.
+
+    ``distance_m`` is where along the road: metres from the centre along each arm of an
+    intersection, or the (signed) position along a highway. With ``visible_only`` a slot
+    is used only where some camera sees it (its footprint centre inside the image, within
+    ``ScenarioConfig.max_camera_range_m``). Parked vehicles stand ``min_gap_m`` or more
+    apart (so that a long lens does not see them all behind one another) and 8 m or more
+    from every pole. The LiDAR reports those within its range, like any vehicle.
+    """
+
+    count: int = 0
+    distance_m: tuple[float, float] = (15.0, 180.0)
+    bay_share: float = 0.3
+    visible_only: bool = True
+    min_gap_m: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.count < 0:
+            raise ValueError(f"parking count: expected >= 0, got {self.count}")
+        if not self.distance_m[0] < self.distance_m[1]:
+            raise ValueError(f"parking distance_m: expected (low, high), got {self.distance_m}")
+        if not 0.0 <= self.bay_share <= 1.0:
+            raise ValueError(f"parking bay_share: expected in [0, 1], got {self.bay_share}")
+
+
+@dataclass(frozen=True)
+class FarRoad:
+    """A straight two-way road, one lane each way, centred at (``east_m``, ``north_m``)
+    along ``heading_deg``: vehicles at a constant ``speed_mps`` (no car following),
+    Poisson arrivals of ``rate_vph`` per direction, and ``parked`` vehicles standing at its
+    kerbs all scene long. Placed beyond the LiDAR's range, it is what a camera sees near
+    its horizon: vehicles crossing the view and standing ones, a few pixels tall."""
+
+    east_m: float
+    north_m: float
+    heading_deg: float
+    length_m: float = 200.0
+    rate_vph: float = 120.0
+    speed_mps: float = 12.0
+    parked: int = 0
+    lane_width_m: float = 3.5
+
+    def __post_init__(self) -> None:
+        if self.length_m <= 0 or self.speed_mps <= 0 or self.rate_vph < 0 or self.parked < 0:
+            raise ValueError(
+                "far road: expected length_m > 0, speed_mps > 0, rate_vph >= 0, parked >= 0, "
+                f"got {self}"
+            )
+
+
+@dataclass(frozen=True)
+class TrackerSpec:
+    """What a real detector and tracker do to the boxes, beyond ScenarioConfig's pixel
+    noise, random id switches and new ids after a long loss (all off by default).
+
+    * fragments: a track breaks ``fragment_rate_hz`` times per second (boxes shorter than
+      ``far_box_px``: ``far_fragment_rate_hz`` more); at a break the vehicle is lost for
+      ``fragment_gap_s`` (uniform) and comes back under a new id;
+    * far boxes (shorter than ``far_box_px``, the size below which the detector, at its
+      input resolution, barely finds a vehicle) are missed with ``far_miss_prob`` per
+      frame and jitter by ``far_jitter_px`` more;
+    * every edge jitters by ``jitter_rel`` of the box's width (x) or height (y) more;
+    * false positives: ``false_positive_rate_hz`` new boxes on no vehicle per second and
+      camera, lasting ``false_positive_s`` (uniform), anywhere below the horizon;
+    * degenerate rows: ``degenerate_fraction`` of a camera's rows get a box of zero or
+      negative width or height (the contract's readers drop up to 1 % of a file).
+    """
+
+    fragment_rate_hz: float = 0.0
+    fragment_gap_s: tuple[float, float] = (0.3, 1.5)
+    far_box_px: float = 30.0
+    far_fragment_rate_hz: float = 0.0
+    far_miss_prob: float = 0.0
+    far_jitter_px: float = 0.0
+    jitter_rel: float = 0.0
+    false_positive_rate_hz: float = 0.0
+    false_positive_s: tuple[float, float] = (0.3, 3.0)
+    degenerate_fraction: float = 0.0
+
+    def __post_init__(self) -> None:
+        rates = ("fragment_rate_hz", "far_fragment_rate_hz", "false_positive_rate_hz")
+        for name in (*rates, "far_jitter_px", "jitter_rel", "far_box_px"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: expected >= 0, got {getattr(self, name)}")
+        for name in ("far_miss_prob", "degenerate_fraction"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name}: expected in [0, 1), got {getattr(self, name)}")
+        for name in ("fragment_gap_s", "false_positive_s"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo <= hi:
+                raise ValueError(f"{name}: expected 0 <= low <= high, got {(lo, hi)}")
+
+    @property
+    def fragments(self) -> bool:
+        return self.fragment_rate_hz > 0 or self.far_fragment_rate_hz > 0
+
+    @property
+    def far_effects(self) -> bool:
+        return self.far_fragment_rate_hz > 0 or self.far_miss_prob > 0 or self.far_jitter_px > 0
+
+
+@dataclass(frozen=True)
 class ScenarioConfig:
     """Everything :func:`roadsync.sim.simulate` needs; one scene per (config, seed)."""
 
@@ -211,12 +358,16 @@ class ScenarioConfig:
     dt_s: float = 0.1  # traffic step (10 Hz)
     origin_lat_deg: float = 30.2741
     origin_lon_deg: float = 120.1551
+    origin_alt_m: float = 0.0  # the road's height at the origin above the site datum
     rotation_deg: float = 0.0  # the whole layout turned clockwise off north
+    road_slope_e: float = 0.0  # the road plane: up = slope_e * east + slope_n * north
+    road_slope_n: float = 0.0
     lanes_per_direction: int = 2
     lane_width_m: float = 3.5
     arm_length_m: float = 200.0  # intersection arm length, or half the highway length
     signal: SignalPlan | None = field(default_factory=SignalPlan)
     arrival_rate_vph: float = 450.0  # per inbound lane
+    total_vehicles: int | None = None  # instead of the rate: this many, all in the scene
     turning_fraction: float = 0.25  # left in the inner lane, right in the outer lane
     desired_speed_mps: float = 13.9
     desired_speed_sd: float = 0.10  # relative
@@ -231,6 +382,9 @@ class ScenarioConfig:
     max_camera_range_m: float = 400.0
     cameras: tuple[CameraSpec, ...] = ()
     lidar: LidarSpec = field(default_factory=LidarSpec)
+    parking: ParkingSpec = field(default_factory=ParkingSpec)
+    far_roads: tuple[FarRoad, ...] = ()
+    tracker: TrackerSpec = field(default_factory=TrackerSpec)
 
     def __post_init__(self) -> None:
         if self.layout not in ("intersection", "highway"):
@@ -251,9 +405,30 @@ class ScenarioConfig:
             raise ValueError("signal: an intersection needs a SignalPlan")
         if abs(sum(c.share for c in self.classes) - 1.0) > 1e-6:
             raise ValueError("classes: expected shares summing to 1")
+        if max(abs(self.road_slope_e), abs(self.road_slope_n)) > 0.1:
+            raise ValueError(
+                "road_slope_e, road_slope_n: expected a road within +-0.1 (5.7 deg), got "
+                f"{self.road_slope_e}, {self.road_slope_n}"
+            )
+        if self.total_vehicles is not None and self.total_vehicles < 1:
+            raise ValueError(f"total_vehicles: expected >= 1 or None, got {self.total_vehicles}")
         ids = [c.id for c in self.cameras]
         if len(set(ids)) != len(ids):
             raise ValueError(f"cameras: expected unique ids, got {ids}")
+        for spec in self.cameras:  # the road plane must leave every pole above the road
+            self.true_camera(spec.id)
+
+    @property
+    def tilted(self) -> bool:
+        return self.road_slope_e != 0.0 or self.road_slope_n != 0.0
+
+    @property
+    def road_tilt_deg(self) -> float:
+        return math.degrees(math.atan(math.hypot(self.road_slope_e, self.road_slope_n)))
+
+    def road_up_m(self, east_m: float, north_m: float) -> float:
+        """Height (m) of the road plane at a site point, relative to the origin."""
+        return self.road_slope_e * east_m + self.road_slope_n * north_m
 
     def camera(self, camera_id: str) -> CameraSpec:
         """The spec of one camera by id."""
@@ -262,168 +437,6 @@ class ScenarioConfig:
                 return spec
         raise KeyError(f"camera {camera_id!r} not in {[c.id for c in self.cameras]}")
 
-
-# ----------------------------------------------------------------------------- presets
-def _draw_camera(
-    rng: np.random.Generator,
-    camera_id: str,
-    east_m: float,
-    north_m: float,
-    heading_deg: float,
-    *,
-    height_m: tuple[float, float] = (6.0, 10.0),
-    pitch_deg: tuple[float, float] = (8.0, 16.0),
-    vfov_deg: tuple[float, float] = (30.0, 50.0),
-    heading_known: bool = True,
-) -> CameraSpec:
-    """A pole camera with parameters drawn from ranges and typical installer errors."""
-    vfov = rng.uniform(*vfov_deg)
-    return CameraSpec(
-        id=camera_id,
-        east_m=east_m,
-        north_m=north_m,
-        height_m=round(rng.uniform(*height_m), 3),
-        heading_deg=round((heading_deg + rng.uniform(-1.5, 1.5)) % 360.0, 3),
-        pitch_deg=round(rng.uniform(*pitch_deg), 3),
-        focal_px=round(float(focal_from_vfov(vfov, 1080)), 3),
-        roll_deg=round(rng.normal(0.0, 0.5), 3),
-        gnss_bearing_deg=round(rng.uniform(0.0, 360.0), 2),
-        initial_height_error_m=round(rng.uniform(-1.0, 1.0), 3),
-        initial_pitch_error_deg=round(rng.uniform(-3.0, 3.0), 3),
-        initial_vfov_scale=round(rng.uniform(0.85, 1.15), 4),
-        initial_heading_error_deg=round(rng.uniform(-5.0, 5.0), 3) if heading_known else None,
-    )
-
-
-_ARMS = ("north", "east", "south", "west")
-
-
-def _intersection(seed: int, name: str, rotation_deg: float = 0.0) -> ScenarioConfig:
-    """Four approaches, a camera per approach beside its inbound lanes, looking along them
-    (as the paper's Algorithm 1 assumes: within about 2.5 deg of the road direction)."""
-    rng = np.random.default_rng([seed, 0])
-    lanes, lane_w = 2, 3.5
-    cams = []
-    for a, arm in enumerate(_ARMS):
-        dist = rng.uniform(45.0, 60.0)
-        side = lanes * lane_w + 1.5  # beside the outer inbound lane
-        # arm along +north in the layout frame; inbound lanes on the west (right-hand traffic)
-        e0, n0 = -side, dist
-        e, n = rotate_enu(e0, n0, rotation_deg + 90.0 * a)
-        # aim along the inbound lanes, at a point far beyond the intersection
-        aim_e, aim_n = rotate_enu(-lanes * lane_w / 2, -250.0, rotation_deg + 90.0 * a)
-        heading = math.degrees(math.atan2(aim_e - e, aim_n - n))
-        cams.append(
-            _draw_camera(
-                rng, f"cam-{arm}", round(e, 3), round(n, 3), heading, heading_known=(arm != "east")
-            )
-        )
-    return ScenarioConfig(
-        name=name,
-        seed=seed,
-        rotation_deg=rotation_deg,
-        lanes_per_direction=lanes,
-        lane_width_m=lane_w,
-        cameras=tuple(cams),
-    )
-
-
-def default_intersection(seed: int = 0) -> ScenarioConfig:
-    """Four approaches, 2 lanes each way, 60 s cycle, 4 cameras, 1 LiDAR at the centre."""
-    return _intersection(seed, "intersection")
-
-
-def rotated_intersection(seed: int = 0, rotation_deg: float = 35.0) -> ScenarioConfig:
-    """The default intersection turned ``rotation_deg`` clockwise off the north axis."""
-    return _intersection(seed, f"intersection-rotated-{rotation_deg:g}", rotation_deg)
-
-
-def clock_offset_intersection(seed: int = 0, offset_s: float = 0.3) -> ScenarioConfig:
-    """The default intersection with ``cam-north``'s clock ``offset_s`` ahead of the site's."""
-    config = _intersection(seed, "intersection-clock-offset")
-    cams = tuple(
-        replace(c, clock_offset_s=offset_s) if c.id == "cam-north" else c for c in config.cameras
-    )
-    return replace(config, cameras=cams)
-
-
-def _highway_config(
-    seed: int, name: str, cameras: tuple[CameraSpec, ...], lidar: LidarSpec | None = None
-) -> ScenarioConfig:
-    return ScenarioConfig(
-        name=name,
-        seed=seed,
-        layout="highway",
-        lanes_per_direction=3,
-        arm_length_m=300.0,
-        signal=None,
-        arrival_rate_vph=700.0,
-        turning_fraction=0.0,
-        desired_speed_mps=27.0,
-        desired_speed_sd=0.08,
-        cameras=cameras,
-        lidar=lidar or LidarSpec(),
-    )
-
-
-def highway(seed: int = 0) -> ScenarioConfig:
-    """A straight 3+3-lane road along north in free flow; a camera facing each direction."""
-    rng = np.random.default_rng([seed, 0])
-    side = 3 * 3.5 + 2.0
-    cams = (
-        _draw_camera(
-            rng,
-            "cam-south",
-            side,
-            -100.0,
-            0.0,
-            height_m=(8.0, 10.0),
-            pitch_deg=(10.0, 14.0),
-            vfov_deg=(35.0, 45.0),
-        ),
-        _draw_camera(
-            rng,
-            "cam-north",
-            -side,
-            100.0,
-            180.0,
-            height_m=(8.0, 10.0),
-            pitch_deg=(10.0, 14.0),
-            vfov_deg=(35.0, 45.0),
-            heading_known=False,
-        ),
-    )
-    return _highway_config(seed, "highway", cams)
-
-
-def long_focus_highway(seed: int = 0) -> ScenarioConfig:
-    """The highway seen by a long-focus camera (vfov 8 deg, 5.5 m pole) 50-200 m ahead."""
-    rng = np.random.default_rng([seed, 0])
-    cam = _draw_camera(
-        rng,
-        "cam-long",
-        3 * 3.5 + 1.5,
-        -120.0,
-        356.0,
-        height_m=(5.0, 6.0),
-        pitch_deg=(3.2, 3.8),
-        vfov_deg=(7.5, 8.5),
-    )
-    lidar = LidarSpec(range_m=150.0)
-    return _highway_config(seed, "highway-long-focus", (cam,), lidar)
-
-
-PRESETS: dict[str, Callable[[int], ScenarioConfig]] = {
-    "clock-offset": clock_offset_intersection,
-    "default": default_intersection,
-    "highway": highway,
-    "long-focus": long_focus_highway,
-    "rotated": rotated_intersection,
-}
-
-
-def preset(name: str, seed: int = 0) -> ScenarioConfig:
-    """A preset scenario by name (see :data:`PRESETS`)."""
-    if name not in PRESETS:
-        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
-    return PRESETS[name](seed)
+    def true_camera(self, camera_id: str) -> PinholeCamera:
+        """The true camera of ``camera_id`` in the site ENU frame, over this road."""
+        return self.camera(camera_id).camera(self.road_slope_e, self.road_slope_n)

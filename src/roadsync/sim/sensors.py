@@ -1,11 +1,15 @@
 """What the sensors report about the true vehicle states: the LiDAR and the cameras.
 
 The LiDAR reports noisy footprint centres (as lat/lon), heading, speed and box size of the
-vehicles within its range, under its own track ids. A camera projects the 8 corners of
-each vehicle's 3D box (bottom on the road) through its true pinhole model, keeps the
-bounding rectangle clipped to the image, and drops boxes that are behind it, mostly outside
-the image, tiny, or mostly hidden by nearer vehicles; then it adds pixel noise and the id
-switches of a real tracker, and stamps rows with its own clock.
+vehicles within its range, under its own track ids (and, as an option, the height of each
+footprint centre, ``alt_m``). A camera projects the 8 corners of each vehicle's 3D box
+(standing on the road plane, square to it) through its true camera model and lens, keeps
+the bounding rectangle of the distorted corners, and drops boxes that are behind it,
+mostly outside the image, tiny, or mostly hidden by nearer vehicles; its detector draws
+the box with the camera's systematic bias, clipped to the image; the tracker (see
+:mod:`roadsync.sim.tracker`) misses far boxes, breaks tracks into fragments and adds false
+positives; then pixel noise, the id switches and new ids after a long loss of a real
+tracker, degenerate rows, and the camera's own clock.
 """
 
 from __future__ import annotations
@@ -14,10 +18,25 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from roadsync.geometry.camera import PinholeCamera
 from roadsync.geometry.geodesy import geodetic_from_enu
-from roadsync.sim.scenario import CameraSpec, LidarSpec, ScenarioConfig
+from roadsync.sim.lens import project_through_lens
+from roadsync.sim.scenario import CameraSpec, LidarSpec, ScenarioConfig, TrackerSpec
+from roadsync.sim.tracker import (
+    degenerate_rows,
+    extra_jitter,
+    false_positive_objects,
+    far_misses,
+    fragments,
+)
 
-__all__ = ["box_corners_enu", "observe_camera", "observe_lidar", "occluded_fraction"]
+__all__ = [
+    "box_corners_enu",
+    "detector_boxes",
+    "observe_camera",
+    "observe_lidar",
+    "occluded_fraction",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -115,6 +134,12 @@ def observe_lidar(
         bias = rng.normal(0.0, spec.size_sigma_m, track.max() + 1 if n else 1)[track]
         out[col] = np.maximum(obs[col].to_numpy() + bias + rng.normal(0.0, 0.03, n), 0.5)
     out["class"] = obs["class"].to_numpy()
+    columns = list(LIDAR_COLUMNS)
+    if spec.report_alt_m:
+        up = obs["up_m"].to_numpy() if "up_m" in obs.columns else np.zeros(n)
+        alt_rng = rng.spawn(1)[0]  # the other columns stay as without alt_m
+        out["alt_m"] = config.origin_alt_m + up + alt_rng.normal(0.0, spec.alt_sigma_m, n)
+        columns.append("alt_m")
     order = np.lexsort((out["track_id"].to_numpy(), out["timestamp"].to_numpy()))
     out = out.iloc[order].reset_index(drop=True)
     ids = (
@@ -123,7 +148,7 @@ def observe_lidar(
         .sort_values("track_id")
         .reset_index(drop=True)
     )
-    return out[LIDAR_COLUMNS], ids
+    return out[columns], ids
 
 
 def box_corners_enu(
@@ -133,18 +158,71 @@ def box_corners_enu(
     length_m: FloatArray,
     width_m: FloatArray,
     height_m: FloatArray,
+    road_slope_e: float = 0.0,
+    road_slope_n: float = 0.0,
 ) -> FloatArray:
-    """The 8 corners (n, 8, 3) of vehicle boxes standing on the road (z from 0 to height)."""
+    """The 8 corners (n, 8, 3) of vehicle boxes standing on the road (z from 0 to height).
+
+    On a tilted road (up = road_slope_e * east + road_slope_n * north) a box stands on the
+    plane, square to it: its footprint centre on the plane, its long axis the direction
+    in the plane whose compass heading is heading_deg, its vertical edges along the
+    plane's normal.
+    """
+    if road_slope_e == 0.0 and road_slope_n == 0.0:
+        return _level_corners(east_m, north_m, heading_deg, length_m, width_m, height_m)
+    h = np.radians(heading_deg)
+    s, c = np.sin(h), np.cos(h)
+    fwd = np.stack([s, c, road_slope_e * s + road_slope_n * c], -1)
+    fwd /= np.linalg.norm(fwd, axis=-1, keepdims=True)
+    up = np.array([-road_slope_e, -road_slope_n, 1.0])
+    up /= np.linalg.norm(up)
+    right = np.cross(fwd, up)
+    centre = np.stack([east_m, north_m, road_slope_e * east_m + road_slope_n * north_m], -1)
+    sl, sw, sz = _CORNER_SIGNS
+    return np.asarray(
+        centre[:, None, :]
+        + (sl[None, :, None] * (length_m / 2)[:, None, None]) * fwd[:, None, :]
+        + (sw[None, :, None] * (width_m / 2)[:, None, None]) * right[:, None, :]
+        + (sz[None, :, None] * height_m[:, None, None]) * up[None, None, :]
+    )
+
+
+_CORNER_SIGNS = (
+    np.array([1, 1, -1, -1, 1, 1, -1, -1], float),  # along the length (forward)
+    np.array([1, -1, -1, 1, 1, -1, -1, 1], float),  # across (right)
+    np.array([0, 0, 0, 0, 1, 1, 1, 1], float),  # up
+)
+
+
+def _level_corners(
+    east_m: FloatArray,
+    north_m: FloatArray,
+    heading_deg: FloatArray,
+    length_m: FloatArray,
+    width_m: FloatArray,
+    height_m: FloatArray,
+) -> FloatArray:
     h = np.radians(heading_deg)
     fwd = np.stack([np.sin(h), np.cos(h)], -1) * (length_m / 2)[:, None]
     right = np.stack([np.cos(h), -np.sin(h)], -1) * (width_m / 2)[:, None]
-    sl = np.array([1, 1, -1, -1, 1, 1, -1, -1], float)
-    sw = np.array([1, -1, -1, 1, 1, -1, -1, 1], float)
-    sz = np.array([0, 0, 0, 0, 1, 1, 1, 1], float)
+    sl, sw, sz = _CORNER_SIGNS
     centre = np.stack([east_m, north_m], -1)[:, None, :]
     xy = centre + sl[None, :, None] * fwd[:, None, :] + sw[None, :, None] * right[:, None, :]
     z = sz[None, :] * height_m[:, None]
     return np.concatenate([xy, z[..., None]], axis=-1)
+
+
+def detector_boxes(boxes_px: FloatArray, spec: CameraSpec) -> FloatArray:
+    """Boxes (n, 4) as the camera's detector draws them: each edge moved outwards by
+    ``box_offset_rel`` of the box's width (left, right) or height (top, bottom) plus
+    ``box_offset_px`` (negative: inwards)."""
+    if not spec.has_box_offset:
+        return boxes_px
+    w = boxes_px[:, 2] - boxes_px[:, 0]
+    h = boxes_px[:, 3] - boxes_px[:, 1]
+    rel, px = np.asarray(spec.box_offset_rel), np.asarray(spec.box_offset_px)
+    move = np.stack([w, h, w, h], axis=1) * rel + px
+    return boxes_px + move * np.array([-1.0, -1.0, 1.0, 1.0])
 
 
 def occluded_fraction(
@@ -197,76 +275,115 @@ def _pairs_within_frames(frame: IntArray) -> tuple[IntArray, IntArray]:
 
 
 def _project_boxes(
-    truth: pd.DataFrame, spec: CameraSpec
+    truth: pd.DataFrame, cam: PinholeCamera
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Unclipped boxes (n, 4), box-centre depth (n,) and which rows are in front."""
-    cam = spec.camera()
+    """Unclipped boxes (n, 4) through the lens, box-centre depth (n,) and which rows are
+    in front."""
+    east, north, heading, length, width, height = (
+        truth[c].to_numpy()
+        for c in ("east_m", "north_m", "heading_deg", "length_m", "width_m", "height_m")
+    )
     corners = box_corners_enu(
-        *(
-            truth[c].to_numpy()
-            for c in ("east_m", "north_m", "heading_deg", "length_m", "width_m", "height_m")
-        )
+        east, north, heading, length, width, height, cam.road_slope_e, cam.road_slope_n
     )
     depth: FloatArray = ((corners - cam.centre_enu) @ cam.R.T)[..., 2]
     front = np.asarray((depth > _MIN_DEPTH_M).all(axis=1), dtype=bool)
-    uv = cam.project(corners[front])
+    uv = project_through_lens(cam, corners[front])
     boxes: FloatArray = np.full((len(truth), 4), np.nan)
     boxes[front] = np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
     return boxes, np.asarray(depth.mean(axis=1), dtype=float), front
 
 
-def _in_view(truth: pd.DataFrame, spec: CameraSpec, config: ScenarioConfig) -> NDArray[np.bool_]:
+def _in_view(truth: pd.DataFrame, cam: PinholeCamera, config: ScenarioConfig) -> NDArray[np.bool_]:
     """Cheap first cut on footprint centres: on a frame, in range, in front, near the image."""
-    cam = spec.camera()
-    ground = np.stack(
-        [truth["east_m"].to_numpy(), truth["north_m"].to_numpy(), np.zeros(len(truth))], -1
-    )
+    east, north = truth["east_m"].to_numpy(), truth["north_m"].to_numpy()
+    ground = np.stack([east, north, cam.road_z(east, north)], -1)
     local = (ground - cam.centre_enu) @ cam.R.T
     with np.errstate(divide="ignore", invalid="ignore"):
-        du = cam.focal_px * local[:, 0] / local[:, 2]  # pixels from the image centre
-        dv = cam.focal_px * local[:, 1] / local[:, 2]
+        du = cam.fx * local[:, 0] / local[:, 2]  # pixels from the image centre
+        dv = cam.fy * local[:, 1] / local[:, 2]
     near = np.hypot(local[:, 0], local[:, 2]) < config.max_camera_range_m
     return (
         near
         & (local[:, 2] > _MIN_DEPTH_M)
-        & (np.abs(du) < 1.5 * spec.width)
-        & (np.abs(dv) < 1.5 * spec.height)
+        & (np.abs(du) < 1.5 * cam.width)
+        & (np.abs(dv) < 1.5 * cam.height)
         & _on_rate(truth["timestamp"].to_numpy(), config.camera_fps)
     )
 
 
 def _visible(
-    truth: pd.DataFrame, spec: CameraSpec, config: ScenarioConfig
-) -> tuple[pd.DataFrame, FloatArray, FloatArray]:
-    """Rows whose box is in front, mostly inside the image and not tiny: clipped boxes."""
-    rows = truth[_in_view(truth, spec, config)]
-    boxes, depth, front = _project_boxes(rows, spec)
-    clipped = np.clip(boxes, 0.0, [spec.width, spec.height, spec.width, spec.height])
+    truth: pd.DataFrame, cam: PinholeCamera, spec: CameraSpec, config: ScenarioConfig
+) -> tuple[pd.DataFrame, FloatArray, FloatArray, FloatArray]:
+    """Rows whose box is in front, mostly inside the image and not tiny: their clipped
+    boxes, the clipped boxes the detector draws, and their depths."""
+    rows = truth[_in_view(truth, cam, config)]
+    boxes, depth, front = _project_boxes(rows, cam)
+    size = np.array([spec.width, spec.height, spec.width, spec.height], float)
+    clipped = np.clip(boxes, 0.0, size)
     with np.errstate(invalid="ignore"):
         area = np.prod(boxes[:, 2:] - boxes[:, :2], axis=1)
         inside = np.prod(clipped[:, 2:] - clipped[:, :2], axis=1)
         ok = front & (inside >= config.min_visible_fraction * area)
         ok &= ((clipped[:, 2:] - clipped[:, :2]) >= config.min_box_px).all(axis=1)
-    return rows[ok].reset_index(drop=True), clipped[ok], depth[ok]
+    detected = np.clip(detector_boxes(boxes, spec), 0.0, size) if spec.has_box_offset else clipped
+    return rows[ok].reset_index(drop=True), clipped[ok], detected[ok], depth[ok]
+
+
+def _keys(vehicle_id: IntArray, fragment: IntArray) -> IntArray:
+    """One integer per (vehicle, fragment), in the order of the vehicle ids."""
+    if not fragment.any():
+        return vehicle_id
+    pairs = np.stack([vehicle_id, fragment], axis=1)
+    return np.asarray(np.unique(pairs, axis=0, return_inverse=True)[1], np.int64).reshape(-1)
 
 
 def observe_camera(
     truth: pd.DataFrame, spec: CameraSpec, config: ScenarioConfig, rng: np.random.Generator
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Camera tracks in the contract's columns, and (timestamp, track_id, vehicle_id) truth."""
-    rows, boxes, depth = _visible(truth.sort_values(["timestamp", "vehicle_id"]), spec, config)
+    """Camera tracks in the contract's columns, and (timestamp, track_id, vehicle_id, kind)
+    truth: kind is the row's object ('moving', 'parked', 'far', 'false_positive', with
+    vehicle_id -1) or 'degenerate' for a row whose box the tracker garbled."""
+    cam = spec.camera(config.road_slope_e, config.road_slope_n)
+    tracker = config.tracker
+    tracker_rng, fp_rng, bad_rng = rng.spawn(3)  # leaves rng's own draws as they were
+    rows, boxes, detected, depth = _visible(
+        truth.sort_values(["timestamp", "vehicle_id"]), cam, spec, config
+    )
     t = rows["timestamp"].to_numpy()
     occ = occluded_fraction(boxes, depth, np.unique(t, return_inverse=True)[1])
     keep = occ <= config.occlusion_max
-    rows, boxes, occ, t = rows[keep].reset_index(drop=True), boxes[keep], occ[keep], t[keep]
-    noisy = boxes + rng.normal(0.0, config.pixel_sigma_px, boxes.shape)
+    rows, detected, occ = rows[keep].reset_index(drop=True), detected[keep], occ[keep]
+    if tracker.false_positive_rate_hz > 0:
+        rows, detected, occ = _add_false_positives(rows, detected, occ, cam, spec, config, fp_rng)
+    rows, detected, occ, key = _tracker_losses(rows, detected, occ, config, tracker_rng)
+    t = rows["timestamp"].to_numpy()
+    noisy = detected + rng.normal(0.0, config.pixel_sigma_px, detected.shape)
+    jitter = extra_jitter(detected, tracker, tracker_rng)
+    if jitter is not None:
+        noisy += jitter
     noisy = np.clip(noisy, 0.0, [spec.width, spec.height, spec.width, spec.height])
     good = ((noisy[:, 2:] - noisy[:, :2]) >= 1.0).all(axis=1)
-    rows, noisy, occ, t = rows[good].reset_index(drop=True), noisy[good], occ[good], t[good]
+    rows, noisy, occ, t, key = (
+        rows[good].reset_index(drop=True),
+        noisy[good],
+        occ[good],
+        t[good],
+        key[good],
+    )
     vid = rows["vehicle_id"].to_numpy()
-    track = _track_ids(vid, t, config.track_gap_s, config.id_switch_prob, 1, rng)
-    score = np.clip(0.92 - 0.4 * occ + rng.normal(0.0, 0.03, len(t)), 0.3, 0.99)
+    track = _track_ids(key, t, config.track_gap_s, config.id_switch_prob, 1, rng)
+    score = 0.92 - 0.4 * occ + rng.normal(0.0, 0.03, len(t)) - _score_drop(rows, noisy, tracker)
+    score = np.clip(score, 0.3, 0.99)
+    kind = (
+        rows["kind"].to_numpy(object)
+        if "kind" in rows.columns
+        else np.full(len(t), "moving", object)
+    )
+    noisy, bad = degenerate_rows(noisy, tracker.degenerate_fraction, bad_rng)
+    kind = np.where(bad, "degenerate", kind)
     stamp = np.round(t + spec.clock_offset_s, 6)
+    labels = {c.name: c.camera_label for c in config.classes}
     out = pd.DataFrame(
         {
             "timestamp": stamp,
@@ -276,12 +393,82 @@ def observe_camera(
             "x2": noisy[:, 2],
             "y2": noisy[:, 3],
             "score": score.round(3),
-            "class": rows["class"].to_numpy(),
+            "class": np.array([labels.get(c, c) for c in rows["class"].to_numpy()], dtype=object),
         }
     )
     order = np.lexsort((track, stamp))
     out = out.iloc[order].reset_index(drop=True)
     ids = pd.DataFrame(
-        {"timestamp": stamp[order], "track_id": track[order], "vehicle_id": vid[order]}
+        {
+            "timestamp": stamp[order],
+            "track_id": track[order],
+            "vehicle_id": np.where(vid < 0, -1, vid)[order],
+            "kind": kind[order],
+        }
     )
     return out[CAMERA_COLUMNS], ids
+
+
+def _add_false_positives(
+    rows: pd.DataFrame,
+    detected: FloatArray,
+    occ: FloatArray,
+    cam: PinholeCamera,
+    spec: CameraSpec,
+    config: ScenarioConfig,
+    rng: np.random.Generator,
+) -> tuple[pd.DataFrame, FloatArray, FloatArray]:
+    """The rows with the detector's false positives appended (not hidden by vehicles)."""
+    phantoms = false_positive_objects(cam, config, rng)
+    if phantoms is None:
+        return rows, detected, occ
+    if "up_m" in rows.columns:
+        phantoms["up_m"] = cam.road_z(phantoms["east_m"].to_numpy(), phantoms["north_m"].to_numpy())
+    p_rows, _, p_detected, _ = _visible(phantoms, cam, spec, config)
+    rows = pd.concat(
+        [rows, p_rows[[c for c in rows.columns if c in p_rows.columns]]], ignore_index=True
+    )
+    return (
+        rows,
+        np.concatenate([detected, p_detected]),
+        np.concatenate([occ, np.zeros(len(p_rows))]),
+    )
+
+
+def _tracker_losses(
+    rows: pd.DataFrame,
+    detected: FloatArray,
+    occ: FloatArray,
+    config: ScenarioConfig,
+    rng: np.random.Generator,
+) -> tuple[pd.DataFrame, FloatArray, FloatArray, IntArray]:
+    """Far boxes missed, tracks broken into fragments: the rows left, and one key per
+    (object, fragment) for the tracker's ids."""
+    vid = rows["vehicle_id"].to_numpy()
+    height_px = detected[:, 3] - detected[:, 1]
+    keep = far_misses(height_px, config.tracker, rng)
+    shown, fragment = fragments(
+        vid[keep], rows["timestamp"].to_numpy()[keep], height_px[keep], config.tracker, rng
+    )
+    sel = np.flatnonzero(keep)[shown]
+    if len(sel) == len(rows):
+        return rows, detected, occ, _keys(vid, fragment)
+    return (
+        rows.iloc[sel].reset_index(drop=True),
+        detected[sel],
+        occ[sel],
+        _keys(vid[sel], fragment[shown]),
+    )
+
+
+def _score_drop(
+    rows: pd.DataFrame, boxes_px: FloatArray, tracker: TrackerSpec
+) -> FloatArray | float:
+    """How much lower the detector's confidence is on false positives and far boxes."""
+    drop: FloatArray | float = 0.0
+    if "kind" in rows.columns and tracker.false_positive_rate_hz > 0:
+        drop = 0.35 * (rows["kind"].to_numpy(object) == "false_positive").astype(float)
+    if tracker.far_effects:
+        far = (boxes_px[:, 3] - boxes_px[:, 1]) < tracker.far_box_px
+        drop = drop + 0.2 * far.astype(float)
+    return drop

@@ -163,18 +163,12 @@ class _Fleet:
 
 
 def _draw_fleet(routes: list[Route], config: ScenarioConfig, rng: np.random.Generator) -> _Fleet:
-    """Poisson arrivals per inbound lane over warm-up + duration, with class, size, route."""
-    t0, t1 = -config.warmup_s, config.duration_s
-    rate = config.arrival_rate_vph / 3600.0
+    """Arrivals per inbound lane over warm-up + duration, with class, size, route."""
     groups = sorted({r.group for r in routes})
-    arrive, group = [], []
-    for g in groups:
-        n = rng.poisson(rate * (t1 - t0) * 1.3) + 5
-        t = t0 + np.cumsum(rng.exponential(1.0 / rate, n))
-        t = t[t < t1]
-        arrive.append(t)
-        group.append(np.full(len(t), g))
-    arrive_s, grp = np.concatenate(arrive), np.concatenate(group)
+    if config.total_vehicles is None:
+        arrive_s, grp = _poisson_arrivals(groups, config, rng)
+    else:
+        arrive_s, grp = _fixed_arrivals(groups, config, rng)
     order = np.argsort(arrive_s, kind="stable")
     arrive_s, grp = arrive_s[order], grp[order]
     n = len(arrive_s)
@@ -207,6 +201,35 @@ def _draw_fleet(routes: list[Route], config: ScenarioConfig, rng: np.random.Gene
         np.zeros(n),
         np.zeros(n, np.int8),
     )
+
+
+def _poisson_arrivals(
+    groups: list[int], config: ScenarioConfig, rng: np.random.Generator
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Poisson arrivals of arrival_rate_vph per inbound lane over warm-up + duration."""
+    t0, t1 = -config.warmup_s, config.duration_s
+    rate = config.arrival_rate_vph / 3600.0
+    arrive, group = [], []
+    for g in groups:
+        n = rng.poisson(rate * (t1 - t0) * 1.3) + 5
+        t = t0 + np.cumsum(rng.exponential(1.0 / rate, n))
+        t = t[t < t1]
+        arrive.append(t)
+        group.append(np.full(len(t), g))
+    return np.concatenate(arrive), np.concatenate(group)
+
+
+def _fixed_arrivals(
+    groups: list[int], config: ScenarioConfig, rng: np.random.Generator
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """total_vehicles arrivals, uniform in time and over the inbound lanes, timed so that
+    each reaches the middle of the site (arm_length_m at the desired speed) during the
+    scene: sparse traffic of a known count."""
+    n = int(config.total_vehicles or 0)
+    reach_s = config.arm_length_m / config.desired_speed_mps
+    lo = max(-config.warmup_s, -reach_s)
+    hi = max(lo + 1.0, config.duration_s - reach_s)
+    return rng.uniform(lo, hi, n), rng.choice(np.asarray(groups, np.int64), size=n)
 
 
 def _choose_routes(

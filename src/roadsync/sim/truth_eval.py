@@ -2,7 +2,10 @@
 
 Footprint-centre errors of localised detections (optionally only those in a time range,
 e.g. later than the fitted window), the same localiser given the true camera (the
-oracle), and the precision of the camera-to-LiDAR association.
+oracle: true pose, K, distortion and road plane), and the precision of the
+camera-to-LiDAR association. False positives (vehicle_id -1) and degenerate rows are
+never scored as vehicles: they are localised with the rest (as a user's file would be)
+and left out of the errors; a pair whose camera track is a false positive is a wrong one.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import pandas as pd
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import load_site
-from roadsync.io.tracks import read_camera_tracks
+from roadsync.io.tracks import read_camera_tracks, validate_camera_tracks
 from roadsync.sync.localize import localize_tracks
 
 __all__ = ["Truth", "association_precision", "localisation_errors", "oracle_camera"]
@@ -35,7 +38,14 @@ class Truth:
         self.plane = TangentPlane(o["lat"], o["lon"])
 
     def camera_ids(self, cam_id: str) -> pd.DataFrame:
-        return pd.read_csv(self.dir / "truth" / f"{cam_id}_ids.csv", dtype={"track_id": str})
+        """timestamp, track_id, vehicle_id (-1: a false positive) and kind of every row of
+        the camera's file, in its order (kind 'moving' for truth files without it)."""
+        ids = pd.read_csv(
+            self.dir / "truth" / f"{cam_id}_ids.csv", dtype={"track_id": str, "kind": str}
+        )
+        if "kind" not in ids.columns:
+            ids["kind"] = "moving"
+        return ids
 
     def vehicle_at(self, vehicle_id: np.ndarray, t_site: np.ndarray) -> np.ndarray:
         """True footprint centres (n, 2) in site ENU, interpolated in time."""
@@ -56,6 +66,7 @@ class Truth:
 def oracle_camera(truth: Truth, cam_id: str) -> CalibratedCamera:
     """The true camera as a calibration result (true pole position, clock offset)."""
     c = truth.meta["cameras"][cam_id]
+    dist = tuple(float(x) for x in c.get("dist", ()))
     return CalibratedCamera(
         id=cam_id,
         lat=c["lat"],
@@ -70,7 +81,45 @@ def oracle_camera(truth: Truth, cam_id: str) -> CalibratedCamera:
         cx=c["cx"],
         cy=c["cy"],
         time_offset_s=c.get("clock_offset_s", 0.0),
+        aspect=c.get("aspect", 1.0),
+        dist=dist if any(dist) else (),
+        road_slope_e=c.get("road_slope_e", 0.0),
+        road_slope_n=c.get("road_slope_n", 0.0),
     )
+
+
+def _camera_rows(truth: Truth, cam_id: str) -> pd.DataFrame:
+    """The camera's rows that the contract's readers keep (a box of zero or negative size
+    is dropped: before the readers drop such rows themselves, they would refuse the file),
+    with their truth (vehicle_id, kind)."""
+    site = load_site(truth.dir / "site.yaml")
+    entry = next(c for c in site.cameras if c.id == cam_id)
+    if entry.tracks is None:
+        raise ValueError(f"camera {cam_id!r}: no tracks file in the site")
+    path = site.path(entry.tracks)
+    ids = truth.camera_ids(cam_id)
+    if path.suffix.lower() == ".csv":
+        raw = pd.read_csv(path, dtype={"track_id": str, "class": str})
+        ok = ((raw["x2"] > raw["x1"]) & (raw["y2"] > raw["y1"])).to_numpy()
+        tracks = validate_camera_tracks(raw[ok], str(path))
+    else:
+        tracks = read_camera_tracks(path, fps=entry.fps, start_time=entry.start_time)
+    return tracks.merge(ids, on=["timestamp", "track_id"], how="inner")
+
+
+def _without_box_offset(tracks: pd.DataFrame, true_c: dict[str, Any]) -> pd.DataFrame:
+    """The boxes with the detector's per-edge offset (a share of the box's width or height
+    plus pixels, see roadsync.sim.sensors.detector_boxes) taken out."""
+    rel = np.asarray(true_c.get("box_offset_rel", [0.0] * 4), float)
+    px = np.asarray(true_c.get("box_offset_px", [0.0] * 4), float)
+    if not rel.any() and not px.any():
+        return tracks
+    out = tracks.copy()
+    for lo, hi, a, b in (("x1", "x2", 0, 2), ("y1", "y2", 1, 3)):
+        size = (out[hi] - out[lo] - px[a] - px[b]) / (1.0 + rel[a] + rel[b])
+        out[lo] = out[lo] + rel[a] * size + px[a]
+        out[hi] = out[hi] - rel[b] * size - px[b]
+    return out
 
 
 def localisation_errors(
@@ -80,16 +129,18 @@ def localisation_errors(
     t_min: float | None = None,
     t_max: float | None = None,
     max_dist_m: float | None = 60.0,
+    unbiased_boxes: bool = False,
 ) -> dict[str, float]:
     """RMSE, median and p90 (m) of footprint centres against truth, on the camera's rows
-    with site time in [t_min, t_max] and true distance from the pole <= max_dist_m."""
-    site = load_site(truth.dir / "site.yaml")
-    entry = next(c for c in site.cameras if c.id == camera.id)
-    assert entry.tracks is not None
-    tracks = read_camera_tracks(site.path(entry.tracks), fps=entry.fps, start_time=entry.start_time)
-    ids = truth.camera_ids(camera.id)
-    tracks = tracks.merge(ids, on=["timestamp", "track_id"], how="inner")
+    with site time in [t_min, t_max] and true distance from the pole <= max_dist_m.
+
+    With ``unbiased_boxes`` the camera's detector bias (truth's box_offset_rel/px) is
+    taken out of the boxes first: the localiser's own error, as with a perfect detector.
+    """
+    tracks = _camera_rows(truth, camera.id)
     true_c = truth.meta["cameras"][camera.id]
+    if unbiased_boxes:
+        tracks = _without_box_offset(tracks, true_c)
     t_site = tracks["timestamp"].to_numpy(float) - true_c.get("clock_offset_s", 0.0)
     keep = np.ones(len(tracks), bool)
     if t_min is not None:
@@ -103,6 +154,7 @@ def localisation_errors(
     pole = np.array([true_c["east_m"], true_c["north_m"]])
     dist = np.hypot(*(true_en - pole).T)
     ok = np.isfinite(est_en).all(axis=1) & np.isfinite(true_en).all(axis=1)
+    ok &= (tracks["vehicle_id"].to_numpy() >= 0) & (tracks["kind"] != "degenerate").to_numpy()
     if max_dist_m is not None:
         ok &= dist <= max_dist_m
     err = np.hypot(*(est_en[ok] - true_en[ok]).T)
@@ -119,17 +171,24 @@ def localisation_errors(
 
 
 def association_precision(truth: Truth, cam_id: str, pairs: dict[str, str]) -> dict[str, float]:
-    """Share of matched (camera track, LiDAR track) pairs that are the same vehicle."""
+    """Share of matched (camera track, LiDAR track) pairs that are the same vehicle (a
+    camera track is the vehicle most of its rows are; one of a vehicle's fragments is that
+    vehicle). A false positive's track is no vehicle: its pairs are wrong, and counted
+    apart as ``false_positive_pairs``."""
     ids = truth.camera_ids(cam_id)
+    ids = ids[ids["kind"] != "degenerate"]
     major = ids.groupby("track_id")["vehicle_id"].agg(lambda s: s.value_counts().index[0])
     lidar = dict(zip(truth.lidar_ids["track_id"], truth.lidar_ids["vehicle_id"], strict=True))
-    good = sum(
-        1
-        for c, r in pairs.items()
-        if major.get(c) is not None and lidar.get(r.split(":")[-1]) == major.get(c)
-    )
+    good = false_pos = 0
+    for c, r in pairs.items():
+        vid = major.get(c)
+        if vid is not None and vid < 0:
+            false_pos += 1
+        elif vid is not None and lidar.get(r.split(":")[-1]) == vid:
+            good += 1
     return {
         "pairs": len(pairs),
         "correct": good,
+        "false_positive_pairs": false_pos,
         "precision": good / len(pairs) if pairs else float("nan"),
     }

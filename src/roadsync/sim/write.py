@@ -2,12 +2,16 @@
 
 Layout of ``out_dir``::
 
-    site.yaml                 the site file (reported pole positions, rough initial values)
+    site.yaml                 the site file (reported pole positions, rough initial values;
+                              the true intrinsics of lab-calibrated cameras)
     lidar-1.csv               reference tracks
     cam-<id>.csv              camera tracks, one file per camera (timestamps on its clock)
-    truth/truth.json          the true cameras, the LiDAR, scene name, seed, origin
+    truth/truth.json          the true cameras (K, distortion, road plane, box bias), the
+                              LiDAR, the road plane, vehicle counts, scene name, seed, origin
     truth/vehicles.parquet    the true vehicle states (site ENU and lat/lon)
-    truth/<cam-id>_ids.csv    timestamp, track_id, vehicle_id for every camera row, same order
+    truth/<cam-id>_ids.csv    timestamp, track_id, vehicle_id, kind for every camera row, same
+                              order (vehicle_id -1: a false positive; kind: moving, parked,
+                              far, false_positive, degenerate)
     truth/lidar_ids.csv       track_id, vehicle_id
 
 Every file is written to a temporary name and renamed into place.
@@ -31,8 +35,8 @@ import yaml
 from roadsync import __version__
 from roadsync.geometry.geodesy import geodetic_from_enu
 from roadsync.sim.generate import Scenario, simulate
+from roadsync.sim.presets import preset as preset_config
 from roadsync.sim.scenario import CameraSpec, ScenarioConfig
-from roadsync.sim.scenario import preset as preset_config
 
 __all__ = ["simulate_to", "write_site"]
 
@@ -51,6 +55,8 @@ _DECIMALS = {
     "east_m": 4,
     "north_m": 4,
     "s_m": 3,
+    "alt_m": 3,
+    "up_m": 4,
 }
 
 
@@ -108,6 +114,8 @@ def _site(config: ScenarioConfig) -> dict[str, Any]:
                 "initial": spec.initial(),
             }
         )
+        if spec.lab_calibrated:
+            cameras[-1]["intrinsics"] = _intrinsics(spec)
     lidar = config.lidar
     return {
         "name": config.name,
@@ -116,8 +124,23 @@ def _site(config: ScenarioConfig) -> dict[str, Any]:
     }
 
 
-def _camera_truth(config: ScenarioConfig, spec: CameraSpec) -> dict[str, Any]:
+def _intrinsics(spec: CameraSpec) -> dict[str, Any]:
+    """The contract's ``intrinsics:`` block of a lab-calibrated camera (the true K)."""
     cam = spec.camera()
+    out: dict[str, Any] = {
+        "fx": round(cam.fx, 4),
+        "fy": round(cam.fy, 4),
+        "cx": round(float(cam.cx or 0.0), 4),
+        "cy": round(float(cam.cy or 0.0), 4),
+    }
+    if cam.dist:
+        out["dist"] = [float(x) for x in cam.dist]
+    return out
+
+
+def _camera_truth(config: ScenarioConfig, spec: CameraSpec) -> dict[str, Any]:
+    cam = config.true_camera(spec.id)
+    level, _ = cam.road_frame()
     lat, lon = _latlon(config, spec.east_m, spec.north_m)
     rep_lat, rep_lon = _latlon(config, *spec.reported_enu())
     return {
@@ -141,6 +164,23 @@ def _camera_truth(config: ScenarioConfig, spec: CameraSpec) -> dict[str, Any]:
         "clock_offset_s": spec.clock_offset_s,
         "time_offset_s": spec.clock_offset_s,
         "initial": spec.initial(),
+        "aspect": spec.aspect,
+        "fx": cam.fx,
+        "fy": cam.fy,
+        "dist": list(cam.dist) if cam.dist else [0.0] * 5,
+        "K": cam.K.tolist(),
+        "road_slope_e": config.road_slope_e,
+        "road_slope_n": config.road_slope_n,
+        # against the road plane (as roadsync.geometry.camera.PinholeCamera.road_frame)
+        "road_frame": {
+            "heading_deg": level.heading_deg,
+            "pitch_deg": level.pitch_deg,
+            "roll_deg": level.roll_deg,
+            "height_m": level.height_m,
+        },
+        "box_offset_rel": list(spec.box_offset_rel),
+        "box_offset_px": list(spec.box_offset_px),
+        "lab_calibrated": spec.lab_calibrated,
     }
 
 
@@ -157,10 +197,32 @@ def _truth(scenario: Scenario) -> dict[str, Any]:
         "origin": {"lat": config.origin_lat_deg, "lon": config.origin_lon_deg},
         "rotation_deg": config.rotation_deg,
         "duration_s": config.duration_s,
-        "frame": "site ENU: metres east/north of origin, on the road (z = 0)",
+        "frame": "site ENU: metres east/north of origin; up from the road at the origin",
+        "road_plane": {
+            "slope_e": config.road_slope_e,
+            "slope_n": config.road_slope_n,
+            "tilt_deg": config.road_tilt_deg,
+            "origin_alt_m": config.origin_alt_m,
+            "equation": "up_m = slope_e * east_m + slope_n * north_m",
+        },
+        "vehicles": _vehicle_counts(scenario),
         "cameras": {s.id: _camera_truth(config, s) for s in config.cameras},
         "lidars": {lidar.id: {**asdict(lidar), "lat": lat, "lon": lon}},
         "config": settings,
+    }
+
+
+def _vehicle_counts(scenario: Scenario) -> dict[str, Any]:
+    """How many vehicles of each kind, the ids of the parked ones, and per camera how
+    many rows of each kind (false positives and degenerate rows included)."""
+    v = scenario.vehicles
+    return {
+        "by_kind": {str(k): int(n) for k, n in v.groupby("kind")["vehicle_id"].nunique().items()},
+        "parked_ids": sorted(int(i) for i in v.loc[v["kind"] == "parked", "vehicle_id"].unique()),
+        "camera_rows_by_kind": {
+            cid: {str(k): int(n) for k, n in ids["kind"].value_counts().sort_index().items()}
+            for cid, ids in scenario.camera_ids.items()
+        },
     }
 
 
