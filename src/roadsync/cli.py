@@ -145,7 +145,7 @@ def simulate(
     out: str = typer.Option(..., "--out", help="Folder to write the site into."),
     seed: int = typer.Option(0, "--seed", help="Random seed; the same seed, the same scene."),
     preset: str = typer.Option(
-        "default", "--preset", help="default | rotated | clock-offset | highway | long-focus"
+        "default", "--preset", help="one of roadsync.sim.PRESETS, e.g. default, real-tracker"
     ),
     duration: float | None = typer.Option(None, "--duration", help="Scene length in seconds."),
 ) -> None:
