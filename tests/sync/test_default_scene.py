@@ -32,8 +32,24 @@ def test_algorithm1_heading_within_3_deg(demo_run: dict[str, Any], cam: str) -> 
 @pytest.mark.parametrize("method", ["roadsync", "paper"])
 def test_optimisation_lowers_rmse_d_on_every_camera(demo_run: dict[str, Any], method: str) -> None:
     for cam, fit in demo_run["methods"][method]["fit"].items():
-        assert fit["status"] in ("ok", "degraded"), (cam, fit.get("reason"))
+        if method == "roadsync":
+            assert fit["status"] in ("ok", "degraded"), (cam, fit.get("reason"))
+        else:  # the paper's fits pass the same checks: one may fail, with its reasons
+            assert fit["status"] != "failed" or fit["reasons"], cam
         assert fit["after"]["rmse_d_m"] < fit["before"]["rmse_d_m"], cam
+
+
+def test_paper_status_is_honest(demo_run: dict[str, Any]) -> None:
+    """A paper fit far from the truth is never reported ok (it was, before the paper's
+    fits went through the quality checks: cam-west at 18.6 m and cam-north at 5.3 m)."""
+    statuses = []
+    for cam in CAMERAS:
+        fit = demo_run["methods"]["paper"]["fit"][cam]
+        truth = demo_run["methods"]["paper"]["truth"][cam]["truth_rmse_m"]
+        statuses.append(fit["status"])
+        if truth > 4.0:
+            assert fit["status"] != "ok", (cam, truth)
+    assert "ok" in statuses  # the checks do not condemn every paper fit
 
 
 @pytest.mark.parametrize("cam", CAMERAS)

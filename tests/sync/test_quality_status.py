@@ -26,17 +26,29 @@ def _only(fit: Path, site: dict, camera: str) -> None:
     (fit / "site.yaml").write_text(yaml.safe_dump(site, sort_keys=False))
 
 
-def test_few_matched_vehicles_are_degraded(tmp_path: Path) -> None:
-    fit, site = _fit_dir(tmp_path, 20.0)
+def _keep_longest(tmp: Path, n: int) -> object:
+    fit, site = _fit_dir(tmp, 20.0)
     _only(fit, site, "cam-south")
     path = fit / "cam-south.csv"
     df = pd.read_csv(path, dtype={"track_id": str, "class": str})
-    longest = df["track_id"].value_counts().index[:5]
+    longest = df["track_id"].value_counts().index[:n]
     df[df["track_id"].isin(longest)].to_csv(path, index=False)
-    o = sync_site(load_site(fit / "site.yaml"), SyncConfig(), jobs=1).outcomes["cam-south"]
-    assert o.fit["matched_tracks"] < 10
+    return sync_site(load_site(fit / "site.yaml"), SyncConfig(), jobs=1).outcomes["cam-south"]
+
+
+def test_few_matched_vehicles_are_degraded(tmp_path: Path) -> None:
+    o = _keep_longest(tmp_path, 9)
+    assert 5 <= o.fit["matched_tracks"] < 10
     assert o.status == "degraded"
     assert any("one wrong match would go unnoticed" in r for r in o.fit["reasons"])
+
+
+def test_fewer_than_five_matched_vehicles_fail(tmp_path: Path) -> None:
+    o = _keep_longest(tmp_path, 4)
+    assert o.status == "failed"
+    assert o.camera is None or o.fit["matched_tracks"] < 5
+    text = " ".join(o.fit.get("reasons") or [o.fit.get("reason", "")])
+    assert "too few" in text or "associated" in text
 
 
 def test_tracks_of_another_camera_are_not_reported_good(tmp_path: Path) -> None:

@@ -30,6 +30,7 @@ from roadsync.geometry.camera import PinholeCamera, headings_in_frame, ideal_box
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_geodetic
 from roadsync.io.cameras_json import CalibratedCamera
+from roadsync.sync.lsq_fit import project_boxes
 from roadsync.sync.prepare import segments
 
 __all__ = [
@@ -172,13 +173,44 @@ def footprint_centres(
     level, q = cam.road_frame()
     if cam.tilted:
         per_row[0] = headings_in_frame(per_row[0], q)
+    rot = q if cam.tilted else None
+    out = _solve_level(level, rot, ideal, left, right, cut, per_row)
+    for _ in range(LENS_PASSES if cam.dist else 0):
+        # a box through a lens is the bounding box of the distorted corners, not the
+        # distortion of the ideal box's edge midpoints: move each edge by what the lens
+        # does to the box of the vehicle where it now stands, and solve again
+        size = np.stack(per_row[1:4], axis=1)
+        heading = np.asarray(np.broadcast_to(heading_deg, (n,)), dtype=float)
+        shift = project_boxes(cam, out, heading, size) - project_boxes(
+            cam, out, heading, size, lens=True
+        )
+        better = b + np.where(np.isfinite(shift), shift, ideal - b)
+        out = _solve_level(level, rot, better, left, right, cut, per_row)
+    return out
+
+
+LENS_PASSES = 2  # refinements of a distorted box's ideal edges
+
+
+def _solve_level(
+    level: PinholeCamera,
+    q: FloatArray | None,
+    ideal: FloatArray,
+    left: NDArray[np.bool_],
+    right: NDArray[np.bool_],
+    cut: NDArray[np.bool_],
+    per_row: list[NDArray],
+) -> FloatArray:
+    """The closed form in chunks over the level road frame, back in ENU through ``q``
+    (None: the road is level)."""
+    n = len(ideal)
     out = np.empty((n, 2))
     for a in range(0, n, CHUNK_ROWS):
         z = slice(a, a + CHUNK_ROWS)
         out[z] = _footprint_chunk(
             level, ideal[z], left[z], right[z], cut[z], *(x[z] for x in per_row)
         )
-    if cam.tilted:
+    if q is not None:
         out = (np.column_stack([out, np.zeros(n)]) @ q)[:, :2]  # q^T x, row by row
     return out
 
@@ -756,7 +788,7 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
         lat_ok, lon_ok = paper_geodetic(d, a, camera.lat, camera.lon)
         en[ok] = np.asarray(plane.enu(lat_ok, lon_ok))[..., :2].reshape(-1, 2)
     elif ok.any():
-        en[ok] = track_footprints(cam, tracks[ok], track_sizes=True)
+        en[ok] = track_footprints(cam, tracks[ok])
     lat, lon = plane.geodetic(en[:, 0], en[:, 1])
     flag = np.where(empty, "empty_box", np.where(outside, "outside_image", ""))
     flag = np.where(ok & ~np.isfinite(en).all(axis=1), "above_horizon", flag)

@@ -216,8 +216,7 @@ def _paper_status(
     rmse = check.get("rmse_m", float("nan"))
     if not np.isfinite(rmse) or rmse > 3.0:
         reasons.append(
-            f"matched positions are {rmse:.1f} m RMS from the LiDAR under the fitted camera "
-            "(> 3 m)"
+            f"matched positions are {rmse:.1f} m RMS from the LiDAR under the fitted camera (> 3 m)"
         )
     share = check["contradicted"] / max(check["pairs"], 1)
     text = (

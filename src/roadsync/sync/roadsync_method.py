@@ -65,6 +65,7 @@ from roadsync.sync.lsq_fit import (
     LsqFit,
     box_residuals,
     fit_camera,
+    project_boxes,
 )
 from roadsync.sync.prepare import reference_local
 from roadsync.sync.quality import assess, position_error_model, robust_sigma
@@ -125,10 +126,16 @@ def _box_data(
     size = np.stack([ref.get(c, nan) for c in ("length_m", "width_m", "height_m")], axis=1)
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
     raw = cam_rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[sel]
-    if camera.dist and all(c in cam_rows.columns for c in IDEAL_COLUMNS):
-        boxes = cam_rows[list(IDEAL_COLUMNS)].to_numpy(float)[sel]
-    else:
-        boxes = ideal_boxes(camera, raw)
+    boxes = raw
+    if camera.dist:
+        # the detected box is the bounding box of the distorted corners: compare it in
+        # ideal pixels by what the lens does to the reference vehicle's box (the camera
+        # is refined round by round, so this converges with it)
+        ideal_ref = project_boxes(camera, centre - vel * offset_s, ref["heading_deg"], size)
+        shift = ideal_ref - project_boxes(
+            camera, centre - vel * offset_s, ref["heading_deg"], size, lens=True
+        )
+        boxes = np.where(np.isfinite(shift), raw + shift, ideal_boxes(camera, raw))
     m = BORDER_MARGIN_PX
     edge_ok = np.stack(
         [raw[:, 0] > m, raw[:, 1] > m, raw[:, 2] < camera.width - m, raw[:, 3] < camera.height - m],
@@ -534,13 +541,14 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     # stage 2: every track, the remaining parameters free
     assoc = _associate(ctx, camera, offset, gate, later_s)
     gates.append(gate)
-    out = _fit(ctx, ctx.fit_rows, assoc.pairs, camera, offset, ctx.full, cfg.robust_loss, 30)
+    full = _lens_space(ctx, assoc.pairs)
+    out = _fit(ctx, ctx.fit_rows, assoc.pairs, camera, offset, full, cfg.robust_loss, 30)
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
     camera, offset = out[0].camera, out[0].time_offset_s
     pairs = _associate(ctx, camera, offset, gate, later_s).pairs or assoc.pairs
     gates.append(gate)
-    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, ctx.full, cfg.robust_loss, 50)
+    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50)
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
     fit, data = out
@@ -549,13 +557,34 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
         # matches that the fitted camera contradicts: drop them and solve once more
         pairs = {c: r for c, r in pairs.items() if c not in bad}
         out = _fit(
-            ctx, ctx.fit_rows, pairs, fit.camera, fit.time_offset_s, ctx.full, cfg.robust_loss, 50
+            ctx, ctx.fit_rows, pairs, fit.camera, fit.time_offset_s, full, cfg.robust_loss, 50
         )
         if out is not None:
             fit, data = out
     final = consensus(_associate(ctx, fit.camera, fit.time_offset_s, gate, first_s), gate)
-    start_cost = objective(data, start, 0.0, ctx.full, cfg.robust_loss, cfg.robust_scale)
+    start_cost = objective(data, start, 0.0, full, cfg.robust_loss, cfg.robust_scale)
     return _Solved(fit, pairs, data, rounds, gates, first_pairs, final, start, start_cost)
+
+
+def _lens_space(ctx: _Context, pairs: dict[str, str]) -> FitSpace:
+    """The final solve's space: the pixel aspect and principal point free (with their
+    priors) only where the data can carry them: enough matched vehicles, and boxes that
+    spread over most of the image (else they trade with heading, pitch and focal length
+    and only the prior would hold them)."""
+    full, cfg = ctx.full, ctx.cfg
+    if not any(full.free[8:]):
+        return full
+    rows = ctx.fit_rows[ctx.fit_rows["track_id"].isin(list(pairs))]
+    enough = len(pairs) >= cfg.min_tracks_for_intrinsics
+    if enough and len(rows):
+        x = 0.5 * (rows["x1"].to_numpy(float) + rows["x2"].to_numpy(float))
+        y = rows["y2"].to_numpy(float)
+        spread_x = np.ptp(np.quantile(x, [0.05, 0.95])) / ctx.entry.width
+        spread_y = np.ptp(np.quantile(y, [0.05, 0.95])) / ctx.entry.height
+        enough = spread_x >= 0.5 and spread_y >= 0.3
+    if enough:
+        return full
+    return replace(full, free=(*full.free[:8], False, False, False))
 
 
 def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
