@@ -79,7 +79,7 @@ def test_a_failed_fit_is_not_published_as_a_camera(scene: Path, tmp_path: Path) 
             "--no-report",
         ],
     )
-    assert res.exit_code == 0, _output(res)
+    assert res.exit_code == 4, _output(res)  # some cameras failed, the others published
     data = json.loads((out / "cameras.json").read_text())
     assert "cam-east" not in data["cameras"] and data["failed"]["cam-east"]["status"] == "failed"
     assert "cam-north" in data["cameras"]
@@ -199,7 +199,13 @@ def test_columns_that_are_not_numbers_are_refused(tmp_path: Path, kind: str) -> 
     assert err.value.column == column and "cam.parquet" in str(err.value)
 
 
-def test_boxes_outside_the_image_fail_their_camera_by_row(scene: Path, tmp_path: Path) -> None:
+def test_a_box_wholly_outside_the_image_is_dropped_and_counted(
+    scene: Path, tmp_path: Path
+) -> None:
+    """The contract's degenerate rows: one box of thousands wholly outside the image is
+    dropped and counted (above 1 % of the rows the file is refused by row, see
+    tests/io/test_degenerate_rows.py)."""
+
     def edit(site: dict, dst: Path) -> None:
         _two_cameras(site, dst)
         path = dst / "cam-east.csv"
@@ -208,6 +214,6 @@ def test_boxes_outside_the_image_fail_their_camera_by_row(scene: Path, tmp_path:
         df.to_csv(path, index=False)
 
     res = sync_site(load_site(_copy(scene, tmp_path / "s", edit)), SyncConfig(), jobs=1)
-    reason = res.outcomes["cam-east"].fit["reason"]
-    assert "outside" in reason and "row 6" in reason and "cam-east.csv" in reason
-    assert res.outcomes["cam-north"].status in ("ok", "degraded")
+    east = res.outcomes["cam-east"]
+    assert east.fit["input_rows"]["dropped"] == {"outside_image": 1}
+    assert res.outcomes["cam-north"].fit["input_rows"]["dropped"] == {}

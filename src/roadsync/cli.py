@@ -6,6 +6,8 @@ function so that ``roadsync --help`` stays fast.
 
 from __future__ import annotations
 
+from typing import Any
+
 import typer
 
 app = typer.Typer(
@@ -197,7 +199,23 @@ def _fmt(x: object, nd: int = 2) -> str:
     return "-" if not isinstance(x, int | float) or x != x else f"{x:.{nd}f}"
 
 
-@app.command("sync")
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NONE_SYNCHRONISED, EXIT_SOME_FAILED = 0, 2, 3, 4
+
+SYNC_HELP = """Synchronise every camera of a site in parallel; write DIR/cameras.json.
+
+Each run is built apart and published in one step (DIR/current, with DIR/cameras.json,
+metrics.json, diagnostics/, report.html and report/ links into it); the run before is
+kept as DIR/previous; a second run into DIR is refused while one is running.
+
+Exit codes: 0 every camera synchronised (ok or degraded); 4 some cameras failed (the
+others published; a failed camera's earlier calibration kept under cameras.json's
+'history'); 3 no camera synchronised (the previous outputs kept, this run in
+DIR/rejected); 2 bad input, an unusable output folder (a full disk, another run
+writing it): nothing changed.
+"""
+
+
+@app.command("sync", help=SYNC_HELP)
 def sync_cmd(
     site_file: str = typer.Argument(..., help="The site file (site.yaml)."),
     out: str = typer.Option(..., "--out", help="Folder for cameras.json, metrics.json, ..."),
@@ -207,45 +225,121 @@ def sync_cmd(
         None, "--detector", help="YOLOX ONNX model, for cameras given as video."
     ),
     report: bool = typer.Option(True, "--report/--no-report", help="Write DIR/report.html."),
+    strict: bool = typer.Option(
+        False, "--strict", help="Refuse any degenerate camera row (default: up to 1 % dropped)."
+    ),
+    allow_outside_paths: bool = typer.Option(
+        False,
+        "--allow-outside-paths",
+        help="Allow relative paths of the site file that lead out of its folder ('..').",
+    ),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log the inputs' paths, ..."),
 ) -> None:
-    """Synchronise every camera of a site in parallel; write DIR/cameras.json."""
     from rich.console import Console
-    from rich.progress import Progress
-    from rich.table import Table
 
     from roadsync.errors import RoadsyncError
-    from roadsync.io.site import load_site
-    from roadsync.sync import SyncConfig, sync_site, write_outputs
+    from roadsync.io.outputs import OutputFolder
 
     if method not in ("roadsync", "paper"):
         raise typer.BadParameter("expected roadsync or paper", param_hint="--method")
+    _logging(verbose)
+    folder = OutputFolder(out)
     try:
-        site = load_site(site_file)
-        with Progress(transient=True) as bar:
-            task = bar.add_task("synchronising cameras", total=len(site.cameras))
-            result = sync_site(
-                site,
-                SyncConfig(method=method),
-                jobs=jobs,
-                detector=detector,
-                on_done=lambda _o: bar.advance(task),
+        folder.acquire()  # a second run into the same folder is refused at once
+        try:
+            result, paths = _sync_into(
+                folder, site_file, method, jobs, detector, report, strict, allow_outside_paths
             )
-        from pathlib import Path
-
-        result.extra["site_file"] = str(Path(site_file).resolve())
-        paths = write_outputs(result, out)
-        if report:
-            from roadsync.report import build_report
-
-            paths["report"] = build_report(out, site_file)
+        finally:
+            folder.release()
     except RoadsyncError as exc:
         _fail(exc)
     except OSError as exc:
         _fail(_os_error(exc, out))
-    table = Table(title=f"{site.name}: {method} method, {result.seconds:.1f} s, {result.jobs} jobs")
+    console = Console()
+    console.print(_sync_table(result, method))
+    synced = [o for o in result.outcomes.values() if o.status != "failed"]
+    if not synced:
+        kept = "the previous outputs are kept" if "rejected" in paths else "nothing earlier"
+        console.print(
+            f"[bold red]no camera was synchronised[/]: {kept}; this run's outputs are in "
+            f"{paths['run']}",
+            highlight=False,
+        )
+        raise typer.Exit(EXIT_NONE_SYNCHRONISED)
+    console.print(
+        f"wrote {paths['cameras']} and {paths['metrics']}"
+        + (f", report {paths['report']}" if "report" in paths else "")
+        + f" (run {paths['run'].name})"
+    )
+    if len(synced) < len(result.outcomes):
+        console.print(
+            f"{len(result.outcomes) - len(synced)} of {len(result.outcomes)} cameras failed "
+            "(see 'failed' in cameras.json)"
+        )
+        raise typer.Exit(EXIT_SOME_FAILED)
+
+
+def _logging(verbose: bool) -> None:
+    import logging
+
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(message)s"
+    )
+
+
+def _sync_into(
+    folder: object,
+    site_file: str,
+    method: str,
+    jobs: int | None,
+    detector: str | None,
+    report: bool,
+    strict: bool,
+    allow_outside_paths: bool,
+) -> tuple[Any, dict[str, Any]]:
+    """Load, synchronise and publish one run into the (locked) output folder."""
+    from pathlib import Path
+
+    from rich.progress import Progress
+
+    from roadsync.io.site import load_site
+    from roadsync.sync import SyncConfig, sync_site, write_outputs
+
+    site = load_site(site_file, allow_outside_paths=allow_outside_paths)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("synchronising cameras", total=len(site.cameras))
+        result = sync_site(
+            site,
+            SyncConfig(method=method),
+            jobs=jobs,
+            detector=detector,
+            on_done=lambda _o: bar.advance(task),
+            strict=strict,
+        )
+    result.extra["site_file"] = str(Path(site_file).resolve())
+    result.extra["inputs"] = {k: str(v) for k, v in site.input_paths().items()}
+    if allow_outside_paths:
+        result.extra["allow_outside_paths"] = True
+    paths = write_outputs(
+        result,
+        folder,  # type: ignore[arg-type]
+        report=report,
+        site_file=site_file,
+        progress=True,
+    )
+    return result, paths
+
+
+def _sync_table(result: object, method: str) -> object:
+    """The per-camera result table of a sync."""
+    from rich.table import Table
+
+    r: Any = result
+    table = Table(title=f"{r.site}: {method} method, {r.seconds:.1f} s, {r.jobs} jobs")
     for col in ("camera", "status", "tracks", "RMSE-D m", "RMSE-A deg", "RMSE-L m", "note"):
         table.add_column(col)
-    for cid, o in result.outcomes.items():
+    for cid, o in r.outcomes.items():
         f = o.fit
         a, b = f.get("after", {}), f.get("before", {})
         table.add_row(
@@ -257,11 +351,27 @@ def sync_cmd(
             f"{_fmt(b.get('rmse_l_m'))} -> {_fmt(a.get('rmse_l_m'))}",
             f.get("reason") or "; ".join(f.get("reasons", [])),
         )
-    console = Console()
-    console.print(table)
-    console.print(
-        f"wrote {paths['cameras']} and {paths['metrics']}"
-        + (f", report {paths['report']}" if "report" in paths else "")
+    return table
+
+
+def _no_camera(cams_file: object, camera: str, path: str) -> Exception:
+    """Why ``camera`` of a cameras.json cannot localise: it failed (its stored reason,
+    and whether an earlier calibration is kept), or there is no such camera."""
+    from roadsync.errors import InputError
+
+    f: Any = cams_file
+    if camera in f.failed:
+        fit = f.failed[camera]
+        reason = fit.get("reason") or "; ".join(fit.get("reasons") or []) or "no reason stored"
+        msg = f"camera {camera!r} failed in the run that wrote this file: {reason}"
+        earlier = [h.get("from_run") for h in f.history.get(camera, []) if h.get("from_run")]
+        if earlier:
+            msg += f" (its earlier calibration, from run {earlier[0]}, is kept under 'history')"
+        return InputError(msg, file=path, column="failed")
+    usable = ", ".join(f.cameras) or "none"
+    failed = f"; failed: {', '.join(f.failed)}" if f.failed else ""
+    return InputError(
+        f"no camera {camera!r} (usable cameras: {usable}{failed})", file=path, column="cameras"
     )
 
 
@@ -274,23 +384,30 @@ def localize(
     fps: float | None = typer.Option(None, "--fps", help="Frame rate, for MOT text files."),
     start_time: float | None = typer.Option(None, "--start-time", help="Time of MOT frame 1."),
 ) -> None:
-    """Localise new detections of one calibrated camera (lat/lon of footprint centres)."""
-    from roadsync.errors import InputError, RoadsyncError
-    from roadsync.io.cameras_json import read_cameras_json
+    """Localise new detections of one calibrated camera (lat/lon of footprint centres).
+
+    One output row per input row, in the input's order; a row that cannot be placed
+    (a box wholly outside the image, of zero size, or above the horizon) has empty
+    lat/lon and says why in the column 'flag'. Exit code 2: bad input, a failed camera.
+    """
+    from pathlib import Path
+
+    from roadsync.errors import OutputError, RoadsyncError
+    from roadsync.io.cameras_json import read_cameras_file
     from roadsync.io.tables import write_csv_atomic
-    from roadsync.io.tracks import read_camera_tracks
+    from roadsync.io.tracks import read_camera_track_file
     from roadsync.sync.localize import localize_tracks
 
     try:
-        cams = read_cameras_json(cameras)
-        if camera not in cams:
-            raise InputError(
-                f"no usable camera {camera!r} (cameras: {', '.join(cams) or 'none'})",
-                file=cameras,
-                column="cameras",
-            )
-        df = read_camera_tracks(tracks, fps=fps, start_time=start_time)
-        res = localize_tracks(cams[camera], df.sort_values("row"))
+        if Path(out).is_dir():
+            raise OutputError(f"--out {out} is a folder; expected a file to write (.csv)")
+        cams = read_cameras_file(cameras)
+        if camera not in cams.cameras:
+            raise _no_camera(cams, camera, cameras)
+        df = read_camera_track_file(
+            tracks, fps=fps, start_time=start_time, keep_degenerate=True
+        ).tracks
+        res = localize_tracks(cams.cameras[camera], df.sort_values("row"))
         write_csv_atomic(res, out)
     except RoadsyncError as exc:
         _fail(exc)
@@ -382,5 +499,8 @@ def report(
         page = build_report(out_dir, site)
     except RoadsyncError as exc:
         typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from exc
+    except OSError as exc:
+        typer.echo(f"error: {_os_error(exc, out_dir)}", err=True)
         raise typer.Exit(code=2) from exc
     typer.echo(f"report written to {page}")

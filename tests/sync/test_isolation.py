@@ -40,7 +40,7 @@ def test_bad_cameras_are_reported_and_the_others_go_on(
     res = CliRunner().invoke(
         app, ["sync", str(site), "--out", str(out), "--jobs", "2", "--no-report"]
     )
-    assert res.exit_code == 0, res.output
+    assert res.exit_code == 4, res.output  # some cameras failed, the others published
     data = json.loads((out / "cameras.json").read_text())
     assert set(data["cameras"]) == {"cam-east"}
     assert data["cameras"]["cam-east"]["fit"]["status"] == "ok"

@@ -2,15 +2,16 @@
 
 K, R_enu_to_cam and t_enu_to_cam follow OpenCV (x_cam = R x_enu + t, then K) with the ENU
 frame anchored at the camera's ``lat``/``lon`` on the road surface. Writes are atomic:
-a temporary file in the same folder, then a rename.
+a temporary file in the same folder, then a rename. Besides ``cameras``, the file may hold
+``failed`` (id -> status and reason) and the contract's ``history`` (id -> earlier
+calibrations; roadsync keeps there a camera's last good calibration when a later run
+fails it, marked ``from_run`` with the run that made it).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,8 +19,16 @@ from typing import Any
 from roadsync import __version__
 from roadsync.errors import InputError, read_text_file
 from roadsync.geometry.camera import PinholeCamera
+from roadsync.io.atomic import atomic_write
 
-__all__ = ["CalibratedCamera", "read_cameras_json", "write_cameras_json", "write_json_atomic"]
+__all__ = [
+    "CalibratedCamera",
+    "CamerasFile",
+    "read_cameras_file",
+    "read_cameras_json",
+    "write_cameras_json",
+    "write_json_atomic",
+]
 
 MODELS = ("pinhole-ground-plane", "paper-lphi")
 
@@ -47,6 +56,9 @@ class CalibratedCamera:
     dist: tuple[float, ...] = ()  # OpenCV k1 k2 p1 p2 [k3]
     road_slope_e: float = 0.0  # the road plane z = slope_e e + slope_n n (ENU, metres)
     road_slope_n: float = 0.0
+    # the detector's systematic box offset (left, top, right, bottom edge moved out by
+    # this share of the box's width or height), taken out before localising
+    box_bias: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     @property
     def fx(self) -> float:
@@ -106,6 +118,7 @@ class CalibratedCamera:
             "fy": cam.fy,
             "dist": list(cam.dist) if cam.dist else [0.0, 0.0, 0.0, 0.0, 0.0],
             "road_slope": [self.road_slope_e, self.road_slope_n],
+            "box_bias": list(self.box_bias),
             "fit": self.fit,
         }
         return out
@@ -135,6 +148,13 @@ class CalibratedCamera:
             aspect = float(d["fx"]) / float(d["fy"])
         dist = _number_list(cam_id, d, "dist", (0, 4, 5), file)
         slope = _number_list(cam_id, d, "road_slope", (0, 2), file) or (0.0, 0.0)
+        bias = _number_list(cam_id, d, "box_bias", (0, 4), file) or (0.0, 0.0, 0.0, 0.0)
+        if max(abs(x) for x in bias) > 0.5:
+            raise InputError(
+                f"camera {cam_id!r}: expected box_bias within +-0.5, got {list(bias)}",
+                file=file,
+                column="box_bias",
+            )
         if max(abs(slope[0]), abs(slope[1])) > 0.5:
             raise InputError(
                 f"camera {cam_id!r}: expected a road slope within +-0.5, got {list(slope)}",
@@ -168,6 +188,7 @@ class CalibratedCamera:
             dist=tuple(dist) if any(dist) else (),
             road_slope_e=slope[0],
             road_slope_n=slope[1],
+            box_bias=(bias[0], bias[1], bias[2], bias[3]),
         )
 
 
@@ -180,7 +201,7 @@ def _number_list(
         return ()
     ok = isinstance(v, list) and len(v) in lengths
     ok = ok and all(
-        isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+        isinstance(x, int | float) and not isinstance(x, bool) and _finite(x) for x in v
     )
     if not ok:
         raise InputError(
@@ -211,6 +232,13 @@ _NUMBERS = (
 )
 
 
+def _finite(v: float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer too large for a float
+        return False
+
+
 def _check_numbers(cam_id: str, d: dict[str, Any], file: str) -> None:
     """Every number of a camera's entry a finite number in its range, or an InputError
     naming the camera and the key."""
@@ -218,7 +246,7 @@ def _check_numbers(cam_id: str, d: dict[str, Any], file: str) -> None:
         if key not in d:
             continue
         v = d[key]
-        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and _finite(v)
         if ok:
             ok = (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
         if not ok:
@@ -244,20 +272,10 @@ def _clean(obj: Any) -> Any:
 
 
 def write_json_atomic(path: str | Path, data: Any) -> Path:
-    """Write JSON through a temporary file and a rename, so readers never see half a file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(_clean(data), fh, indent=2, allow_nan=False)
-            fh.write("\n")
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; outputs are for others to read
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    """Write JSON through a temporary file and a rename, so readers never see half a file
+    (an error names ``path``, see :mod:`roadsync.io.atomic`)."""
+    text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"  # fails before a write
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def write_cameras_json(
@@ -265,25 +283,41 @@ def write_cameras_json(
     site_name: str,
     cameras: dict[str, CalibratedCamera],
     failed: dict[str, dict[str, Any]] | None = None,
+    history: dict[str, list[dict[str, Any]]] | None = None,
 ) -> Path:
     """Write ``cameras.json``. Failed cameras go under the optional top-level key
-    ``failed`` (id -> fit with status and reason), so ``cameras`` holds only usable ones."""
+    ``failed`` (id -> fit with status and reason), so ``cameras`` holds only usable ones;
+    ``history`` (id -> earlier calibrations, each a camera's fields with ``valid_from``
+    and ``valid_to``) is the contract's optional top-level key."""
     out: dict[str, Any] = {cid: cam.to_dict() for cid, cam in cameras.items()}
     data: dict[str, Any] = {"roadsync": __version__, "site": site_name, "cameras": out}
     if failed:
         data["failed"] = failed
+    if history:
+        data["history"] = history
     return write_json_atomic(path, data)
 
 
-def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:
-    """Read ``cameras.json``; cameras without a result (failed) are left out."""
+@dataclass(frozen=True)
+class CamerasFile:
+    """The whole of a ``cameras.json``: usable cameras, failed ones (id -> fit with status
+    and reason) and earlier calibrations (id -> list of camera objects as written)."""
+
+    site: str
+    cameras: dict[str, CalibratedCamera]
+    failed: dict[str, dict[str, Any]]
+    history: dict[str, list[dict[str, Any]]]
+
+
+def read_cameras_file(path: str | Path) -> CamerasFile:
+    """Read ``cameras.json`` with its ``failed`` and ``history`` maps."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError("the file does not exist", file=str(p))
     try:
         data = json.loads(read_text_file(str(p), "cameras file"))
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", file=str(p), row=exc.lineno) from None
+    except RecursionError:
+        raise InputError("not valid JSON: nested too deeply", file=str(p)) from None
     cams = data.get("cameras") if isinstance(data, dict) else None
     if not isinstance(cams, dict):
         raise InputError("expected an object with 'cameras'", file=str(p), column="cameras")
@@ -294,4 +328,31 @@ def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:
         if d.get("status") == "failed" and "lat" not in d:
             continue  # an older file's way of listing a failed camera
         out[cid] = CalibratedCamera.from_dict(cid, d, str(p))
-    return out
+    failed = _objects(data, "failed", str(p))
+    for cid, d in cams.items():
+        if d.get("status") == "failed" and "lat" not in d:
+            failed.setdefault(cid, d)
+    history = {
+        cid: [h for h in v if isinstance(h, dict)]
+        for cid, v in _objects(data, "history", str(p), list).items()
+    }
+    site = data.get("site")
+    return CamerasFile(site if isinstance(site, str) else "", out, failed, history)
+
+
+def _objects(data: dict[str, Any], key: str, file: str, kind: type = dict) -> dict[str, Any]:
+    """An optional top-level map of id -> ``kind``, or an InputError naming the key."""
+    v = data.get(key)
+    if v is None:
+        return {}
+    if not isinstance(v, dict) or not all(isinstance(x, kind) for x in v.values()):
+        raise InputError(
+            f"expected an object of camera id -> {kind.__name__}", file=file, column=key
+        )
+    return dict(v)
+
+
+def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:
+    """Read ``cameras.json``; cameras without a result (failed) are left out (see
+    :func:`read_cameras_file` for them and for earlier calibrations)."""
+    return read_cameras_file(path).cameras

@@ -2,20 +2,34 @@
 
 Validated with pydantic; every refusal is an :class:`~roadsync.errors.InputError` that
 names the file, the line (``row``) and the key path (``column``).
+
+Paths (every path key: a reference's ``tracks``, a camera's ``tracks``, ``video`` and
+``image``) follow one rule: a relative path is taken from the site file's folder, an
+absolute path as it is; a relative path whose ``..`` leads out of the site file's folder
+is refused unless ``allow_outside_paths`` (``--allow-outside-paths``); symbolic links
+inside the folder are followed. The resolved path of each is logged. Site files over
+1 MB are refused before they are read, and YAML aliases (``*name``) before anything is
+built from them when they would expand the document beyond 100,000 values (an "alias
+bomb" of a few lines stands for billions) or refer to their own node.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 from pathlib import Path
 from typing import Any
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from roadsync.errors import InputError, read_text_file
+from roadsync.errors import InputError, check_input_file, read_text_file
 
 __all__ = [
+    "MAX_SITE_BYTES",
+    "MAX_SITE_NODES",
+    "PATH_KEYS",
     "CameraEntry",
     "InitialValues",
     "Intrinsics",
@@ -24,6 +38,13 @@ __all__ = [
     "Tolerance",
     "load_site",
 ]
+
+log = logging.getLogger(__name__)
+
+MAX_SITE_BYTES = 1_000_000  # a site file of a hundred cameras is 30 kB
+MAX_SITE_NODES = 100_000  # values, aliases written out; a hundred cameras are ~5,000
+PATH_KEYS = {"reference": ("tracks",), "cameras": ("tracks", "video", "image")}
+_T_LO, _T_HI = -366 * 86400.0, 4_102_444_800.0  # as the track files' timestamps
 
 
 class _Strict(BaseModel):
@@ -104,8 +125,8 @@ class CameraEntry(_Strict):
     height: int = Field(gt=0)
     tracks: str | None = None
     video: str | None = None
-    fps: float | None = Field(default=None, gt=0)
-    start_time: float | None = None
+    fps: float | None = Field(default=None, gt=0, le=1000)
+    start_time: float | None = Field(default=None, ge=_T_LO, le=_T_HI)
     image: str | None = None
     initial: InitialValues = InitialValues()
     tolerance: Tolerance = Tolerance()
@@ -145,9 +166,20 @@ class Site(_Strict):
                 seen.add(entry.id)
         return None
 
+    def input_paths(self) -> dict[str, Path]:
+        """Every path key of the site (``cameras[0].tracks``, ...) and its resolved path."""
+        out = {}
+        for section, keys in PATH_KEYS.items():
+            for k, entry in enumerate(getattr(self, section)):
+                for key in keys:
+                    if getattr(entry, key) is not None:
+                        out[f"{section}[{k}].{key}"] = self.path(getattr(entry, key))
+        return out
+
     def path(self, relative: str) -> Path:
+        """A path of the site file as an absolute path (relative ones from ``root``)."""
         p = Path(relative)
-        return p if p.is_absolute() else self.root / p
+        return Path(os.path.normpath(p if p.is_absolute() else self.root / p))
 
 
 def _line_of(node: Any, loc: tuple[Any, ...]) -> int | None:
@@ -174,31 +206,111 @@ def _loc_str(loc: tuple[Any, ...]) -> str:
     return out
 
 
-def load_site(path: str | Path) -> Site:
-    """Read and validate a site file."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("the site file does not exist", file=str(p))
-    text = read_text_file(str(p), "site file")
-    if not text.strip():
-        raise InputError("the site file is empty", file=str(p))
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _expanded(node: Any, memo: dict[int, int], open_: set[int]) -> int:
+    """How many nodes ``node`` stands for once every alias is written out."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    if key in open_:
+        raise ValueError("an alias refers to the node that contains it")
+    open_.add(key)
+    if isinstance(node, yaml.SequenceNode):
+        n = 1 + sum(_expanded(c, memo, open_) for c in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        n = 1 + sum(_expanded(k, memo, open_) + _expanded(v, memo, open_) for k, v in node.value)
+    else:
+        n = 1
+    open_.discard(key)
+    memo[key] = n
+    return n
+
+
+def _yaml(text: str, file: str) -> tuple[Any, Any]:
+    """(node tree, data) of the YAML text. Aliases (``*name``) are refused before anything
+    is built from them when they refer to their own node, or when written out they would
+    make the document larger than ``MAX_SITE_NODES`` (an "alias bomb")."""
     try:
-        node = yaml.compose(text)
-        data = yaml.safe_load(text)
+        node = yaml.compose(text, Loader=_LOADER)
+        if node is not None and "*" in text:
+            try:
+                size = _expanded(node, {}, set())
+            except ValueError as exc:
+                raise InputError(f"YAML aliases: {exc}", file=file) from None
+            if size > MAX_SITE_NODES:
+                raise InputError(
+                    f"YAML aliases expand this site file to {size:,} values, more than the "
+                    f"{MAX_SITE_NODES:,} a site file may have: write the values out",
+                    file=file,
+                )
+        data = yaml.load(text, Loader=_LOADER)
+    except InputError:
+        raise
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         raise InputError(
-            f"not valid YAML: {exc}", file=str(p), row=None if mark is None else mark.line + 1
+            f"not valid YAML: {exc}", file=file, row=None if mark is None else mark.line + 1
         ) from None
+    except (ValueError, OverflowError, RecursionError) as exc:  # a date out of range, ...
+        raise InputError(f"not valid YAML: {type(exc).__name__}: {exc}", file=file) from None
+    return node, data
+
+
+def _check_paths(site: Site, node: Any, file: str, allow_outside: bool) -> None:
+    """Every path key of the site under the one rule of the module docstring."""
+    for section, keys in PATH_KEYS.items():
+        for k, entry in enumerate(getattr(site, section)):
+            for key in keys:
+                value = getattr(entry, key)
+                if value is None:
+                    continue
+                loc = (section, k, key)
+                where = {"file": file, "row": _line_of(node, loc), "column": _loc_str(loc)}
+                if not value.strip() or "\0" in value:
+                    raise InputError(f"expected a path, got {value!r}", **where)  # type: ignore[arg-type]
+                rel = Path(value)
+                norm = os.path.normpath(value)
+                if not rel.is_absolute() and norm.split(os.sep)[0] == ".." and not allow_outside:
+                    raise InputError(
+                        f"{value!r} leads out of the site file's folder ({site.root}) to "
+                        f"{site.path(value)}; paths are relative to the site file's folder or "
+                        "absolute (pass --allow-outside-paths to allow '..' out of it)",
+                        **where,  # type: ignore[arg-type]
+                    )
+                log.info("%s %s: %s", file, _loc_str(loc), site.path(value))
+
+
+def load_site(path: str | Path, *, allow_outside_paths: bool = False) -> Site:
+    """Read and validate a site file (paths: see the module docstring)."""
+    p = Path(path)
+    check_input_file(p, "site file")
+    size = p.stat().st_size
+    if size > MAX_SITE_BYTES:
+        raise InputError(
+            f"the site file is {size / 1e6:.1f} MB, more than the {MAX_SITE_BYTES / 1e6:g} MB "
+            "a site file may be (tracks belong in their own files)",
+            file=str(p),
+        )
+    text = read_text_file(str(p), "site file")
+    if not text.strip():
+        raise InputError("the site file is empty", file=str(p))
+    node, data = _yaml(text, str(p))
     if not isinstance(data, dict):
         raise InputError("expected a mapping with 'reference' and 'cameras'", file=str(p))
+    if "root" in data or not all(isinstance(k, str) for k in data):
+        bad = "root" if "root" in data else next(k for k in data if not isinstance(k, str))
+        raise InputError(f"unknown key {bad!r}", file=str(p), column=str(bad))
     try:
-        site = Site(**data, root=p.resolve().parent)
+        site = Site.model_validate({**data, "root": p.resolve().parent})
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = tuple(err["loc"])
+        got = repr(err.get("input"))
+        got = got if len(got) <= 80 else got[:77] + "..."
         raise InputError(
-            f"{err['msg']} (got {err.get('input')!r})",
+            f"{err['msg']} (got {got})",
             file=str(p),
             row=_line_of(node, loc),
             column=_loc_str(loc) or None,
@@ -213,4 +325,5 @@ def load_site(path: str | Path) -> Site:
             row=_line_of(node, loc),
             column=_loc_str(loc),
         )
+    _check_paths(site, node, str(p), allow_outside_paths)
     return site

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -75,6 +76,11 @@ def _error_scale(cams: list[CameraView]) -> tuple[np.ndarray, tuple[float, float
     return edges, (float(lo), float(max(hi, lo * 100)))
 
 
+def _not_drawn(view: SiteView, cam_id: str, kind: str, exc: Exception) -> None:
+    log.warning("figure %s of camera %s not drawn: %s", kind, cam_id, exc)
+    view.notes.append(f"{cam_id}: figure '{kind}' not drawn ({exc})")
+
+
 def _camera_jobs(
     view: SiteView, cam: CameraView, fig_dir: Path, scale: Any
 ) -> list[tuple[str, Callable[[Path], Path]]]:
@@ -106,9 +112,28 @@ def build_report(
     ``out_dir`` holds what ``roadsync sync`` wrote (cameras.json, metrics.json,
     diagnostics/). The site file (``site_path``, else metrics.json's ``site_file``) gives
     the input tracks needed to draw trajectories and errors; without it the report shows
-    what the outputs alone allow. Returns the path of report.html.
+    what the outputs alone allow. Returns the path of report.html. On an output folder
+    of ``roadsync sync`` (runs published through ``DIR/current``) the report is drawn into
+    a new run, published in one step like any run (:mod:`roadsync.io.outputs`); a write
+    error (a full disk) fails the whole report.
     """
-    out = Path(out_dir)
+    from roadsync.io.outputs import OutputFolder, is_managed
+
+    if is_managed(out_dir):
+        with OutputFolder(out_dir) as folder:
+            folder.rebuild(
+                lambda stage: _build(stage, site_path, progress),
+                keep=lambda name: name not in ("report.html", "report"),
+            )
+        return Path(out_dir) / "report.html"
+    return _build(Path(out_dir), site_path, progress)
+
+
+# errors of a write (not of a figure's data): they fail the report, never a figure alone
+_WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS)
+
+
+def _build(out: Path, site_path: str | Path | None, progress: bool) -> Path:
     fig_dir = out / "report"
     from roadsync.report.data import _read_json
 
@@ -137,9 +162,13 @@ def build_report(
                 bar.advance(f"{cam.id} {kind}")
                 try:
                     draw(fig_dir / name)
+                except OSError as exc:
+                    if exc.errno in _WRITE_ERRNOS:
+                        raise
+                    _not_drawn(view, cam.id, kind, exc)
+                    continue
                 except Exception as exc:  # one broken figure must not lose the report
-                    log.warning("figure %s of camera %s not drawn: %s", kind, cam.id, exc)
-                    view.notes.append(f"{cam.id}: figure '{kind}' not drawn ({exc})")
+                    _not_drawn(view, cam.id, kind, exc)
                     continue
                 figs[cam.id][kind] = f"report/{name}"
         page = out / "report.html"

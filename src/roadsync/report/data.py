@@ -301,7 +301,8 @@ def load_site_view(
     cameras = cams_json.get("cameras") or {}
     failed = cams_json.get("failed") or {}
     site_file = _find_site(out, metrics, site_path)
-    site = load_site(site_file) if site_file else None
+    outside = bool(metrics.get("allow_outside_paths"))  # as the sync that wrote it allowed
+    site = load_site(site_file, allow_outside_paths=outside) if site_file else None
     view = SiteView(
         str(metrics.get("site") or cams_json.get("site") or "site"),
         str(metrics.get("method") or "roadsync"),

@@ -2,16 +2,16 @@
 
 ``sync_site`` reads the reference tracks once, then runs one worker per camera (a
 process pool, ``jobs`` workers). A camera that fails is reported with ``status: failed``
-and its reason; the others go on. ``write_outputs`` writes cameras.json, metrics.json and
-the per-camera diagnostics atomically, only once everything has been computed.
+and its reason; the others go on. ``write_outputs`` builds a whole run (cameras.json,
+metrics.json, the per-camera diagnostics, the report) in a staging folder and publishes
+it in one atomic step, only once everything has been computed and written.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -24,8 +24,9 @@ import pandas as pd
 from roadsync.errors import InputError, RoadsyncError
 from roadsync.io.cameras_json import write_cameras_json, write_json_atomic
 from roadsync.io.names import file_stem
+from roadsync.io.outputs import OutputFolder
 from roadsync.io.site import CameraEntry, Site
-from roadsync.io.tracks import read_camera_tracks, read_reference_tracks
+from roadsync.io.tracks import CameraTracks, read_camera_track_file, read_reference_tracks
 from roadsync.sync.common import CameraOutcome
 from roadsync.sync.config import SyncConfig
 
@@ -58,13 +59,18 @@ def load_reference(site: Site) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def load_camera_tracks(site: Site, entry: CameraEntry, detector: str | None = None) -> pd.DataFrame:
-    """The camera's tracks: from its track file, or by detecting and tracking its video."""
+def load_camera_tracks(
+    site: Site, entry: CameraEntry, detector: str | None = None, strict: bool = False
+) -> CameraTracks:
+    """The camera's tracks, from its track file or by detecting and tracking its video;
+    degenerate rows (empty boxes, boxes wholly outside the site file's image) dropped and
+    counted up to 1 % of the rows, refused above that or with ``strict``."""
+    size = (entry.width, entry.height)
     if entry.tracks is not None:
         path = site.path(entry.tracks)
-        df = read_camera_tracks(path, fps=entry.fps, start_time=entry.start_time)
-        _check_in_image(df, entry, str(path))
-        return df
+        return read_camera_track_file(
+            path, fps=entry.fps, start_time=entry.start_time, image_size=size, strict=strict
+        )
     assert entry.video is not None  # the site model guarantees tracks or video
     if detector is None:
         raise InputError(
@@ -72,37 +78,13 @@ def load_camera_tracks(site: Site, entry: CameraEntry, detector: str | None = No
             "(--detector MODEL.onnx)",
             file=str(site.path(entry.video)),
         )
-    from roadsync.io.tracks import validate_camera_tracks
+    from roadsync.io.tracks import validate_camera_table
     from roadsync.video import track_video
 
     df = track_video(
         site.path(entry.video), detector, fps=entry.fps, start_time=entry.start_time or 0.0
     )
-    return validate_camera_tracks(df, str(site.path(entry.video)))
-
-
-def _check_in_image(df: pd.DataFrame, entry: CameraEntry, file: str) -> None:
-    """Refuse a box that lies wholly outside the image the site file describes (a box
-    partly outside is a vehicle cut by the border, and fine)."""
-    if df.empty:
-        return
-    outside = (
-        (df["x2"].to_numpy() <= 0)
-        | (df["y2"].to_numpy() <= 0)
-        | (df["x1"].to_numpy() >= entry.width)
-        | (df["y1"].to_numpy() >= entry.height)
-    )
-    if outside.any():
-        i = int(outside.argmax())
-        row = df.iloc[i]
-        raise InputError(
-            f"box ({row['x1']:g}, {row['y1']:g}, {row['x2']:g}, {row['y2']:g}) lies wholly "
-            f"outside the {entry.width}x{entry.height} image of the site file (pixels "
-            "expected; are width and height right?)",
-            file=file,
-            row=int(row["row"]) if "row" in df.columns else i + 1,
-            column="x1",
-        )
+    return validate_camera_table(df, str(site.path(entry.video)), image_size=size, strict=strict)
 
 
 def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
@@ -150,25 +132,33 @@ def sync_camera(
     cfg: SyncConfig,
     detector: str | None = None,
     network: dict[str, float] | RoadsyncError | None = None,
+    strict: bool = False,
 ) -> CameraOutcome:
     """Synchronise one camera; any roadsync error becomes a failed outcome.
 
     ``network``: start values from the calibration network (see ``network_starts``), or
-    the error that computing them raised.
+    the error that computing them raised. ``strict``: refuse any degenerate row. The
+    outcome's fit carries ``input_rows`` (rows read, degenerate rows dropped per reason).
     """
     t0 = time.perf_counter()
+    rows: dict[str, Any] = {}
     try:
         if isinstance(network, RoadsyncError):
             raise network
-        cam = load_camera_tracks(site, entry, detector)
+        read = load_camera_tracks(site, entry, detector, strict)
+        rows = {"read": read.rows_read, "dropped": read.dropped}
+        cam = read.tracks
         _check_time_overlap(site, entry, cam, ref, cfg)
         if cfg.method == "paper":
             from roadsync.sync.paper_method import sync_camera_paper
 
-            return sync_camera_paper(entry, cam, ref, cfg, network)
-        from roadsync.sync.roadsync_method import sync_camera_roadsync
+            outcome = sync_camera_paper(entry, cam, ref, cfg, network)
+        else:
+            from roadsync.sync.roadsync_method import sync_camera_roadsync
 
-        return sync_camera_roadsync(entry, cam, ref, cfg, network)
+            outcome = sync_camera_roadsync(entry, cam, ref, cfg, network)
+        outcome.fit["input_rows"] = rows
+        return outcome
     except RoadsyncError as exc:
         log.warning("camera %s failed: %s", entry.id, exc)
         reason = str(exc)
@@ -183,6 +173,7 @@ def sync_camera(
             "reason": reason,
             "method": cfg.method,
             "seconds": time.perf_counter() - t0,
+            **({"input_rows": rows} if rows else {}),
         },
     )
 
@@ -216,9 +207,10 @@ def sync_site(
     jobs: int | None = None,
     detector: str | None = None,
     on_done: Callable[[CameraOutcome], None] | None = None,
+    strict: bool = False,
 ) -> SiteSync:
     """Synchronise every camera of ``site`` in parallel (``jobs`` processes; default one
-    per core, at most one per camera)."""
+    per core, at most one per camera). ``strict``: refuse any degenerate camera row."""
     cfg = cfg or SyncConfig()
     t0 = time.perf_counter()
     ref = load_reference(site)
@@ -227,13 +219,15 @@ def sync_site(
     outcomes: dict[str, CameraOutcome] = {}
     if jobs == 1:
         for entry in site.cameras:
-            outcomes[entry.id] = sync_camera(site, entry, ref, cfg, detector, nets.get(entry.id))
+            outcomes[entry.id] = sync_camera(
+                site, entry, ref, cfg, detector, nets.get(entry.id), strict
+            )
             if on_done:
                 on_done(outcomes[entry.id])
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futures = {
-                pool.submit(sync_camera, site, e, ref, cfg, detector, nets.get(e.id)): e.id
+                pool.submit(sync_camera, site, e, ref, cfg, detector, nets.get(e.id), strict): e.id
                 for e in site.cameras
             }
             for fut in as_completed(futures):
@@ -265,6 +259,7 @@ def metrics_of(result: SiteSync) -> dict[str, Any]:
                 "seconds",
                 "time_offset_s",
                 "uncertainty",
+                "input_rows",
             )
             if k in f
         }
@@ -280,47 +275,128 @@ def metrics_of(result: SiteSync) -> dict[str, Any]:
     }
 
 
-def write_outputs(result: SiteSync, out_dir: str | Path) -> dict[str, Path]:
-    """Write cameras.json, metrics.json and diagnostics/<camera>.json into ``out_dir``.
+def _previous_cameras(run: Path | None) -> dict[str, Any]:
+    """The published run's cameras.json as plain JSON ({} when there is none or it cannot
+    be read: a history is then not kept, with a warning)."""
+    if run is None or not (run / "cameras.json").is_file():
+        return {}
+    try:
+        data = json.loads((run / "cameras.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        log.warning("previous run %s: cameras.json unreadable (%s); no history kept", run, exc)
+        return {}
+    return data if isinstance(data, dict) else {}
 
-    Everything is written into a staging folder first and moved into place only once all
-    of it is written, so a failure leaves ``out_dir`` as it was. Cameras whose fit failed
-    go under cameras.json's ``failed`` key, never under ``cameras``.
-    """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError("the output folder is a file", file=str(out))
+
+def history_of(
+    result: SiteSync, usable: set[str], previous: Path | None, run_id: str
+) -> dict[str, list[dict[str, Any]]]:
+    """cameras.json's ``history``: for every camera that failed in this run, its last good
+    calibration (from the previous run's ``cameras``, or carried over from its
+    ``history``), marked ``from_run`` and ``kept_because``. A camera synchronised again
+    keeps only history that roadsync did not put there for this reason."""
+    prev = _previous_cameras(previous)
+    cams, hist = (v if isinstance(v := prev.get(k), dict) else {} for k in ("cameras", "history"))
+    out: dict[str, list[dict[str, Any]]] = {}
+    for cid, outcome in result.outcomes.items():
+        earlier = [h for h in hist.get(cid) or [] if isinstance(h, dict)]
+        if cid in usable:
+            kept = [h for h in earlier if "from_run" not in h]
+        else:
+            kept = earlier
+            old = cams.get(cid)
+            if isinstance(old, dict) and previous is not None:
+                reason = outcome.fit.get("reason") or "; ".join(outcome.fit.get("reasons", []))
+                entry = {
+                    **old,
+                    "valid_from": old.get("valid_from"),
+                    "valid_to": None,
+                    "from_run": previous.name,
+                    "kept_because": f"the camera failed in run {run_id}: {reason}",
+                }
+                kept = [entry, *(h for h in earlier if h.get("from_run") != previous.name)]
+        if kept:
+            out[cid] = kept
+    return out
+
+
+def _write_run(
+    result: SiteSync, stage: Path, previous: Path | None, run_id: str
+) -> dict[str, Path]:
+    """cameras.json, metrics.json and diagnostics/ of a run, into ``stage``."""
     usable = {
         cid: o.camera
         for cid, o in result.outcomes.items()
         if o.camera is not None and o.status != "failed"
     }
-    failed = {cid: o.fit for cid, o in result.outcomes.items() if cid not in usable}
-    out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".roadsync-", dir=out))
+    history = history_of(result, set(usable), previous, run_id)
+    failed = {
+        cid: {**o.fit, **({"earlier_calibration": "history"} if cid in history else {})}
+        for cid, o in result.outcomes.items()
+        if cid not in usable
+    }
+    names: dict[str, Path] = {}
+    for cid, o in result.outcomes.items():
+        rel = Path("diagnostics") / f"{file_stem(cid)}.json"
+        write_json_atomic(stage / rel, {"camera": cid, "fit": o.fit, **o.diagnostics})
+        names[f"diagnostics/{cid}"] = rel
+    metrics = metrics_of(result)
+    metrics["run"] = run_id
+    metrics["previous_run"] = previous.name if previous is not None else None
+    write_json_atomic(stage / "metrics.json", metrics)
+    names["metrics"] = Path("metrics.json")
+    write_cameras_json(stage / "cameras.json", result.site, usable, failed, history)  # type: ignore[arg-type]
+    names["cameras"] = Path("cameras.json")
+    return names
+
+
+def write_outputs(
+    result: SiteSync,
+    out_dir: str | Path | OutputFolder,
+    *,
+    report: bool = False,
+    site_file: str | Path | None = None,
+    progress: bool = False,
+) -> dict[str, Path]:
+    """Write a run (cameras.json, metrics.json, diagnostics/<camera>.json and, with
+    ``report``, report.html and report/) and publish it in one step.
+
+    The run is built in a staging folder and published by switching ``DIR/current`` to
+    it (see :mod:`roadsync.io.outputs`): any failure, a full disk included, leaves the
+    previous run in place. Cameras whose fit failed go under cameras.json's ``failed``
+    key, never under ``cameras``; their last good calibration under ``history``. A run
+    that synchronised no camera is not published over an earlier run: it is kept as
+    ``DIR/rejected`` (the returned paths then point there, under the key ``rejected``).
+    Returns the outputs' paths under ``DIR`` and ``run`` (the run's own folder).
+    """
+    folder = out_dir if isinstance(out_dir, OutputFolder) else OutputFolder(out_dir)
+    held = folder.held
+    if not held:
+        folder.acquire()
     try:
-        names: dict[str, Path] = {}
-        for cid, o in result.outcomes.items():
-            rel = Path("diagnostics") / f"{file_stem(cid)}.json"
-            write_json_atomic(stage / rel, {"camera": cid, "fit": o.fit, **o.diagnostics})
-            names[f"diagnostics/{cid}"] = rel
-        write_json_atomic(stage / "metrics.json", metrics_of(result))
-        names["metrics"] = Path("metrics.json")
-        write_cameras_json(stage / "cameras.json", result.site, usable, failed)  # type: ignore[arg-type]
-        names["cameras"] = Path("cameras.json")
-        for rel in names.values():  # each a rename within one file system
-            target = out / rel
-            if target.is_dir():
-                raise InputError("an output file's place is taken by a folder", file=str(target))
-        old = out / "diagnostics"
-        if old.is_dir():  # diagnostics of cameras no longer in the site would mislead
-            keep = {rel.name for rel in names.values()}
-            for f in old.glob("*.json"):
-                if f.name not in keep:
-                    f.unlink()
-        for rel in names.values():
-            (out / rel).parent.mkdir(parents=True, exist_ok=True)
-            os.replace(stage / rel, out / rel)
+        previous = folder.current_run()
+        stage = folder.stage()
+        run_id = stage.name.removeprefix(".staging-")
+        try:
+            names = _write_run(result, stage, previous, run_id)
+            if report:
+                from roadsync.report import build_report
+
+                build_report(stage, site_file, progress=progress)
+                names["report"] = Path("report.html")
+        except BaseException:
+            folder.discard(stage)
+            raise
+        any_usable = any(
+            o.camera is not None and o.status != "failed" for o in result.outcomes.values()
+        )
+        run = folder.publish(stage, make_current=any_usable or previous is None)
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return {key: out / rel for key, rel in names.items()}
+        if not held:
+            folder.release()
+    base = folder.path if folder.current_run() == run else run
+    paths = {key: base / rel for key, rel in names.items()}
+    paths["run"] = run
+    if base == run:
+        paths["rejected"] = run
+    return paths
