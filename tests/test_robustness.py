@@ -199,9 +199,7 @@ def test_columns_that_are_not_numbers_are_refused(tmp_path: Path, kind: str) -> 
     assert err.value.column == column and "cam.parquet" in str(err.value)
 
 
-def test_a_box_wholly_outside_the_image_is_dropped_and_counted(
-    scene: Path, tmp_path: Path
-) -> None:
+def test_a_box_wholly_outside_the_image_is_dropped_and_counted(scene: Path, tmp_path: Path) -> None:
     """The contract's degenerate rows: one box of thousands wholly outside the image is
     dropped and counted (above 1 % of the rows the file is refused by row, see
     tests/io/test_degenerate_rows.py)."""
