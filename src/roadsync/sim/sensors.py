@@ -357,56 +357,58 @@ def observe_camera(
     if tracker.false_positive_rate_hz > 0:
         rows, detected, occ = _add_false_positives(rows, detected, occ, cam, spec, config, fp_rng)
     rows, detected, occ, key = _tracker_losses(rows, detected, occ, config, tracker_rng)
-    t = rows["timestamp"].to_numpy()
     noisy = detected + rng.normal(0.0, config.pixel_sigma_px, detected.shape)
     jitter = extra_jitter(detected, tracker, tracker_rng)
     if jitter is not None:
         noisy += jitter
     noisy = np.clip(noisy, 0.0, [spec.width, spec.height, spec.width, spec.height])
     good = ((noisy[:, 2:] - noisy[:, :2]) >= 1.0).all(axis=1)
-    rows, noisy, occ, t, key = (
-        rows[good].reset_index(drop=True),
-        noisy[good],
-        occ[good],
-        t[good],
-        key[good],
-    )
-    vid = rows["vehicle_id"].to_numpy()
+    rows, noisy, occ, key = rows[good].reset_index(drop=True), noisy[good], occ[good], key[good]
+    t = rows["timestamp"].to_numpy()
     track = _track_ids(key, t, config.track_gap_s, config.id_switch_prob, 1, rng)
     score = 0.92 - 0.4 * occ + rng.normal(0.0, 0.03, len(t)) - _score_drop(rows, noisy, tracker)
-    score = np.clip(score, 0.3, 0.99)
-    kind = (
-        rows["kind"].to_numpy(object)
-        if "kind" in rows.columns
-        else np.full(len(t), "moving", object)
-    )
     noisy, bad = degenerate_rows(noisy, tracker.degenerate_fraction, bad_rng)
-    kind = np.where(bad, "degenerate", kind)
-    stamp = np.round(t + spec.clock_offset_s, 6)
-    labels = {c.name: c.camera_label for c in config.classes}
+    return _camera_tables(rows, noisy, track, np.clip(score, 0.3, 0.99), bad, spec, config)
+
+
+def _camera_tables(
+    rows: pd.DataFrame,
+    boxes_px: FloatArray,
+    track: IntArray,
+    score: FloatArray,
+    bad: NDArray[np.bool_],
+    spec: CameraSpec,
+    config: ScenarioConfig,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The camera's file (the detector's class names, its clock) and its truth, both in
+    the order of (timestamp, track_id)."""
+    stamp = np.round(rows["timestamp"].to_numpy() + spec.clock_offset_s, 6)
+    labels = {c.camera_label: c.camera_label for c in config.classes}
+    labels |= {c.name: c.camera_label for c in config.classes}
     out = pd.DataFrame(
         {
             "timestamp": stamp,
             "track_id": track,
-            "x1": noisy[:, 0],
-            "y1": noisy[:, 1],
-            "x2": noisy[:, 2],
-            "y2": noisy[:, 3],
+            "x1": boxes_px[:, 0],
+            "y1": boxes_px[:, 1],
+            "x2": boxes_px[:, 2],
+            "y2": boxes_px[:, 3],
             "score": score.round(3),
-            "class": np.array([labels.get(c, c) for c in rows["class"].to_numpy()], dtype=object),
+            "class": rows["class"].map(labels).fillna(rows["class"]).to_numpy(object),
         }
     )
+    kind = rows["kind"].to_numpy(object) if "kind" in rows.columns else np.full(len(rows), "moving")
+    vid = rows["vehicle_id"].to_numpy()
     order = np.lexsort((track, stamp))
-    out = out.iloc[order].reset_index(drop=True)
     ids = pd.DataFrame(
         {
             "timestamp": stamp[order],
             "track_id": track[order],
             "vehicle_id": np.where(vid < 0, -1, vid)[order],
-            "kind": kind[order],
+            "kind": np.where(bad, "degenerate", kind)[order],
         }
     )
-    return out[CAMERA_COLUMNS], ids
+    return out.iloc[order].reset_index(drop=True)[CAMERA_COLUMNS], ids
 
 
 def _add_false_positives(
