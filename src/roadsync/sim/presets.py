@@ -21,7 +21,7 @@ Scenes as real trackers and real cameras make them:
   px off centre, distortion as the TUMTraf s110 8 mm cameras) and a road tilted 1-2 deg.
 * :func:`sparse_long_focus`: a long lens modelled on the A9 test field's 50 mm camera
   (1920x1200, its fx/fy, principal point and distortion), vfov 4-8 deg on a 5-6 m pole,
-  looking from 35-57 m to 230-280 m down a straight 2+2-lane road (54 km/h); 10-15
+  looking from 35-57 m to 230-280 m down a straight 2+2-lane road (40 km/h); 10-15
   vehicles in 3 minutes; a LiDAR covering 30-150 m of the view; 2 parked vehicles, a
   crossing road near the top of the image, fragments, a box bias, false positives and
   0.1 % degenerate rows.
@@ -415,7 +415,7 @@ def sparse_long_focus(seed: int = 0) -> ScenarioConfig:
     return replace(
         config,
         lanes_per_direction=2,
-        desired_speed_mps=15.0,  # a rural arterial road, 54 km/h
+        desired_speed_mps=11.0,  # an urban road, 40 km/h
         arm_length_m=450.0,
         total_vehicles=int(rng.integers(10, 16)),
         max_camera_range_m=600.0,
