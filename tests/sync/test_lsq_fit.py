@@ -14,10 +14,11 @@ CAM = PinholeCamera(
 SPACE = FitSpace(
     1920,
     1080,
-    (True,) * 11,
-    (300, 0, -15, 2, 240, -3, -3, -2, 0.8, 800, 400),
-    (8000, 60, 15, 40, 300, 3, 3, 2, 1.2, 1100, 700),
+    (True,) * 15,
+    (300, 0, -15, 2, 240, -3, -3, -2, 0.8, 800, 400, -0.3, -0.3, -0.3, -0.3),
+    (8000, 60, 15, 40, 300, 3, 3, 2, 1.2, 1100, 700, 0.3, 0.3, 0.3, 0.3),
 )
+BIAS = (0.05, -0.03, 0.08, 0.1)
 
 
 def _vehicles(n: int, seed: int = 0) -> tuple[np.ndarray, ...]:
@@ -31,14 +32,15 @@ def _vehicles(n: int, seed: int = 0) -> tuple[np.ndarray, ...]:
 
 
 def test_pack_unpack_round_trip() -> None:
-    x = SPACE.pack(CAM, 0.25)
+    x = SPACE.pack(CAM, 0.25, BIAS)
     cam, dt = SPACE.unpack(x, CAM, 0.0)
-    assert np.allclose(SPACE.pack(cam, dt), x)
-    assert dt == 0.25 and cam == CAM
+    assert np.allclose(SPACE.pack(cam, dt, SPACE.unpack_bias(x)), x)
+    assert dt == 0.25 and cam == CAM and SPACE.unpack_bias(x) == BIAS
     sub = FitSpace(
         1920, 1080, (True, True, False, True, True, False, False, False), SPACE.lower, SPACE.upper
     )
-    assert sub.free[8:] == (False, False, False)  # aspect and principal point fixed
+    assert sub.free[8:] == (False,) * 7  # aspect, principal point and box bias fixed
+    assert sub.unpack_bias(x + 1.0, BIAS) == BIAS
     x = sub.pack(CAM, 0.25)
     assert len(x) == 4
     cam, dt = sub.unpack(x + 1.0, CAM, 0.25)
@@ -48,9 +50,9 @@ def test_pack_unpack_round_trip() -> None:
 
 def test_analytic_jacobian_matches_finite_differences() -> None:
     centre, heading, size, vel = _vehicles(30)
-    _, jac = _boxes_and_jacobian(CAM, centre, heading, size, vel)
+    _, jac = _boxes_and_jacobian(CAM, centre, heading, size, vel, None, BIAS)
     assert jac is not None
-    base = SPACE.pack_all(CAM, 0.0)
+    base = SPACE.pack_all(CAM, 0.0, BIAS)
     for k, name in enumerate(NAMES):
         h = 1e-5 * max(1.0, abs(base[k]))
 
@@ -58,7 +60,8 @@ def test_analytic_jacobian_matches_finite_differences() -> None:
             v = base.copy()
             v[k] += delta
             cam, dt = SPACE.unpack(v, CAM, 0.0)
-            return _boxes_and_jacobian(cam, centre - vel * dt, heading, size)[0]
+            bias = SPACE.unpack_bias(v)
+            return _boxes_and_jacobian(cam, centre - vel * dt, heading, size, None, None, bias)[0]
 
         fd = (boxes(h) - boxes(-h)) / (2 * h)
         assert np.allclose(fd, jac[:, :, k], rtol=1e-4, atol=1e-5), name

@@ -92,8 +92,14 @@ class SyncConfig:
     # says nothing, these
     aspect_sd: float = 0.03  # fx / fy of a camera without a lab calibration
     principal_point_sd: float = 0.025  # of the image width and height
-    estimate_principal_point: bool = True  # free (with the prior) in the final solve ...
+    estimate_principal_point: bool = False  # free (with the prior) in the final solve ...
     min_tracks_for_intrinsics: int = 15  # ... with at least this many matched vehicles
+    # the detector's systematic box offset against the projected 3D box (each edge a share
+    # of the box's size): solved in the final stage with this prior, within +- the max
+    estimate_box_bias: bool = True
+    box_bias_sd: float = 0.1
+    max_box_bias: float = 0.3
+    min_tracks_for_box_bias: int = 8
     max_rounds: int = 5  # association <-> fit rounds at most
     stable_fraction: float = 0.05  # the matching is stable when fewer pairs change
     bounds: Bounds = field(default_factory=Bounds)

@@ -30,7 +30,7 @@ from roadsync.geometry.camera import PinholeCamera, headings_in_frame, ideal_box
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_geodetic
 from roadsync.io.cameras_json import CalibratedCamera
-from roadsync.sync.lsq_fit import project_boxes
+from roadsync.sync.lsq_fit import NO_BIAS, project_boxes
 from roadsync.sync.prepare import segments
 
 __all__ = [
@@ -136,11 +136,14 @@ def footprint_centres(
     *,
     size_sd_m: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
     ideal_px: ArrayLike | None = None,
+    box_bias: tuple[float, ...] = NO_BIAS,
 ) -> FloatArray:
     """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
 
     ``ideal_px``: the same boxes with the lens distortion taken out
-    (``geometry.camera.ideal_boxes``), when the caller has them already.
+    (``geometry.camera.ideal_boxes``), when the caller has them already. ``box_bias``:
+    the detector's systematic offset of each edge (see ``remove_box_bias``), taken out
+    first.
 
     ``size_sd_m``: how uncertain the length, width and height are (standard deviations),
     used only to weigh the two depths of a box cut by the image's bottom edge; by default
@@ -169,6 +172,9 @@ def footprint_centres(
         if ideal_px is None
         else np.asarray(ideal_px, dtype=float).reshape(-1, 4)
     )
+    if any(box_bias):
+        b = remove_box_bias(b, box_bias, cam.width, cam.height)
+        ideal = remove_box_bias(ideal, box_bias, cam.width, cam.height, cut_from=b)
     # a tilted road: solve over the level road of the plane's own frame, then rotate back
     level, q = cam.road_frame()
     if cam.tilted:
@@ -190,6 +196,35 @@ def footprint_centres(
 
 
 LENS_PASSES = 2  # refinements of a distorted box's ideal edges
+
+
+def remove_box_bias(
+    boxes_px: ArrayLike,
+    bias: tuple[float, ...],
+    width: int,
+    height: int,
+    *,
+    cut_from: ArrayLike | None = None,
+) -> FloatArray:
+    """Boxes (n, 4) as the projected 3D box would be, from a detector that moves each
+    edge outwards by ``bias`` (left, top, right, bottom) of the box's width or height
+    (negative: inwards). An edge on the image border (within the margin, judged on
+    ``cut_from`` if given) was clipped, not moved, and is kept."""
+    b = np.array(boxes_px, dtype=float).reshape(-1, 4)
+    ref = b if cut_from is None else np.asarray(cut_from, dtype=float).reshape(-1, 4)
+    m = BORDER_MARGIN_PX
+    bl, bt, br, bb = (float(x) for x in bias)
+    free = np.stack(
+        [ref[:, 0] > m, ref[:, 1] > m, ref[:, 2] < width - m, ref[:, 3] < height - m], axis=1
+    )
+    sh = np.where(free, np.array([bl, bt, br, bb]), 0.0)
+    w = (b[:, 2] - b[:, 0]) / (1.0 + sh[:, 0] + sh[:, 2])
+    h = (b[:, 3] - b[:, 1]) / (1.0 + sh[:, 1] + sh[:, 3])
+    b[:, 0] += sh[:, 0] * w
+    b[:, 2] -= sh[:, 2] * w
+    b[:, 1] += sh[:, 1] * h
+    b[:, 3] -= sh[:, 3] * h
+    return b
 
 
 def _solve_level(
@@ -619,7 +654,12 @@ def track_headings(
 
 
 def track_footprints(
-    cam: PinholeCamera, tracks: pd.DataFrame, passes: int = 1, *, track_sizes: bool = False
+    cam: PinholeCamera,
+    tracks: pd.DataFrame,
+    passes: int = 1,
+    *,
+    track_sizes: bool = False,
+    box_bias: tuple[float, ...] = NO_BIAS,
 ) -> FloatArray:
     """Footprint centres (n, 2) of tracked boxes: the heading of travel from the track
     itself (first from the box bottoms, then from the centres), and the vehicle's size
@@ -639,26 +679,54 @@ def track_footprints(
         ideal = tracks[list(IDEAL_COLUMNS)].to_numpy(float)
     else:
         ideal = ideal_boxes(cam, boxes)
-    points = bottom_centres(cam.without_distortion(), ideal)
+    points = bottom_centres(
+        cam.without_distortion(),
+        remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
+    )
     for _ in range(max(1, passes)):
         heading = track_headings(ids, times, points, cam.heading_deg)
         points = footprint_centres(
-            cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
+            cam,
+            boxes,
+            heading,
+            length,
+            width,
+            height,
+            size_sd_m=spread,
+            ideal_px=ideal,
+            box_bias=box_bias,
         )
     unknown = _unknown_class(tracks) if track_sizes else np.zeros(len(tracks), bool)
     if unknown.any():
         heading = track_headings(ids, times, points, cam.heading_deg)
-        codes, size, sd = _track_sizes(cam, tracks, boxes, heading)
+        plain = remove_box_bias(boxes, box_bias, cam.width, cam.height)
+        codes, size, sd = _track_sizes(cam, tracks, plain, heading)
         length, width, height = (
             np.where(unknown, size[codes, k], x) for k, x in enumerate((length, width, height))
         )
         spread = tuple(np.where(unknown, sd[codes, k], x) for k, x in enumerate(spread))
         points = footprint_centres(
-            cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
+            cam,
+            boxes,
+            heading,
+            length,
+            width,
+            height,
+            size_sd_m=spread,
+            ideal_px=ideal,
+            box_bias=box_bias,
         )
         heading = track_headings(ids, times, points, cam.heading_deg)
         points = footprint_centres(
-            cam, boxes, heading, length, width, height, size_sd_m=spread, ideal_px=ideal
+            cam,
+            boxes,
+            heading,
+            length,
+            width,
+            height,
+            size_sd_m=spread,
+            ideal_px=ideal,
+            box_bias=box_bias,
         )
     # a box cut by the image bottom (or wider than the image) is placed through the
     # vehicle's height or size prior, metres off for a truck under a low pole: where the
@@ -788,7 +856,7 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
         lat_ok, lon_ok = paper_geodetic(d, a, camera.lat, camera.lon)
         en[ok] = np.asarray(plane.enu(lat_ok, lon_ok))[..., :2].reshape(-1, 2)
     elif ok.any():
-        en[ok] = track_footprints(cam, tracks[ok])
+        en[ok] = track_footprints(cam, tracks[ok], box_bias=camera.box_bias)
     lat, lon = plane.geodetic(en[:, 0], en[:, 1])
     flag = np.where(empty, "empty_box", np.where(outside, "outside_image", ""))
     flag = np.where(ok & ~np.isfinite(en).all(axis=1), "above_horizon", flag)

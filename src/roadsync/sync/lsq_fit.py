@@ -34,8 +34,21 @@ NAMES = (
     "aspect",
     "cx",
     "cy",
+    "bias_left",
+    "bias_top",
+    "bias_right",
+    "bias_bottom",
 )
-_WIDE = {"aspect": (0.5, 2.0), "cx": (-1e5, 1e5), "cy": (-1e5, 1e5)}
+# the detector's systematic box offset against the projected 3D box: each edge moved
+# outwards by this share of the box's width (left, right) or height (top, bottom)
+BIAS_NAMES = NAMES[11:]
+NO_BIAS = (0.0, 0.0, 0.0, 0.0)
+_WIDE = {
+    "aspect": (0.5, 2.0),
+    "cx": (-1e5, 1e5),
+    "cy": (-1e5, 1e5),
+    **dict.fromkeys(BIAS_NAMES, (-0.5, 0.5)),
+}
 
 
 @dataclass(frozen=True)
@@ -76,17 +89,27 @@ class FitSpace:
     def free_names(self) -> tuple[str, ...]:
         return tuple(k for k, f in zip(NAMES, self.free, strict=True) if f)
 
-    def pack(self, cam: PinholeCamera, time_offset_s: float) -> FloatArray:
+    def pack(
+        self, cam: PinholeCamera, time_offset_s: float, bias: tuple[float, ...] = NO_BIAS
+    ) -> FloatArray:
         """The free parameters of a camera, in NAMES order."""
-        return self.pack_all(cam, time_offset_s)[np.array(self.free)]
+        return self.pack_all(cam, time_offset_s, bias)[np.array(self.free)]
 
-    def full(self, x: FloatArray, base: PinholeCamera, base_offset_s: float) -> FloatArray:
-        out = self.pack_all(base, base_offset_s)
+    def full(
+        self,
+        x: FloatArray,
+        base: PinholeCamera,
+        base_offset_s: float,
+        base_bias: tuple[float, ...] = NO_BIAS,
+    ) -> FloatArray:
+        out = self.pack_all(base, base_offset_s, base_bias)
         out[np.array(self.free)] = x
         return out
 
     @staticmethod
-    def pack_all(cam: PinholeCamera, time_offset_s: float) -> FloatArray:
+    def pack_all(
+        cam: PinholeCamera, time_offset_s: float, bias: tuple[float, ...] = NO_BIAS
+    ) -> FloatArray:
         return np.array(
             [
                 cam.focal_px,
@@ -100,8 +123,19 @@ class FitSpace:
                 cam.aspect,
                 float(cam.cx if cam.cx is not None else cam.width / 2.0),
                 float(cam.cy if cam.cy is not None else cam.height / 2.0),
+                *bias,
             ]
         )
+
+    def unpack_bias(
+        self, x: FloatArray, base_bias: tuple[float, ...] = NO_BIAS
+    ) -> tuple[float, float, float, float]:
+        """The detector box bias of a parameter vector (the base's where not free)."""
+        m = np.array(self.free)
+        v = np.array(base_bias, dtype=float)
+        k = np.flatnonzero(m[11:])
+        v[k] = x[np.cumsum(m)[11 + k] - 1]
+        return float(v[0]), float(v[1]), float(v[2]), float(v[3])
 
     def unpack(
         self, x: FloatArray, base: PinholeCamera, base_offset_s: float
@@ -197,11 +231,45 @@ def _boxes_and_jacobian(
     size_m: FloatArray,
     velocity_en: FloatArray | None = None,
     ground_z_m: FloatArray | None = None,
+    bias: tuple[float, ...] = NO_BIAS,
 ) -> tuple[FloatArray, FloatArray | None]:
-    """Ideal-pixel 2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 11)
-    over NAMES, for a camera over a level road (a tilted road's camera is solved in the
-    road plane's own frame, see ``PinholeCamera.road_frame``); ``ground_z_m``: the road's
-    height under each vehicle above that plane.
+    """As ``_projected``, then as the detector draws the box (``bias``, see BIAS_NAMES),
+    with the bias's own derivatives in the last four columns."""
+    boxes, jac = _projected(cam, centre_en, heading_deg, size_m, velocity_en, ground_z_m)
+    if not any(bias) and jac is None:
+        return boxes, None
+    b = np.asarray(bias, dtype=float)
+    w = boxes[:, 2] - boxes[:, 0]
+    h = boxes[:, 3] - boxes[:, 1]
+    # x1' = x1 - bl w, y1' = y1 - bt h, x2' = x2 + br w, y2' = y2 + bb h
+    mix = np.array(
+        [
+            [1 + b[0], 0, -b[0], 0],
+            [0, 1 + b[1], 0, -b[1]],
+            [-b[2], 0, 1 + b[2], 0],
+            [0, -b[3], 0, 1 + b[3]],
+        ]
+    )
+    out = boxes @ mix.T
+    if jac is None:
+        return out, None
+    jac = np.einsum("ij,njk->nik", mix, jac)
+    jac[:, 0, 11], jac[:, 1, 12], jac[:, 2, 13], jac[:, 3, 14] = -w, -h, w, h
+    return out, jac
+
+
+def _projected(
+    cam: PinholeCamera,
+    centre_en: FloatArray,
+    heading_deg: FloatArray,
+    size_m: FloatArray,
+    velocity_en: FloatArray | None = None,
+    ground_z_m: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray | None]:
+    """Ideal-pixel 2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 15)
+    over NAMES (the bias columns zero), for a camera over a level road (a tilted road's
+    camera is solved in the road plane's own frame, see ``PinholeCamera.road_frame``);
+    ``ground_z_m``: the road's height under each vehicle above that plane.
 
     The bounding box edges are the extreme projected corners, so each edge's derivative
     is that corner's: rotations through the 3x3 derivative of R, translations and the
@@ -304,10 +372,14 @@ def project_boxes(
     return np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
 
 
-def box_residuals(cam: PinholeCamera, time_offset_s: float, data: BoxData) -> FloatArray:
+def box_residuals(
+    cam: PinholeCamera, time_offset_s: float, data: BoxData, bias: tuple[float, ...] = NO_BIAS
+) -> FloatArray:
     """Predicted minus detected box edges (n, 4) in ideal pixels; NaN for clipped edges."""
     centre = data.centre_en - data.velocity_en * time_offset_s
-    pred = _boxes_and_jacobian(cam, centre, data.heading_deg, data.size_m, None, data.ground_z_m)[0]
+    pred = _boxes_and_jacobian(
+        cam, centre, data.heading_deg, data.size_m, None, data.ground_z_m, bias
+    )[0]
     res = pred - data.boxes_px
     return np.where(data.edge_ok, res, np.nan)
 
@@ -332,6 +404,7 @@ class LsqFit:
     # per free parameter with a prior: 1 - posterior / prior variance (1: the data alone
     # determined it, 0: only the prior did)
     data_share: dict[str, float] = field(default_factory=dict)
+    box_bias: tuple[float, float, float, float] = NO_BIAS
 
 
 def _split_loss(kind: str, n_data: int) -> Callable[[FloatArray], FloatArray]:
@@ -374,11 +447,12 @@ def fit_camera(
     loss: str = "soft_l1",
     f_scale: float = 2.0,
     max_nfev: int = 200,
+    start_bias: tuple[float, ...] = NO_BIAS,
 ) -> LsqFit:
     """Solve for the free parameters from ``start`` (maximum a posteriori where the space
     has priors)."""
     lo, hi = space.bounds()
-    x0 = np.clip(space.pack(start, start_offset_s), lo + 1e-9, hi - 1e-9)
+    x0 = np.clip(space.pack(start, start_offset_s, start_bias), lo + 1e-9, hi - 1e-9)
     # residuals in units of each box's expected noise, so that near and far boxes, short
     # and long lenses weigh alike and ``f_scale`` is in sigmas
     w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
@@ -391,14 +465,20 @@ def fit_camera(
 
     def fun(x: FloatArray) -> FloatArray:
         cam, dt = space.unpack(x, start, start_offset_s)
-        r = box_residuals(cam, dt, data) * w
+        r = box_residuals(cam, dt, data, space.unpack_bias(x, start_bias)) * w
         return np.concatenate([np.nan_to_num(r[mask], nan=50.0), space.prior_residuals(x)])
 
     def jac(x: FloatArray) -> FloatArray:
         cam, dt = space.unpack(x, start, start_offset_s)
         centre = data.centre_en - data.velocity_en * dt
         _, j = _boxes_and_jacobian(
-            cam, centre, data.heading_deg, data.size_m, data.velocity_en, data.ground_z_m
+            cam,
+            centre,
+            data.heading_deg,
+            data.size_m,
+            data.velocity_en,
+            data.ground_z_m,
+            space.unpack_bias(x, start_bias),
         )
         assert j is not None
         j = (j[:, :, free] * w[:, :, None])[mask]
@@ -416,7 +496,8 @@ def fit_camera(
         method="trf",
     )
     cam, dt = space.unpack(sol.x, start, start_offset_s)
-    res = box_residuals(cam, dt, data)
+    bias = space.unpack_bias(sol.x, start_bias)
+    res = box_residuals(cam, dt, data, bias)
     r = res[data.edge_ok]
     jac_all = np.asarray(sol.jac)
     jac_data = jac_all[:n_data]
@@ -453,4 +534,5 @@ def fit_camera(
         names,
         bounds,
         share,
+        bias,
     )

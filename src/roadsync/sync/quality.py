@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
-from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit, project_boxes
+from roadsync.sync.lsq_fit import BIAS_NAMES, NAMES, BoxData, FitSpace, LsqFit, project_boxes
 
 __all__ = ["assess", "position_error_model", "residual_coverage", "robust_px", "robust_sigma"]
 
@@ -72,7 +72,7 @@ def position_error_model(
     size = np.tile(np.array(SIZE_PRIORS["car"]), (len(DISTANCES_M), 1))
     boxes = project_boxes(cam, centres, psi, size)
     base = _centre(cam, boxes, psi, size)
-    free = [n for n in fit.free_names if n != "time_offset_s"]
+    free = [n for n in fit.free_names if n != "time_offset_s" and n not in BIAS_NAMES]
     idx = [fit.free_names.index(n) for n in free]
     cov_p = fit.covariance[np.ix_(idx, idx)]
     jac = np.zeros((len(DISTANCES_M), 2, len(free)))
@@ -232,4 +232,4 @@ def assess(
 
 
 def _values(fit: LsqFit) -> list[float]:
-    return [float(v) for v in FitSpace.pack_all(fit.camera, fit.time_offset_s)]
+    return [float(v) for v in FitSpace.pack_all(fit.camera, fit.time_offset_s, fit.box_bias)]

@@ -60,6 +60,7 @@ from roadsync.sync.localize import (
 )
 from roadsync.sync.lsq_fit import (
     EDGE_WEIGHTS,
+    NO_BIAS,
     BoxData,
     FitSpace,
     LsqFit,
@@ -84,9 +85,14 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
-def camera_ground(cam: PinholeCamera, tracks: pd.DataFrame, time_offset_s: float) -> pd.DataFrame:
+def camera_ground(
+    cam: PinholeCamera,
+    tracks: pd.DataFrame,
+    time_offset_s: float,
+    box_bias: tuple[float, ...] = NO_BIAS,
+) -> pd.DataFrame:
     """Footprint centres of camera boxes (class size priors, heading from the track)."""
-    en = track_footprints(cam, tracks)
+    en = track_footprints(cam, tracks, box_bias=box_bias)
     return pd.DataFrame(
         {
             "timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
@@ -257,6 +263,7 @@ def _space(
     f_lo = float(focal_from_vfov(b.vfov_deg[1], h))
     f_hi = float(focal_from_vfov(b.vfov_deg[0], h))
     pp = cfg.estimate_principal_point and not known_k
+    bias = cfg.estimate_box_bias
     free = (
         not known_k,
         True,
@@ -269,6 +276,7 @@ def _space(
         pp,
         pp,
         pp,
+        *(bias,) * 4,
     )
     lower = (
         f_lo,
@@ -282,6 +290,7 @@ def _space(
         0.8,
         0.3 * w,
         0.3 * h,
+        *(-cfg.max_box_bias,) * 4,
     )
     upper = (
         f_hi,
@@ -295,6 +304,7 @@ def _space(
         1.25,
         0.7 * w,
         0.7 * h,
+        *(cfg.max_box_bias,) * 4,
     )
     nan = float("nan")
     src = sv.source
@@ -315,6 +325,7 @@ def _space(
         1.0,
         0.5 * w,
         0.5 * h,
+        *(0.0,) * 4,
     )
     sd = (
         site.focal_px * tol.vfov_pct / 100.0,
@@ -328,6 +339,7 @@ def _space(
         cfg.aspect_sd,
         cfg.principal_point_sd * w,
         cfg.principal_point_sd * h,
+        *(cfg.box_bias_sd,) * 4,
     )
     if heading_from_site:  # keep the unwrapped heading's prior next to the bounds
         mean = (
@@ -400,10 +412,16 @@ class _Solved:
     consensus: float
     start: PinholeCamera
     start_cost: float
+    space: FitSpace
 
 
 def _associate(
-    ctx: _Context, camera: PinholeCamera, offset: float, gate: float, overlap_s: float
+    ctx: _Context,
+    camera: PinholeCamera,
+    offset: float,
+    gate: float,
+    overlap_s: float,
+    bias: tuple[float, ...] = NO_BIAS,
 ) -> Association:
     """Trajectory association of the sampled rows whose footprints fall where the
     reference sees vehicles; a pair needs ``overlap_s`` seconds of common samples. A
@@ -413,7 +431,7 @@ def _associate(
     do not decide which of two neighbours it is."""
     cfg = ctx.cfg
     rows = ctx.assoc_rows
-    ground = camera_ground(camera, rows, offset)
+    ground = camera_ground(camera, rows, offset, bias)
     origin = (camera.east_m, camera.north_m)
     rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
     sel = rng <= 1.2 * ctx.max_range_m + 10.0
@@ -447,6 +465,7 @@ def _associate(
             size[:, 1],
             size[:, 2],
             ideal_px=ideal[r],
+            box_bias=bias,
         )
         out = np.full(pe.shape, np.nan)
         out[ii, jj] = scaled_distance(
@@ -488,11 +507,21 @@ def _fit(
     space: FitSpace,
     loss: str,
     nfev: int,
+    bias: tuple[float, ...] = NO_BIAS,
 ) -> tuple[LsqFit, BoxData] | None:
     data = _box_data(rows, ctx.ref_local, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
-    fit = fit_camera(data, cam, off, space, loss=loss, f_scale=ctx.cfg.robust_scale, max_nfev=nfev)
+    fit = fit_camera(
+        data,
+        cam,
+        off,
+        space,
+        loss=loss,
+        f_scale=ctx.cfg.robust_scale,
+        max_nfev=nfev,
+        start_bias=bias,
+    )
     return fit, data
 
 
@@ -545,10 +574,10 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     out = _fit(ctx, ctx.fit_rows, assoc.pairs, camera, offset, full, cfg.robust_loss, 30)
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
-    camera, offset = out[0].camera, out[0].time_offset_s
-    pairs = _associate(ctx, camera, offset, gate, later_s).pairs or assoc.pairs
+    camera, offset, bias = out[0].camera, out[0].time_offset_s, out[0].box_bias
+    pairs = _associate(ctx, camera, offset, gate, later_s, bias).pairs or assoc.pairs
     gates.append(gate)
-    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50)
+    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50, bias)
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
     fit, data = out
@@ -557,34 +586,50 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
         # matches that the fitted camera contradicts: drop them and solve once more
         pairs = {c: r for c, r in pairs.items() if c not in bad}
         out = _fit(
-            ctx, ctx.fit_rows, pairs, fit.camera, fit.time_offset_s, full, cfg.robust_loss, 50
+            ctx,
+            ctx.fit_rows,
+            pairs,
+            fit.camera,
+            fit.time_offset_s,
+            full,
+            cfg.robust_loss,
+            50,
+            fit.box_bias,
         )
         if out is not None:
             fit, data = out
-    final = consensus(_associate(ctx, fit.camera, fit.time_offset_s, gate, first_s), gate)
+    final = consensus(
+        _associate(ctx, fit.camera, fit.time_offset_s, gate, first_s, fit.box_bias), gate
+    )
     start_cost = objective(data, start, 0.0, full, cfg.robust_loss, cfg.robust_scale)
-    return _Solved(fit, pairs, data, rounds, gates, first_pairs, final, start, start_cost)
+    return _Solved(fit, pairs, data, rounds, gates, first_pairs, final, start, start_cost, full)
 
 
 def _lens_space(ctx: _Context, pairs: dict[str, str]) -> FitSpace:
-    """The final solve's space: the pixel aspect and principal point free (with their
-    priors) only where the data can carry them: enough matched vehicles, and boxes that
+    """The final solve's space, with what the data can carry: the pixel aspect and the
+    principal point (with their priors) only with enough matched vehicles whose boxes
     spread over most of the image (else they trade with heading, pitch and focal length
-    and only the prior would hold them)."""
+    and only the prior would hold them); the detector's box bias only with enough
+    vehicles over a range of distances (it grows with the box, 1 / range, where the
+    pitch moves every row alike)."""
     full, cfg = ctx.full, ctx.cfg
-    if not any(full.free[8:]):
-        return full
     rows = ctx.fit_rows[ctx.fit_rows["track_id"].isin(list(pairs))]
-    enough = len(pairs) >= cfg.min_tracks_for_intrinsics
-    if enough and len(rows):
+    lens_ok = len(pairs) >= cfg.min_tracks_for_intrinsics and len(rows) > 0
+    bias_ok = len(pairs) >= cfg.min_tracks_for_box_bias and len(rows) > 0
+    if lens_ok:
         x = 0.5 * (rows["x1"].to_numpy(float) + rows["x2"].to_numpy(float))
         y = rows["y2"].to_numpy(float)
         spread_x = np.ptp(np.quantile(x, [0.05, 0.95])) / ctx.entry.width
         spread_y = np.ptp(np.quantile(y, [0.05, 0.95])) / ctx.entry.height
-        enough = spread_x >= 0.5 and spread_y >= 0.3
-    if enough:
-        return full
-    return replace(full, free=(*full.free[:8], False, False, False))
+        lens_ok = spread_x >= 0.5 and spread_y >= 0.3
+    if bias_ok:
+        h = (rows["y2"] - rows["y1"]).to_numpy(float)
+        lo, hi = np.quantile(h, [0.1, 0.9])
+        bias_ok = hi >= 1.5 * max(lo, 1.0)  # box sizes (ranges) differ by 1.5 x at least
+    f = full.free
+    return replace(
+        full, free=(*f[:8], *(x and lens_ok for x in f[8:11]), *(x and bias_ok for x in f[11:]))
+    )
 
 
 def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
@@ -631,12 +676,18 @@ def _fit_summary(fit: LsqFit) -> dict[str, Any]:
 
 
 def objective(
-    data: BoxData, cam: PinholeCamera, offset: float, space: FitSpace, loss: str, f_scale: float
+    data: BoxData,
+    cam: PinholeCamera,
+    offset: float,
+    space: FitSpace,
+    loss: str,
+    f_scale: float,
+    bias: tuple[float, ...] = NO_BIAS,
 ) -> float:
     """The solver's cost of a camera on matched data: the robust sum over box edges in
     units of their noise (``loss``, ``f_scale`` as in the fit) plus the priors' squares."""
     w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
-    r = (box_residuals(cam, offset, data) * w)[data.edge_ok]
+    r = (box_residuals(cam, offset, data, bias) * w)[data.edge_ok]
     r = np.nan_to_num(r, nan=50.0)
     z = (r / f_scale) ** 2
     rho = {
@@ -645,7 +696,7 @@ def objective(
         "linear": lambda z: z,
         "huber": lambda z: np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0),
     }[loss](z)
-    x = np.clip(space.pack(cam, offset), *space.bounds())
+    x = np.clip(space.pack(cam, offset, bias), *space.bounds())
     return float(0.5 * (f_scale**2 * np.sum(rho) + np.sum(space.prior_residuals(x) ** 2)))
 
 
@@ -694,7 +745,7 @@ def sync_camera_roadsync(
         ),
         float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
         space,
-        replace(space, free=(*space.free[:5], False, False, False, False, False, False)),
+        replace(space, free=(*space.free[:5], *(False,) * (len(space.free) - 5))),
     )
     solved, tried = _solve_from(ctx, starts)
     fit, pairs, data = solved.fit, solved.pairs, solved.data
@@ -720,7 +771,7 @@ def sync_camera_roadsync(
         camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
         ref_before[["east_m", "north_m"]].to_numpy(),
     )
-    pred_after = camera_ground(fit.camera, rows, fit.time_offset_s)[
+    pred_after = camera_ground(fit.camera, rows, fit.time_offset_s, fit.box_bias)[
         ["east_m", "north_m"]
     ].to_numpy()
     ref_en = ref_after[["east_m", "north_m"]].to_numpy()
@@ -729,7 +780,13 @@ def sync_camera_roadsync(
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
     model = position_error_model(fit, data, ref_dist_m, residual_m)
     fit_cost = objective(
-        data, fit.camera, fit.time_offset_s, space, cfg.robust_loss, cfg.robust_scale
+        data,
+        fit.camera,
+        fit.time_offset_s,
+        solved.space,
+        cfg.robust_loss,
+        cfg.robust_scale,
+        fit.box_bias,
     )
     quality = assess(
         fit,
@@ -767,6 +824,7 @@ def sync_camera_roadsync(
             "source": sv.source,
         },
         "position_offset_m": [c.east_m, c.north_m],
+        "box_bias": list(fit.box_bias),
         "time_offset_s": fit.time_offset_s,
         "sigma": _fit_summary(fit),
         "data_share": fit.data_share,
@@ -808,6 +866,7 @@ def sync_camera_roadsync(
         dist=c.dist,
         road_slope_e=c.road_slope_e,
         road_slope_n=c.road_slope_n,
+        box_bias=fit.box_bias,
     )
     diag = {
         "heading": {
