@@ -54,6 +54,8 @@ SIZE_PRIORS: dict[str, tuple[float, float, float]] = {
     "truck": (9.0, 2.5, 3.3),
     "motorcycle": (2.1, 0.8, 1.4),
     "bicycle": (1.8, 0.6, 1.5),
+    "van": (5.5, 2.05, 2.2),
+    "trailer": (10.0, 2.55, 3.6),  # a semi-trailer labelled apart from its tractor
 }
 
 
@@ -74,6 +76,8 @@ SIZE_PRIOR_SD: dict[str, tuple[float, float, float]] = {
     "truck": (2.0, 0.08, 0.4),
     "motorcycle": (0.2, 0.1, 0.1),
     "bicycle": (0.15, 0.1, 0.1),
+    "van": (0.5, 0.1, 0.2),
+    "trailer": (3.0, 0.1, 0.4),
 }
 DEFAULT_SIZE_SD = (0.1, 0.05, 0.1)  # relative, where nothing better is known
 
