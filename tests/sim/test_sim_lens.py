@@ -97,7 +97,10 @@ def test_a_point_beyond_the_lens_stays_outside_the_image() -> None:
     check_lens(cam)
     assert radius_limit(cam.dist) == pytest.approx(1.0 / np.sqrt(0.6), abs=0.02)
     side = np.array([[18.0, 10.0, 8.0]])  # level with the camera, x / z = 1.8 (61 deg right)
-    u_fold = cam.project(side)[0, 0]  # the bare polynomial: 1.8 (1 - 0.2 * 1.8^2) = 0.63
+    # the bare polynomial would fold it into the image (1.8 (1 - 0.2 * 1.8^2) = 0.63);
+    # the camera model gives such a point no pixel
+    assert np.isnan(cam.project(side)).all()
+    u_fold = 1400.0 * 1.8 * (1 - 0.2 * 1.8**2) + 960.0
     u_lens = project_through_lens(cam, side)[0, 0]
     assert u_fold < 1920  # folded back into the image
     assert u_lens > 1920

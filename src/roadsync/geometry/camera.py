@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from roadsync.geometry.distortion import check_coefficients, distort, undistort
+from roadsync.geometry.distortion import check_coefficients, distort, radius_limit, undistort
 
 __all__ = [
     "PinholeCamera",
@@ -267,8 +267,11 @@ class PinholeCamera:
             xn = cam[..., 0] / z
             yn = cam[..., 1] / z
         if self.dist:
+            # beyond the radius where OpenCV's polynomial turns back the model is no lens:
+            # such a point (far off the view) has no pixel
+            far = np.hypot(xn, yn) > radius_limit(self.dist)
             d = distort(np.stack([xn, yn], axis=-1), self.dist)
-            xn, yn = d[..., 0], d[..., 1]
+            xn, yn = np.where(far, np.nan, d[..., 0]), np.where(far, np.nan, d[..., 1])
         uv = np.stack(
             [self.fx * xn + float(self.cx or 0.0), self.fy * yn + float(self.cy or 0.0)], -1
         )
@@ -322,8 +325,10 @@ def headings_in_frame(heading_deg: ArrayLike, q: ArrayLike) -> FloatArray:
 
 def ideal_boxes(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
     """Boxes (n, 4: x1 y1 x2 y2) with the lens distortion taken out: each edge moved as
-    its midpoint moves (exact at the midpoints; for the mild distortion of traffic lenses
-    the edges' bow is well under a pixel). A copy of the boxes without distortion."""
+    its midpoint moves. Exact at the midpoints only: a detected box bounds the distorted
+    corners, so on an 8 mm traffic lens this is 0.2-4 px off near the border (worst on
+    the top edge); the localiser and the fit refine it from the vehicle's own projected
+    box (``footprint_centres``, the fit's box data). A copy of the boxes if no lens."""
     b = np.array(boxes_px, dtype=float).reshape(-1, 4)
     if not cam.dist:
         return b

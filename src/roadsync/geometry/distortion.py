@@ -8,10 +8,14 @@ count). Both work on the last axis: ``(..., 2)``.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["check_coefficients", "distort", "undistort"]
+__all__ = ["check_coefficients", "distort", "radius_limit", "undistort"]
+
+_R_MAX = 10.0  # normalised radius (84 deg off axis): nothing beyond matters for an image
 
 FloatArray = NDArray[np.float64]
 
@@ -25,6 +29,24 @@ def check_coefficients(dist: ArrayLike) -> tuple[float, float, float, float, flo
         raise ValueError(f"dist: expected finite numbers, got {d}")
     d = (d + [0.0] * 5)[:5]
     return d[0], d[1], d[2], d[3], d[4]
+
+
+@lru_cache(maxsize=64)
+def _radius_limit(coeffs: tuple[float, float, float, float, float]) -> float:
+    k1, k2, _, _, k3 = coeffs
+    r = np.linspace(0.0, _R_MAX, 100_001)
+    r2 = r * r
+    slope = 1.0 + r2 * (3.0 * k1 + r2 * (5.0 * k2 + r2 * 7.0 * k3))
+    turn = np.flatnonzero(slope <= 0.02)
+    return float(r[max(int(turn[0]) - 1, 0)]) if len(turn) else _R_MAX
+
+
+def radius_limit(dist: ArrayLike) -> float:
+    """The largest ideal normalised radius (at most 10) up to which OpenCV's radial
+    polynomial r (1 + k1 r^2 + k2 r^4 + k3 r^6) still grows: beyond it the model is no
+    lens (it turns back, and a point far outside the view would land in the image)."""
+    c = check_coefficients(dist)
+    return _radius_limit(c) if any(c) else _R_MAX
 
 
 def _terms(x: FloatArray, y: FloatArray, c: tuple[float, ...]) -> tuple[FloatArray, ...]:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from roadsync.geometry.camera import PinholeCamera
-from roadsync.geometry.distortion import check_coefficients, distort
+from roadsync.geometry.distortion import check_coefficients, distort, radius_limit
 
 __all__ = ["check_lens", "project_through_lens", "radius_limit"]
 
@@ -28,19 +28,6 @@ def _radial(r: FloatArray, dist: tuple[float, ...]) -> FloatArray:
     k1, k2, _, _, k3 = check_coefficients(dist)
     r2 = r * r
     return np.asarray(r * (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))))
-
-
-def radius_limit(dist: tuple[float, ...]) -> float:
-    """The largest ideal normalised radius (at most 10) up to which the distorted radius
-    still grows with it."""
-    if not dist:
-        return _R_MAX
-    k1, k2, _, _, k3 = check_coefficients(dist)
-    r = np.linspace(0.0, _R_MAX, 100_001)
-    r2 = r * r
-    slope = 1.0 + r2 * (3.0 * k1 + r2 * (5.0 * k2 + r2 * 7.0 * k3))
-    turn = np.flatnonzero(slope <= 0.02)
-    return float(r[max(int(turn[0]) - 1, 0)]) if len(turn) else _R_MAX
 
 
 def _corner_radius(cam: PinholeCamera) -> float:
