@@ -97,8 +97,8 @@ class Intrinsics(_Strict):
             raise ValueError(
                 f"expected 4 or 5 OpenCV coefficients (k1 k2 p1 p2 [k3]), got {len(v)}"
             )
-        if not all(math.isfinite(x) and abs(x) < 100 for x in v):
-            raise ValueError("expected finite coefficients of magnitude < 100")
+        if not all(math.isfinite(x) and abs(x) < 1e6 for x in v):
+            raise ValueError("expected finite coefficients (long lenses have |k2| in the hundreds)")
         return v
 
     @model_validator(mode="after")
