@@ -4,7 +4,8 @@ For each scene: simulate, fit on the first ``--fit-s`` seconds, localise the det
 the rest, and compare footprint centres with the truth (within ``--max-dist`` metres of
 the camera; the long-focus scene looks 50-200 m away, so it is measured within 200 m).
 Side by side: roadsync's method, the paper's, and the oracle (the same localiser given
-the true camera). Writes benchmarks/results/accuracy.json.
+the true camera, on the boxes with the simulated detector's systematic bias taken out).
+Writes benchmarks/results/accuracy.json.
 
     python benchmarks/bench_accuracy.py [--seeds 0 1] [--fit-s 90]
 """
@@ -27,12 +28,14 @@ from roadsync.sim.split import truncate_site
 from roadsync.sim.truth_eval import Truth, association_precision, localisation_errors, oracle_camera
 from roadsync.sync import SyncConfig, sync_site
 
-SCENES = {
+SCENES: dict[str, float | None] = {
     "default": 60.0,
     "rotated": 60.0,
     "clock-offset": 60.0,
     "highway": 60.0,
     "long-focus": 200.0,
+    "real-tracker": 60.0,
+    "sparse-long-focus": None,  # every range (the acceptance: <= 1.5 m over all ranges)
 }
 
 
@@ -60,10 +63,16 @@ def run_scene(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, Any
             if method == "roadsync":
                 cam["true_time_offset_s"] = truth.meta["cameras"][cid]["clock_offset_s"]
                 cam["n_eval"] = e["n"]
+                # the oracle: the same localiser given the true camera, on boxes with the
+                # detector's systematic bias taken out (on presets without one, the
+                # plain boxes); the true camera on the biased boxes is kept beside it
+                oracle = oracle_camera(truth, cid)
                 orc = localisation_errors(
-                    truth, oracle_camera(truth, cid), t_min=fit_s, max_dist_m=max_d
+                    truth, oracle, t_min=fit_s, max_dist_m=max_d, unbiased_boxes=True
                 )
+                plain = localisation_errors(truth, oracle, t_min=fit_s, max_dist_m=max_d)
                 cam["oracle_rmse_m"] = orc["rmse_m"]
+                cam["true_camera_on_biased_boxes_rmse_m"] = plain["rmse_m"]
                 cam["ratio_to_oracle"] = e["rmse_m"] / orc["rmse_m"]
                 cam["coverage_p90"] = _coverage(o.fit, e)
     return row
