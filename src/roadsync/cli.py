@@ -181,7 +181,8 @@ def _need_calib_extra() -> None:
 def _fail(exc: Exception) -> None:
     from rich.console import Console
 
-    Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False)
+    # soft_wrap: a long path is printed whole (not folded or cut with an ellipsis)
+    Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {exc}", highlight=False)
     raise typer.Exit(2)
 
 

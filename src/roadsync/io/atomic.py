@@ -19,7 +19,7 @@ from pathlib import Path
 
 from roadsync.errors import OutputError
 
-__all__ = ["atomic_write", "pid_alive", "remove_stale_temporaries"]
+__all__ = ["atomic_write", "pid_alive", "remove_stale_temporaries", "write_error"]
 
 _OLD_TEMP_S = 3600.0  # a temporary file of an older roadsync (no pid in its name)
 
@@ -57,12 +57,12 @@ def remove_stale_temporaries(target: Path) -> None:
                 tmp.unlink()
 
 
-def write_error(exc: OSError, target: Path) -> OutputError:
+def write_error(exc: OSError, target: Path, kept: str = "nothing of it was changed") -> OutputError:
     """An operating-system error of a write as an OutputError naming ``target``."""
     why = exc.strerror or str(exc)
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
         why += ": the disk is full"
-    return OutputError(f"cannot write {target} ({why}); nothing of it was changed")
+    return OutputError(f"cannot write {target} ({why}); {kept}")
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], object], mode: int = 0o644) -> Path:

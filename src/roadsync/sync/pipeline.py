@@ -21,7 +21,8 @@ from typing import Any
 
 import pandas as pd
 
-from roadsync.errors import InputError, RoadsyncError
+from roadsync.errors import InputError, OutputError, RoadsyncError
+from roadsync.io.atomic import write_error
 from roadsync.io.cameras_json import write_cameras_json, write_json_atomic
 from roadsync.io.names import file_stem
 from roadsync.io.outputs import OutputFolder
@@ -350,6 +351,16 @@ def _write_run(
     return names
 
 
+def _staging_error(exc: OSError, stage: Path, out: Path) -> OutputError:
+    """A write error in the staging folder, naming the output's place in ``out``."""
+    name = Path(str(exc.filename)) if exc.filename else out
+    try:
+        name = out / name.relative_to(stage)
+    except ValueError:
+        name = out if str(name).startswith(str(stage)) else name
+    return write_error(exc, name, f"the previous run in {out} is kept")
+
+
 def write_outputs(
     result: SiteSync,
     out_dir: str | Path | OutputFolder,
@@ -384,6 +395,12 @@ def write_outputs(
 
                 build_report(stage, site_file, progress=progress)
                 names["report"] = Path("report.html")
+        except OSError as exc:  # a full disk, ...: named as the output it was writing
+            folder.discard(stage)
+            raise _staging_error(exc, stage, folder.path) from None
+        except OutputError as exc:  # the same, from an atomic writer: never the stage's name
+            folder.discard(stage)
+            raise OutputError(str(exc).replace(str(stage), str(folder.path))) from None
         except BaseException:
             folder.discard(stage)
             raise
