@@ -38,7 +38,8 @@ def _check(
 
 
 def _write(path: Path, header: str, rows: list[str], end: str = "") -> Path:
-    path.write_text("\n".join([header + end] + [r + end for r in rows]) + "\n")
+    """A CSV of ``header`` and ``rows``, each row ending in ``end``."""
+    path.write_text("\n".join([header] + [r + end for r in rows]) + "\n")
     return path
 
 
@@ -104,12 +105,9 @@ def test_reference_values_beyond_physics_are_refused(
     with pytest.raises(InputError, match=match) as err:
         read_reference_tracks(p)
     _check(err, p, 2, column)
-
-
-def test_timestamps_of_scenario_time_and_unix_epoch_are_both_read(tmp_path: Path) -> None:
-    for t0 in (0.0, 1.7e9):
-        rows = [f"{t0 + 0.1 * k},1,30.2741,120.1551,90,10" for k in range(3)]
-        assert len(read_reference_tracks(_write(tmp_path / "r.csv", REF, rows))) == 3
+    for t0 in (0.0, 1.7e9):  # scenario time and UNIX epoch seconds are both fine
+        ok = [f"{t0 + 0.1 * k},1,30.2741,120.1551,90,10" for k in range(3)]
+        assert len(read_reference_tracks(_write(tmp_path / "r.csv", REF, ok))) == 3
 
 
 def test_pixels_far_beyond_the_image_are_refused_by_row(tmp_path: Path) -> None:
@@ -165,10 +163,7 @@ def test_a_huge_site_file_and_an_alias_bomb_are_refused_at_once(tmp_path: Path) 
     with pytest.raises(InputError, match="aliases expand"):
         load_site(bomb)
     assert time.monotonic() - t0 < 5
-
-
-def test_a_site_with_a_few_aliases_is_read(tmp_path: Path) -> None:
-    """pyyaml writes a dict shared by two cameras as an anchor and an alias."""
+    # a few aliases are fine: pyyaml writes a dict shared by two cameras as an alias
     initial = {"height_m": 8.0, "pitch_deg": 10.0}
     cam = {"lat": 30.2741, "lon": 120.1551, "width": 1920, "height": 1080, "initial": initial}
     site = {

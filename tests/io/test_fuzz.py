@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from roadsync.errors import InputError
@@ -102,11 +102,42 @@ def _read_or_refuse(read: Callable[[Path], Any], path: Path, check: Callable[[An
     event("read")
 
 
+# ------------------------------------------------------------------ seeds
+# Inputs of the adversarial review and of earlier fuzzing, each in its strategy's domain,
+# tried before the random ones.
+HUGE = "9" * 400  # an integer no float holds
+REF_HUGE = f"{','.join(REF[:6])}\n0.0,1,30.27,120.15,90,{HUGE}\n"
+CAM_HUGE = f"{','.join(CAM[:6])}\n0.0,1,10,20,{HUGE},40\n"
+MOT_HUGE = f"{'9' * 96},1,10,20,30,40,0.9\n"  # frame 1e96: a timestamp of 1e95 s
+SITE_NOT_STR_KEYS = "1: 2\nreference: []\n"  # a key that is not text
+SITE_ROOT = "root: /etc\nreference: []\ncameras: []\n"  # the model's own field
+
+
+def _parquet_bytes(columns: dict[str, list[Any]]) -> bytes:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    buf = io.BytesIO()
+    pq.write_table(pa.table(columns), buf)
+    return buf.getvalue()
+
+
+REF_PARQUET_FAST = _parquet_bytes(  # a speed of 1e308 m/s
+    {"timestamp": [0.0], "track_id": ["1"], "lat": [30.27], "lon": [120.15],
+     "heading_deg": [90.0], "speed_mps": [1e308]}
+)  # fmt: skip
+CAM_PARQUET_FAR = _parquet_bytes(  # a box edge 1e308 pixels away
+    {"timestamp": [0.0], "track_id": ["1"], "x1": [10.0], "y1": [20.0], "x2": [1e308],
+     "y2": [40.0]}
+)  # fmt: skip
+
+
 # ------------------------------------------------------------------ what "correct" is
 
 
 def _check_rows(df: pd.DataFrame) -> None:
     assert len(df) > 0
+    assert df["timestamp"].between(-366 * 86400.0, 4.2e9).all()  # seconds, not 1e95
     assert df["track_id"].map(lambda v: isinstance(v, str) and v.strip() == v and v).all()
     rows = df["row"].to_numpy()
     assert rows.min() >= 1 and len(set(rows)) == len(rows)
@@ -136,6 +167,11 @@ def _check_camera(tracks: Any) -> None:
 
 def _check_site(site: Site) -> None:
     assert site.reference and site.cameras
+    for entry in [*site.reference, *site.cameras]:  # one rule for every path
+        for key in ("tracks", "video", "image"):
+            value = getattr(entry, key, None)
+            inside = value is None or Path(value).is_absolute()
+            assert inside or os.path.normpath(value).split(os.sep)[0] != "..", value
     for path in site.input_paths().values():
         assert path.is_absolute()
 
@@ -258,12 +294,14 @@ def _camera_reader(path: Path) -> Any:
 
 @REF_N
 @given(data=st.binary(max_size=3000))
+@example(data=REF_HUGE.encode())
 def test_reference_csv_random_bytes(work: Path, data: bytes) -> None:
     _read_or_refuse(read_reference_tracks, _write_bytes(work / "r.csv", data), _check_reference)
 
 
 @REF_N
 @given(text=_csv_text(REF))
+@example(text=REF_HUGE)
 def test_reference_csv_random_text(work: Path, text: str) -> None:
     path = _write_bytes(work / "r.csv", text.encode("utf-8", "surrogatepass"))
     _read_or_refuse(read_reference_tracks, path, _check_reference)
@@ -278,6 +316,7 @@ def test_reference_csv_one_bad_cell(work: Path, df: dict[str, list[str]]) -> Non
 
 @REF_N
 @given(data=st.binary(max_size=3000))
+@example(data=REF_PARQUET_FAST)
 def test_reference_parquet_random_bytes(work: Path, data: bytes) -> None:
     path = _write_bytes(work / "r.parquet", b"PAR1" + data if data[:1] == b"\x00" else data)
     _read_or_refuse(read_reference_tracks, path, _check_reference)
@@ -295,16 +334,18 @@ def test_reference_parquet_one_bad_cell(
 @REF_N
 @given(
     columns=st.lists(st.sampled_from([*REF, "x"]), min_size=1, max_size=9),
-    kind=st.sampled_from(["float", "int", "str", "bool", "datetime", "mixed"]),
+    kind=st.sampled_from(["float", "int", "str", "bool", "datetime", "mixed", "last_huge"]),
     n=st.integers(0, 6),
 )
+@example(columns=REF[:6], kind="last_huge", n=2)
 def test_reference_parquet_random_tables(work: Path, columns: list[str], kind: str, n: int) -> None:
     path = _random_table(work / "r.parquet", columns, kind, n)
     _read_or_refuse(read_reference_tracks, path, _check_reference)
 
 
 def _random_table(path: Path, columns: list[str], kind: str, n: int) -> Path:
-    """A Parquet file of ``columns`` (duplicates allowed, as in a file) of one type."""
+    """A Parquet file of ``columns`` (duplicates allowed, as in a file) of one type
+    (``last_huge``: column j holds j + 0.5 k, the last column 1e308)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -316,7 +357,12 @@ def _random_table(path: Path, columns: list[str], kind: str, n: int) -> Path:
         "datetime": pd.to_datetime(list(range(n)), unit="s"),
         "mixed": [str(k) if k % 2 else None for k in range(n)],
     }
-    pq.write_table(pa.table([pa.array(values[kind]) for _ in columns], names=columns), path)
+    if kind == "last_huge":  # column j holds j + 0.5 k, the last one 1e308
+        arrays = [pa.array([j + 0.5 * k for k in range(n)]) for j in range(len(columns) - 1)]
+        arrays.append(pa.array([1e308] * n))
+    else:
+        arrays = [pa.array(values[kind]) for _ in columns]
+    pq.write_table(pa.table(arrays, names=columns), path)
     return path
 
 
@@ -325,12 +371,14 @@ def _random_table(path: Path, columns: list[str], kind: str, n: int) -> Path:
 
 @CAM_N
 @given(data=st.binary(max_size=3000))
+@example(data=CAM_HUGE.encode())
 def test_camera_csv_random_bytes(work: Path, data: bytes) -> None:
     _read_or_refuse(_camera_reader, _write_bytes(work / "c.csv", data), _check_camera)
 
 
 @CAM_N
 @given(text=_csv_text(CAM))
+@example(text=CAM_HUGE)
 def test_camera_csv_random_text(work: Path, text: str) -> None:
     path = _write_bytes(work / "c.csv", text.encode("utf-8", "surrogatepass"))
     _read_or_refuse(_camera_reader, path, _check_camera)
@@ -344,6 +392,7 @@ def test_camera_csv_one_bad_cell(work: Path, df: dict[str, list[str]]) -> None:
 
 @CAM_N
 @given(data=st.binary(max_size=3000))
+@example(data=CAM_PARQUET_FAR)
 def test_camera_parquet_random_bytes(work: Path, data: bytes) -> None:
     _read_or_refuse(_camera_reader, _write_bytes(work / "c.parquet", data), _check_camera)
 
@@ -358,9 +407,10 @@ def test_camera_parquet_one_bad_cell(work: Path, df: dict[str, list[str]], numer
 @CAM_N
 @given(
     columns=st.lists(st.sampled_from([*CAM, "x"]), min_size=1, max_size=9),
-    kind=st.sampled_from(["float", "int", "str", "bool", "datetime", "mixed"]),
+    kind=st.sampled_from(["float", "int", "str", "bool", "datetime", "mixed", "last_huge"]),
     n=st.integers(0, 6),
 )
+@example(columns=CAM[:6], kind="last_huge", n=2)
 def test_camera_parquet_random_tables(work: Path, columns: list[str], kind: str, n: int) -> None:
     path = _random_table(work / "c.parquet", columns, kind, n)
     _read_or_refuse(_camera_reader, path, _check_camera)
@@ -373,12 +423,14 @@ MOT_FIELDS = ["frame", "id", "bb_left", "bb_top", "bb_width", "bb_height", "conf
 
 @CAM_N
 @given(data=st.binary(max_size=3000))
+@example(data=MOT_HUGE.encode())
 def test_mot_random_bytes(work: Path, data: bytes) -> None:
     _read_or_refuse(_camera_reader, _write_bytes(work / "c.txt", data), _check_camera)
 
 
 @CAM_N
 @given(text=_csv_text(MOT_FIELDS))
+@example(text=MOT_HUGE)
 def test_mot_random_text(work: Path, text: str) -> None:
     path = _write_bytes(work / "c.txt", text.encode("utf-8", "surrogatepass"))
     _read_or_refuse(_camera_reader, path, _check_camera)
@@ -465,18 +517,21 @@ def _site(path: Path) -> Site:
 
 @SITE_N
 @given(data=st.binary(max_size=3000))
+@example(data=SITE_NOT_STR_KEYS.encode())
 def test_site_random_bytes(work: Path, data: bytes) -> None:
     _read_or_refuse(_site, _write_bytes(work / "site.yaml", data), _check_site)
 
 
 @SITE_N
 @given(text=st.text(alphabet="ab:- \n[]{},&*!'\"#|>?%@`0.9\t", max_size=400))
+@example(text=SITE_ROOT)
 def test_site_random_yaml_like_text(work: Path, text: str) -> None:
     _read_or_refuse(_site, _write_bytes(work / "site.yaml", text.encode()), _check_site)
 
 
 @SITE_N
 @given(key=st.sampled_from(SITE_KEYS), value=YAML_VALUE)
+@example(key=("cameras", 0, "tracks"), value="../../secret.csv")
 def test_site_one_bad_value(work: Path, key: tuple[Any, ...], value: Any) -> None:
     site = json.loads(json.dumps(GOOD_SITE))
     node = site
@@ -518,6 +573,7 @@ def test_cameras_json_random_bytes(work: Path, data: bytes) -> None:
 
 @JSON_N
 @given(data=JSON_VALUE)
+@example(data={**GOOD_CAMERA, "lat": 10**400})
 def test_cameras_json_random_json(work: Path, data: Any) -> None:
     doc = {"cameras": {"cam": data}} if isinstance(data, dict) else data
     path = _write_bytes(work / "cameras.json", _json_text(doc))
