@@ -99,6 +99,24 @@ def test_a_run_without_report_leaves_no_report_of_an_earlier_run(
     assert (out / "previous" / "report.html").is_file()  # kept with its own run
 
 
+def test_report_on_a_published_folder_is_published_as_a_new_run(
+    result, site_file: Path, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    from typer.testing import CliRunner
+
+    from roadsync.cli import app
+
+    out = tmp_path / "out"
+    write_outputs(result, out)
+    run1, view1 = published(out, report=False)
+    res = CliRunner().invoke(app, ["report", str(out), "--site", str(site_file)])
+    assert res.exit_code == 0, output(res)
+    run2, _ = published(out, report=True)
+    assert run2 != run1 and tree(out / "previous") == view1
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["rebuilt_from"] == run1 and metrics["previous_run"] == run1
+
+
 def test_a_failed_camera_keeps_its_earlier_calibration_under_history(
     result, scene: Path, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]

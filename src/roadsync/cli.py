@@ -6,9 +6,12 @@ function so that ``roadsync --help`` stays fast.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from roadsync.io.outputs import OutputFolder
 
 app = typer.Typer(
     name="roadsync",
@@ -290,7 +293,7 @@ def _logging(verbose: bool) -> None:
 
 
 def _sync_into(
-    folder: object,
+    folder: OutputFolder,
     site_file: str,
     method: str,
     jobs: int | None,
@@ -322,13 +325,7 @@ def _sync_into(
     result.extra["inputs"] = {k: str(v) for k, v in site.input_paths().items()}
     if allow_outside_paths:
         result.extra["allow_outside_paths"] = True
-    paths = write_outputs(
-        result,
-        folder,  # type: ignore[arg-type]
-        report=report,
-        site_file=site_file,
-        progress=True,
-    )
+    paths = write_outputs(result, folder, report=report, site_file=site_file, progress=True)
     return result, paths
 
 

@@ -1,22 +1,36 @@
-"""The data contract (shared/spec/data-format.md): readers, writers and validation."""
+"""The data contract (shared/spec/data-format.md): readers, writers and validation, and
+the output folder whose runs are published in one step (``outputs``)."""
 
 from roadsync.io.cameras_json import (
     CalibratedCamera,
+    CamerasFile,
+    read_cameras_file,
     read_cameras_json,
     write_cameras_json,
     write_json_atomic,
 )
+from roadsync.io.outputs import OutputFolder
 from roadsync.io.site import CameraEntry, InitialValues, ReferenceEntry, Site, load_site
-from roadsync.io.tracks import read_camera_tracks, read_reference_tracks
+from roadsync.io.tracks import (
+    CameraTracks,
+    read_camera_track_file,
+    read_camera_tracks,
+    read_reference_tracks,
+)
 
 __all__ = [
     "CalibratedCamera",
     "CameraEntry",
+    "CameraTracks",
+    "CamerasFile",
     "InitialValues",
+    "OutputFolder",
     "ReferenceEntry",
     "Site",
     "load_site",
+    "read_camera_track_file",
     "read_camera_tracks",
+    "read_cameras_file",
     "read_cameras_json",
     "read_reference_tracks",
     "write_cameras_json",

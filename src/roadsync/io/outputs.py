@@ -41,6 +41,7 @@ from typing import Any
 
 from roadsync.errors import OutputError
 from roadsync.io.atomic import write_error
+from roadsync.io.cameras_json import write_json_atomic
 
 __all__ = ["LAYOUT_NAMES", "OutputFolder", "is_managed"]
 
@@ -276,6 +277,7 @@ class OutputFolder:
             for p in current.iterdir():
                 if keep(p.name):
                     (shutil.copytree if p.is_dir() else shutil.copy2)(p, stage / p.name)
+            _renumber(stage / "metrics.json", stage.name.removeprefix(STAGING), current.name)
             build(stage)
         except OSError as exc:
             self.discard(stage)
@@ -330,6 +332,19 @@ class OutputFolder:
         except OSError as exc:
             raise write_error(exc, self.path) from None
         log.info("%s: the outputs of an older roadsync moved into %s", self.path, legacy)
+
+
+def _renumber(metrics: Path, run_id: str, source: str) -> None:
+    """A rebuilt run's metrics.json names its own run, and the run it was rebuilt from."""
+    if not metrics.is_file():
+        return
+    try:
+        data = json.loads(metrics.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    if isinstance(data, dict):
+        data.update(run=run_id, previous_run=source, rebuilt_from=source)
+        write_json_atomic(metrics, data)
 
 
 def _glob(folder: Path, pattern: str) -> Iterator[Path]:
