@@ -2,7 +2,11 @@
 
 1. One camera with about 15,000 boxes (the default scene, cut to the length that gives
    that many boxes): roadsync's whole per-camera step (heading, coarse search,
-   association rounds, least squares, quality) on one core, median of 5 runs.
+   association rounds, least squares, quality) on one core, median of 5 runs. The same
+   for a camera of the ``real-tracker`` preset (parked cars, fragments, false
+   positives, a real lens), against the code of an earlier commit (``--baseline``,
+   default the last one before the real-camera work) on the same data in the same run,
+   alternating, so that the machine's load weighs on both alike.
 2. The paper's Adam against scipy's least_squares on the same paper loss and data:
    the time each needs to reach the same loss.
 3. ``footprint_centres`` throughput (boxes per second, one core, no file I/O).
@@ -17,7 +21,12 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import argparse
+import ast
+import pickle
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -40,8 +49,8 @@ from roadsync.sync.pipeline import load_reference
 from roadsync.sync.roadsync_method import sync_camera_roadsync
 
 
-def camera_15k(work: Path):
-    site = load_site(simulate_to(work / "scene", preset="default", seed=0))
+def camera_15k(work: Path, preset: str = "default"):
+    site = load_site(simulate_to(work / preset, preset=preset, seed=0))
     ref = load_reference(site)
     entry = site.cameras[0]
     cam = read_camera_tracks(site.path(entry.tracks))
@@ -140,13 +149,96 @@ def localize_throughput(n: int = 5_000_000) -> dict[str, float]:
     return {"boxes": n, "seconds_best": best, "boxes_per_second": n / best}
 
 
+_BASELINE_RUNNER = """
+import pickle, sys, time
+from roadsync.io.site import load_site
+from roadsync.io.tracks import validate_camera_tracks
+from roadsync.sync.config import SyncConfig
+from roadsync.sync.roadsync_method import sync_camera_roadsync
+site_file, data_file, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+cam, ref = pickle.load(open(data_file, "rb"))
+entry = load_site(site_file).cameras[0]
+cam = validate_camera_tracks(cam.drop(columns=["row"], errors="ignore"))
+runs, status = [], None
+for _ in range(n):
+    t0 = time.perf_counter()
+    try:
+        status = sync_camera_roadsync(entry, cam, ref, SyncConfig()).status
+    except Exception as exc:  # the old code may fail on this camera: its time still counts
+        status = f"error: {type(exc).__name__}"
+    runs.append(time.perf_counter() - t0)
+print(repr((runs, status)))
+"""
+
+
+def baseline_runs(commit: str, work: Path, site_file: Path, cam, ref, n: int) -> tuple:
+    """Time the per-camera step of the code at ``commit`` on the same data (a git
+    worktree, run in a subprocess with one thread)."""
+    tree = work / "baseline"
+    if not tree.exists():
+        root = Path(__file__).resolve().parents[1]
+        subprocess.run(
+            ["git", "-C", str(root), "worktree", "add", "-q", "--detach", str(tree), commit],
+            check=True,
+        )
+    data = work / "data.pkl"
+    data.write_bytes(pickle.dumps((cam, ref)))
+    env = {**os.environ, "PYTHONPATH": str(tree / "src"), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", _BASELINE_RUNNER, str(site_file), str(data), str(n)],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    return ast.literal_eval(out.stdout.strip().splitlines()[-1])
+
+
+def real_tracker_against(commit: str, work: Path, rounds: int = 2) -> dict:
+    """The real-tracker camera: this code and the code at ``commit``, alternating."""
+    entry, cam, ref = camera_15k(work, "real-tracker")
+    site_file = work / "real-tracker" / "site.yaml"
+    cfg = SyncConfig()
+    new, old, old_status = [], [], None
+    try:
+        for _ in range(rounds):
+            old_runs, old_status = baseline_runs(commit, work, site_file, cam, ref, 3)
+            old += old_runs
+            new += time_runs(lambda: sync_camera_roadsync(entry, cam, ref, cfg), 3)
+    finally:
+        root = Path(__file__).resolve().parents[1]
+        subprocess.run(
+            ["git", "-C", str(root), "worktree", "remove", "--force", str(work / "baseline")],
+            check=False,
+        )
+    one = sync_camera_roadsync(entry, cam, ref, cfg)
+    return {
+        "id": entry.id,
+        "boxes": len(cam),
+        "reference_rows": len(ref),
+        "runs_s": new,
+        "median_s": statistics.median(new),
+        "status": one.status,
+        "matched_tracks": one.fit["matched_tracks"],
+        "baseline_commit": commit,
+        "baseline_runs_s": old,
+        "baseline_median_s": statistics.median(old),
+        "baseline_status": old_status,
+        "ratio_to_baseline": statistics.median(new) / statistics.median(old),
+    }
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", default="2f6e0f4", help="commit to compare with")
+    args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         entry, cam, ref = camera_15k(Path(tmp))
         cfg = SyncConfig()
         runs = time_runs(lambda: sync_camera_roadsync(entry, cam, ref, cfg))
         one = sync_camera_roadsync(entry, cam, ref, cfg)
         paper = paper_solvers(entry, cam, ref)
+        real = real_tracker_against(args.baseline, Path(tmp))
     paper.pop("_unused")
     loc = localize_throughput()
     result = {
@@ -159,6 +251,7 @@ def main() -> None:
             "status": one.status,
             "matched_tracks": one.fit["matched_tracks"],
         },
+        "real_tracker_camera": real,
         "paper_loss_adam_vs_least_squares": paper,
         "localize_throughput": loc,
         "threads": {

@@ -11,12 +11,13 @@ from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, _boxes_and_jacobian,
 CAM = PinholeCamera(
     1920, 1080, 1500.0, 270.0, 11.0, 0.8, 8.0, east_m=0.4, north_m=-0.3, aspect=0.97, cx=944.0
 )
+LENS = CAM.with_(dist=(-0.15, 0.08, 0.001, -0.002, 0.0))  # type: ignore[arg-type]
 SPACE = FitSpace(
     1920,
     1080,
-    (True,) * 15,
-    (300, 0, -15, 2, 240, -3, -3, -2, 0.8, 800, 400, -0.3, -0.3, -0.3, -0.3),
-    (8000, 60, 15, 40, 300, 3, 3, 2, 1.2, 1100, 700, 0.3, 0.3, 0.3, 0.3),
+    (True,) * 17,
+    (300, 0, -15, 2, 240, -3, -3, -2, 0.8, 800, 400, -0.3, -0.3, -0.3, -0.3, -0.6, -0.6),
+    (8000, 60, 15, 40, 300, 3, 3, 2, 1.2, 1100, 700, 0.3, 0.3, 0.3, 0.3, 0.6, 0.6),
 )
 BIAS = (0.05, -0.03, 0.08, 0.1)
 
@@ -39,7 +40,7 @@ def test_pack_unpack_round_trip() -> None:
     sub = FitSpace(
         1920, 1080, (True, True, False, True, True, False, False, False), SPACE.lower, SPACE.upper
     )
-    assert sub.free[8:] == (False,) * 7  # aspect, principal point and box bias fixed
+    assert sub.free[8:] == (False,) * 9  # aspect, principal point, box bias, lens fixed
     assert sub.unpack_bias(x + 1.0, BIAS) == BIAS
     x = sub.pack(CAM, 0.25)
     assert len(x) == 4
@@ -48,18 +49,19 @@ def test_pack_unpack_round_trip() -> None:
     assert cam.focal_px == CAM.focal_px + 1.0
 
 
-def test_analytic_jacobian_matches_finite_differences() -> None:
+@pytest.mark.parametrize("cam0", [CAM, LENS], ids=["pinhole", "lens"])
+def test_analytic_jacobian_matches_finite_differences(cam0: PinholeCamera) -> None:
     centre, heading, size, vel = _vehicles(30)
-    _, jac = _boxes_and_jacobian(CAM, centre, heading, size, vel, None, BIAS)
+    _, jac = _boxes_and_jacobian(cam0, centre, heading, size, vel, None, BIAS)
     assert jac is not None
-    base = SPACE.pack_all(CAM, 0.0, BIAS)
+    base = SPACE.pack_all(cam0, 0.0, BIAS)
     for k, name in enumerate(NAMES):
         h = 1e-5 * max(1.0, abs(base[k]))
 
         def boxes(delta: float, k: int = k) -> np.ndarray:
             v = base.copy()
             v[k] += delta
-            cam, dt = SPACE.unpack(v, CAM, 0.0)
+            cam, dt = SPACE.unpack(v, cam0, 0.0)
             bias = SPACE.unpack_bias(v)
             return _boxes_and_jacobian(cam, centre - vel * dt, heading, size, None, None, bias)[0]
 

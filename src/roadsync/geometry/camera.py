@@ -156,6 +156,11 @@ class PinholeCamera:
 
     # ------------------------------------------------------------------ derived
     @property
+    def principal_point(self) -> tuple[float, float]:
+        """(cx, cy) in pixels (set in ``__post_init__``: never None)."""
+        return float(self.cx or 0.0), float(self.cy or 0.0)
+
+    @property
     def fx(self) -> float:
         return self.focal_px * math.sqrt(self.aspect)
 
@@ -241,20 +246,22 @@ class PinholeCamera:
         uv = _last_axis(uv_px, 2, "uv_px")
         if not self.dist:
             return uv
-        xn = (uv[..., 0] - self.cx) / self.fx
-        yn = (uv[..., 1] - self.cy) / self.fy
+        cx, cy = self.principal_point
+        xn = (uv[..., 0] - cx) / self.fx
+        yn = (uv[..., 1] - cy) / self.fy
         und = undistort(np.stack([xn, yn], axis=-1), self.dist)
-        return np.stack([und[..., 0] * self.fx + self.cx, und[..., 1] * self.fy + self.cy], -1)
+        return np.stack([und[..., 0] * self.fx + cx, und[..., 1] * self.fy + cy], -1)
 
     def distorted_pixels(self, uv_ideal_px: ArrayLike) -> FloatArray:
         """Pixels (..., 2) seen through the lens of ideal pinhole pixels (same K)."""
         uv = _last_axis(uv_ideal_px, 2, "uv_ideal_px")
         if not self.dist:
             return uv
-        xn = (uv[..., 0] - self.cx) / self.fx
-        yn = (uv[..., 1] - self.cy) / self.fy
+        cx, cy = self.principal_point
+        xn = (uv[..., 0] - cx) / self.fx
+        yn = (uv[..., 1] - cy) / self.fy
         d = distort(np.stack([xn, yn], axis=-1), self.dist)
-        return np.stack([d[..., 0] * self.fx + self.cx, d[..., 1] * self.fy + self.cy], -1)
+        return np.stack([d[..., 0] * self.fx + cx, d[..., 1] * self.fy + cy], -1)
 
     # ------------------------------------------------------------------ maps
     def project(self, points_enu: ArrayLike) -> FloatArray:

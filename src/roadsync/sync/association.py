@@ -21,6 +21,7 @@ from roadsync.sync.prepare import segments
 
 __all__ = [
     "Association",
+    "ReferenceTable",
     "associate_first_frame",
     "associate_trajectories",
     "bucket_values",
@@ -73,51 +74,72 @@ class _RefIndex:
         return out
 
 
+_STATE = ("east_m", "north_m", "heading_deg", "speed_mps", "length_m", "width_m", "height_m")
+
+
+class ReferenceTable:
+    """A reference table sorted once for vectorised look-ups by (track, time): build it
+    once, query it in every round (``reference_at`` builds one per call)."""
+
+    def __init__(self, ref_local: pd.DataFrame) -> None:
+        df = ref_local.sort_values(["track_id", "timestamp"], kind="stable")
+        self.codes, uniq = pd.factorize(df["track_id"], sort=True)
+        self.index = pd.Index(uniq)
+        self.t = df["timestamp"].to_numpy(float)
+        self.t_lo = self.t.min() if len(self.t) else 0.0
+        self.span = (self.t.max() - self.t_lo + 10.0) if len(self.t) else 10.0
+        self.key = self.codes * self.span + (self.t - self.t_lo)
+        self.values = {
+            c: df[c].to_numpy(float)
+            for c in df.columns
+            if c != "track_id" and pd.api.types.is_numeric_dtype(df[c])
+        }
+
+    def at(
+        self,
+        track_ids: NDArray,
+        times: NDArray,
+        max_gap_s: float = 0.5,
+        columns: tuple[str, ...] = _STATE,
+    ) -> pd.DataFrame:
+        """Values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent), linearly
+        interpolated (angles on the circle)."""
+        codes, t = self.codes, self.t
+        q = self.index.get_indexer(np.asarray(track_ids).astype(str))
+        qt = np.asarray(times, dtype=float)
+        qkey = np.where(q >= 0, q, 0) * self.span + (qt - self.t_lo)
+        k = np.clip(np.searchsorted(self.key, qkey, side="right"), 1, max(1, len(self.key) - 1))
+        a, b = k - 1, k
+        same = (codes[a] == q) & (codes[b] == q) & (q >= 0)
+        exact = (codes[a] == q) & (np.abs(t[a] - qt) < 1e-9)
+        ok = (same & (t[a] <= qt) & (qt <= t[b]) & (t[b] - t[a] <= max_gap_s + 1e-9)) | exact
+        w = np.where(same, (qt - t[a]) / np.where(t[b] > t[a], t[b] - t[a], 1.0), 0.0)
+        w = np.clip(w, 0.0, 1.0)
+        out = {}
+        for name in columns:
+            if name not in self.values:
+                continue
+            v = self.values[name]
+            if name in ("heading_deg", "bearing_deg"):
+                diff = (v[b] - v[a] + 180.0) % 360.0 - 180.0
+                res = (v[a] + w * diff) % 360.0
+            else:
+                res = v[a] + w * (v[b] - v[a])
+            out[name] = np.where(ok, res, np.nan)
+        return pd.DataFrame(out)
+
+
 def reference_at(
-    ref_local: pd.DataFrame,
+    ref_local: pd.DataFrame | ReferenceTable,
     track_ids: NDArray,
     times: NDArray,
     max_gap_s: float = 0.5,
-    columns: tuple[str, ...] = (
-        "east_m",
-        "north_m",
-        "heading_deg",
-        "speed_mps",
-        "length_m",
-        "width_m",
-        "height_m",
-    ),
+    columns: tuple[str, ...] = _STATE,
 ) -> pd.DataFrame:
     """Reference values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent),
     linearly interpolated (angles on the circle), vectorised over all queries."""
-    df = ref_local.sort_values(["track_id", "timestamp"], kind="stable")
-    codes, uniq = pd.factorize(df["track_id"], sort=True)
-    t = df["timestamp"].to_numpy(float)
-    q = pd.Index(uniq).get_indexer(np.asarray(track_ids).astype(str))
-    qt = np.asarray(times, dtype=float)
-    t_lo = t.min() if len(t) else 0.0
-    span = (t.max() - t_lo + 10.0) if len(t) else 10.0
-    key = codes * span + (t - t_lo)
-    qkey = np.where(q >= 0, q, 0) * span + (qt - t_lo)
-    k = np.clip(np.searchsorted(key, qkey, side="right"), 1, max(1, len(key) - 1))
-    a, b = k - 1, k
-    same = (codes[a] == q) & (codes[b] == q) & (q >= 0)
-    exact = (codes[a] == q) & (np.abs(t[a] - qt) < 1e-9)
-    ok = (same & (t[a] <= qt) & (qt <= t[b]) & (t[b] - t[a] <= max_gap_s + 1e-9)) | exact
-    w = np.where(same, (qt - t[a]) / np.where(t[b] > t[a], t[b] - t[a], 1.0), 0.0)
-    w = np.clip(w, 0.0, 1.0)
-    out = {}
-    for name in columns:
-        if name not in df.columns:
-            continue
-        v = df[name].to_numpy(float)
-        if name in ("heading_deg", "bearing_deg"):
-            diff = (v[b] - v[a] + 180.0) % 360.0 - 180.0
-            res = (v[a] + w * diff) % 360.0
-        else:
-            res = v[a] + w * (v[b] - v[a])
-        out[name] = np.where(ok, res, np.nan)
-    return pd.DataFrame(out)
+    table = ref_local if isinstance(ref_local, ReferenceTable) else ReferenceTable(ref_local)
+    return table.at(track_ids, times, max_gap_s, columns)
 
 
 def _hungarian(cost: NDArray, gate: float, cam_ids: list[str], ref_ids: list[str]) -> Association:

@@ -76,13 +76,16 @@ class SyncConfig:
     estimate_position: bool = True
     estimate_roll: bool = True
     # --- time-based sampling: one box per step of each track, inside the reference's
-    # time coverage, so that a track counts by how long it is seen
-    association_step_s: float = 0.5
-    association_max_per_track: int = 40
-    fit_step_s: float = 0.5
-    fit_max_per_track: int = 40
-    search_step_s: float = 1.0
-    search_max_per_track: int = 12
+    # time coverage, so that a track counts by how long it is seen; a standing track
+    # (one box repeated) at most max_per_track rows
+    association_step_s: float = 1.0
+    association_max_per_track: int = 24
+    early_fit_step_s: float = 2.0  # the rough first fits, from the association's rows
+    early_fit_max_per_track: int = 8
+    fit_step_s: float = 1.0
+    fit_max_per_track: int = 24
+    search_step_s: float = 2.0
+    search_max_per_track: int = 8
     # --- staged association: tracks seen this long with a reference first, the rest
     # (fragments, short tracks) only once the camera is fitted
     first_stage_overlap_s: float = 3.0
@@ -92,7 +95,12 @@ class SyncConfig:
     # says nothing, these
     aspect_sd: float = 0.03  # fx / fy of a camera without a lab calibration
     principal_point_sd: float = 0.025  # of the image width and height
-    estimate_principal_point: bool = False  # free (with the prior) in the final solve ...
+    estimate_principal_point: bool = True  # free (with the prior) in the final solve ...
+    estimate_aspect: bool = True  # fx / fy likewise ...
+    estimate_distortion: bool = True  # OpenCV's radial k1, k2 (prior 0), likewise ...
+    estimate_k2: bool = False  # k2 trades with k1 over a traffic camera's field
+    k1_sd: float = 0.15
+    k2_sd: float = 0.1
     min_tracks_for_intrinsics: int = 15  # ... with at least this many matched vehicles
     # the detector's systematic box offset against the projected 3D box (each edge a share
     # of the box's size): solved in the final stage with this prior, within +- the max

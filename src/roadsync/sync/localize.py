@@ -572,7 +572,7 @@ def _by_track(
     """Rows sorted by (track, time): the order, the sorted track codes and times, and the
     first and last sorted index of each row's track."""
     t = np.asarray(times, dtype=float)
-    _, codes = np.unique(np.asarray(track_ids), return_inverse=True)
+    codes = pd.factorize(np.asarray(track_ids))[0]  # hashing: strings sort slowly
     order = np.lexsort((t, codes))
     sc = codes[order]
     starts, stops = segments(sc)

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from roadsync.geometry.camera import PinholeCamera, headings_in_frame, rotation_enu_to_cam
+from roadsync.geometry.distortion import check_coefficients
 
 __all__ = ["BoxData", "FitSpace", "LsqFit", "box_residuals", "fit_camera", "project_boxes"]
 
@@ -38,16 +39,21 @@ NAMES = (
     "bias_top",
     "bias_right",
     "bias_bottom",
+    "k1",
+    "k2",
 )
 # the detector's systematic box offset against the projected 3D box: each edge moved
 # outwards by this share of the box's width (left, right) or height (top, bottom)
-BIAS_NAMES = NAMES[11:]
+BIAS_NAMES = NAMES[11:15]
+LENS_NAMES = NAMES[15:]  # OpenCV's radial distortion k1, k2
 NO_BIAS = (0.0, 0.0, 0.0, 0.0)
 _WIDE = {
     "aspect": (0.5, 2.0),
     "cx": (-1e5, 1e5),
     "cy": (-1e5, 1e5),
     **dict.fromkeys(BIAS_NAMES, (-0.5, 0.5)),
+    "k1": (-1e3, 1e3),
+    "k2": (-1e6, 1e6),
 }
 
 
@@ -124,6 +130,8 @@ class FitSpace:
                 float(cam.cx if cam.cx is not None else cam.width / 2.0),
                 float(cam.cy if cam.cy is not None else cam.height / 2.0),
                 *bias,
+                cam.dist[0] if cam.dist else 0.0,
+                cam.dist[1] if cam.dist else 0.0,
             ]
         )
 
@@ -133,7 +141,7 @@ class FitSpace:
         """The detector box bias of a parameter vector (the base's where not free)."""
         m = np.array(self.free)
         v = np.array(base_bias, dtype=float)
-        k = np.flatnonzero(m[11:])
+        k = np.flatnonzero(m[11:15])
         v[k] = x[np.cumsum(m)[11 + k] - 1]
         return float(v[0]), float(v[1]), float(v[2]), float(v[3])
 
@@ -155,6 +163,7 @@ class FitSpace:
             aspect=float(v[8]),
             cx=float(v[9]),
             cy=float(v[10]),
+            dist=_with_radial(base.dist, float(v[15]), float(v[16])),
         )
         return cam, float(v[7])
 
@@ -176,6 +185,13 @@ class FitSpace:
         heading = np.array(self.free_names)[k] == "heading_deg"
         d = np.where(heading, (d + 180.0) % 360.0 - 180.0, d)
         return d / sd
+
+
+def _with_radial(dist: tuple[float, ...], k1: float, k2: float) -> tuple[float, ...]:
+    """``dist`` with its k1, k2 replaced (p1, p2, k3 kept); () for no lens at all."""
+    rest = tuple(dist[2:5]) if len(dist) >= 4 else (0.0, 0.0, 0.0)
+    out = (k1, k2, *rest)
+    return out if any(out) else ()
 
 
 @dataclass(frozen=True)
@@ -266,8 +282,9 @@ def _projected(
     velocity_en: FloatArray | None = None,
     ground_z_m: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray | None]:
-    """Ideal-pixel 2D boxes (n, 4) and, with ``velocity_en``, their Jacobian (n, 4, 15)
-    over NAMES (the bias columns zero), for a camera over a level road (a tilted road's
+    """2D boxes (n, 4) through the camera's lens (the bounding box of the distorted
+    corners; ideal pixels without one) and, with ``velocity_en``, their Jacobian
+    (n, 4, 17) over NAMES (the bias columns zero), for a camera over a level road (a tilted road's
     camera is solved in the road plane's own frame, see ``PinholeCamera.road_frame``);
     ``ground_z_m``: the road's height under each vehicle above that plane.
 
@@ -283,8 +300,19 @@ def _projected(
     zc = r[2, 0] * e + r[2, 1] * n + r[2, 2] * up
     zc = np.where(zc > 0.5, zc, np.nan)
     fx, fy = cam.fx, cam.fy
-    u = fx * xc / zc + cam.cx
-    v = fy * yc / zc + cam.cy
+    cx, cy = cam.principal_point
+    xn, yn = xc / zc, yc / zc
+    lens = bool(cam.dist)
+    if lens:
+        k1, k2, p1, p2, k3 = check_coefficients(cam.dist)
+        r2 = xn * xn + yn * yn
+        rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = xn * rad + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
+        yd = yn * rad + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
+    else:
+        xd, yd = xn, yn
+    u = fx * xd + cx
+    v = fy * yd + cy
     with np.errstate(invalid="ignore"):
         sel = np.stack(
             [
@@ -301,17 +329,38 @@ def _projected(
     take = lambda a: np.take_along_axis(a, sel, axis=1)  # noqa: E731
     es, ns, us, xs, ys, zs = (take(a) for a in (e, n, up, xc, yc, zc))
     is_u = np.array([True, False, True, False])[None, :]
-    a_sel = np.where(is_u, xs, ys)
     f_edge = np.where(is_u, fx, fy)
     jac = np.zeros((*boxes.shape, len(NAMES)))
-    jac[:, :, 0] = f_edge / cam.focal_px * a_sel / zs
+    if lens:
+        xns, yns = xs / zs, ys / zs
+        r2s = xns * xns + yns * yns
+        rad_s = 1.0 + r2s * (k1 + r2s * (k2 + r2s * k3))
+        drad = k1 + r2s * (2.0 * k2 + 3.0 * k3 * r2s)
+        d_xx = rad_s + 2.0 * xns * xns * drad + 2.0 * p1 * yns + 6.0 * p2 * xns
+        d_xy = 2.0 * xns * yns * drad + 2.0 * p1 * xns + 2.0 * p2 * yns
+        d_yy = rad_s + 2.0 * yns * yns * drad + 6.0 * p1 * yns + 2.0 * p2 * xns
+        # each edge's coordinate through the lens, and its derivative by (xn, yn)
+        d_sel = np.where(is_u, take(xd), take(yd))
+        by_x, by_y = np.where(is_u, d_xx, d_xy), np.where(is_u, d_xy, d_yy)
+        jac[:, :, 15] = f_edge * np.where(is_u, xns, yns) * r2s
+        jac[:, :, 16] = f_edge * np.where(is_u, xns, yns) * r2s * r2s
+    else:  # an ideal lens; k1, k2 would still move the corners (from zero)
+        d_sel = np.where(is_u, xs, ys) / zs
+        by_x, by_y = np.where(is_u, 1.0, 0.0), np.where(is_u, 0.0, 1.0)
+        r2s = (xs * xs + ys * ys) / (zs * zs)
+        jac[:, :, 15] = f_edge * d_sel * r2s
+        jac[:, :, 16] = f_edge * d_sel * r2s * r2s
+    jac[:, :, 0] = f_edge / cam.focal_px * d_sel
     # fx = f sqrt(a), fy = f / sqrt(a)
-    jac[:, :, 8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * a_sel / zs
+    jac[:, :, 8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * d_sel
     jac[:, :, 9] = np.where(is_u, 1.0, 0.0)
     jac[:, :, 10] = np.where(is_u, 0.0, 1.0)
+    zz = zs * zs
 
     def edge(dx: FloatArray, dy: FloatArray, dz: FloatArray) -> FloatArray:
-        return f_edge * (np.where(is_u, dx, dy) * zs - a_sel * dz) / (zs * zs)
+        dxn = (dx * zs - xs * dz) / zz
+        dyn = (dy * zs - ys * dz) / zz
+        return f_edge * (by_x * dxn + by_y * dyn)
 
     h = 1e-4  # degrees, for the 3x3 rotation derivative
     for k, name in ((1, "pitch_deg"), (2, "roll_deg"), (4, "heading_deg")):
@@ -359,23 +408,15 @@ def project_boxes(
         p = np.column_stack([centre, cam.road_z(centre[:, 0], centre[:, 1])]) @ q.T
         centre = p[:, :2]
         heading = headings_in_frame(heading, q)
-    if not (lens and cam.dist):
-        return _boxes_and_jacobian(level, centre, heading, size)[0]
-    e, n, up = _corners_rel(level, centre, heading, size)
-    rel = np.stack([e, n, up], axis=-1) @ level.R.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xn = np.where(rel[..., 2] > 0.5, rel[..., 0] / rel[..., 2], np.nan)
-        yn = np.where(rel[..., 2] > 0.5, rel[..., 1] / rel[..., 2], np.nan)
-    uv = level.distorted_pixels(
-        np.stack([xn * level.fx + level.cx, yn * level.fy + level.cy], axis=-1)
-    )
-    return np.concatenate([uv.min(axis=1), uv.max(axis=1)], axis=1)
+    camera = level if lens else level.without_distortion()
+    return _boxes_and_jacobian(camera, centre, heading, size)[0]
 
 
 def box_residuals(
     cam: PinholeCamera, time_offset_s: float, data: BoxData, bias: tuple[float, ...] = NO_BIAS
 ) -> FloatArray:
-    """Predicted minus detected box edges (n, 4) in ideal pixels; NaN for clipped edges."""
+    """Predicted minus detected box edges (n, 4) in pixels (through the camera's lens);
+    NaN for clipped edges."""
     centre = data.centre_en - data.velocity_en * time_offset_s
     pred = _boxes_and_jacobian(
         cam, centre, data.heading_deg, data.size_m, None, data.ground_z_m, bias

@@ -20,16 +20,20 @@ from numpy.typing import NDArray
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
-from roadsync.sync.lsq_fit import BIAS_NAMES, NAMES, BoxData, FitSpace, LsqFit, project_boxes
+from roadsync.sync.lsq_fit import (
+    BIAS_NAMES,
+    LENS_NAMES,
+    NAMES,
+    BoxData,
+    FitSpace,
+    LsqFit,
+    project_boxes,
+)
 
 __all__ = ["assess", "position_error_model", "residual_coverage", "robust_px", "robust_sigma"]
 
 SIZE_SIGMA_M = np.array([0.45, 0.12, 0.12])  # spread of car length, width, height
 DISTANCES_M = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0])
-
-
-def _with(cam: PinholeCamera, name: str, value: float) -> PinholeCamera:
-    return cam.with_(**{name: value})
 
 
 def _centre(cam: PinholeCamera, boxes: NDArray, psi: NDArray, size: NDArray) -> NDArray:
@@ -70,15 +74,22 @@ def position_error_model(
     centres = np.array([cam.east_m, cam.north_m]) + DISTANCES_M[:, None] * fwd
     psi = np.full(len(DISTANCES_M), cam.heading_deg)
     size = np.tile(np.array(SIZE_PRIORS["car"]), (len(DISTANCES_M), 1))
-    boxes = project_boxes(cam, centres, psi, size)
+    boxes = project_boxes(cam, centres, psi, size, lens=True)
     base = _centre(cam, boxes, psi, size)
     free = [n for n in fit.free_names if n != "time_offset_s" and n not in BIAS_NAMES]
     idx = [fit.free_names.index(n) for n in free]
     cov_p = fit.covariance[np.ix_(idx, idx)]
     jac = np.zeros((len(DISTANCES_M), 2, len(free)))
+    values = FitSpace.pack_all(cam, 0.0)
+    every = FitSpace(
+        cam.width, cam.height, (True,) * len(NAMES), (-np.inf,) * len(NAMES), (np.inf,) * len(NAMES)
+    )
     for k, name in enumerate(free):
-        step = 1e-3 * max(1.0, abs(getattr(cam, name)))
-        moved = _centre(_with(cam, name, getattr(cam, name) + step), boxes, psi, size)
+        v = values.copy()
+        j = NAMES.index(name)
+        step = 1e-3 * max(1.0, abs(v[j])) if name not in LENS_NAMES else 1e-3
+        v[j] += step
+        moved = _centre(every.unpack(v, cam, 0.0)[0], boxes, psi, size)
         jac[:, :, k] = (moved - base) / step
     cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
     cov = np.zeros_like(cov_cal)
@@ -151,6 +162,7 @@ def assess(
     *,
     start_cost: float | None = None,
     fit_cost: float | None = None,
+    calibration_model: dict[str, list[float]] | None = None,
 ) -> dict[str, Any]:
     """``ok`` / ``degraded`` / ``failed`` with the reasons, and the uncertainty table.
 
@@ -161,6 +173,10 @@ def assess(
     parameters at a bound, a fit whose cost on its own matched data is higher than its
     start's (``start_cost`` > ``fit_cost``: the solve went the wrong way), residuals far
     beyond the noise, matched positions far outside the predicted error.
+    ``calibration_model``: the predicted error with the matched vehicles localised as
+    the reference vehicles they are (their own size); the camera is ``degraded`` when its
+    90 % error at 60 m exceeds 3 m by that measure (``error_model`` by default), so that
+    what a class size prior gets wrong does not count against the calibration.
     """
     reasons: list[str] = []
     failed: list[str] = []
@@ -216,9 +232,12 @@ def assess(
             f"the fit is worse than its start on its own matched data (cost {fit_cost:.4g} "
             f"> {start_cost:.4g})"
         )
-    p90 = dict(zip(error_model["distance_m"], error_model["p90_m"], strict=True))
+    own = calibration_model or error_model
+    p90 = dict(zip(own["distance_m"], own["p90_m"], strict=True))
     if p90.get(60.0, 0.0) > 3.0:
-        reasons.append(f"predicted 90 % error at 60 m is {p90[60.0]:.1f} m (> 3 m)")
+        reasons.append(
+            f"predicted 90 % error of the calibration at 60 m is {p90[60.0]:.1f} m (> 3 m)"
+        )
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return {
         "status": status,
@@ -228,6 +247,7 @@ def assess(
         "robust_sigma": robust,
         "robust_px": robust_px(fit),
         "residual_coverage_p90": coverage,
+        "calibration_p90_at_60_m": p90.get(60.0),
     }
 
 

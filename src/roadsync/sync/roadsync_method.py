@@ -27,13 +27,13 @@ from roadsync.geometry.camera import (
     angles_from_rotation,
     focal_from_vfov,
     headings_in_frame,
-    ideal_boxes,
 )
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
 from roadsync.sync.association import (
     Association,
+    ReferenceTable,
     _bucket_grid,
     associate_trajectories,
     bucket_values,
@@ -64,13 +64,13 @@ from roadsync.sync.lsq_fit import (
     BoxData,
     FitSpace,
     LsqFit,
+    _split_loss,
     box_residuals,
     fit_camera,
-    project_boxes,
 )
 from roadsync.sync.prepare import reference_local
 from roadsync.sync.quality import assess, position_error_model, robust_sigma
-from roadsync.sync.sampling import sample_in_time
+from roadsync.sync.sampling import cap_standing_tracks, sample_in_time
 from roadsync.sync.search import coarse_search, search_rows
 
 __all__ = [
@@ -105,7 +105,7 @@ def camera_ground(
 
 def _box_data(
     cam_rows: pd.DataFrame,
-    ref_local: pd.DataFrame,
+    ref_local: pd.DataFrame | ReferenceTable,
     pairs: dict[str, str],
     offset_s: float,
     camera: PinholeCamera,
@@ -116,7 +116,10 @@ def _box_data(
     sel = np.flatnonzero(pd.Index(list(pairs)).get_indexer(ids) >= 0)
     ids = ids[sel]
     t_site = cam_rows["timestamp"].to_numpy(float)[sel] - offset_s
-    columns = REFERENCE_STATE + (("ground_z_m",) if "ground_z_m" in ref_local.columns else ())
+    has_z = "ground_z_m" in (
+        ref_local.values if isinstance(ref_local, ReferenceTable) else ref_local.columns
+    )
+    columns = REFERENCE_STATE + (("ground_z_m",) if has_z else ())
     vals = reference_at(ref_local, pd.Series(ids).map(pairs).to_numpy(), t_site, columns=columns)
     ref = {c: vals[c].to_numpy(float) for c in vals.columns}
     ok = np.isfinite(ref["east_m"])
@@ -131,17 +134,10 @@ def _box_data(
     nan = np.full(len(sel), np.nan)
     size = np.stack([ref.get(c, nan) for c in ("length_m", "width_m", "height_m")], axis=1)
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
+    # as detected: the solver projects through the camera's lens (the bounding box of
+    # the distorted corners, as a detector draws it)
     raw = cam_rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[sel]
     boxes = raw
-    if camera.dist:
-        # the detected box is the bounding box of the distorted corners: compare it in
-        # ideal pixels by what the lens does to the reference vehicle's box (the camera
-        # is refined round by round, so this converges with it)
-        ideal_ref = project_boxes(camera, centre - vel * offset_s, ref["heading_deg"], size)
-        shift = ideal_ref - project_boxes(
-            camera, centre - vel * offset_s, ref["heading_deg"], size, lens=True
-        )
-        boxes = np.where(np.isfinite(shift), raw + shift, ideal_boxes(camera, raw))
     m = BORDER_MARGIN_PX
     edge_ok = np.stack(
         [raw[:, 0] > m, raw[:, 1] > m, raw[:, 2] < camera.width - m, raw[:, 3] < camera.height - m],
@@ -263,6 +259,7 @@ def _space(
     f_lo = float(focal_from_vfov(b.vfov_deg[1], h))
     f_hi = float(focal_from_vfov(b.vfov_deg[0], h))
     pp = cfg.estimate_principal_point and not known_k
+    radial = cfg.estimate_distortion and not known_k
     bias = cfg.estimate_box_bias
     free = (
         not known_k,
@@ -273,10 +270,12 @@ def _space(
         cfg.estimate_position,
         cfg.estimate_position,
         cfg.estimate_time_offset,
-        pp,
+        cfg.estimate_aspect and not known_k,
         pp,
         pp,
         *(bias,) * 4,
+        radial,
+        radial and cfg.estimate_k2,
     )
     lower = (
         f_lo,
@@ -291,6 +290,8 @@ def _space(
         0.3 * w,
         0.3 * h,
         *(-cfg.max_box_bias,) * 4,
+        -0.6,
+        -0.6,
     )
     upper = (
         f_hi,
@@ -305,6 +306,8 @@ def _space(
         0.7 * w,
         0.7 * h,
         *(cfg.max_box_bias,) * 4,
+        0.6,
+        0.6,
     )
     nan = float("nan")
     src = sv.source
@@ -326,6 +329,8 @@ def _space(
         0.5 * w,
         0.5 * h,
         *(0.0,) * 4,
+        0.0,
+        0.0,
     )
     sd = (
         site.focal_px * tol.vfov_pct / 100.0,
@@ -340,6 +345,8 @@ def _space(
         cfg.principal_point_sd * w,
         cfg.principal_point_sd * h,
         *(cfg.box_bias_sd,) * 4,
+        cfg.k1_sd,
+        cfg.k2_sd,
     )
     if heading_from_site:  # keep the unwrapped heading's prior next to the bounds
         mean = (
@@ -382,6 +389,8 @@ class _Context:
     assoc_prior: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     ref_heading: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     ref_size: tuple[FloatArray, ...] = ()
+    table: ReferenceTable | None = None
+    early_rows: pd.DataFrame | None = None  # thinner rows for the rough first fits
 
     def __post_init__(self) -> None:
         rows = self.assoc_rows
@@ -392,6 +401,10 @@ class _Context:
             else self.assoc_boxes
         )
         self.assoc_prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
+        self.table = ReferenceTable(self.ref_local)
+        self.early_rows = cap_standing_tracks(
+            sample_in_time(rows, self.cfg.early_fit_step_s), self.cfg.early_fit_max_per_track
+        )
         self.ref_heading = bucket_values(self.ref_local, "heading_deg")
         self.ref_size = tuple(
             bucket_values(self.ref_local, c)
@@ -509,7 +522,7 @@ def _fit(
     nfev: int,
     bias: tuple[float, ...] = NO_BIAS,
 ) -> tuple[LsqFit, BoxData] | None:
-    data = _box_data(rows, ctx.ref_local, pairs, off, cam, ctx.cfg)
+    data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
     fit = fit_camera(
@@ -550,7 +563,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
         pairs = assoc.pairs
         if stable and fit is not None:
             break
-        out = _fit(ctx, ctx.assoc_rows, pairs, camera, offset, ctx.early, cfg.early_loss, 30)
+        out = _fit(ctx, ctx.early_rows, pairs, camera, offset, ctx.early, cfg.early_loss, 30)
         if out is None:
             break
         fit = out[0]
@@ -628,7 +641,13 @@ def _lens_space(ctx: _Context, pairs: dict[str, str]) -> FitSpace:
         bias_ok = hi >= 1.5 * max(lo, 1.0)  # box sizes (ranges) differ by 1.5 x at least
     f = full.free
     return replace(
-        full, free=(*f[:8], *(x and lens_ok for x in f[8:11]), *(x and bias_ok for x in f[11:]))
+        full,
+        free=(
+            *f[:8],
+            *(x and lens_ok for x in f[8:11]),
+            *(x and bias_ok for x in f[11:15]),
+            *(x and lens_ok for x in f[15:]),
+        ),
     )
 
 
@@ -642,17 +661,30 @@ def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
     return {str(t) for t in per_track.index[per_track.to_numpy() > limit]}
 
 
-def _solve_from(ctx: _Context, starts: list[PinholeCamera]) -> tuple[_Solved, int]:
+def _solve_from(
+    ctx: _Context, starts: list[PinholeCamera], site_index: int | None = None
+) -> tuple[_Solved, int]:
     """Solve from each start in turn until one is clearly good; keep the one that
-    explains the most traffic (ties: the smaller robust residuals)."""
+    explains the most traffic (ties: the smaller robust residuals). The site's own
+    values (``starts[site_index]``) are solved too whenever, as they are, they explain
+    more traffic than the good result found: a good start is never left for a worse
+    camera, and costs one association to check when it is not needed."""
     cfg = ctx.cfg
     best: tuple[tuple[float, float], _Solved] | None = None
     errors: list[str] = []
-    tried = 0
-    for start in starts:
-        tried += 1
+    order = list(range(len(starts)))
+    site_score = None
+    if site_index is not None and site_index > 0:
+        site = starts[site_index]
+        site_score = consensus(
+            _associate(ctx, site, 0.0, cfg.gate_m, cfg.first_stage_overlap_s), cfg.gate_m
+        )
+    tried: list[int] = []
+    while order:
+        k = order.pop(0)
+        tried.append(k)
         try:
-            out = _solve(ctx, start)
+            out = _solve(ctx, starts[k])
         except CameraFitError as exc:
             errors.append(str(exc))
             continue
@@ -662,12 +694,15 @@ def _solve_from(ctx: _Context, starts: list[PinholeCamera]) -> tuple[_Solved, in
         key = (out.consensus if enough else out.consensus - 1e9, -robust)
         if best is None or key > best[0]:
             best = (key, out)
-        # the first two starts (the search's best and the site's own values) always
-        if robust <= cfg.good_robust_sigma and enough and tried >= min(2, len(starts)):
-            break
+        if robust <= cfg.good_robust_sigma and enough:
+            if site_score is None or site_index in tried or best[1].consensus >= site_score:
+                break
+            assert site_index is not None  # site_score is set only with it
+            order.remove(site_index)
+            order.insert(0, site_index)  # the site's values explain more: solve them next
     if best is None:
         raise CameraFitError(errors[0] if errors else "no start value to solve from")
-    return best[1], tried
+    return best[1], len(tried)
 
 
 def _fit_summary(fit: LsqFit) -> dict[str, Any]:
@@ -690,12 +725,7 @@ def objective(
     r = (box_residuals(cam, offset, data, bias) * w)[data.edge_ok]
     r = np.nan_to_num(r, nan=50.0)
     z = (r / f_scale) ** 2
-    rho = {
-        "soft_l1": lambda z: 2.0 * (np.sqrt(1.0 + z) - 1.0),
-        "cauchy": np.log1p,
-        "linear": lambda z: z,
-        "huber": lambda z: np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0),
-    }[loss](z)
+    rho = _split_loss(loss, len(z))(z)[0]
     x = np.clip(space.pack(cam, offset, bias), *space.bounds())
     return float(0.5 * (f_scale**2 * np.sum(rho) + np.sum(space.prior_residuals(x) ** 2)))
 
@@ -722,8 +752,9 @@ def sync_camera_roadsync(
     sv = start_values(entry, cfg, network)
     lo, hi = cfg.bounds.time_offset_s
     t0, t1 = ref_local["timestamp"].min() + lo, ref_local["timestamp"].max() + hi
-    assoc_rows = sample_in_time(
-        cam, cfg.association_step_s, t_min=t0, t_max=t1, max_per_track=cfg.association_max_per_track
+    assoc_rows = cap_standing_tracks(
+        sample_in_time(cam, cfg.association_step_s, t_min=t0, t_max=t1),
+        cfg.association_max_per_track,
     )
     search = search_rows(
         sample_in_time(
@@ -740,22 +771,22 @@ def sync_camera_roadsync(
         ref_local,
         _bucket_grid(ref_local),
         assoc_rows,
-        sample_in_time(
-            cam, cfg.fit_step_s, t_min=t0, t_max=t1, max_per_track=cfg.fit_max_per_track
+        cap_standing_tracks(
+            sample_in_time(cam, cfg.fit_step_s, t_min=t0, t_max=t1), cfg.fit_max_per_track
         ),
         float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
         space,
         replace(space, free=(*space.free[:5], *(False,) * (len(space.free) - 5))),
     )
-    solved, tried = _solve_from(ctx, starts)
+    solved, tried = _solve_from(ctx, starts, search_summary.get("site_start"))
     fit, pairs, data = solved.fit, solved.pairs, solved.data
     search_summary["starts_tried"] = tried
     # before/after against the matched reference positions (footprint centres)
     rows = cam[cam["track_id"].isin(list(pairs))]
     t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s
     ref_ids = rows["track_id"].map(pairs).to_numpy()
-    ref_after = reference_at(ref_local, ref_ids, t_after)
-    ref_before = reference_at(ref_local, ref_ids, rows["timestamp"].to_numpy(float))
+    ref_after = reference_at(ctx.table or ref_local, ref_ids, t_after)
+    ref_before = reference_at(ctx.table or ref_local, ref_ids, rows["timestamp"].to_numpy(float))
     start_cam = _enu_to_level(
         camera_from(
             entry,
@@ -779,6 +810,28 @@ def sync_camera_roadsync(
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
     model = position_error_model(fit, data, ref_dist_m, residual_m)
+    # the calibration's own error, for the status: the matched boxes localised as the
+    # reference vehicles they are (their size and heading), so that a class prior that
+    # misjudges a trailer does not count against the camera
+    ref_size = np.stack(
+        [
+            np.where(np.isfinite(ref_after[c]), ref_after[c], rows[p].to_numpy(float))
+            for c, p in zip(("length_m", "width_m", "height_m"), PRIOR_COLUMNS, strict=True)
+        ]
+        if all(c in ref_after.columns for c in ("length_m", "width_m", "height_m"))
+        else [rows[p].to_numpy(float) for p in PRIOR_COLUMNS],
+        axis=1,
+    )
+    as_matched = footprint_centres(
+        fit.camera,
+        rows[["x1", "y1", "x2", "y2"]].to_numpy(float),
+        ref_after["heading_deg"].to_numpy(float),
+        *ref_size.T,
+        box_bias=fit.box_bias,
+    )
+    calibration_model = position_error_model(
+        fit, data, ref_dist_m, np.hypot(*(as_matched - ref_en).T)
+    )
     fit_cost = objective(
         data,
         fit.camera,
@@ -798,6 +851,7 @@ def sync_camera_roadsync(
         residual_m,
         start_cost=solved.start_cost,
         fit_cost=fit_cost,
+        calibration_model=calibration_model,
     )
     c = _level_to_enu(fit.camera, plane)
     lat, lon = geo.geodetic(c.east_m, c.north_m)

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-__all__ = ["sample_in_time", "track_durations"]
+__all__ = ["cap_standing_tracks", "sample_in_time", "standing_tracks", "track_durations"]
 
 
 def sample_in_time(
@@ -65,6 +65,44 @@ def _cap(rows: NDArray, codes: NDArray, t: NDArray, cap: int) -> NDArray:
     keep = (np.abs(j * step - rank) < 0.5 + 1e-9) & (j < m)
     keep |= n <= cap
     return rows[keep]
+
+
+def standing_tracks(tracks: pd.DataFrame, min_move: float = 0.5) -> pd.Index:
+    """Ids of tracks whose box centre moves in the image by less than ``min_move`` of the
+    box's own height over the whole track (parked vehicles, standing fragments)."""
+    if tracks.empty:
+        return pd.Index([])
+    b = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    g = pd.DataFrame(
+        {
+            "t": tracks["track_id"].to_numpy(),
+            "cx": 0.5 * (b[:, 0] + b[:, 2]),
+            "cy": 0.5 * (b[:, 1] + b[:, 3]),
+            "h": b[:, 3] - b[:, 1],
+        }
+    ).groupby("t", sort=False)
+    agg = g.agg(cx0=("cx", "min"), cx1=("cx", "max"), cy0=("cy", "min"), cy1=("cy", "max"))
+    h = g["h"].median()
+    moves = np.hypot(agg.cx1 - agg.cx0, agg.cy1 - agg.cy0)
+    return agg.index[(moves < min_move * h).to_numpy()]
+
+
+def cap_standing_tracks(tracks: pd.DataFrame, max_per_track: int) -> pd.DataFrame:
+    """At most ``max_per_track`` rows of each standing track (evenly spread in time); a
+    vehicle that stands for the whole video repeats one box, a moving one does not, so
+    only standing tracks are thinned (moving tracks keep one row per step where the
+    reference sees them). Row order is kept."""
+    standing = standing_tracks(tracks)
+    if len(standing) == 0:
+        return tracks
+    sel = tracks["track_id"].isin(standing).to_numpy()
+    idx = np.flatnonzero(sel)
+    sub = tracks.iloc[idx]
+    codes = pd.factorize(sub["track_id"].to_numpy())[0]
+    kept = _cap(np.arange(len(sub)), codes, sub["timestamp"].to_numpy(float), max_per_track)
+    keep = ~sel
+    keep[idx[kept]] = True
+    return tracks[keep]
 
 
 def track_durations(tracks: pd.DataFrame) -> pd.Series:

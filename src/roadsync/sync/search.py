@@ -178,8 +178,10 @@ def coarse_search(
     # the site's own values are always a start (second: the search's best may be
     # clutter's), unless they put the image within a few pixels of the best
     site = (heading_deg if heading_deg is not None else h_b, sv.pitch_deg, sv.vfov_deg, sv.height_m)
+    site_start = 0
     if _distinct(site, best[1], focal, entry.height, min_px=2.0):
         chosen.append(site)
+        site_start = 1
     for _, cand in sorted(seen, key=lambda x: x[0]):
         if len(chosen) >= n_candidates + 1:
             break
@@ -195,6 +197,7 @@ def coarse_search(
         "height_m": hh_b,
         "samples": len(sc.b),
         "candidates": len(starts),
+        "site_start": site_start,  # which start holds the site's own values
     }
     return starts, summary
 

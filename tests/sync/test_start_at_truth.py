@@ -1,0 +1,53 @@
+"""Started at the true camera, the synchronisation never ends worse than its start.
+
+Every preset, the adversarial ones included (parked cars, far fragments, false
+positives, a real lens, a tilted road, a detector's box bias, sparse traffic): the
+site file's pole position and ``initial:`` values are set to the truth; the fitted
+camera must localise the camera's own detections at least as well as the true camera
+does (a fit may do better where it absorbs the detector's bias, never worse).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from roadsync.io.site import load_site
+from roadsync.sim import PRESETS, simulate_to
+from roadsync.sim.truth_eval import Truth, localisation_errors, oracle_camera
+from roadsync.sync import SyncConfig, sync_site
+
+RANGE_M = {"long-focus": 200.0, "sparse-long-focus": None}
+
+
+def _at_truth(site_file: Path) -> Path:
+    truth = Truth(site_file.parent)
+    site = yaml.safe_load(site_file.read_text())
+    for cam in site["cameras"]:
+        t = truth.meta["cameras"][cam["id"]]
+        cam["lat"], cam["lon"] = t["lat"], t["lon"]
+        cam["initial"] = {
+            "height_m": t["height_m"],
+            "pitch_deg": t["pitch_deg"],
+            "roll_deg": t["roll_deg"],
+            "vfov_deg": t["vfov_deg"],
+            "heading_deg": t["heading_deg"],
+        }
+    site_file.write_text(yaml.safe_dump(site, sort_keys=False))
+    return site_file
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_never_worse_than_a_true_start(preset: str, tmp_path: Path) -> None:
+    site_file = _at_truth(simulate_to(tmp_path, preset=preset, seed=2, duration_s=90.0))
+    truth = Truth(site_file.parent)
+    res = sync_site(load_site(site_file), SyncConfig(), jobs=2)
+    max_d = RANGE_M.get(preset, 60.0)
+    for cid, o in res.outcomes.items():
+        assert o.camera is not None and o.status != "failed", (cid, o.fit.get("reasons"))
+        start = localisation_errors(truth, oracle_camera(truth, cid), max_dist_m=max_d)
+        fitted = localisation_errors(truth, o.camera, max_dist_m=max_d)
+        assert fitted["rmse_m"] <= 1.05 * start["rmse_m"] + 0.02, (cid, fitted, start)
