@@ -141,13 +141,16 @@ def footprint_centres(
     size_sd_m: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
     ideal_px: ArrayLike | None = None,
     box_bias: tuple[float, ...] = NO_BIAS,
+    lens_passes: int = 2,
 ) -> FloatArray:
     """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
 
     ``ideal_px``: the same boxes with the lens distortion taken out
     (``geometry.camera.ideal_boxes``), when the caller has them already. ``box_bias``:
     the detector's systematic offset of each edge (see ``remove_box_bias``), taken out
-    first.
+    first. ``lens_passes``: refinements of a distorted box's ideal edges from the
+    vehicle's projected box (0: the edges' midpoints only, centimetres to decimetres off
+    near the image border; for association, where that does not matter).
 
     ``size_sd_m``: how uncertain the length, width and height are (standard deviations),
     used only to weigh the two depths of a box cut by the image's bottom edge; by default
@@ -185,7 +188,7 @@ def footprint_centres(
         per_row[0] = headings_in_frame(per_row[0], q)
     rot = q if cam.tilted else None
     out = _solve_level(level, rot, ideal, left, right, cut, per_row)
-    for _ in range(LENS_PASSES if cam.dist else 0):
+    for _ in range(lens_passes if cam.dist else 0):
         # a box through a lens is the bounding box of the distorted corners, not the
         # distortion of the ideal box's edge midpoints: move each edge by what the lens
         # does to the box of the vehicle where it now stands, and solve again
@@ -197,9 +200,6 @@ def footprint_centres(
         better = b + np.where(np.isfinite(shift), shift, ideal - b)
         out = _solve_level(level, rot, better, left, right, cut, per_row)
     return out
-
-
-LENS_PASSES = 2  # refinements of a distorted box's ideal edges
 
 
 def remove_box_bias(
@@ -664,6 +664,7 @@ def track_footprints(
     *,
     track_sizes: bool = False,
     box_bias: tuple[float, ...] = NO_BIAS,
+    lens_passes: int = 2,
 ) -> FloatArray:
     """Footprint centres (n, 2) of tracked boxes: the heading of travel from the track
     itself (first from the box bottoms, then from the centres), and the vehicle's size
@@ -699,6 +700,7 @@ def track_footprints(
             size_sd_m=spread,
             ideal_px=ideal,
             box_bias=box_bias,
+            lens_passes=lens_passes,
         )
     unknown = _unknown_class(tracks) if track_sizes else np.zeros(len(tracks), bool)
     if unknown.any():
@@ -719,6 +721,7 @@ def track_footprints(
             size_sd_m=spread,
             ideal_px=ideal,
             box_bias=box_bias,
+            lens_passes=lens_passes,
         )
         heading = track_headings(ids, times, points, cam.heading_deg)
         points = footprint_centres(
@@ -731,6 +734,7 @@ def track_footprints(
             size_sd_m=spread,
             ideal_px=ideal,
             box_bias=box_bias,
+            lens_passes=lens_passes,
         )
     # a box cut by the image bottom (or wider than the image) is placed through the
     # vehicle's height or size prior, metres off for a truck under a low pole: where the

@@ -27,6 +27,7 @@ from roadsync.geometry.camera import (
     angles_from_rotation,
     focal_from_vfov,
     headings_in_frame,
+    ideal_boxes,
 )
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
@@ -70,7 +71,7 @@ from roadsync.sync.lsq_fit import (
 )
 from roadsync.sync.prepare import reference_local
 from roadsync.sync.quality import assess, position_error_model, robust_sigma
-from roadsync.sync.sampling import cap_standing_tracks, sample_in_time
+from roadsync.sync.sampling import cap_standing_tracks, sample_in_time, track_durations
 from roadsync.sync.search import coarse_search, search_rows
 
 __all__ = [
@@ -90,9 +91,10 @@ def camera_ground(
     tracks: pd.DataFrame,
     time_offset_s: float,
     box_bias: tuple[float, ...] = NO_BIAS,
+    lens_passes: int = 2,
 ) -> pd.DataFrame:
     """Footprint centres of camera boxes (class size priors, heading from the track)."""
-    en = track_footprints(cam, tracks, box_bias=box_bias)
+    en = track_footprints(cam, tracks, box_bias=box_bias, lens_passes=lens_passes)
     return pd.DataFrame(
         {
             "timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
@@ -444,12 +446,14 @@ def _associate(
     do not decide which of two neighbours it is."""
     cfg = ctx.cfg
     rows = ctx.assoc_rows
-    ground = camera_ground(camera, rows, offset, bias)
+    ground = camera_ground(camera, rows, offset, bias, lens_passes=0)
     origin = (camera.east_m, camera.north_m)
     rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
     sel = rng <= 1.2 * ctx.max_range_m + 10.0
     ground = ground[sel].reset_index(drop=True)
-    boxes, ideal = ctx.assoc_boxes[sel], ctx.assoc_ideal[sel]
+    boxes = ctx.assoc_boxes[sel]
+    # the lens of this camera (its k1 may have been solved since the rows were read)
+    ideal = ideal_boxes(camera, boxes) if camera.dist else boxes
     prior = ctx.assoc_prior[sel]
     est_e, est_n = ground["east_m"].to_numpy(), ground["north_m"].to_numpy()
     g = ctx.grid
@@ -479,6 +483,7 @@ def _associate(
             size[:, 2],
             ideal_px=ideal[r],
             box_bias=bias,
+            lens_passes=0,
         )
         out = np.full(pe.shape, np.nan)
         out[ii, jj] = scaled_distance(
@@ -521,7 +526,12 @@ def _fit(
     loss: str,
     nfev: int,
     bias: tuple[float, ...] = NO_BIAS,
+    max_boxes: int | None = None,
 ) -> tuple[LsqFit, BoxData] | None:
+    """Solve on the matched rows; with ``max_boxes``, the matched rows are thinned in time
+    to about that many boxes (few vehicles keep every sample, many share the budget)."""
+    if max_boxes is not None:
+        rows = _thin_to(rows[rows["track_id"].isin(list(pairs))], max_boxes)
     data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
@@ -536,6 +546,15 @@ def _fit(
         start_bias=bias,
     )
     return fit, data
+
+
+def _thin_to(rows: pd.DataFrame, max_boxes: int) -> pd.DataFrame:
+    """The rows thinned to one per time step of each track, the step chosen so that about
+    ``max_boxes`` remain (all of them when there are fewer)."""
+    if len(rows) <= max_boxes:
+        return rows
+    seconds = float(track_durations(rows).clip(lower=0.1).sum())
+    return sample_in_time(rows, max(seconds / max_boxes, 1e-3))
 
 
 def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
@@ -584,13 +603,16 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     assoc = _associate(ctx, camera, offset, gate, later_s)
     gates.append(gate)
     full = _lens_space(ctx, assoc.pairs)
-    out = _fit(ctx, ctx.fit_rows, assoc.pairs, camera, offset, full, cfg.robust_loss, 30)
+    budget = cfg.fit_max_boxes
+    out = _fit(
+        ctx, ctx.fit_rows, assoc.pairs, camera, offset, full, cfg.robust_loss, 30, NO_BIAS, budget
+    )
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
     camera, offset, bias = out[0].camera, out[0].time_offset_s, out[0].box_bias
     pairs = _associate(ctx, camera, offset, gate, later_s, bias).pairs or assoc.pairs
     gates.append(gate)
-    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50, bias)
+    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50, bias, budget)
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
     fit, data = out
@@ -608,6 +630,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
             cfg.robust_loss,
             50,
             fit.box_bias,
+            budget,
         )
         if out is not None:
             fit, data = out
