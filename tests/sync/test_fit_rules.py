@@ -37,7 +37,7 @@ def _data(boxes: np.ndarray, centre: np.ndarray, heading: np.ndarray, size: np.n
         heading[ok],
         size[ok],
         np.ones((m, 4), bool),
-        np.arange(m).astype(str),
+        (np.arange(m) // 5).astype(str),  # five boxes per vehicle
         np.full(m, 1.0),
     )
 

@@ -58,3 +58,13 @@ def test_empty_and_bad_step() -> None:
     assert sample_in_time(df, 0.5, t_min=100.0).empty
     with pytest.raises(ValueError, match="step_s"):
         sample_in_time(df, 0.0)
+
+
+@pytest.mark.parametrize("cap", [1, 2, 3, 5, 7, 24])
+def test_cap_never_keeps_more_than_cap(cap: int) -> None:
+    for n in range(1, 40):
+        df = pd.DataFrame({"track_id": ["a"] * n, "timestamp": np.arange(n, dtype=float)})
+        out = sample_in_time(df, 0.5, max_per_track=cap)
+        assert len(out) == min(n, cap), (n, cap)
+        assert out["timestamp"].iloc[0] == 0.0
+        assert n == 1 or out["timestamp"].iloc[-1] == n - 1 or cap == 1

@@ -51,3 +51,9 @@ def test_never_worse_than_a_true_start(preset: str, tmp_path: Path) -> None:
         start = localisation_errors(truth, oracle_camera(truth, cid), max_dist_m=max_d)
         fitted = localisation_errors(truth, o.camera, max_dist_m=max_d)
         assert fitted["rmse_m"] <= 1.05 * start["rmse_m"] + 0.02, (cid, fitted, start)
+        # and where the detector's bias makes the true camera a poor start, the fit must
+        # reach what the true camera does on unbiased boxes (a fit that stays put fails)
+        best = localisation_errors(
+            truth, oracle_camera(truth, cid), max_dist_m=max_d, unbiased_boxes=True
+        )
+        assert fitted["rmse_m"] <= 1.3 * best["rmse_m"] + 0.1, (cid, fitted, best)

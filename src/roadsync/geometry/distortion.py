@@ -67,7 +67,8 @@ def distort(xy: ArrayLike, dist: ArrayLike) -> FloatArray:
 
 
 def undistort(xy_distorted: ArrayLike, dist: ArrayLike, iterations: int = 8) -> FloatArray:
-    """Ideal normalised coordinates (..., 2) whose distortion is ``xy_distorted``."""
+    """Ideal normalised coordinates (..., 2) whose distortion is ``xy_distorted``; NaN
+    for a point the lens cannot produce (beyond the radius where it turns back)."""
     c = check_coefficients(dist)
     k1, k2, p1, p2, k3 = c
     target = np.asarray(xy_distorted, dtype=float)
@@ -84,4 +85,11 @@ def undistort(xy_distorted: ArrayLike, dist: ArrayLike, iterations: int = 8) -> 
         with np.errstate(divide="ignore", invalid="ignore"):
             x = x - (d * ex - b * ey) / det
             y = y - (a * ey - b * ex) / det
-    return np.stack([x, y], axis=-1)
+    # a pixel the lens cannot produce (beyond the polynomial's turn, or where Newton did
+    # not land on it) has no ideal point
+    _, _, xd, yd = _terms(x, y, c)
+    with np.errstate(invalid="ignore"):
+        bad = (np.hypot(xd - tx, yd - ty) > 1e-6 * (1.0 + np.hypot(tx, ty))) | (
+            np.hypot(x, y) > radius_limit(c)
+        )
+    return np.stack([np.where(bad, np.nan, x), np.where(bad, np.nan, y)], axis=-1)

@@ -146,12 +146,19 @@ class CalibratedCamera:
                     f"camera {cam_id!r}: 'fx' and 'fy' go together", file=file, column="fx"
                 )
             aspect = float(d["fx"]) / float(d["fy"])
+            if not 0.2 < aspect < 5.0:
+                raise InputError(
+                    f"camera {cam_id!r}: expected fx / fy between 0.2 and 5, got {aspect:.4g}",
+                    file=file,
+                    column="fx",
+                )
         dist = _number_list(cam_id, d, "dist", (0, 4, 5), file)
         slope = _number_list(cam_id, d, "road_slope", (0, 2), file) or (0.0, 0.0)
         bias = _number_list(cam_id, d, "box_bias", (0, 4), file) or (0.0, 0.0, 0.0, 0.0)
-        if max(abs(x) for x in bias) > 0.5:
+        if max(abs(x) for x in bias) > 0.5 or min(bias[0] + bias[2], bias[1] + bias[3]) < -0.8:
             raise InputError(
-                f"camera {cam_id!r}: expected box_bias within +-0.5, got {list(bias)}",
+                f"camera {cam_id!r}: expected box_bias within +-0.5 (opposite edges not "
+                f"shrinking the box by more than 80 %), got {list(bias)}",
                 file=file,
                 column="box_bias",
             )

@@ -291,6 +291,7 @@ def associate_trajectories(
     range_scale_m: float = np.inf,
     max_range_scale: float = np.inf,
     pair_distance: Callable[[NDArray, NDArray], NDArray] | None = None,
+    strict_min_common: bool = False,
 ) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
@@ -305,6 +306,8 @@ def associate_trajectories(
     positions, the (rows x slots) scaled distances of each row (index into
     ``cam_ground``) to each reference slot of its time bucket, NaN for none (e.g. the
     footprint the box would have if it were that reference vehicle, with its size).
+    ``strict_min_common``: a pair needs ``min_common`` common samples even when the camera
+    track is shorter (by default a short track needs all its samples in common).
     """
     cam = cam_ground if cam_ids is None else cam_ground[cam_ground["track_id"].isin(cam_ids)]
     ref = ref_local if ref_ids is None else ref_local[ref_local["track_id"].isin(ref_ids)]
@@ -348,7 +351,8 @@ def associate_trajectories(
     n_common = np.maximum(hi - lo, n_near)
     track_len = np.bincount(ccodes, minlength=len(cids))[uc]
     cost_u = (sum_near + (n_common - n_near) * gate_m) / n_common
-    ok = (n_common >= np.minimum(min_common, track_len)) & (n_near >= min_near_fraction * n_common)
+    need = min_common if strict_min_common else np.minimum(min_common, track_len)
+    ok = (n_common >= need) & (n_near >= min_near_fraction * n_common)
     cost = np.full((len(cids), nref), np.inf)
     cost[uc[ok], ur[ok]] = cost_u[ok]
     common = np.zeros((len(cids), nref))

@@ -69,6 +69,7 @@ class SyncConfig:
     good_robust_sigma: float = 3.0  # residuals this many times the expected noise: suspect
     min_matched_tracks: int = 5  # fewer matched vehicles: failed
     min_ok_tracks: int = 10  # fewer: degraded (one wrong match would go unnoticed)
+    min_boxes_per_vehicle: int = 3  # a matched track with fewer boxes is not counted
     min_residual_coverage: float = 0.75  # matched rows within the predicted 90 % bound
     failed_residual_coverage: float = 0.3  # below this the fit does not describe the data
     min_points: int = 30
@@ -101,12 +102,15 @@ class SyncConfig:
     estimate_distortion: bool = True  # OpenCV's radial k1, k2 (prior 0), likewise ...
     estimate_k2: bool = False  # k2 trades with k1 over a traffic camera's field
     k1_sd: float = 0.15
+    max_k1: float = 0.35  # |k1| within this: a traffic lens's corners stay on the lens
+    max_k2: float = 0.3
     k2_sd: float = 0.1
     min_tracks_for_intrinsics: int = 15  # ... with at least this many matched vehicles
     # the detector's systematic box offset against the projected 3D box (each edge a share
     # of the box's size): solved in the final stage with this prior, within +- the max
     estimate_box_bias: bool = True
     box_bias_sd: float = 0.1
+    box_bias_side_sd: float = 0.03  # left and right alike within this
     max_box_bias: float = 0.3
     min_tracks_for_box_bias: int = 8
     max_rounds: int = 5  # association <-> fit rounds at most

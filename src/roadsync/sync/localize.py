@@ -179,9 +179,10 @@ def footprint_centres(
         if ideal_px is None
         else np.asarray(ideal_px, dtype=float).reshape(-1, 4)
     )
-    if any(box_bias):
-        b = remove_box_bias(b, box_bias, cam.width, cam.height)
-        ideal = remove_box_bias(ideal, box_bias, cam.width, cam.height, cut_from=b)
+    if any(box_bias):  # which edges were clipped is judged on the boxes as detected
+        raw = b
+        b = remove_box_bias(raw, box_bias, cam.width, cam.height)
+        ideal = remove_box_bias(ideal, box_bias, cam.width, cam.height, cut_from=raw)
     # a tilted road: solve over the level road of the plane's own frame, then rotate back
     level, q = cam.road_frame()
     if cam.tilted:
@@ -222,8 +223,9 @@ def remove_box_bias(
         [ref[:, 0] > m, ref[:, 1] > m, ref[:, 2] < width - m, ref[:, 3] < height - m], axis=1
     )
     sh = np.where(free, np.array([bl, bt, br, bb]), 0.0)
-    w = (b[:, 2] - b[:, 0]) / (1.0 + sh[:, 0] + sh[:, 2])
-    h = (b[:, 3] - b[:, 1]) / (1.0 + sh[:, 1] + sh[:, 3])
+    # a detector never shrinks a box to nothing (cameras.json refuses such a bias)
+    w = (b[:, 2] - b[:, 0]) / np.maximum(1.0 + sh[:, 0] + sh[:, 2], 0.1)
+    h = (b[:, 3] - b[:, 1]) / np.maximum(1.0 + sh[:, 1] + sh[:, 3], 0.1)
     b[:, 0] += sh[:, 0] * w
     b[:, 2] -= sh[:, 2] * w
     b[:, 1] += sh[:, 1] * h
@@ -540,11 +542,16 @@ def _flow_headings(
     points: FloatArray, heading_deg: FloatArray, query: FloatArray, cell_m: float
 ) -> FloatArray:
     """Mean axis (degrees, sign-free) of the ``heading_deg`` rows at ``points`` in the 3 x 3
-    grid cells of ``cell_m`` around each ``query`` point; NaN where there are none."""
+    grid cells of ``cell_m`` around each ``query`` point; NaN where there are none. The
+    grid is anchored on the points themselves, so a shift of the frame (the camera's pole
+    offset, another origin) changes nothing."""
     ok = np.isfinite(points).all(axis=1) & np.isfinite(heading_deg)
     out = np.full(len(query), np.nan)
     if not ok.any():
         return out
+    anchor = points[ok].min(axis=0)
+    points = points - anchor
+    query = query - anchor
     cells = np.floor(points[ok] / cell_m).astype(np.int64)
     key = cells[:, 0] * 1_000_003 + cells[:, 1]
     uniq, inv = np.unique(key, return_inverse=True)

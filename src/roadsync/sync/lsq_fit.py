@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from roadsync.geometry.camera import PinholeCamera, headings_in_frame, rotation_enu_to_cam
-from roadsync.geometry.distortion import check_coefficients
+from roadsync.geometry.distortion import check_coefficients, radius_limit
 
 __all__ = ["BoxData", "FitSpace", "LsqFit", "box_residuals", "fit_camera", "project_boxes"]
 
@@ -74,6 +74,8 @@ class FitSpace:
     upper: tuple[float, ...]
     prior_mean: tuple[float, ...] = ()
     prior_sd: tuple[float, ...] = ()
+    # (name, name, sd): two parameters held alike, the residual (x_a - x_b) / sd
+    pair_priors: tuple[tuple[str, str, float], ...] = ()
 
     def __post_init__(self) -> None:
         n = len(NAMES)
@@ -98,8 +100,13 @@ class FitSpace:
     def pack(
         self, cam: PinholeCamera, time_offset_s: float, bias: tuple[float, ...] = NO_BIAS
     ) -> FloatArray:
-        """The free parameters of a camera, in NAMES order."""
-        return self.pack_all(cam, time_offset_s, bias)[np.array(self.free)]
+        """The free parameters of a camera, in NAMES order (the heading unwrapped to the
+        turn of its window: 359 deg is -1 deg in a window of -25 .. 35)."""
+        values = self.pack_all(cam, time_offset_s, bias)
+        centre = 0.5 * (self.lower[4] + self.upper[4])
+        if np.isfinite(centre):
+            values[4] = centre + (values[4] - centre + 180.0) % 360.0 - 180.0
+        return values[np.array(self.free)]
 
     def full(
         self,
@@ -179,12 +186,31 @@ class FitSpace:
         k = np.flatnonzero(np.isfinite(mean) & np.isfinite(sd) & (sd > 0))
         return k, mean[k], sd[k]
 
+    def _pairs(self) -> list[tuple[int, int, float]]:
+        names = self.free_names
+        return [
+            (names.index(a), names.index(b), sd)
+            for a, b, sd in self.pair_priors
+            if a in names and b in names and sd > 0
+        ]
+
     def prior_residuals(self, x: FloatArray) -> FloatArray:
         k, mean, sd = self.priors()
         d = x[k] - mean
         heading = np.array(self.free_names)[k] == "heading_deg"
         d = np.where(heading, (d + 180.0) % 360.0 - 180.0, d)
-        return d / sd
+        pairs = [(x[i] - x[j]) / s for i, j, s in self._pairs()]
+        return np.concatenate([d / sd, np.asarray(pairs, dtype=float)])
+
+    def prior_jacobian(self, n_free: int) -> FloatArray:
+        """The rows of ``prior_residuals`` by the free parameters (constant)."""
+        k, _, sd = self.priors()
+        pairs = self._pairs()
+        jac = np.zeros((len(k) + len(pairs), n_free))
+        jac[np.arange(len(k)), k] = 1.0 / sd
+        for row, (i, j, s) in enumerate(pairs, start=len(k)):
+            jac[row, i], jac[row, j] = 1.0 / s, -1.0 / s
+        return jac
 
 
 def _with_radial(dist: tuple[float, ...], k1: float, k2: float) -> tuple[float, ...]:
@@ -306,6 +332,10 @@ def _projected(
     if lens:
         k1, k2, p1, p2, k3 = check_coefficients(cam.dist)
         r2 = xn * xn + yn * yn
+        # beyond the radius where the polynomial turns back the model is no lens
+        far = r2 > radius_limit(cam.dist) ** 2
+        xn, yn = np.where(far, np.nan, xn), np.where(far, np.nan, yn)
+        r2 = np.where(far, np.nan, r2)
         rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         xd = xn * rad + 2.0 * p1 * xn * yn + p2 * (r2 + 2.0 * xn * xn)
         yd = yn * rad + p1 * (r2 + 2.0 * yn * yn) + 2.0 * p2 * xn * yn
@@ -501,8 +531,7 @@ def fit_camera(
     mask = data.edge_ok
     n_data = int(mask.sum())
     k_prior, _, sd_prior = space.priors()
-    prior_jac = np.zeros((len(k_prior), len(x0)))
-    prior_jac[np.arange(len(k_prior)), k_prior] = 1.0 / sd_prior
+    prior_jac = space.prior_jacobian(len(x0))
 
     def fun(x: FloatArray) -> FloatArray:
         cam, dt = space.unpack(x, start, start_offset_s)
@@ -530,7 +559,7 @@ def fit_camera(
         x0,
         jac=jac,
         bounds=(lo, hi),
-        loss=_split_loss(loss, n_data) if len(k_prior) else loss,
+        loss=_split_loss(loss, n_data) if len(prior_jac) else loss,
         f_scale=f_scale,
         x_scale="jac",
         max_nfev=max_nfev,

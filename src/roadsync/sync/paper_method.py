@@ -29,7 +29,7 @@ from roadsync.sync.common import (
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.filtering import filter_camera_tracks, filter_lidar_tracks
 from roadsync.sync.heading import HeadingEstimate, estimate_heading
-from roadsync.sync.paper_fit import adam_fit
+from roadsync.sync.paper_fit import adam_fit, paper_loss
 from roadsync.sync.prepare import reference_local
 
 __all__ = ["heading_for", "startup_windows", "sync_camera_paper"]
@@ -208,10 +208,11 @@ def _paper_status(
     (failed if len(at) >= 2 else reasons).extend(
         [f"{len(at)} parameters at their bounds: " + "; ".join(at)] if len(at) >= 2 else at
     )
-    if fit.loss_final > fit.loss_initial * (1 + 1e-6):
+    start_loss, fit_loss = check.get("loss_start", np.nan), check.get("loss_fit", np.nan)
+    if np.isfinite(start_loss) and np.isfinite(fit_loss) and fit_loss > start_loss * (1 + 1e-6):
         failed.append(
             f"the fit is worse than its start on its own matched data (loss "
-            f"{fit.loss_final:.4g} > {fit.loss_initial:.4g})"
+            f"{fit_loss:.4g} > {start_loss:.4g})"
         )
     rmse = check.get("rmse_m", float("nan"))
     if not np.isfinite(rmse) or rmse > 3.0:
@@ -309,6 +310,11 @@ def sync_camera_paper(
     )
     n_tracks = int(pts["track_id"].nunique())
     check = _trajectory_check(entry, cam, ref_local, pts, p, after["rmse_l_m"], cfg)
+    # the start and the result on the same final matched points (Adam's own record
+    # starts at its start and can only fall)
+    d_ref, a_ref = pts["distance_m"].to_numpy(), pts["bearing_deg"].to_numpy()
+    check["loss_start"] = paper_loss(u, v, d_ref, a_ref, entry.width, entry.height, p0)[0]
+    check["loss_fit"] = paper_loss(u, v, d_ref, a_ref, entry.width, entry.height, p)[0]
     status, reasons = _paper_status(fit, p, lower, upper, n_tracks, len(pts), check, cfg)
     camera = CalibratedCamera(
         id=entry.id,

@@ -30,7 +30,14 @@ from roadsync.sync.lsq_fit import (
     project_boxes,
 )
 
-__all__ = ["assess", "position_error_model", "residual_coverage", "robust_px", "robust_sigma"]
+__all__ = [
+    "assess",
+    "matched_vehicles",
+    "position_error_model",
+    "residual_coverage",
+    "robust_px",
+    "robust_sigma",
+]
 
 SIZE_SIGMA_M = np.array([0.45, 0.12, 0.12])  # spread of car length, width, height
 DISTANCES_M = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0])
@@ -126,6 +133,21 @@ def position_error_model(
     }
 
 
+def matched_vehicles(data: BoxData, pairs: dict[str, str], cfg: SyncConfig) -> int:
+    """Distinct reference vehicles behind the solve: the reference tracks of the matched
+    camera tracks with at least ``cfg.min_boxes_per_vehicle`` boxes in it. A vehicle
+    whose camera track broke into fragments counts once, and a track of two frames that
+    happened to match supports nothing."""
+    ids, counts = np.unique(np.asarray(data.track), return_counts=True)
+    return len(
+        {
+            pairs.get(str(t), str(t))
+            for t, n in zip(ids, counts, strict=True)
+            if n >= cfg.min_boxes_per_vehicle
+        }
+    )
+
+
 def robust_sigma(fit: LsqFit) -> float:
     """Robust scale (MAD) of the residuals in units of their expected noise (~1 if good)."""
     r = fit.residuals_sigma[np.isfinite(fit.residuals_sigma)]
@@ -180,7 +202,7 @@ def assess(
     """
     reasons: list[str] = []
     failed: list[str] = []
-    n_tracks = len(set(data.track))
+    n_tracks = matched_vehicles(data, pairs, cfg)
     if n_tracks < cfg.min_matched_tracks:
         failed.append(
             f"only {n_tracks} matched vehicle{'s' if n_tracks != 1 else ''} "

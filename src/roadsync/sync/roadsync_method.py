@@ -70,7 +70,7 @@ from roadsync.sync.lsq_fit import (
     fit_camera,
 )
 from roadsync.sync.prepare import reference_local
-from roadsync.sync.quality import assess, position_error_model, robust_sigma
+from roadsync.sync.quality import assess, matched_vehicles, position_error_model, robust_sigma
 from roadsync.sync.sampling import cap_standing_tracks, sample_in_time, track_durations
 from roadsync.sync.search import coarse_search, search_rows
 
@@ -253,7 +253,9 @@ def _space(
     plane: RoadPlane | None,
 ) -> FitSpace:
     """Free parameters, bounds and priors: the site's ``initial:`` values with its
-    ``tolerance:``, the pole position the site reports, a lab calibration's K fixed."""
+    ``tolerance:``, the pole position the site reports, a lab calibration's K fixed.
+    ``heading_deg`` centres the heading's window (the start's, in the solve's frame); the
+    heading's prior is the installer's (``entry.initial``), when ``heading_from_site``."""
     b, tol = cfg.bounds, entry.tolerance
     known_k = entry.intrinsics is not None
     r = max(b.position_radius_m, 3.0 * tol.position_m)
@@ -292,8 +294,8 @@ def _space(
         0.3 * w,
         0.3 * h,
         *(-cfg.max_box_bias,) * 4,
-        -0.6,
-        -0.6,
+        -cfg.max_k1,
+        -cfg.max_k2,
     )
     upper = (
         f_hi,
@@ -308,14 +310,22 @@ def _space(
         0.7 * w,
         0.7 * h,
         *(cfg.max_box_bias,) * 4,
-        0.6,
-        0.6,
+        cfg.max_k1,
+        cfg.max_k2,
     )
     nan = float("nan")
     src = sv.source
     # the installer's angles are against the level; the solve runs over the road plane
+    installer = entry.initial.heading_deg if heading_from_site else None
     site = _enu_to_level(
-        camera_from(entry, sv.vfov_deg, heading_deg, sv.pitch_deg, sv.roll_deg, sv.height_m),
+        camera_from(
+            entry,
+            sv.vfov_deg,
+            installer if installer is not None else heading_deg,
+            sv.pitch_deg,
+            sv.roll_deg,
+            sv.height_m,
+        ),
         plane,
     )
     mean = (
@@ -356,7 +366,10 @@ def _space(
             heading_deg + ((mean[4] - heading_deg + 180.0) % 360.0 - 180.0),
             *mean[5:],
         )
-    return FitSpace(w, h, free, lower, upper, mean, sd)
+    # a detector pads a box about alike on its left and right (a share of the width that
+    # differed between the sides would be a shift, which the heading makes)
+    pairs = (("bias_left", "bias_right", cfg.box_bias_side_sd),)
+    return FitSpace(w, h, free, lower, upper, mean, sd, pairs)
 
 
 def _initial_heading(
@@ -507,13 +520,21 @@ def _associate(
         range_scale_m=cfg.range_scale_m,
         max_range_scale=cfg.max_range_scale,
         pair_distance=pair_distance,
+        # the first stage takes tracks seen long enough only, however short they are
+        strict_min_common=overlap_s >= cfg.first_stage_overlap_s,
     )
 
 
-def consensus(assoc: Association, gate: float) -> float:
-    """How much of the traffic a camera explains: matched samples, each weighed by how
-    far inside the gate its pair's mean distance lies (a wrong camera explains few)."""
-    return float(sum(n * max(0.0, 1.0 - assoc.costs[c] / gate) for c, n in assoc.support.items()))
+def consensus(assoc: Association, gate: float, cap: float = 10.0) -> float:
+    """How much of the traffic a camera explains: per reference vehicle, its matched
+    samples (at most ``cap``: a parked car matched for minutes is one vehicle, not a
+    queue of them), each weighed by how far inside the gate its pair's mean distance
+    lies. A wrong camera explains few vehicles."""
+    per_vehicle: dict[str, float] = {}
+    for c, n in assoc.support.items():
+        r = assoc.pairs[c]
+        per_vehicle[r] = per_vehicle.get(r, 0.0) + n * max(0.0, 1.0 - assoc.costs[c] / gate)
+    return float(sum(min(v, cap) for v in per_vehicle.values()))
 
 
 def _fit(
@@ -528,10 +549,15 @@ def _fit(
     bias: tuple[float, ...] = NO_BIAS,
     max_boxes: int | None = None,
 ) -> tuple[LsqFit, BoxData] | None:
-    """Solve on the matched rows; with ``max_boxes``, the matched rows are thinned in time
-    to about that many boxes (few vehicles keep every sample, many share the budget)."""
+    """Solve on the matched rows; with ``max_boxes``, the matched rows inside their
+    reference track's time span, a standing track's at most ``fit_max_per_track``, are
+    thinned in time to about that many boxes (few vehicles keep every sample, many share
+    the budget)."""
     if max_boxes is not None:
-        rows = _thin_to(rows[rows["track_id"].isin(list(pairs))], max_boxes)
+        rows = _matched_rows(ctx, rows, pairs, off)
+        rows = rows.assign(vehicle=rows["track_id"].map(pairs))  # fragments capped as one
+        rows = cap_standing_tracks(rows, ctx.cfg.fit_max_per_track, key="vehicle")
+        rows = _thin_to(rows, max_boxes)
     data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
@@ -546,6 +572,18 @@ def _fit(
         start_bias=bias,
     )
     return fit, data
+
+
+def _matched_rows(
+    ctx: _Context, rows: pd.DataFrame, pairs: dict[str, str], offset: float
+) -> pd.DataFrame:
+    """The rows of matched camera tracks at times their reference track exists."""
+    rows = rows[rows["track_id"].isin(list(pairs))]
+    _, _, _, _, _, rids, first, last = ctx.grid
+    k = pd.Index(rids).get_indexer(rows["track_id"].map(pairs).to_numpy())
+    t = rows["timestamp"].to_numpy(float) - offset
+    ok = (k >= 0) & (t >= first[np.maximum(k, 0)] - 0.5) & (t <= last[np.maximum(k, 0)] + 0.5)
+    return rows[ok]
 
 
 def _thin_to(rows: pd.DataFrame, max_boxes: int) -> pd.DataFrame:
@@ -573,7 +611,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     gates = [2.0 * gate]
     pairs: dict[str, str] = {}
     rounds = 0
-    first_pairs = len(assoc.pairs)
+    first_pairs = len(set(assoc.pairs.values()))
     for rounds in range(1, cfg.max_rounds + 1):  # noqa: B007 (reported after)
         if not assoc.pairs:
             break
@@ -650,8 +688,9 @@ def _lens_space(ctx: _Context, pairs: dict[str, str]) -> FitSpace:
     pitch moves every row alike)."""
     full, cfg = ctx.full, ctx.cfg
     rows = ctx.fit_rows[ctx.fit_rows["track_id"].isin(list(pairs))]
-    lens_ok = len(pairs) >= cfg.min_tracks_for_intrinsics and len(rows) > 0
-    bias_ok = len(pairs) >= cfg.min_tracks_for_box_bias and len(rows) > 0
+    vehicles = len(set(pairs.values()))  # fragments of one vehicle count once
+    lens_ok = vehicles >= cfg.min_tracks_for_intrinsics and len(rows) > 0
+    bias_ok = vehicles >= cfg.min_tracks_for_box_bias and len(rows) > 0
     if lens_ok:
         x = 0.5 * (rows["x1"].to_numpy(float) + rows["x2"].to_numpy(float))
         y = rows["y2"].to_numpy(float)
@@ -712,7 +751,7 @@ def _solve_from(
             errors.append(str(exc))
             continue
         robust = robust_sigma(out.fit)
-        n_tracks = len(set(out.data.track))
+        n_tracks = matched_vehicles(out.data, out.pairs, cfg)
         enough = n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * out.first_pairs)
         key = (out.consensus if enough else out.consensus - 1e9, -robust)
         if best is None or key > best[0]:
@@ -794,9 +833,7 @@ def sync_camera_roadsync(
         ref_local,
         _bucket_grid(ref_local),
         assoc_rows,
-        cap_standing_tracks(
-            sample_in_time(cam, cfg.fit_step_s, t_min=t0, t_max=t1), cfg.fit_max_per_track
-        ),
+        sample_in_time(cam, cfg.fit_step_s, t_min=t0, t_max=t1),  # capped once matched
         float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
         space,
         replace(space, free=(*space.free[:5], *(False,) * (len(space.free) - 5))),
@@ -882,7 +919,8 @@ def sync_camera_roadsync(
         "status": quality["status"],
         "reasons": quality["reasons"],
         "method": "roadsync",
-        "matched_tracks": len(set(data.track)),
+        "matched_tracks": matched_vehicles(data, pairs, cfg),
+        "matched_camera_tracks": len(set(data.track)),
         "points": len(data),
         "rmse_m": after["rmse_l_m"],
         "rms_px": fit.rms_px,

@@ -51,31 +51,30 @@ def sample_in_time(
 
 
 def _cap(rows: NDArray, codes: NDArray, t: NDArray, cap: int) -> NDArray:
-    """At most ``cap`` of each track's rows, evenly spread in its time order."""
+    """At most ``cap`` of each track's rows, evenly spread in its time order: the ranks
+    round(j (n - 1) / (m - 1)), j = 0 .. m - 1, m = min(n, cap)."""
     order = np.lexsort((t, codes))
     rows, codes = rows[order], codes[order]
     counts = np.bincount(codes)
+    counts = counts[counts > 0]
     start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rank = np.arange(len(rows)) - start[codes]
-    n = counts[codes]
-    m = np.minimum(n, cap)
-    # the j-th of m evenly spread picks is at rank round(j (n - 1) / (m - 1))
-    step = (n - 1) / np.maximum(m - 1, 1)
-    j = np.round(rank / np.where(step > 0, step, 1.0))
-    keep = (np.abs(j * step - rank) < 0.5 + 1e-9) & (j < m)
-    keep |= n <= cap
-    return rows[keep]
+    m = np.minimum(counts, cap)
+    step = (counts - 1) / np.maximum(m - 1, 1)
+    j = np.arange(int(m.sum())) - np.repeat(np.cumsum(m) - m, m)
+    pick = np.repeat(start, m) + np.round(j * np.repeat(step, m)).astype(np.int64)
+    return rows[pick]
 
 
-def standing_tracks(tracks: pd.DataFrame, min_move: float = 0.5) -> pd.Index:
-    """Ids of tracks whose box centre moves in the image by less than ``min_move`` of the
-    box's own height over the whole track (parked vehicles, standing fragments)."""
+def standing_tracks(tracks: pd.DataFrame, min_move: float = 0.5, key: str = "track_id") -> pd.Index:
+    """Ids (``key``) of tracks whose box centre moves in the image by less than
+    ``min_move`` of the box's own height over the whole track (parked vehicles, standing
+    fragments)."""
     if tracks.empty:
         return pd.Index([])
     b = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     g = pd.DataFrame(
         {
-            "t": tracks["track_id"].to_numpy(),
+            "t": tracks[key].to_numpy(),
             "cx": 0.5 * (b[:, 0] + b[:, 2]),
             "cy": 0.5 * (b[:, 1] + b[:, 3]),
             "h": b[:, 3] - b[:, 1],
@@ -87,18 +86,22 @@ def standing_tracks(tracks: pd.DataFrame, min_move: float = 0.5) -> pd.Index:
     return agg.index[(moves < min_move * h).to_numpy()]
 
 
-def cap_standing_tracks(tracks: pd.DataFrame, max_per_track: int) -> pd.DataFrame:
+def cap_standing_tracks(
+    tracks: pd.DataFrame, max_per_track: int, key: str = "track_id"
+) -> pd.DataFrame:
     """At most ``max_per_track`` rows of each standing track (evenly spread in time); a
     vehicle that stands for the whole video repeats one box, a moving one does not, so
     only standing tracks are thinned (moving tracks keep one row per step where the
-    reference sees them). Row order is kept."""
-    standing = standing_tracks(tracks)
+    reference sees them). ``key``: the column that says which rows are one vehicle (the
+    matched reference id, so that a parked car's fragments share one cap). Row order is
+    kept."""
+    standing = standing_tracks(tracks, key=key)
     if len(standing) == 0:
         return tracks
-    sel = tracks["track_id"].isin(standing).to_numpy()
+    sel = tracks[key].isin(standing).to_numpy()
     idx = np.flatnonzero(sel)
     sub = tracks.iloc[idx]
-    codes = pd.factorize(sub["track_id"].to_numpy())[0]
+    codes = pd.factorize(sub[key].to_numpy())[0]
     kept = _cap(np.arange(len(sub)), codes, sub["timestamp"].to_numpy(float), max_per_track)
     keep = ~sel
     keep[idx[kept]] = True

@@ -126,9 +126,9 @@ def coarse_search(
     vfov_c = sv.vfov_deg if src.get("vfov_deg") != "default" else None
     vfov_known = src.get("vfov_deg") == "intrinsics"
     height_c = sv.height_m if src.get("height_m") != "default" else None
-    # angular steps follow the field of view: 1 degree is 25 px with a 40-degree lens,
-    # 140 px with an 8-degree one
-    step = float(np.clip((vfov_c or cfg.default_vfov_deg) / 12.0, 0.5, 1.5))
+    # angular steps follow the field of view (a twelfth of it): 1 degree is 25 px with a
+    # 40-degree lens, 140 px with an 8-degree one, 270 px with a 4-degree one
+    step = float(np.clip((vfov_c or cfg.default_vfov_deg) / 12.0, 0.2, 1.5))
     span = np.arange(-3.0, 3.0 + 1e-9, step)
     headings = _grid(heading_deg, [-8, -4, 0, 4, 8], list(np.arange(0.0, 360.0, 6.0)))
     pitches = _grid(pitch_c, list(span), list(np.arange(3.0, 45.0, 3.0)))
