@@ -84,7 +84,7 @@ class SyncConfig:
     early_fit_step_s: float = 2.0  # the rough first fits, from the association's rows
     early_fit_max_per_track: int = 8
     fit_step_s: float = 0.25  # ... then thinned to fit_max_boxes over the matched tracks
-    fit_max_boxes: int = 2000
+    fit_max_boxes: int = 1500
     fit_max_per_track: int = 24
     search_step_s: float = 2.0
     search_max_per_track: int = 8

@@ -189,7 +189,7 @@ def footprint_centres(
         per_row[0] = headings_in_frame(per_row[0], q)
     rot = q if cam.tilted else None
     out = _solve_level(level, rot, ideal, left, right, cut, per_row)
-    for _ in range(lens_passes if cam.dist else 0):
+    for _ in range(lens_passes if cam.dist and _lens_bow_px(cam) > 0.05 else 0):
         # a box through a lens is the bounding box of the distorted corners, not the
         # distortion of the ideal box's edge midpoints: move each edge by what the lens
         # does to the box of the vehicle where it now stands, and solve again
@@ -231,6 +231,18 @@ def remove_box_bias(
     b[:, 1] += sh[:, 1] * h
     b[:, 3] -= sh[:, 3] * h
     return b
+
+
+def _lens_bow_px(cam: PinholeCamera) -> float:
+    """How far the lens moves the image's corners (pixels): the midpoint undistortion of a
+    box's edges is off by a small share of it, so below a pixel or so it needs no
+    refinement."""
+    w, h = cam.width, cam.height
+    corners = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
+    ideal = cam.ideal_pixels(corners)
+    if not np.isfinite(ideal).all():
+        return np.inf
+    return 0.05 * float(np.max(np.hypot(*(ideal - corners).T)))
 
 
 def _solve_level(

@@ -32,6 +32,7 @@ from roadsync.sync.lsq_fit import (
 
 __all__ = [
     "assess",
+    "error_terms",
     "matched_vehicles",
     "position_error_model",
     "residual_coverage",
@@ -72,9 +73,36 @@ def _p90_of(cov: NDArray) -> NDArray:
 
 
 def position_error_model(
-    fit: LsqFit, data: BoxData, ref_dist_m: NDArray | None = None, residual_m: NDArray | None = None
+    fit: LsqFit,
+    data: BoxData,
+    ref_dist_m: NDArray | None = None,
+    residual_m: NDArray | None = None,
+    terms: dict[str, Any] | None = None,
 ) -> dict[str, list[float]]:
-    """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M."""
+    """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M. ``terms``:
+    ``error_terms(fit)``, when the caller builds several models of one fit."""
+    t = error_terms(fit) if terms is None else terms
+    emp_rms, emp_p90 = (np.full(len(DISTANCES_M), np.nan),) * 2
+    if ref_dist_m is not None and residual_m is not None:
+        emp_rms, emp_p90 = _empirical(np.asarray(ref_dist_m), np.asarray(residual_m))
+    box_rms = np.where(np.isfinite(emp_rms), emp_rms, t["model_rms"])
+    box_p90 = np.where(np.isfinite(emp_p90), emp_p90, t["model_p90"])
+    rms = np.sqrt(box_rms**2 + t["cal_rms"] ** 2)
+    p90 = np.sqrt(box_p90**2 + t["cal_p90"] ** 2)
+    ok = t["ok"]
+    return {
+        "distance_m": DISTANCES_M[ok].tolist(),
+        "rms_m": rms[ok].tolist(),
+        "p90_m": p90[ok].tolist(),
+        "calibration_rms_m": t["cal_rms"][ok].tolist(),
+        "measured": np.isfinite(emp_rms)[ok].tolist(),
+        "pixel_sigma": t["pixel_sigma"],
+    }
+
+
+def error_terms(fit: LsqFit) -> dict[str, Any]:
+    """The modelled parts of the predicted error at DISTANCES_M: the calibration's
+    (covariance through the localiser) and one box's (pixel noise, vehicle size spread)."""
     cam = fit.camera
     h = np.radians(cam.heading_deg)
     fwd = np.array([np.sin(h), np.cos(h)])
@@ -111,24 +139,12 @@ def position_error_model(
         s2[:, k] += SIZE_SIGMA_M[k]
         d = _centre(cam, boxes, psi, s2) - base
         cov += np.einsum("di,dj->dij", d, d)
-    model_rms = np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0, None))
-    model_p90 = _p90_of(cov)
-    cal_rms = np.sqrt(np.clip(np.trace(cov_cal, axis1=1, axis2=2), 0, None))
-    cal_p90 = _p90_of(cov_cal)
-    emp_rms, emp_p90 = (np.full(len(DISTANCES_M), np.nan),) * 2
-    if ref_dist_m is not None and residual_m is not None:
-        emp_rms, emp_p90 = _empirical(np.asarray(ref_dist_m), np.asarray(residual_m))
-    box_rms = np.where(np.isfinite(emp_rms), emp_rms, model_rms)
-    box_p90 = np.where(np.isfinite(emp_p90), emp_p90, model_p90)
-    rms = np.sqrt(box_rms**2 + cal_rms**2)
-    p90 = np.sqrt(box_p90**2 + cal_p90**2)
-    ok = np.isfinite(base).all(axis=1)
     return {
-        "distance_m": DISTANCES_M[ok].tolist(),
-        "rms_m": rms[ok].tolist(),
-        "p90_m": p90[ok].tolist(),
-        "calibration_rms_m": cal_rms[ok].tolist(),
-        "measured": np.isfinite(emp_rms)[ok].tolist(),
+        "model_rms": np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0, None)),
+        "model_p90": _p90_of(cov),
+        "cal_rms": np.sqrt(np.clip(np.trace(cov_cal, axis1=1, axis2=2), 0, None)),
+        "cal_p90": _p90_of(cov_cal),
+        "ok": np.isfinite(base).all(axis=1),
         "pixel_sigma": s_px,
     }
 

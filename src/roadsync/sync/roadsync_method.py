@@ -70,8 +70,20 @@ from roadsync.sync.lsq_fit import (
     fit_camera,
 )
 from roadsync.sync.prepare import reference_local
-from roadsync.sync.quality import assess, matched_vehicles, position_error_model, robust_sigma
-from roadsync.sync.sampling import cap_standing_tracks, sample_in_time, track_durations
+from roadsync.sync.quality import (
+    assess,
+    error_terms,
+    matched_vehicles,
+    position_error_model,
+    robust_sigma,
+)
+from roadsync.sync.sampling import (
+    _cap,
+    cap_standing_tracks,
+    sample_in_time,
+    standing_tracks,
+    track_durations,
+)
 from roadsync.sync.search import coarse_search, search_rows
 
 __all__ = [
@@ -405,6 +417,7 @@ class _Context:
     ref_heading: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     ref_size: tuple[FloatArray, ...] = ()
     table: ReferenceTable | None = None
+    standing: pd.Index | None = None  # camera tracks that stand (one box repeated)
     early_rows: pd.DataFrame | None = None  # thinner rows for the rough first fits
 
     def __post_init__(self) -> None:
@@ -417,6 +430,7 @@ class _Context:
         )
         self.assoc_prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
         self.table = ReferenceTable(self.ref_local)
+        self.standing = standing_tracks(self.fit_rows)
         self.early_rows = cap_standing_tracks(
             sample_in_time(rows, self.cfg.early_fit_step_s), self.cfg.early_fit_max_per_track
         )
@@ -555,8 +569,7 @@ def _fit(
     the budget)."""
     if max_boxes is not None:
         rows = _matched_rows(ctx, rows, pairs, off)
-        rows = rows.assign(vehicle=rows["track_id"].map(pairs))  # fragments capped as one
-        rows = cap_standing_tracks(rows, ctx.cfg.fit_max_per_track, key="vehicle")
+        rows = _cap_standing_vehicles(ctx, rows, pairs)
         rows = _thin_to(rows, max_boxes)
     data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
@@ -572,6 +585,23 @@ def _fit(
         start_bias=bias,
     )
     return fit, data
+
+
+def _cap_standing_vehicles(
+    ctx: _Context, rows: pd.DataFrame, pairs: dict[str, str]
+) -> pd.DataFrame:
+    """At most ``fit_max_per_track`` rows of each standing vehicle (its camera tracks that
+    stand, all fragments of it together), evenly spread in time."""
+    standing = rows["track_id"].isin(ctx.standing).to_numpy()
+    if not standing.any():
+        return rows
+    idx = np.flatnonzero(standing)
+    vehicle = pd.factorize(pd.Series(rows["track_id"].to_numpy()[idx]).map(pairs))[0]
+    t = rows["timestamp"].to_numpy(float)[idx]
+    kept = _cap(np.arange(len(idx)), vehicle, t, ctx.cfg.fit_max_per_track)
+    keep = ~standing
+    keep[idx[kept]] = True
+    return rows[keep]
 
 
 def _matched_rows(
@@ -842,7 +872,8 @@ def sync_camera_roadsync(
     fit, pairs, data = solved.fit, solved.pairs, solved.data
     search_summary["starts_tried"] = tried
     # before/after against the matched reference positions (footprint centres)
-    rows = cam[cam["track_id"].isin(list(pairs))]
+    # (on the matched tracks' rows every fit_step_s: the figures do not need every frame)
+    rows = ctx.fit_rows[ctx.fit_rows["track_id"].isin(list(pairs))]
     t_after = rows["timestamp"].to_numpy(float) - fit.time_offset_s
     ref_ids = rows["track_id"].map(pairs).to_numpy()
     ref_after = reference_at(ctx.table or ref_local, ref_ids, t_after)
@@ -869,7 +900,8 @@ def sync_camera_roadsync(
     after = errors_summary(pred_after, ref_en)
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
-    model = position_error_model(fit, data, ref_dist_m, residual_m)
+    terms = error_terms(fit)
+    model = position_error_model(fit, data, ref_dist_m, residual_m, terms)
     # the calibration's own error, for the status: the matched boxes localised as the
     # reference vehicles they are (their size and heading), so that a class prior that
     # misjudges a trailer does not count against the camera
@@ -890,7 +922,7 @@ def sync_camera_roadsync(
         box_bias=fit.box_bias,
     )
     calibration_model = position_error_model(
-        fit, data, ref_dist_m, np.hypot(*(as_matched - ref_en).T)
+        fit, data, ref_dist_m, np.hypot(*(as_matched - ref_en).T), terms
     )
     fit_cost = objective(
         data,
