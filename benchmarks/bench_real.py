@@ -29,8 +29,8 @@ from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.site import load_site
 from roadsync.io.tracks import read_camera_tracks
 from roadsync.io.tumtraf import tumtraf_intrinsics
+from roadsync.localize import localize_tracks
 from roadsync.sync import SyncConfig, sync_site
-from roadsync.sync.localize import localize_tracks
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 REAL = SHARED / "real" / "tumtraf-s110-1653330"

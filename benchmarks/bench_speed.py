@@ -40,9 +40,9 @@ from roadsync.geometry.geodesy import wrap_deg
 from roadsync.geometry.paper import PaperParams, paper_distance_bearing
 from roadsync.io.site import load_site
 from roadsync.io.tracks import read_camera_tracks
+from roadsync.localize import footprint_centres
 from roadsync.sim import simulate_to
 from roadsync.sync.config import SyncConfig
-from roadsync.sync.localize import footprint_centres
 from roadsync.sync.paper_fit import adam_fit, paper_loss
 from roadsync.sync.paper_method import sync_camera_paper
 from roadsync.sync.pipeline import load_reference

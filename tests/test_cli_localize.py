@@ -13,10 +13,10 @@ from cli_checks import flat as _flat
 from cli_checks import localize as _localize
 from cli_checks import output as _output
 from roadsync.cli import app
+from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.geodesy import enu_from_geodetic, geodetic_from_enu
 from roadsync.io.cameras_json import CalibratedCamera, write_cameras_json
-from roadsync.sync.localize import SIZE_PRIORS
-from roadsync.sync.lsq_fit import project_boxes
+from roadsync.localize import SIZE_PRIORS
 
 LAT0, LON0 = 30.2741, 120.1551
 OFFSET_S = 0.5

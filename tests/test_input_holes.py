@@ -21,7 +21,7 @@ from roadsync.errors import InputError, check_input_file
 from roadsync.io.cameras_json import CalibratedCamera, read_cameras_file, write_cameras_json
 from roadsync.io.site import load_site
 from roadsync.io.tracks import read_camera_track_file, read_camera_tracks, read_reference_tracks
-from roadsync.sync.localize import localize_tracks
+from roadsync.localize import localize_tracks
 
 REF = "timestamp,track_id,lat,lon,heading_deg,speed_mps"
 REF_ROWS = ["0.0,1,30.2741,120.1551,90,10", "0.1,1,30.2742,120.1552,90,10"]

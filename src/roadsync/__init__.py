@@ -17,8 +17,8 @@ from roadsync.io.cameras_json import (
 )
 from roadsync.io.site import Site, load_site
 from roadsync.io.tracks import read_camera_tracks, read_reference_tracks
+from roadsync.localize import localize_tracks
 from roadsync.sync.config import SyncConfig
-from roadsync.sync.localize import localize_tracks
 from roadsync.sync.pipeline import SiteSync, sync_site, write_outputs
 
 __all__ = [

@@ -16,6 +16,7 @@ import yaml
 from typer.testing import CliRunner
 
 from roadsync.cli import app
+from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.geodesy import enu_from_geodetic
 from roadsync.io import site as site_io
 from roadsync.io import tracks as tracks_io
@@ -38,7 +39,6 @@ from roadsync.sim.truth_eval import (
     localisation_errors,
     oracle_camera,
 )
-from roadsync.sync.lsq_fit import project_boxes
 
 
 def _rows(scene: Scenario, cam_id: str) -> pd.DataFrame:

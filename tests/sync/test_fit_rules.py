@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from roadsync.geometry.camera import PinholeCamera
+from roadsync.localize import footprint_centres, remove_box_bias
 from roadsync.sync.config import SyncConfig
-from roadsync.sync.localize import footprint_centres, remove_box_bias
 from roadsync.sync.lsq_fit import BoxData, FitSpace, _boxes_and_jacobian, fit_camera
 from roadsync.sync.quality import assess, position_error_model
 from roadsync.sync.search import _distinct

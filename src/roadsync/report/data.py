@@ -169,7 +169,7 @@ def _pairs(diag: dict[str, Any]) -> dict[str, str]:
 
 
 def _localise(view: SiteView, camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:
-    from roadsync.sync.localize import localize_tracks
+    from roadsync.localize import localize_tracks
 
     loc = localize_tracks(camera, tracks)
     en = view.site_en(loc["lat"].to_numpy(), loc["lon"].to_numpy())

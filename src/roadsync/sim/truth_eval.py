@@ -21,7 +21,7 @@ from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import load_site
 from roadsync.io.tracks import read_camera_tracks, validate_camera_tracks
-from roadsync.sync.localize import localize_tracks
+from roadsync.localize import localize_tracks
 
 __all__ = ["Truth", "association_precision", "localisation_errors", "oracle_camera"]
 

@@ -2,24 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
 
 from roadsync.geometry.geodesy import TangentPlane, bearing_distance_from_enu
+from roadsync.localize.motion import segments
 
 __all__ = ["reference_local", "segments"]
-
-
-def segments(sorted_ids: NDArray | pd.Series) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Start and stop indices of runs of equal ids in an id array sorted by id."""
-    ids = np.asarray(sorted_ids)
-    if len(ids) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    change = np.flatnonzero(ids[1:] != ids[:-1]) + 1
-    starts = np.concatenate([[0], change]).astype(np.int64)
-    stops = np.concatenate([change, [len(ids)]]).astype(np.int64)
-    return starts, stops
 
 
 def reference_local(

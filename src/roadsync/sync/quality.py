@@ -17,18 +17,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from roadsync.geometry.boxes import BIAS_NAMES, LENS_NAMES, project_boxes
 from roadsync.geometry.camera import PinholeCamera
+from roadsync.localize import SIZE_PRIORS, footprint_centres
 from roadsync.sync.config import SyncConfig
-from roadsync.sync.localize import SIZE_PRIORS, footprint_centres
-from roadsync.sync.lsq_fit import (
-    BIAS_NAMES,
-    LENS_NAMES,
-    NAMES,
-    BoxData,
-    FitSpace,
-    LsqFit,
-    project_boxes,
-)
+from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit
 
 __all__ = [
     "assess",

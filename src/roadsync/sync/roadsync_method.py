@@ -32,6 +32,15 @@ from roadsync.geometry.camera import (
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
+from roadsync.localize import (
+    BORDER_MARGIN_PX,
+    IDEAL_COLUMNS,
+    PRIOR_COLUMNS,
+    footprint_centres,
+    track_footprints,
+    with_ideal_boxes,
+    with_size_prior,
+)
 from roadsync.sync.association import (
     Association,
     ReferenceTable,
@@ -50,15 +59,6 @@ from roadsync.sync.common import (
 )
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.heading import estimate_heading
-from roadsync.sync.localize import (
-    BORDER_MARGIN_PX,
-    IDEAL_COLUMNS,
-    PRIOR_COLUMNS,
-    footprint_centres,
-    track_footprints,
-    with_ideal_boxes,
-    with_size_prior,
-)
 from roadsync.sync.lsq_fit import (
     EDGE_WEIGHTS,
     NO_BIAS,

@@ -22,10 +22,10 @@ import pandas as pd
 
 from roadsync.geometry.camera import PinholeCamera, ideal_boxes
 from roadsync.io.site import CameraEntry
+from roadsync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
 from roadsync.sync.association import _bucket_grid, scaled_distance
 from roadsync.sync.common import StartValues, camera_from
 from roadsync.sync.config import SyncConfig
-from roadsync.sync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
 
 __all__ = ["coarse_search", "search_rows"]
 

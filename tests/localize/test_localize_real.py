@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.camera import PinholeCamera
-from roadsync.sync.localize import footprint_centres
-from roadsync.sync.lsq_fit import project_boxes
+from roadsync.localize import footprint_centres
 
 LENS = (-0.17, 0.12, -0.0001, -0.0024, -0.03)
 

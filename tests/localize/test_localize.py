@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.camera import PinholeCamera
-from roadsync.sync import localize
-from roadsync.sync.localize import bottom_centres, footprint_centres, track_headings
-from roadsync.sync.lsq_fit import project_boxes
+from roadsync.localize import bottom_centres, footprint_centres, track_headings
+from roadsync.localize import footprint as localize_footprint
+from roadsync.localize import vehicles as localize
 
 CAM = PinholeCamera(1920, 1080, 1500.0, 0.0, 14.0, 0.6, 8.0)
 LEVEL = PinholeCamera(1920, 1080, 1500.0, 0.0, 14.0, 0.0, 8.0)  # no roll
@@ -98,7 +99,7 @@ def test_long_inputs_are_done_in_chunks_with_the_same_result(monkeypatch) -> Non
     centre, heading, size = _mixed_scene(500)
     boxes = project_boxes(CAM, centre, heading, size)
     whole = footprint_centres(CAM, boxes, heading, 4.6, 1.85, 1.55)  # scalar sizes
-    monkeypatch.setattr(localize, "CHUNK_ROWS", 7)
+    monkeypatch.setattr(localize_footprint, "CHUNK_ROWS", 7)
     chunked = footprint_centres(CAM, boxes, heading, 4.6, 1.85, 1.55)
     np.testing.assert_array_equal(whole, chunked)
 
@@ -151,12 +152,12 @@ def test_box_cut_at_the_bottom_takes_its_depth_from_its_width_when_height_is_uns
     mixed = error(truck_sd)
     assert np.median(mixed) < 0.7 * np.median(top_only)
     # with headings known exactly the width, known to 3 %, decides
-    monkeypatch.setattr(localize, "HEADING_SIGMA_DEG", 0.0)
+    monkeypatch.setattr(localize_footprint, "HEADING_SIGMA_DEG", 0.0)
     assert error(truck_sd).max() < 1.0
 
 
 def test_weak_rows_are_bridged_from_their_own_track() -> None:
-    from roadsync.sync.localize import bridge_weak_rows
+    from roadsync.localize import bridge_weak_rows
 
     t = np.round(np.arange(0.0, 6.0, 0.1), 6)
     true = np.stack([2.0 + 8.0 * t, 30.0 - 1.0 * t], axis=1)  # constant velocity

@@ -21,11 +21,20 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+import pandas as pd
 from numpy.typing import NDArray
 
+from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.camera import PinholeCamera, ideal_boxes
+from roadsync.localize.priors import SIZE_PRIOR_SD, SIZE_PRIORS
 
-__all__ = ["GENERIC_SIZE", "GENERIC_SIZE_SD", "estimate_track_sizes"]
+__all__ = [
+    "GENERIC_SIZE",
+    "GENERIC_SIZE_SD",
+    "estimate_track_sizes",
+    "track_sizes",
+    "unknown_class",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -61,8 +70,7 @@ def estimate_track_sizes(
     border margin); a track without whole boxes keeps its prior. The box edge noise is
     ``pixel_sigma_px`` plus ``relative_sigma`` of the box's size.
     """
-    from roadsync.sync.localize import BORDER_MARGIN_PX, footprint_centres
-    from roadsync.sync.lsq_fit import project_boxes
+    from roadsync.localize.footprint import BORDER_MARGIN_PX, footprint_centres
 
     b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
     n_tracks = len(prior_m)
@@ -152,3 +160,32 @@ def _huber(r: FloatArray, c: float = 2.0) -> FloatArray:
 def _huber_weight(r: FloatArray, c: float = 2.0) -> FloatArray:
     a = np.abs(r)
     return np.where(a <= c, 1.0, c / np.maximum(a, 1e-12))
+
+
+def unknown_class(tracks: pd.DataFrame) -> NDArray[np.bool_]:
+    """Rows whose class is not one of SIZE_PRIORS' (or that have no class at all)."""
+    if "class" not in tracks.columns:
+        return np.ones(len(tracks), bool)
+    names = tracks["class"].astype(str).str.lower()
+    return ~names.isin(list(SIZE_PRIORS)).to_numpy()
+
+
+def track_sizes(
+    cam: PinholeCamera, tracks: pd.DataFrame, boxes: FloatArray, heading: FloatArray
+) -> tuple[NDArray, FloatArray, FloatArray]:
+    """Track codes per row, and each track's estimated size and its spread."""
+    codes, _ = pd.factorize(tracks["track_id"].to_numpy())
+    n = int(codes.max()) + 1
+    prior = np.tile(np.array(GENERIC_SIZE), (n, 1))
+    prior_sd = np.tile(np.array(GENERIC_SIZE_SD), (n, 1))
+    if "class" in tracks.columns:
+        first = np.full(n, -1)
+        first[codes[::-1]] = np.arange(len(codes))[::-1]
+        names = tracks["class"].to_numpy()[first].astype(str)
+        for k, name in enumerate(names):
+            cls = name.lower()
+            if cls in SIZE_PRIORS:  # the class prior with its spread
+                prior[k] = SIZE_PRIORS[cls]
+                prior_sd[k] = np.array(SIZE_PRIOR_SD[cls])
+    size, sd = estimate_track_sizes(cam, boxes, codes, heading, prior, prior_sd)
+    return codes, size, sd

@@ -1,0 +1,447 @@
+"""Pixel boxes -> footprint centres on the road, in closed form.
+
+Footprint-aware: a 2D box is the bounding rectangle of the vehicle's 3D box, so each of
+its edges is the projection of one corner: the bottom row the lowest ground corner, the
+side columns the outermost corners, not the vehicle's centre. Given the camera, the
+vehicle's heading of travel and its size, each edge is linear in the centre's forward
+distance F and sideways offset S once the corner is known, and which corner it is
+follows from the heading alone:
+
+    S = F g + H h + k            (from the side edges; g, h from the column, k the corner)
+    F = max_j F_j(S)             (from the bottom row; F_j linear in S)
+
+so F and S come in closed form, exact for a pinhole camera (fx != fy, any principal
+point, roll included) over a road plane (solved in the plane's own frame); through a
+lens, the box's edges are refined from the vehicle's own projected box. A box cut by the
+image's left or right edge is placed from its other side; one cut at the bottom from its
+top row and its width. Vectorised and chunked: millions of boxes a second.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from roadsync.geometry.boxes import NO_BIAS, project_boxes
+from roadsync.geometry.camera import PinholeCamera, headings_in_frame, ideal_boxes
+from roadsync.localize.priors import DEFAULT_SIZE_SD
+
+__all__ = [
+    "BORDER_MARGIN_PX",
+    "bottom_centres",
+    "footprint_centres",
+    "remove_box_bias",
+]
+
+FloatArray = NDArray[np.float64]
+
+# a box edge this close to the image border is taken as cut by it (a detector's edges are
+# noisy by 1-1.5 px, so a clipped edge can land a few pixels inside)
+BORDER_MARGIN_PX = 4.0
+
+# the noise of a box edge, for weighting the depth of boxes cut at the bottom
+PIXEL_SIGMA_PX = 1.5
+
+# and the error of a heading of travel taken from a track (degrees)
+HEADING_SIGMA_DEG = 3.0
+
+CHUNK_ROWS = 1 << 12  # rows per pass: the temporaries of one chunk stay in the CPU cache
+
+
+def footprint_centres(
+    cam: PinholeCamera,
+    boxes_px: ArrayLike,
+    heading_deg: ArrayLike,
+    length_m: ArrayLike,
+    width_m: ArrayLike,
+    height_m: ArrayLike,
+    *,
+    size_sd_m: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    ideal_px: ArrayLike | None = None,
+    box_bias: tuple[float, ...] = NO_BIAS,
+    lens_passes: int = 2,
+) -> FloatArray:
+    """Footprint centres (n, 2) in the camera's ENU frame of boxes (n, 4: x1 y1 x2 y2).
+
+    ``ideal_px``: the same boxes with the lens distortion taken out
+    (``geometry.camera.ideal_boxes``), when the caller has them already. ``box_bias``:
+    the detector's systematic offset of each edge (see ``remove_box_bias``), taken out
+    first. ``lens_passes``: refinements of a distorted box's ideal edges from the
+    vehicle's projected box (0: the edges' midpoints only, centimetres to decimetres off
+    near the image border; for association, where that does not matter).
+
+    ``size_sd_m``: how uncertain the length, width and height are (standard deviations),
+    used only to weigh the two depths of a box cut by the image's bottom edge; by default
+    ``DEFAULT_SIZE_SD`` times the size. NaN for boxes whose bottom lies at or above the
+    horizon.
+    """
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    n = len(b)
+    sizes = [np.asarray(x, dtype=float) for x in (length_m, width_m, height_m)]
+    spread = (
+        [k * x for k, x in zip(DEFAULT_SIZE_SD, sizes, strict=True)]
+        if size_sd_m is None
+        else list(size_sd_m)
+    )
+    per_row = [
+        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (heading_deg, *sizes, *spread)
+    ]
+    # which edges the image border cut, on the pixels as detected (before the lens is
+    # taken out)
+    m = BORDER_MARGIN_PX
+    left = b[:, 0] <= m
+    right = b[:, 2] >= cam.width - m
+    cut = (b[:, 3] >= cam.height - m) & (b[:, 1] > m)
+    ideal = (
+        ideal_boxes(cam, b)
+        if ideal_px is None
+        else np.asarray(ideal_px, dtype=float).reshape(-1, 4)
+    )
+    if any(box_bias):  # which edges were clipped is judged on the boxes as detected
+        raw = b
+        b = remove_box_bias(raw, box_bias, cam.width, cam.height)
+        ideal = remove_box_bias(ideal, box_bias, cam.width, cam.height, cut_from=raw)
+    # a tilted road: solve over the level road of the plane's own frame, then rotate back
+    level, q = cam.road_frame()
+    if cam.tilted:
+        per_row[0] = headings_in_frame(per_row[0], q)
+    rot = q if cam.tilted else None
+    out = _solve_level(level, rot, ideal, left, right, cut, per_row)
+    for _ in range(lens_passes if cam.dist and _lens_bow_px(cam) > 0.05 else 0):
+        # a box through a lens is the bounding box of the distorted corners, not the
+        # distortion of the ideal box's edge midpoints: move each edge by what the lens
+        # does to the box of the vehicle where it now stands, and solve again
+        size = np.stack(per_row[1:4], axis=1)
+        heading = np.asarray(np.broadcast_to(heading_deg, (n,)), dtype=float)
+        shift = project_boxes(cam, out, heading, size) - project_boxes(
+            cam, out, heading, size, lens=True
+        )
+        better = b + np.where(np.isfinite(shift), shift, ideal - b)
+        out = _solve_level(level, rot, better, left, right, cut, per_row)
+    return out
+
+
+def remove_box_bias(
+    boxes_px: ArrayLike,
+    bias: tuple[float, ...],
+    width: int,
+    height: int,
+    *,
+    cut_from: ArrayLike | None = None,
+) -> FloatArray:
+    """Boxes (n, 4) as the projected 3D box would be, from a detector that moves each
+    edge outwards by ``bias`` (left, top, right, bottom) of the box's width or height
+    (negative: inwards). An edge on the image border (within the margin, judged on
+    ``cut_from`` if given) was clipped, not moved, and is kept."""
+    b = np.array(boxes_px, dtype=float).reshape(-1, 4)
+    ref = b if cut_from is None else np.asarray(cut_from, dtype=float).reshape(-1, 4)
+    m = BORDER_MARGIN_PX
+    bl, bt, br, bb = (float(x) for x in bias)
+    free = np.stack(
+        [ref[:, 0] > m, ref[:, 1] > m, ref[:, 2] < width - m, ref[:, 3] < height - m], axis=1
+    )
+    sh = np.where(free, np.array([bl, bt, br, bb]), 0.0)
+    # a detector never shrinks a box to nothing (cameras.json refuses such a bias)
+    w = (b[:, 2] - b[:, 0]) / np.maximum(1.0 + sh[:, 0] + sh[:, 2], 0.1)
+    h = (b[:, 3] - b[:, 1]) / np.maximum(1.0 + sh[:, 1] + sh[:, 3], 0.1)
+    b[:, 0] += sh[:, 0] * w
+    b[:, 2] -= sh[:, 2] * w
+    b[:, 1] += sh[:, 1] * h
+    b[:, 3] -= sh[:, 3] * h
+    return b
+
+
+def _lens_bow_px(cam: PinholeCamera) -> float:
+    """How far the lens moves the image's corners (pixels): the midpoint undistortion of a
+    box's edges is off by a small share of it, so below a pixel or so it needs no
+    refinement."""
+    w, h = cam.width, cam.height
+    corners = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
+    ideal = cam.ideal_pixels(corners)
+    if not np.isfinite(ideal).all():
+        return np.inf
+    return 0.05 * float(np.max(np.hypot(*(ideal - corners).T)))
+
+
+def _solve_level(
+    level: PinholeCamera,
+    q: FloatArray | None,
+    ideal: FloatArray,
+    left: NDArray[np.bool_],
+    right: NDArray[np.bool_],
+    cut: NDArray[np.bool_],
+    per_row: list[NDArray],
+) -> FloatArray:
+    """The closed form in chunks over the level road frame, back in ENU through ``q``
+    (None: the road is level)."""
+    n = len(ideal)
+    out = np.empty((n, 2))
+    for a in range(0, n, CHUNK_ROWS):
+        z = slice(a, a + CHUNK_ROWS)
+        out[z] = _footprint_chunk(
+            level, ideal[z], left[z], right[z], cut[z], *(x[z] for x in per_row)
+        )
+    if q is not None:
+        out = (np.column_stack([out, np.zeros(n)]) @ q)[:, :2]  # q^T x, row by row
+    return out
+
+
+def _footprint_chunk(
+    cam: PinholeCamera,
+    b: FloatArray,
+    left: NDArray[np.bool_],
+    right: NDArray[np.bool_],
+    cut: NDArray[np.bool_],
+    heading_deg: FloatArray,
+    length_m: FloatArray,
+    width_m: FloatArray,
+    height_m: FloatArray,
+    length_sd: FloatArray,
+    width_sd: FloatArray,
+    height_sd: FloatArray,
+) -> FloatArray:
+    """The closed form on one chunk of rows (ideal pixels, a level road); see
+    ``_edge_terms`` and ``_row_depth``. ``left``, ``right``, ``cut``: the box's left,
+    right or bottom edge is the image border's."""
+    fx, fy = cam.fx, cam.fy
+    p, r = math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
+    cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
+    assert cam.cx is not None and cam.cy is not None
+    n, hc = len(b), cam.height_m
+    x1, y1, x2, y2 = (np.ascontiguousarray(b[:, k]) for k in range(4))
+    rel = heading_deg - cam.heading_deg
+    np.radians(rel, out=rel)
+    cd, sd = np.cos(rel), np.sin(rel)
+    half_l = 0.5 * length_m
+    half_w = 0.5 * width_m
+    c_ = half_l * cd  # C = L/2 cos, A = L/2 sin, B = W/2 cos, D = W/2 sin
+    a_ = half_l * sd
+    b_ = half_w * cd
+    d_ = half_w * sd
+    corners = (c_ - d_, c_ + d_, a_ + b_, a_ - b_)
+    # sideways, from each vertical edge: S = F g + H h + k (columns through fx)
+    g1, h1, k1 = _edge_terms(x1 - cam.cx, fx, cp, sp, cr, sr, height_m, *corners, -1.0)
+    g2, h2, k2 = _edge_terms(x2 - cam.cx, fx, cp, sp, cr, sr, height_m, *corners, 1.0)
+    g = g1 + g2
+    g *= 0.5
+    h = h1 + h2
+    h *= 0.5
+    k = k1 + k2
+    k *= 0.5
+    both = left & right  # wider than the image: the ray through the middle, mid-height
+    if both.any():
+        k[both] = -0.5 * height_m[both] * h[both]
+    one = left ^ right  # cut on one side: the other edge
+    if one.any():
+        for dst, a, c in ((g, g1, g2), (h, h1, h2), (k, k1, k2)):
+            dst[one] = np.where(left[one], c[one], a[one])
+    # forward distance: the bottom row is the lowest ground corner (rows through fy)
+    f_c = _row_depth(y2 - cam.cy, hc, hc, fy, cp, sp, cr, sr, g, h, k, corners, lowest=True)
+    # a box cut by the image's bottom edge has no bottom: its depth from its top (the far
+    # roof corner, through the vehicle's height) and from its width (both sides in view,
+    # through the vehicle's size), weighted by how well the size prior knows each
+    if cut.any():
+        hv = height_m[cut]
+        f_top = _row_depth(
+            y1[cut] - cam.cy,
+            hc - hv,
+            hc,
+            fy,
+            cp,
+            sp,
+            cr,
+            sr,
+            g[cut],
+            h[cut],
+            k[cut],
+            (corners[0][cut], corners[1][cut], corners[2][cut], corners[3][cut]),
+            lowest=False,
+        )
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f_w = (k2[cut] - k1[cut] + hc * (h2[cut] - h1[cut])) / (g1[cut] - g2[cut])
+        half_d = np.abs(c_[cut]) + np.abs(d_[cut])
+        f_cut = _mix_depths(
+            f_top,
+            f_w,
+            ~(left | right)[cut] & (x2[cut] - x1[cut] > 1.0),
+            (x2[cut] - x1[cut]),
+            cp,
+            sp,
+            hc,
+            hv,
+            half_d,
+            np.abs(sd[cut]) * length_sd[cut],
+            np.abs(cd[cut]) * width_sd[cut],
+            height_sd[cut],
+            np.abs(a_[cut]) + np.abs(b_[cut]),
+        )
+        f_c[cut] = np.where(np.isfinite(f_cut), f_cut, f_c[cut])
+    s_c = f_c * g
+    s_c += hc * h
+    s_c += k
+    hd = math.radians(cam.heading_deg)
+    ch, sh = math.cos(hd), math.sin(hd)
+    out = np.empty((n, 2))
+    e = s_c * ch
+    e += cam.east_m
+    e += f_c * sh
+    out[:, 0] = e
+    s_c *= -sh
+    s_c += cam.north_m
+    f_c *= ch
+    s_c += f_c
+    out[:, 1] = s_c
+    return out
+
+
+def _edge_terms(
+    u: FloatArray,
+    f: float,
+    cp: float,
+    sp: float,
+    cr: float,
+    sr: float,
+    height: FloatArray,
+    cmd: FloatArray,
+    cpd: FloatArray,
+    apb: FloatArray,
+    amb: FloatArray,
+    side: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(g, h, k) with S_c = F_c g + H h + k: the sideways offset of footprint centres at
+    forward distance F_c from one vertical box edge at column offset ``u`` (from the
+    principal point), the right edge (``side`` +1, the vehicle's rightmost projected
+    corner) or the left one (-1, the leftmost).
+
+    In the camera without roll (x right, y down, z forward) corner j of the vehicle
+    (lateral a_j, forward b_j, up z_j from the centre) sits at x = S + a_j,
+    y = (H - z_j) cos p - (F + b_j) sin p, z = (F + b_j) cos p + (H - z_j) sin p, and the
+    rolled image column is u_j = f (cos r x - sin r y) / z. Every u_j grows with S, so
+    the rightmost corner meets ``u`` at S = min_j S_j, the leftmost at the max, where
+    S_j = F g + (H - z_j) h + g b_j - a_j with g = (u cos p / f - sin r sin p) / cos r and
+    h = (u sin p / f + sin r cos p) / cos r. Over the four ground corners g b_j - a_j takes
+    the values +-X and +-Y, X = g (C - D) - (A + B), Y = g (C + D) - (A - B)
+    (A = L/2 sin, B = W/2 cos, C = L/2 cos, D = W/2 sin of the heading relative to the
+    camera's); the roof adds -Hv h. Closed form and exact, roll included.
+    """
+    uf = u / f
+    g = uf * (cp / cr)
+    g -= sr * sp / cr
+    h = uf * (sp / cr)
+    h += sr * cp / cr
+    x = g * cmd
+    x -= apb
+    np.abs(x, out=x)
+    y = g * cpd
+    y -= amb
+    np.abs(y, out=y)
+    np.maximum(x, y, out=x)  # the extreme ground corner's reach
+    z = h * -height  # the roof corners' change of S_j
+    if side > 0:
+        np.minimum(z, 0.0, out=z)
+        z -= x
+    else:
+        np.maximum(z, 0.0, out=z)
+        z += x
+    return g, h, z
+
+
+def _row_depth(
+    w: FloatArray,
+    above: float | FloatArray,
+    hc: float,
+    f: float,
+    cp: float,
+    sp: float,
+    cr: float,
+    sr: float,
+    g: FloatArray,
+    h: FloatArray,
+    k: FloatArray,
+    corners: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    *,
+    lowest: bool,
+) -> FloatArray:
+    """Forward distance F_c of footprint centres from a horizontal box edge at row offset
+    ``w``: the bottom (``lowest``: the lowest ground corner, ``above`` = H) or the top
+    (the highest roof corner, ``above`` = H - Hv), with S_c = F_c g + H h + k (H = ``hc``,
+    the camera's height).
+
+    Corner j's rolled row is v_j = f (sin r x + cos r y) / z (see ``_edge_terms``), and
+    v_j = w where (F + b_j) Q = f sin r (S + a_j) + P, with Q = w cos p + f cos r sin p
+    and P = above (f cos r cos p - w sin p). With S = F g + H h + k this gives
+    F_j = (f sin r (H h + k) + P + e_j) / D, D = Q - f sin r g, e_j = f sin r a_j - Q b_j.
+    Every v_j falls as F grows, so the lowest corner meets the bottom row at
+    F = max_j F_j and the highest the top row at the min; over the four corners e_j is
+    +-(f sin r (A + B) - Q (C - D)) and +-(f sin r (A - B) - Q (C + D)). Closed form;
+    NaN where D <= 0 (the row is at or above the horizon at that column, roll included).
+    """
+    cmd, cpd, apb, amb = corners
+    fs = f * sr
+    q = w * cp
+    q += f * cr * sp
+    x = q * cmd
+    np.subtract(fs * apb, x, out=x)
+    np.abs(x, out=x)
+    y = q * cpd
+    np.subtract(fs * amb, y, out=y)
+    np.abs(y, out=y)
+    np.maximum(x, y, out=x)  # the extreme corner's e_j
+    if not lowest:
+        x *= -1.0
+    num = h * hc
+    num += k
+    num *= fs
+    pp = w * -sp
+    pp += f * cr * cp
+    pp *= above
+    num += pp
+    num += x
+    den = q
+    den -= fs * g
+    return np.divide(num, den, out=np.full(len(num), np.nan), where=den > 1e-9)
+
+
+def _mix_depths(
+    f_top: FloatArray,
+    f_w: FloatArray,
+    w_ok: NDArray[np.bool_],
+    span_px: FloatArray,
+    cp: float,
+    sp: float,
+    hc: float,
+    hv: FloatArray,
+    half_d: FloatArray,
+    sd_length_across: FloatArray,
+    sd_width_across: FloatArray,
+    sd_height: FloatArray,
+    half_across: FloatArray,
+) -> FloatArray:
+    """Inverse-variance mean of the depth of a bottom-cut box from its top row (error about
+    sd(Hv) F / (H - Hv)) and from its width (relative error that of the vehicle's extent
+    across the view, L |sin| + W |cos|, from the size prior, the heading and the box
+    width); NaN where neither can be had."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        var_top = (sd_height * f_top / (hc - hv)) ** 2
+        rel_w = (sd_length_across**2 + sd_width_across**2) / (2.0 * half_across) ** 2
+        rel_w += 2.0 * (PIXEL_SIGMA_PX / span_px) ** 2
+        # a heading error d turns the extent by up to (L |cos| + W |sin|) d = 2 half_d d
+        rel_w += (half_d * math.radians(HEADING_SIGMA_DEG) / half_across) ** 2
+        var_w = rel_w * (f_w + hc * sp / cp) ** 2
+    top_ok = np.isfinite(f_top) & (f_top > 0) & (hc > hv + 0.3)
+    w_ok = w_ok & np.isfinite(f_w) & (f_w > 0)
+    wt_top = np.where(top_ok, 1.0 / np.maximum(var_top, 1e-6), 0.0)
+    wt_w = np.where(w_ok, 1.0 / np.maximum(var_w, 1e-6), 0.0)
+    total = wt_top + wt_w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mixed = (wt_top * np.where(top_ok, f_top, 0.0) + wt_w * np.where(w_ok, f_w, 0.0)) / total
+    return np.where(total > 0, mixed, np.nan)  # the caller keeps the bottom's estimate
+
+
+def bottom_centres(cam: PinholeCamera, boxes_px: ArrayLike) -> FloatArray:
+    """Ground points (n, 2) under the bottom centre of boxes (the paper's input point)."""
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    uv = np.stack([0.5 * (b[:, 0] + b[:, 2]), b[:, 3]], axis=-1)
+    return cam.ground_from_pixel(uv)[:, :2]
