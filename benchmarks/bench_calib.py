@@ -61,17 +61,23 @@ def tumtraf_truth(folder: Path = TUMTRAF) -> dict[str, float]:
     roll = math.atan2(-float(r_b2c[0] @ down_p), float(r_b2c[0] @ right))
     h = float(cam["image_height"])
     fy = float(np.array(cam["intrinsic_camera_matrix"])[1][1])
-    return {"pitch_deg": math.degrees(pitch), "roll_deg": math.degrees(roll),
-            "vfov_deg": math.degrees(2 * math.atan(h / (2 * fy))),
-            "vfov_deg_from_projection_K": math.degrees(2 * math.atan(h / (2 * k_p[1, 1]))),
-            "heading_deg_base_frame": math.degrees(heading) % 360.0, "fy_px": fy}
+    return {
+        "pitch_deg": math.degrees(pitch),
+        "roll_deg": math.degrees(roll),
+        "vfov_deg": math.degrees(2 * math.atan(h / (2 * fy))),
+        "vfov_deg_from_projection_K": math.degrees(2 * math.atan(h / (2 * k_p[1, 1]))),
+        "heading_deg_base_frame": math.degrees(heading) % 360.0,
+        "fy_px": fy,
+    }
 
 
 def _stats(err: np.ndarray) -> dict[str, float]:
     a = np.abs(err)
-    return {"median_abs_deg": round(float(np.median(a)), 2),
-            "p90_abs_deg": round(float(np.percentile(a, 90)), 2),
-            "mean_signed_deg": round(float(np.mean(err)), 2)}
+    return {
+        "median_abs_deg": round(float(np.median(a)), 2),
+        "p90_abs_deg": round(float(np.percentile(a, 90)), 2),
+        "mean_signed_deg": round(float(np.mean(err)), 2),
+    }
 
 
 def synthetic_eval(model: object, n: int, seed: int = 10_000) -> dict[str, object]:
@@ -91,13 +97,21 @@ def synthetic_eval(model: object, n: int, seed: int = 10_000) -> dict[str, objec
     t, e = np.array(truth), np.array(pred)
     inside = (np.abs(t[:, 0]) < 34.4) & (np.abs(t[:, 1]) < 34.4)
     prior = np.median(t, axis=0)  # a blind guess: the median truth, for comparison
-    return {"n": n, "seed": seed, "image_sizes": sizes,
-            "pitch": _stats(e[:, 0] - t[:, 0]), "roll": _stats(e[:, 1] - t[:, 1]),
-            "vfov": _stats(e[:, 2] - t[:, 2]), "all_inside_bins": bool(inside.all()),
-            "blind_guess_baseline": {
-                "guess_deg": [round(float(x), 2) for x in prior],
-                "pitch": _stats(prior[0] - t[:, 0]), "roll": _stats(prior[1] - t[:, 1]),
-                "vfov": _stats(prior[2] - t[:, 2])}}
+    return {
+        "n": n,
+        "seed": seed,
+        "image_sizes": sizes,
+        "pitch": _stats(e[:, 0] - t[:, 0]),
+        "roll": _stats(e[:, 1] - t[:, 1]),
+        "vfov": _stats(e[:, 2] - t[:, 2]),
+        "all_inside_bins": bool(inside.all()),
+        "blind_guess_baseline": {
+            "guess_deg": [round(float(x), 2) for x in prior],
+            "pitch": _stats(prior[0] - t[:, 0]),
+            "roll": _stats(prior[1] - t[:, 1]),
+            "vfov": _stats(prior[2] - t[:, 2]),
+        },
+    }
 
 
 def main() -> None:
@@ -118,13 +132,18 @@ def main() -> None:
     result: dict[str, object] = {
         "benchmark": "calib",
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "python": sys.version.split()[0], "torch": torch.__version__,
-                    "torch_threads": 1},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+            "torch_threads": 1,
+        },
         "command": "python benchmarks/bench_calib.py " + " ".join(sys.argv[1:]),
         "model": str(args.model or default_model_path().name),
         "model_meta": {k: v for k, v in model.meta.items() if k != "history"},
-        "synthetic_held_out": synth, "synthetic_eval_s": round(synth_s, 1),
+        "synthetic_held_out": synth,
+        "synthetic_eval_s": round(synth_s, 1),
     }
     image = TUMTRAF / "s110_camera_basler_south2_8mm.jpg"
     if image.is_file():
@@ -133,11 +152,17 @@ def main() -> None:
         est = estimate_from_image(image, model)
         result["tumtraf_south2"] = {
             "truth": {k: round(v, 2) for k, v in truth.items()},
-            "estimate": {"pitch_deg": round(est.pitch_deg, 2), "roll_deg": round(est.roll_deg, 2),
-                         "vfov_deg": round(est.vfov_deg, 2), "focal_px": round(est.focal_px, 1)},
-            "error_deg": {"pitch": round(est.pitch_deg - truth["pitch_deg"], 2),
-                          "roll": round(est.roll_deg - truth["roll_deg"], 2),
-                          "vfov": round(est.vfov_deg - truth["vfov_deg"], 2)},
+            "estimate": {
+                "pitch_deg": round(est.pitch_deg, 2),
+                "roll_deg": round(est.roll_deg, 2),
+                "vfov_deg": round(est.vfov_deg, 2),
+                "focal_px": round(est.focal_px, 1),
+            },
+            "error_deg": {
+                "pitch": round(est.pitch_deg - truth["pitch_deg"], 2),
+                "roll": round(est.roll_deg - truth["roll_deg"], 2),
+                "vfov": round(est.vfov_deg - truth["vfov_deg"], 2),
+            },
             "inference_s": round(time.time() - t1, 2),
             "note": "raw (distorted) frame; truth derived in bench_calib.tumtraf_truth",
         }

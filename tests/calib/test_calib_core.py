@@ -56,14 +56,20 @@ def test_vfov_loss_is_asymmetric_geman_mcclure() -> None:
 
 
 def _render(pitch_deg: float, roll_deg: float, w: int = 320, h: int = 240) -> np.ndarray:
-    p = SceneParams(pitch_deg=pitch_deg, roll_deg=roll_deg, vfov_deg=50.0, height_m=6.0,
-                    road_angle_deg=10.0, seed=4)
+    p = SceneParams(
+        pitch_deg=pitch_deg,
+        roll_deg=roll_deg,
+        vfov_deg=50.0,
+        height_m=6.0,
+        road_angle_deg=10.0,
+        seed=4,
+    )
     return render_scene(p, w, h).astype(float)
 
 
 def _centre_diff(a: np.ndarray, b: np.ndarray) -> float:
     h, w = a.shape[:2]
-    return float(np.abs(a - b)[h // 4: 3 * h // 4, w // 4: 3 * w // 4].mean())
+    return float(np.abs(a - b)[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4].mean())
 
 
 def test_rendered_roll_rotates_the_image_clockwise() -> None:

@@ -16,15 +16,17 @@ from roadsync.calib import CalibEstimate, estimate_from_image  # noqa: E402
 from roadsync.calib.infer import default_model_path  # noqa: E402
 from roadsync.calib.render import SceneParams, render_scene, sample_params  # noqa: E402
 
-pytestmark = pytest.mark.skipif(not default_model_path().is_file(),
-                                reason="the shipped calibration model is not built")
+pytestmark = pytest.mark.skipif(
+    not default_model_path().is_file(), reason="the shipped calibration model is not built"
+)
 
 TUMTRAF = Path(__file__).resolve().parents[3] / "shared" / "data" / "tumtraf"
 
 
 def _scene(pitch: float, roll: float, vfov: float, seed: int = 11) -> np.ndarray:
-    p = SceneParams(pitch_deg=pitch, roll_deg=roll, vfov_deg=vfov, height_m=7.0,
-                    road_angle_deg=10.0, seed=seed)
+    p = SceneParams(
+        pitch_deg=pitch, roll_deg=roll, vfov_deg=vfov, height_m=7.0, road_angle_deg=10.0, seed=seed
+    )
     return render_scene(p, 400, 240)
 
 
@@ -52,8 +54,9 @@ def test_held_out_error_bands() -> None:
     for _ in range(16):
         p = sample_params(rng)
         est = estimate_from_image(render_scene(p, 320, 200))
-        errs.append([est.pitch_deg - p.pitch_deg, est.roll_deg - p.roll_deg,
-                     est.vfov_deg - p.vfov_deg])
+        errs.append(
+            [est.pitch_deg - p.pitch_deg, est.roll_deg - p.roll_deg, est.vfov_deg - p.vfov_deg]
+        )
     med = np.median(np.abs(errs), axis=0)
     assert med[0] < 6.0, med
     assert med[1] < 4.0, med

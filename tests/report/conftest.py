@@ -23,8 +23,15 @@ def _render_frame(site_dir: Path, cam_id: str, scale: int = 4) -> Path:
     site = yaml.safe_load((site_dir / "site.yaml").read_text())
     lat0 = float(np.mean([c["lat"] for c in site["cameras"]]))
     lon0 = float(np.mean([c["lon"] for c in site["cameras"]]))
-    cam = PinholeCamera(truth["width"], truth["height"], truth["focal_px"], truth["heading_deg"],
-                        truth["pitch_deg"], truth["roll_deg"], truth["height_m"])
+    cam = PinholeCamera(
+        truth["width"],
+        truth["height"],
+        truth["focal_px"],
+        truth["heading_deg"],
+        truth["pitch_deg"],
+        truth["roll_deg"],
+        truth["height_m"],
+    )
     w, h = truth["width"] // scale, truth["height"] // scale
     u, v = np.meshgrid((np.arange(w) + 0.5) * scale, (np.arange(h) + 0.5) * scale)
     ground = cam.ground_from_pixel(np.stack([u, v], -1))

@@ -74,8 +74,7 @@ def test_report_from_outputs_alone(synced: tuple[Path, Path], tmp_path: Path) ->
     assert "cam-east-errors.png" not in html and "cam-east-frame.png" not in html
 
 
-def test_cli_report_finds_site_file_in_metrics(synced: tuple[Path, Path],
-                                               tmp_path: Path) -> None:
+def test_cli_report_finds_site_file_in_metrics(synced: tuple[Path, Path], tmp_path: Path) -> None:
     from roadsync.cli import app
 
     site_file, out = synced
@@ -109,8 +108,14 @@ def test_cli_report_refuses_a_folder_without_outputs(tmp_path: Path) -> None:
 
 
 def test_fov_polygon_lies_in_front_within_range() -> None:
-    cam = PinholeCamera(1920, 1080, float(focal_from_vfov(40.0, 1080)), heading_deg=90.0,
-                        pitch_deg=12.0, height_m=8.0)
+    cam = PinholeCamera(
+        1920,
+        1080,
+        float(focal_from_vfov(40.0, 1080)),
+        heading_deg=90.0,
+        pitch_deg=12.0,
+        height_m=8.0,
+    )
     poly = fov_polygon(cam, far_m=80.0)
     assert len(poly) > 10
     assert np.allclose(poly[0], poly[-1])  # closed
@@ -122,6 +127,8 @@ def test_fov_polygon_lies_in_front_within_range() -> None:
 
 
 def test_matplotlib_is_imported_only_to_draw() -> None:
-    code = ("import sys, roadsync.report, roadsync.cli; "
-            "assert 'matplotlib' not in sys.modules, 'matplotlib imported'")
+    code = (
+        "import sys, roadsync.report, roadsync.cli; "
+        "assert 'matplotlib' not in sys.modules, 'matplotlib imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
