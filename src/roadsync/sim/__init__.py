@@ -2,13 +2,15 @@
 
 ``simulate(config)`` builds a :class:`Scenario` in memory; ``write_site`` writes it as a
 site folder in the data contract plus ``truth/``; ``simulate_to(out_dir, preset, seed)``
-does both for a named preset (``PRESETS``). Clean presets, and ``real-tracker`` and
+does both for a named preset (``PRESETS``). Clean presets (``class-free``: heavy
+vehicles queued under the cameras, no class column), and ``real-tracker`` and
 ``sparse-long-focus``: scenes as a real detector, tracker and camera make them.
 """
 
 from roadsync.sim.generate import Scenario, simulate
 from roadsync.sim.presets import (
     PRESETS,
+    class_free_intersection,
     clock_offset_intersection,
     default_intersection,
     highway,
@@ -41,6 +43,7 @@ __all__ = [
     "SignalPlan",
     "TrackerSpec",
     "VehicleClass",
+    "class_free_intersection",
     "clock_offset_intersection",
     "default_intersection",
     "highway",

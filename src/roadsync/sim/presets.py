@@ -11,6 +11,10 @@ Clean scenes (the simulator's tracker is ideal but for pixel noise and rare id s
 * :func:`highway`: a straight 3+3-lane road in free flow, two cameras, one LiDAR.
 * :func:`long_focus_highway`: the highway seen by a long-focus camera (vfov 8 deg) on a
   5.5 m pole looking 50-200 m down the road.
+* :func:`class_free_intersection`: the rotated intersection with a real site's classes
+  (20 % trucks, buses and trailers), busier (550 vehicles an hour per lane, 30 s green)
+  so that the queues reach under the cameras and heavy vehicles stand cut by the image's
+  bottom edge; the cameras' files have no ``class`` column (as MOTChallenge tracks).
 
 Scenes as real trackers and real cameras make them:
 
@@ -43,6 +47,7 @@ from roadsync.sim.scenario import (
     LidarSpec,
     ParkingSpec,
     ScenarioConfig,
+    SignalPlan,
     TrackerSpec,
     VehicleClass,
     rotate_enu,
@@ -50,9 +55,11 @@ from roadsync.sim.scenario import (
 
 __all__ = [
     "A9_50MM",
+    "CLASS_FREE_CLASSES",
     "PRESETS",
     "REAL_CLASSES",
     "CameraIntrinsics",
+    "class_free_intersection",
     "clock_offset_intersection",
     "default_intersection",
     "highway",
@@ -196,6 +203,29 @@ def default_intersection(seed: int = 0) -> ScenarioConfig:
 def rotated_intersection(seed: int = 0, rotation_deg: float = 35.0) -> ScenarioConfig:
     """The default intersection turned ``rotation_deg`` clockwise off the north axis."""
     return _intersection(seed, f"intersection-rotated-{rotation_deg:g}", rotation_deg)
+
+
+# A real site's classes (REAL_CLASSES) with a fifth of the traffic heavy: trucks 11 %,
+# buses 6 %, trailers 3 %.
+CLASS_FREE_CLASSES = tuple(
+    replace(c, share=s) for c, s in zip(REAL_CLASSES, (0.68, 0.12, 0.11, 0.06, 0.03), strict=True)
+)
+
+
+def class_free_intersection(seed: int = 0) -> ScenarioConfig:
+    """The rotated intersection (35 deg) with 20 % heavy vehicles, queues long enough to
+    reach under the cameras (550 vehicles an hour per inbound lane, 30 s green: 35 s of
+    red per 66 s cycle) and camera files without a ``class`` column: a localiser that
+    knows no class must tell a queued bus cut by the image's bottom edge from a car."""
+    config = rotated_intersection(seed)
+    return replace(
+        config,
+        name="intersection-class-free",
+        classes=CLASS_FREE_CLASSES,
+        arrival_rate_vph=550.0,
+        signal=SignalPlan(green_s=30.0),
+        camera_class_column=False,
+    )
 
 
 def clock_offset_intersection(seed: int = 0, offset_s: float = 0.3) -> ScenarioConfig:
@@ -439,6 +469,7 @@ def sparse_long_focus(seed: int = 0) -> ScenarioConfig:
 
 
 PRESETS: dict[str, Callable[[int], ScenarioConfig]] = {
+    "class-free": class_free_intersection,
     "clock-offset": clock_offset_intersection,
     "default": default_intersection,
     "highway": highway,

@@ -373,6 +373,7 @@ class ScenarioConfig:
     desired_speed_sd: float = 0.10  # relative
     classes: tuple[VehicleClass, ...] = DEFAULT_CLASSES
     camera_fps: float = 10.0
+    camera_class_column: bool = True  # False: a tracker that reports no class (MOTChallenge)
     pixel_sigma_px: float = 1.5
     id_switch_prob: float = 0.001  # per track per frame
     track_gap_s: float = 3.0  # a track lost longer than this comes back with a new id

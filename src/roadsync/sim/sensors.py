@@ -380,8 +380,8 @@ def _camera_tables(
     spec: CameraSpec,
     config: ScenarioConfig,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The camera's file (the detector's class names, its clock) and its truth, both in
-    the order of (timestamp, track_id)."""
+    """The camera's file (the detector's class names unless the config has no class
+    column, its clock) and its truth, both in the order of (timestamp, track_id)."""
     stamp = np.round(rows["timestamp"].to_numpy() + spec.clock_offset_s, 6)
     labels = {c.camera_label: c.camera_label for c in config.classes}
     labels |= {c.name: c.camera_label for c in config.classes}
@@ -408,7 +408,8 @@ def _camera_tables(
             "kind": np.where(bad, "degenerate", kind)[order],
         }
     )
-    return out.iloc[order].reset_index(drop=True)[CAMERA_COLUMNS], ids
+    columns = CAMERA_COLUMNS if config.camera_class_column else CAMERA_COLUMNS[:-1]
+    return out.iloc[order].reset_index(drop=True)[columns], ids
 
 
 def _add_false_positives(

@@ -11,11 +11,13 @@ and left out of the errors; a pair whose camera track is a false positive is a w
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
@@ -23,7 +25,15 @@ from roadsync.io.site import load_site
 from roadsync.io.tracks import read_camera_tracks, validate_camera_tracks
 from roadsync.localize import localize_tracks
 
-__all__ = ["Truth", "association_precision", "localisation_errors", "oracle_camera"]
+__all__ = [
+    "Truth",
+    "association_precision",
+    "camera_truth_rows",
+    "localisation_errors",
+    "localised_rows",
+    "oracle_camera",
+    "standing_cut_by_bottom",
+]
 
 
 class Truth:
@@ -61,6 +71,30 @@ class Truth:
             out[sel[ok], 0] = np.interp(tt[ok], t, g["east_m"].to_numpy(float))
             out[sel[ok], 1] = np.interp(tt[ok], t, g["north_m"].to_numpy(float))
         return out
+
+    def state_at(self, vehicle_id: np.ndarray, t_site: np.ndarray) -> pd.DataFrame:
+        """True heading_deg (unwrapped along each vehicle, interpolated, in [0, 360)),
+        speed_mps, length_m, width_m, height_m and class of the given vehicles at the given
+        site times, row by row (NaN / None outside a vehicle's time)."""
+        n = len(t_site)
+        num = ("heading_deg", "speed_mps", "length_m", "width_m", "height_m")
+        out = {c: np.full(n, np.nan) for c in num}
+        cls = np.full(n, None, dtype=object)
+        for vid, g in self.vehicles.groupby("vehicle_id"):
+            sel = np.flatnonzero(vehicle_id == vid)
+            if len(sel) == 0:
+                continue
+            t = g["timestamp"].to_numpy(float)
+            tt = t_site[sel]
+            ok = (tt >= t[0] - 1e-6) & (tt <= t[-1] + 1e-6)
+            for c in num:
+                y = g[c].to_numpy(float)
+                if c == "heading_deg":
+                    y = np.degrees(np.unwrap(np.radians(y)))
+                out[c][sel[ok]] = np.interp(tt[ok], t, y)
+            cls[sel[ok]] = g["class"].iloc[0]
+        out["heading_deg"] = out["heading_deg"] % 360.0
+        return pd.DataFrame({**out, "class": cls})
 
 
 def oracle_camera(truth: Truth, cam_id: str) -> CalibratedCamera:
@@ -119,6 +153,92 @@ def _without_box_offset(tracks: pd.DataFrame, true_c: dict[str, Any]) -> pd.Data
         size = (out[hi] - out[lo] - px[a] - px[b]) / (1.0 + rel[a] + rel[b])
         out[lo] = out[lo] + rel[a] * size + px[a]
         out[hi] = out[hi] - rel[b] * size - px[b]
+    return out
+
+
+def camera_truth_rows(
+    truth: Truth,
+    cam_id: str,
+    *,
+    t_min: float | None = None,
+    t_max: float | None = None,
+    unbiased_boxes: bool = False,
+) -> pd.DataFrame:
+    """The camera's rows that the readers keep (site time in [t_min, t_max]), in the
+    file's order, each beside its truth: the file's columns, vehicle_id, kind, site_t,
+    true_east_m, true_north_m, true_heading_deg, true_speed_mps, true_length_m,
+    true_width_m, true_height_m, true_class (NaN / None for a false positive) and
+    distance_m (true footprint centre to the true pole). ``unbiased_boxes`` as in
+    :func:`localisation_errors`."""
+    tracks = _camera_rows(truth, cam_id)
+    true_c = truth.meta["cameras"][cam_id]
+    if unbiased_boxes:
+        tracks = _without_box_offset(tracks, true_c)
+    t_site = tracks["timestamp"].to_numpy(float) - true_c.get("clock_offset_s", 0.0)
+    keep = np.ones(len(tracks), bool)
+    if t_min is not None:
+        keep &= t_site >= t_min
+    if t_max is not None:
+        keep &= t_site <= t_max
+    out, t_site = tracks[keep].reset_index(drop=True), t_site[keep]
+    vid = out["vehicle_id"].to_numpy()
+    true_en = truth.vehicle_at(vid, t_site)
+    out["site_t"] = t_site
+    out["true_east_m"], out["true_north_m"] = true_en[:, 0], true_en[:, 1]
+    state = truth.state_at(vid, t_site)
+    for c in state.columns:
+        out[f"true_{c}"] = state[c].to_numpy()
+    pole = np.array([true_c["east_m"], true_c["north_m"]])
+    out["distance_m"] = np.hypot(*(true_en - pole).T)
+    return out
+
+
+def standing_cut_by_bottom(
+    rows: pd.DataFrame, image_height: int, *, max_speed_mps: float = 0.1, margin_px: float = 0.5
+) -> NDArray[np.bool_]:
+    """Rows (of :func:`camera_truth_rows`) of a vehicle standing (true speed below
+    ``max_speed_mps``) whose box touches the image's bottom edge (y2 within
+    ``margin_px``: the detector's box is clipped there, the vehicle's lowest corner
+    unseen)."""
+    y2 = rows["y2"].to_numpy(float)
+    speed = rows["true_speed_mps"].to_numpy(float)
+    with np.errstate(invalid="ignore"):
+        return (y2 >= image_height - margin_px) & (speed < max_speed_mps)
+
+
+def localised_rows(
+    truth: Truth,
+    camera: CalibratedCamera,
+    *,
+    t_min: float | None = None,
+    t_max: float | None = None,
+    unbiased_boxes: bool = False,
+    localize: Callable[[CalibratedCamera, pd.DataFrame], pd.DataFrame] | None = None,
+) -> pd.DataFrame:
+    """Every camera row of :func:`camera_truth_rows` localised (``localize(camera,
+    tracks)``, by default ``localize_tracks``) and set beside its truth, in the file's
+    order: the localiser's columns (timestamp on the site clock, track_id, lat, lon,
+    east_m, north_m, flag and whatever else it returns), then vehicle_id, kind, the box
+    (x1..y2), site_t, the true_* columns, distance_m, error_e_m, error_n_m, error_m (2D)
+    and ``scored``: a row of a vehicle (no false positive or degenerate row) with a
+    finite estimate and truth."""
+    rows = camera_truth_rows(
+        truth, camera.id, t_min=t_min, t_max=t_max, unbiased_boxes=unbiased_boxes
+    )
+    truth_cols = {"vehicle_id", "kind", "site_t", "distance_m"}
+    tracks = rows[[c for c in rows.columns if c not in truth_cols and not c.startswith("true_")]]
+    loc = (localize or localize_tracks)(camera, tracks).reset_index(drop=True)
+    est_en = truth.plane.enu(loc["lat"].to_numpy(), loc["lon"].to_numpy())
+    true_en = rows[["true_east_m", "true_north_m"]].to_numpy(float)
+    extra = ["vehicle_id", "kind", "x1", "y1", "x2", "y2", "site_t"]
+    extra += [c for c in rows.columns if c.startswith("true_")] + ["distance_m"]
+    out = pd.concat([loc, rows[[c for c in extra if c not in loc.columns]]], axis=1)
+    err = est_en - true_en
+    out["error_e_m"], out["error_n_m"] = err[:, 0], err[:, 1]
+    out["error_m"] = np.hypot(err[:, 0], err[:, 1])
+    ok = np.isfinite(est_en).all(axis=1) & np.isfinite(true_en).all(axis=1)
+    vid = rows["vehicle_id"].to_numpy()
+    out["scored"] = ok & (vid >= 0) & (rows["kind"] != "degenerate").to_numpy()
     return out
 
 
