@@ -214,6 +214,7 @@ def localised_rows(
     t_max: float | None = None,
     unbiased_boxes: bool = False,
     localize: Callable[[CalibratedCamera, pd.DataFrame], pd.DataFrame] | None = None,
+    rows: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """Every camera row of :func:`camera_truth_rows` localised (``localize(camera,
     tracks)``, by default ``localize_tracks``) and set beside its truth, in the file's
@@ -221,10 +222,13 @@ def localised_rows(
     east_m, north_m, flag and whatever else it returns), then vehicle_id, kind, the box
     (x1..y2), site_t, the true_* columns, distance_m, error_e_m, error_n_m, error_m (2D)
     and ``scored``: a row of a vehicle (no false positive or degenerate row) with a
-    finite estimate and truth."""
-    rows = camera_truth_rows(
-        truth, camera.id, t_min=t_min, t_max=t_max, unbiased_boxes=unbiased_boxes
-    )
+    finite estimate and truth. ``rows``: the camera's :func:`camera_truth_rows` made
+    before (to localise them several ways; then t_min, t_max and unbiased_boxes are
+    those rows' own)."""
+    if rows is None:
+        rows = camera_truth_rows(
+            truth, camera.id, t_min=t_min, t_max=t_max, unbiased_boxes=unbiased_boxes
+        )
     truth_cols = {"vehicle_id", "kind", "site_t", "distance_m"}
     tracks = rows[[c for c in rows.columns if c not in truth_cols and not c.startswith("true_")]]
     loc = (localize or localize_tracks)(camera, tracks).reset_index(drop=True)
