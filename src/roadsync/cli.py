@@ -373,28 +373,54 @@ def _no_camera(cams_file: object, camera: str, path: str) -> Exception:
     )
 
 
-@app.command()
+LOCALIZE_HELP = """Localise new detections of one calibrated camera (lat/lon of footprint centres).
+
+One output row per input row, in the input's order: timestamp, track_id, lat, lon,
+then the localiser's other columns (east_m, north_m, flag, ...); a row that cannot be
+placed (a box wholly outside the image, of zero size, or above the horizon) has empty
+lat/lon and says why in the column 'flag'. The output is CSV, or Parquet for --out
+*.parquet, written whole or not at all.
+
+The file streams through in chunks (--chunk-rows), each localised with the rows of
+--context-s seconds before it and --lookahead-s after it, so that every row has its
+track's neighbours on both sides; this needs the rows roughly in time order, as
+trackers write them. A file with a row more than --context-s earlier than a row above
+it (a file sorted by track) is localised as one whole table instead (memory grows with
+the file; a note says so). Exit code 2: bad input, a failed camera.
+"""
+
+
+@app.command(help=LOCALIZE_HELP)
 def localize(
     cameras: str = typer.Option(..., "--cameras", help="cameras.json from roadsync sync."),
     camera: str = typer.Option(..., "--camera", help="Camera id in cameras.json."),
     tracks: str = typer.Option(..., "--tracks", help="Camera tracks (CSV, Parquet, MOT .txt)."),
-    out: str = typer.Option(..., "--out", help="Output CSV: timestamp, track_id, lat, lon."),
+    out: str = typer.Option(
+        ..., "--out", help="Output (.csv, or .parquet): timestamp, track_id, lat, lon, ..."
+    ),
     fps: float | None = typer.Option(None, "--fps", help="Frame rate, for MOT text files."),
     start_time: float | None = typer.Option(None, "--start-time", help="Time of MOT frame 1."),
+    chunk_rows: int = typer.Option(
+        500_000, "--chunk-rows", min=1, help="Rows read and localised at a time."
+    ),
+    context_s: float = typer.Option(
+        10.0, "--context-s", min=0.0, help="Seconds of earlier rows localised with each chunk."
+    ),
+    lookahead_s: float | None = typer.Option(
+        None,
+        "--lookahead-s",
+        min=0.0,
+        help="Seconds of rows held back for the next chunk [default: 5; 0 with --causal].",
+    ),
+    causal: bool = typer.Option(
+        False, "--causal", help="No look-ahead: each row from the rows before it (live use)."
+    ),
 ) -> None:
-    """Localise new detections of one calibrated camera (lat/lon of footprint centres).
-
-    One output row per input row, in the input's order; a row that cannot be placed
-    (a box wholly outside the image, of zero size, or above the horizon) has empty
-    lat/lon and says why in the column 'flag'. Exit code 2: bad input, a failed camera.
-    """
     from pathlib import Path
 
-    from roadsync.errors import OutputError, RoadsyncError
+    from roadsync.errors import InputError, OutputError, RoadsyncError
     from roadsync.io.cameras_json import read_cameras_file
-    from roadsync.io.tables import write_csv_atomic
-    from roadsync.io.tracks import read_camera_track_file
-    from roadsync.sync.localize import localize_tracks
+    from roadsync.io.stream import LOOKAHEAD_S, localize_stream
 
     try:
         if Path(out).is_dir():
@@ -402,17 +428,40 @@ def localize(
         cams = read_cameras_file(cameras)
         if camera not in cams.cameras:
             raise _no_camera(cams, camera, cameras)
-        df = read_camera_track_file(
-            tracks, fps=fps, start_time=start_time, keep_degenerate=True
-        ).tracks
-        res = localize_tracks(cams.cameras[camera], df.sort_values("row"))
-        write_csv_atomic(res, out)
+        options: dict[str, Any] = {}
+        if causal:
+            options["causal"] = True
+            if not _accepts("causal"):
+                raise InputError("this roadsync's localiser has no causal mode (--causal)")
+        ahead = lookahead_s if lookahead_s is not None else 0.0 if causal else LOOKAHEAD_S
+        summary = localize_stream(
+            cams.cameras[camera],
+            tracks,
+            out,
+            fps=fps,
+            start_time=start_time,
+            chunk_rows=chunk_rows,
+            context_s=context_s,
+            lookahead_s=ahead,
+            **options,
+        )
     except RoadsyncError as exc:
         _fail(exc)
     except OSError as exc:
         _fail(_os_error(exc, out))
-    n_ok = int(res["lat"].notna().sum())
-    typer.echo(f"wrote {out}: {len(res)} rows, {n_ok} localised")
+    if summary.whole_file:
+        typer.echo(f"note: {tracks}: {summary.whole_file}", err=True)
+    typer.echo(f"wrote {out}: {summary.rows} rows, {summary.localised} localised")
+
+
+def _accepts(keyword: str) -> bool:
+    """Whether the localiser takes the keyword option."""
+    import inspect
+
+    from roadsync.sync import localize_tracks
+
+    params = inspect.signature(localize_tracks).parameters
+    return keyword in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
 
 
 def _demo_table(method: str, res: dict) -> object:

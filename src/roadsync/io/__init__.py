@@ -1,5 +1,6 @@
-"""The data contract (shared/spec/data-format.md): readers, writers and validation, and
-the output folder whose runs are published in one step (``outputs``)."""
+"""The data contract (shared/spec/data-format.md): readers, writers and validation, the
+output folder whose runs are published in one step (``outputs``), and ``localize`` as a
+stream of chunks (``stream``)."""
 
 from roadsync.io.cameras_json import (
     CalibratedCamera,
@@ -11,6 +12,7 @@ from roadsync.io.cameras_json import (
 )
 from roadsync.io.outputs import OutputFolder
 from roadsync.io.site import CameraEntry, InitialValues, ReferenceEntry, Site, load_site
+from roadsync.io.stream import StreamSummary, localize_stream, read_camera_chunks
 from roadsync.io.tracks import (
     CameraTracks,
     read_camera_track_file,
@@ -27,7 +29,10 @@ __all__ = [
     "OutputFolder",
     "ReferenceEntry",
     "Site",
+    "StreamSummary",
     "load_site",
+    "localize_stream",
+    "read_camera_chunks",
     "read_camera_track_file",
     "read_camera_tracks",
     "read_cameras_file",

@@ -294,25 +294,36 @@ def _row_at(df: pd.DataFrame, i: int) -> int:
 
 
 def _check_ids(df: pd.DataFrame, file: str) -> None:
+    _check_id_cells(df, file)
+    dup = df.duplicated(["timestamp", "track_id"]).to_numpy()
+    if dup.any():
+        raise duplicate_error(df, _first(dup), file)
+
+
+def _check_id_cells(df: pd.DataFrame, file: str) -> None:
+    """Every track_id present and not blank; normalised to stripped strings."""
     if "track_id" not in df.columns:
         raise InputError("missing required column", file=file, column="track_id")
     ids = df["track_id"]
-    missing = ids.isna().to_numpy() | (ids.astype(str).str.strip() == "").to_numpy()
+    text = ids.astype(str).str.strip()
+    missing = ids.isna().to_numpy() | (text == "").to_numpy()
     if missing.any():
         raise InputError(
             "empty track_id", file=file, row=_row_at(df, _first(missing)), column="track_id"
         )
-    df["track_id"] = ids.astype(str).str.strip()
-    dup = df.duplicated(["timestamp", "track_id"]).to_numpy()
-    if dup.any():
-        i = _first(dup)
-        raise InputError(
-            f"duplicate row for track {df['track_id'].iloc[i]!r} at timestamp "
-            f"{float(df['timestamp'].iloc[i])!r}",
-            file=file,
-            row=_row_at(df, i),
-            column="track_id",
-        )
+    df["track_id"] = text
+
+
+def duplicate_error(df: pd.DataFrame, i: int, file: str) -> InputError:
+    """The refusal of the i-th row of ``df``, which repeats an earlier row's
+    (timestamp, track_id)."""
+    return InputError(
+        f"duplicate row for track {df['track_id'].iloc[i]!r} at timestamp "
+        f"{float(df['timestamp'].iloc[i])!r}",
+        file=file,
+        row=_row_at(df, i),
+        column="track_id",
+    )
 
 
 def _start(df: pd.DataFrame, file: str) -> pd.DataFrame:
@@ -446,8 +457,7 @@ def _validate_camera(
 ) -> CameraTracks:
     if "row" not in df.columns or labels is None:
         df = _start(df.copy(), file)
-    _numeric(df, [c for c in CAMERA_COLUMNS if c != "track_id"], file, True, labels)
-    _numeric(df, CAMERA_OPTIONAL, file, required=False)
+    _check_camera_cells(df, file, labels)
     n = len(df)
     dropped: dict[str, int] = {}
     if not keep_degenerate:
@@ -458,6 +468,25 @@ def _validate_camera(
             _within_image(df, file, image_size, labels)
     _check_ids(df, file)
     return CameraTracks(_finish(df), n, dropped)
+
+
+def _check_camera_cells(df: pd.DataFrame, file: str, labels: dict[str, str] | None) -> None:
+    _numeric(df, [c for c in CAMERA_COLUMNS if c != "track_id"], file, True, labels)
+    _numeric(df, CAMERA_OPTIONAL, file, required=False)
+
+
+def check_camera_rows(
+    df: pd.DataFrame, file: str, *, labels: dict[str, str] | None = None
+) -> pd.DataFrame:
+    """Check a part of a camera-track file in place, in the file's order: every number
+    and track id as :func:`read_camera_track_file` with ``keep_degenerate`` checks them
+    (refusals name ``df['row']``, the file's 1-based data row; ``labels``: the names of
+    the file's own columns, MOTChallenge's). Not checked here: rows that repeat an
+    earlier row's (timestamp, track_id) anywhere in the file (:func:`duplicate_error`
+    names one), which needs the rows before the part. Returns ``df``."""
+    _check_camera_cells(df, file, labels)
+    _check_id_cells(df, file)
+    return df
 
 
 def validate_camera_table(
@@ -491,7 +520,18 @@ def read_reference_tracks(path: str | Path) -> pd.DataFrame:
     return validate_reference_tracks(_read_table(p), str(p))
 
 
-_MOT_LABELS = {
+def check_mot_fps(path: Path, fps: float | None) -> float:
+    """The frame rate of a MOTChallenge file, or a refusal of it."""
+    if fps is None or not 0 < fps <= 1000:
+        raise InputError(
+            f"MOTChallenge frames need 'fps' (> 0, at most 1000) in the site file, got {fps!r}",
+            file=str(path),
+            column="fps",
+        )
+    return float(fps)
+
+
+MOT_LABELS = {
     "timestamp": "frame",
     "x1": "bb_left",
     "y1": "bb_top",
@@ -502,33 +542,51 @@ _MOT_LABELS = {
 
 def _read_mot(path: Path, fps: float | None, start_time: float) -> pd.DataFrame:
     """MOTChallenge text as a table of the contract's columns (with ``row``)."""
-    if fps is None or not 0 < fps <= 1000:
-        raise InputError(
-            f"MOTChallenge frames need 'fps' (> 0, at most 1000) in the site file, got {fps!r}",
-            file=str(path),
-            column="fps",
-        )
+    fps = check_mot_fps(path, fps)
     check_input_file(path)
     if path.stat().st_size == 0:
         raise InputError("the file is empty", file=str(path))
     try:
-        raw = pd.read_csv(
-            path, header=None, dtype=str, skipinitialspace=True, keep_default_na=False
-        )
+        raw = pd.read_csv(path, **MOT_CSV_OPTIONS)
     except Exception as exc:  # a parser's failure on malformed bytes: the file is unreadable
-        msg = _table_error(path, exc).reason.replace("as a table", "as MOTChallenge text")
-        raise InputError(msg, file=str(path)) from None
+        raise mot_table_error(path, exc) from None
+    return mot_rows(_start(mot_fields(raw, path), str(path)), str(path), fps, start_time)
+
+
+# how pandas reads MOTChallenge text: every field as text, nothing taken as "missing"
+MOT_CSV_OPTIONS: dict[str, object] = {
+    "header": None,
+    "dtype": str,
+    "skipinitialspace": True,
+    "keep_default_na": False,
+}
+MOT_FIELDS = ("frame", "track_id", "bb_left", "bb_top", "bb_width", "bb_height", "conf")
+
+
+def mot_table_error(path: Path, exc: Exception) -> InputError:
+    """A parser's failure on a MOTChallenge file, naming the file."""
+    msg = _table_error(path, exc).reason.replace("as a table", "as MOTChallenge text")
+    return InputError(msg, file=str(path))
+
+
+def mot_fields(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
+    """The first seven fields of MOTChallenge rows read without a header, named
+    (``MOT_FIELDS``); fewer than six are refused."""
     if raw.shape[1] < 6:
         raise InputError(
             f"expected at least 6 comma-separated fields "
             f"(frame,id,bb_left,bb_top,bb_width,bb_height), got {raw.shape[1]}",
             file=str(path),
         )
-    names = ["frame", "track_id", "bb_left", "bb_top", "bb_width", "bb_height", "conf"]
     raw = raw.iloc[:, : min(7, raw.shape[1])].copy()
-    raw.columns = names[: raw.shape[1]]
-    raw = _start(raw, str(path))
-    _numeric(raw, ["frame", "bb_left", "bb_top", "bb_width", "bb_height"], str(path), True)
+    raw.columns = list(MOT_FIELDS[: raw.shape[1]])
+    return raw
+
+
+def mot_rows(raw: pd.DataFrame, file: str, fps: float, start_time: float) -> pd.DataFrame:
+    """MOTChallenge fields (``mot_fields``, numbered by ``row``) as the contract's
+    camera columns: frames to timestamps, widths and heights to box corners."""
+    _numeric(raw, ["frame", "bb_left", "bb_top", "bb_width", "bb_height"], file, True)
     out = pd.DataFrame(
         {
             "timestamp": start_time + (raw["frame"] - 1.0) / fps,
@@ -548,7 +606,7 @@ def _read_mot(path: Path, fps: float | None, start_time: float) -> pd.DataFrame:
             i = _first(bad)
             raise InputError(
                 f"expected a finite number, got {raw['conf'].iloc[i]!r}",
-                file=str(path),
+                file=file,
                 row=_row_at(raw, i),
                 column="conf",
             )
@@ -576,7 +634,7 @@ def read_camera_track_file(
     if p.suffix.lower() == ".txt":
         t0 = 0.0 if start_time is None else start_time
         df = _read_mot(p, fps, t0)
-        labels: dict[str, str] | None = _MOT_LABELS
+        labels: dict[str, str] | None = MOT_LABELS
     else:
         df, labels = _read_table(p), None
     return _validate_camera(df, str(p), image_size, strict, keep_degenerate, labels)
