@@ -373,7 +373,7 @@ def _no_camera(cams_file: object, camera: str, path: str) -> Exception:
     )
 
 
-LOCALIZE_HELP = """Localise new detections of one calibrated camera (lat/lon of footprint centres).
+_LOCALIZE_TEXT = """Localise new detections of one calibrated camera (lat/lon of footprint centres).
 
 One output row per input row, in the input's order: timestamp, track_id, lat, lon,
 then the localiser's other columns (east_m, north_m, flag, ...); a row that cannot be
@@ -382,12 +382,16 @@ lat/lon and says why in the column 'flag'. The output is CSV, or Parquet for --o
 *.parquet, written whole or not at all.
 
 The file streams through in chunks (--chunk-rows), each localised with the rows of
---context-s seconds before it and --lookahead-s after it, so that every row has its
-track's neighbours on both sides; this needs the rows roughly in time order, as
-trackers write them. A file with a row more than --context-s earlier than a row above
-it (a file sorted by track) is localised as one whole table instead (memory grows with
-the file; a note says so). Exit code 2: bad input, a failed camera.
+--context-s seconds before it and --lookahead-s after it (and the first --context-s
+seconds of each track that goes on), so that every row has its track's neighbours on
+both sides; this needs the rows roughly in time order, as trackers write them. A file
+with a row more than --context-s earlier than a row above it (a file sorted by track) is
+localised as one whole table instead (memory grows with the file; a note says so).
+
+Exit code 2: bad input, a failed camera.
 """
+# paragraphs as one line each: the terminal wraps them
+LOCALIZE_HELP = "\n\n".join(" ".join(par.split()) for par in _LOCALIZE_TEXT.split("\n\n"))
 
 
 @app.command(help=LOCALIZE_HELP)
@@ -410,7 +414,7 @@ def localize(
         None,
         "--lookahead-s",
         min=0.0,
-        help="Seconds of rows held back for the next chunk [default: 5; 0 with --causal].",
+        help="Seconds of rows held back for the next chunk (default 5; 0 with --causal).",
     ),
     causal: bool = typer.Option(
         False, "--causal", help="No look-ahead: each row from the rows before it (live use)."

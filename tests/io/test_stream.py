@@ -435,6 +435,14 @@ def _max_rows_within(t: np.ndarray, span: float) -> int:
     return int(np.max(np.searchsorted(s, s + span, side="right") - np.arange(len(s))))
 
 
+def _max_tracks_within(df: pd.DataFrame, span: float) -> int:
+    """The most tracks seen within ``span`` seconds before any row."""
+    g = df.groupby("track_id")["timestamp"]
+    start, end = g.min().to_numpy(), g.max().to_numpy()
+    t = df["timestamp"].to_numpy()[:, None]
+    return int(((start[None, :] <= t) & (end[None, :] >= t - span)).sum(axis=1).max())
+
+
 @pytest.mark.parametrize(
     ("tracks", "chunk", "context_s", "lookahead_s"),
     [(200, 500, 10, 5), (200, 1000, 3, 0), (30, 7, 2, 2)],
@@ -442,10 +450,15 @@ def _max_rows_within(t: np.ndarray, span: float) -> int:
 def test_window_holds_chunk_plus_context_and_gives_each_row_its_context(
     tracks: int, chunk: int, context_s: float, lookahead_s: float
 ) -> None:
-    df = _ordered_rows(tracks, 120.0 if tracks > 30 else 20.0, 10.0)
+    fps = 10.0
+    df = _ordered_rows(tracks, 120.0 if tracks > 30 else 20.0, fps)
     window = ContextWindow(context_s, lookahead_s)
     written: list[int] = []
-    bound = chunk + _max_rows_within(df["timestamp"].to_numpy(), context_s + lookahead_s)
+    # memory: the chunk, the rows of context_s + lookahead_s, and the first context_s
+    # seconds of each track seen in that time (a standing vehicle's approach)
+    span = context_s + lookahead_s
+    starts = _max_tracks_within(df, span) * (context_s * fps + 1)
+    bound = chunk + _max_rows_within(df["timestamp"].to_numpy(), span) + starts
     t_all = df["timestamp"].to_numpy()
     steps = [window.push(df.iloc[i : i + chunk]) for i in range(0, len(df), chunk)]
     steps.append(window.finish())
@@ -453,18 +466,45 @@ def test_window_holds_chunk_plus_context_and_gives_each_row_its_context(
         if step is None:
             continue
         frame, rows = step
-        assert len(frame) <= bound  # memory: the chunk plus context_s + lookahead_s
+        assert len(frame) <= bound
         assert window.rows_held <= bound
         out = frame.iloc[rows]
         written.extend(out["row"].tolist())
         # every row written has the rows of context_s before it and lookahead_s after
-        # it in its frame (the file's ends aside)
+        # it in its frame (the file's ends aside), and the first rows of its track
         have = set(frame["row"].tolist())
         for t in out["timestamp"].to_numpy()[:: max(1, len(out) // 20)]:
             need = df["row"][(t_all >= t - context_s) & (t_all <= t + lookahead_s)]
             assert set(need.tolist()) <= have
+        first = df.groupby("track_id")["row"].min()
+        assert set(first[out["track_id"].unique()].tolist()) <= have
     assert written == df["row"].tolist()  # each row once, in the input's order
     assert window.max_rows <= bound
+
+
+def test_a_long_standing_track_keeps_its_first_seconds_until_it_ends() -> None:
+    """A vehicle queued for 60 s, far longer than the context: every frame that writes
+    its rows holds its approach (its first context_s seconds); once it is gone, its rows
+    are let go."""
+    fps, context_s = 10.0, 5.0
+    other = _ordered_rows(40, 100.0, fps, seed=1)
+    queued = pd.DataFrame({"timestamp": np.arange(10.0, 70.0, 1 / fps), "track_id": "queued"})
+    df = pd.concat([other.drop(columns="row"), queued]).sort_values("timestamp", kind="stable")
+    df = df.reset_index(drop=True).assign(row=lambda d: np.arange(1, len(d) + 1))
+    approach = set(df.loc[(df["track_id"] == "queued") & (df["timestamp"] <= 15.0), "row"])
+    window = ContextWindow(context_s, 2.0)
+    seen_late = False
+    for i in range(0, len(df), 300):
+        step = window.push(df.iloc[i : i + 300])
+        if step is None:
+            continue
+        frame, rows = step
+        if (frame.iloc[rows]["track_id"] == "queued").any():
+            assert approach <= set(frame["row"])
+            seen_late |= bool(frame.iloc[rows]["timestamp"].max() > 40.0)
+        if frame.iloc[rows]["timestamp"].min() > 70.0 + context_s + 2.0:
+            assert not approach & set(frame["row"])
+    assert seen_late
 
 
 def test_window_refuses_rows_back_in_time_beyond_the_context() -> None:

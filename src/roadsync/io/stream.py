@@ -16,7 +16,12 @@ being written are localised with them (and not written again), and the rows of t
 ``lookahead_s`` seconds read so far are held back and written with a later chunk, once
 the rows after them are known. Every row is thus localised with at least ``context_s``
 of the file before it and ``lookahead_s`` after it (less only at the file's start and
-end), and the output is one row per input row, in the input's order.
+end), and the output is one row per input row, in the input's order. A track that goes
+on also keeps its first ``context_s`` seconds (a vehicle queued longer than the context
+keeps its approach, where its heading of travel and its size show). What the windows
+cannot give is what lies further away: a vehicle that stands for longer than the
+look-ahead at the file's (or its track's) start takes its heading from the lane's
+traffic within the windows, not from where it drives off minutes later.
 
 **Order.** Streaming needs the rows roughly in time order, as trackers write them. A row
 more than ``context_s`` earlier than a row above it (a file sorted by track, say) cannot
@@ -452,9 +457,11 @@ class ContextWindow:
     ``finish()`` the same for the rows held back at the end. A row is ready once a row
     ``lookahead_s`` later than it has been read, and only after every row above it (the
     output keeps the input's order). The frame holds the ready rows, the rows written
-    before them within ``context_s`` of the earliest ready row, and the rows held back
-    (their look-ahead): at most the chunk plus the rows of ``context_s + lookahead_s``
-    seconds (for rows in time order).
+    before them within ``context_s`` of the earliest ready row, the first
+    ``track_start_s`` seconds (default ``context_s``) of every track among those, and
+    the rows held back (their look-ahead): at most the chunk, the rows of
+    ``context_s + lookahead_s`` seconds and ``track_start_s`` seconds of each track seen
+    in that time (for rows in time order).
 
     A row more than ``context_s`` earlier than a row above it raises
     :class:`NotInTimeOrder`; a row that repeats the (timestamp, track_id) of an earlier
@@ -462,11 +469,20 @@ class ContextWindow:
     kept and localised once, by ``finish`` (the whole file as one table).
     """
 
-    def __init__(self, context_s: float, lookahead_s: float, file: str = "<camera>") -> None:
+    def __init__(
+        self,
+        context_s: float,
+        lookahead_s: float,
+        file: str = "<camera>",
+        *,
+        track_start_s: float | None = None,
+    ) -> None:
         if not context_s >= 0 or not lookahead_s >= 0:
             raise ValueError("context_s and lookahead_s must be >= 0")
         self.context_s = float(context_s)
         self.lookahead_s = float(lookahead_s)
+        # each track that goes on keeps its first seconds (default: the context's)
+        self.track_start_s = self.context_s if track_start_s is None else float(track_start_s)
         self.file = file
         self._frame: pd.DataFrame | None = None  # rows kept, in the file's order
         self._written = 0  # how many of them (a prefix) were written
@@ -539,9 +555,23 @@ class ContextWindow:
         horizon = min(float(rest.min()) if len(rest) else math.inf, self._latest - self.lookahead_s)
         keep = np.ones(len(frame), dtype=bool)
         keep[:stop] = t[:stop] >= horizon - self.context_s
+        if self.track_start_s > 0 and stop > 0:
+            keep[:stop] |= self._track_starts(frame, t, keep)[:stop]
         self._frame = frame[keep].reset_index(drop=True)
         self._written = int(keep[:stop].sum())
         return frame, slice(start, stop)
+
+    def _track_starts(self, frame: pd.DataFrame, t: np.ndarray, kept: np.ndarray) -> np.ndarray:
+        """Rows of the first ``track_start_s`` seconds of each track that goes on (has a
+        row among those ``kept``): a vehicle that stands in a queue longer than the
+        context keeps the rows of its approach, where its heading and its size show."""
+        codes = pd.factorize(frame["track_id"])[0]
+        n = int(codes.max()) + 1
+        first = np.full(n, np.inf)
+        np.minimum.at(first, codes, t)
+        live = np.zeros(n, dtype=bool)
+        live[codes[kept]] = True
+        return live[codes] & (t <= first[codes] + self.track_start_s)
 
     def _refuse_repeats(self, chunk: pd.DataFrame, t: np.ndarray) -> None:
         """A row of ``chunk`` with an earlier row's (timestamp, track_id): in the chunk,
