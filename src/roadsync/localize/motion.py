@@ -12,7 +12,14 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["bridge_weak_rows", "segments", "track_headings"]
+__all__ = [
+    "bridge_weak_rows",
+    "fill_forward",
+    "lane_headings",
+    "near_reliable",
+    "segments",
+    "track_headings",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -86,6 +93,14 @@ def _flow_headings(
     return out
 
 
+def lane_headings(
+    points_en: FloatArray, heading_deg: FloatArray, query_en: FloatArray, cell_m: float = 4.0
+) -> FloatArray:
+    """The axis of travel (degrees, sign-free) of the rows with a ``heading_deg`` around
+    each query point (within about ``cell_m``): the lane's; NaN where none is near."""
+    return _flow_headings(points_en, heading_deg, query_en, cell_m)
+
+
 def _by_track(
     track_ids: ArrayLike, times: ArrayLike
 ) -> tuple[NDArray, NDArray, FloatArray, NDArray, NDArray]:
@@ -134,6 +149,45 @@ def _fill_within(values: FloatArray, lo: NDArray, hi: NDArray) -> FloatArray:
     return out
 
 
+def fill_forward(
+    track_ids: ArrayLike, times: ArrayLike, values: ArrayLike, *, backward: bool = True
+) -> FloatArray:
+    """``values`` (n,) with each NaN replaced by its track's last finite value before it
+    in time (and, with ``backward``, where there is none, the first one after it)."""
+    order, _, _, lo, hi = _by_track(track_ids, times)
+    v = np.asarray(values, dtype=float)[order]
+    prev, has_prev, nxt, has_next = _nearest_valid(np.isfinite(v), lo, hi)
+    out = np.full(len(v), np.nan)
+    out[has_prev] = v[prev[has_prev]]
+    if backward:
+        use_next = ~has_prev & has_next
+        out[use_next] = v[nxt[use_next]]
+    result = np.empty(len(v))
+    result[order] = out
+    return result
+
+
+def near_reliable(
+    track_ids: ArrayLike,
+    times: ArrayLike,
+    reliable: NDArray[np.bool_],
+    within_s: float,
+    *,
+    after: bool = True,
+) -> NDArray[np.bool_]:
+    """Rows that have a ``reliable`` row of their own track within ``within_s`` before
+    them (or, with ``after``, after them; a reliable row has itself)."""
+    order, _, st, lo, hi = _by_track(track_ids, times)
+    good = np.asarray(reliable, dtype=bool)[order]
+    prev, has_prev, nxt, has_next = _nearest_valid(good, lo, hi)
+    near = has_prev & (st - st[prev] <= within_s)
+    if after:
+        near |= has_next & (st[nxt] - st <= within_s)
+    out = np.empty(len(st), bool)
+    out[order] = near
+    return out
+
+
 def track_headings(
     track_ids: ArrayLike,
     times: ArrayLike,
@@ -143,6 +197,7 @@ def track_headings(
     half_window_s: float = 1.5,
     min_move_m: float = 5.0,
     flow_cell_m: float = 4.0,
+    causal: bool = False,
 ) -> FloatArray:
     """Direction of travel per row from the track's local motion on the road (vectorised).
 
@@ -153,19 +208,27 @@ def track_headings(
     rows within about ``flow_cell_m`` (the lane it stands in), and where nothing moved
     nearby ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly
     travel along its view). The sign is irrelevant to the footprint model, so no attempt
-    is made to orient it.
+    is made to orient it. ``causal``: from the rows before only (the displacement over
+    the last two half windows, the heading the vehicle last moved with; no track axis).
     """
     order, sc, st, lo_i, hi_i = _by_track(track_ids, times)
     sp = points_en[order]
-    behind, ahead = _window(sc, st, half_window_s)
+    behind, ahead = _window(sc, st, (2.0 if causal else 1.0) * half_window_s)
+    if causal:
+        ahead = np.arange(len(sc))
     d = sp[ahead] - sp[behind]
     local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
     moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
     # a standing vehicle keeps the heading it had when it last moved (or will have when
     # it moves off): queued vehicles stand along their lane, whatever they do later
-    filled = _fill_within(np.where(moved, local, np.nan), lo_i, hi_i)
-    straight = _straight_headings(sc, sp, min_move_m)[sc]
-    standing = np.where(np.isfinite(straight), straight, filled)
+    if causal:
+        prev, has_prev, _, _ = _nearest_valid(moved, lo_i, hi_i)
+        filled = np.where(has_prev, local[prev], np.nan)
+        standing = filled
+    else:
+        filled = _fill_within(np.where(moved, local, np.nan), lo_i, hi_i)
+        straight = _straight_headings(sc, sp, min_move_m)[sc]
+        standing = np.where(np.isfinite(straight), straight, filled)
     best = np.where(moved, local, standing)
     # a track that never moves (a parked or queued vehicle seen only while it stands)
     # stands in a lane: take the way the other vehicles drive there

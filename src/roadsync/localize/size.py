@@ -61,13 +61,17 @@ def estimate_track_sizes(
     iterations: int = 6,
     pixel_sigma_px: float = 1.5,
     relative_sigma: float = 0.02,
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Length, width, height (n_tracks, 3) and their standard deviations of the tracks
-    ``codes`` (0..n_tracks-1 per row) from their boxes (rows, 4, as detected).
+    ``codes`` (0..n_tracks-1 per row) from their boxes (rows, 4, as detected), and each
+    track's evidence for its prior (-2 log, Laplace's approximation: the cost at the
+    solution plus log det of the prior's covariance over the solution's; lower is
+    better, comparable between priors of the same track).
 
     ``prior_m`` / ``prior_sd_m``: (n_tracks, 3) mean and spread of each track's size;
-    ``whole``: the rows whose four edges are the vehicle's (default: not within the
-    border margin); a track without whole boxes keeps its prior. The box edge noise is
+    ``whole``: the rows to use (default: those not within the border margin; a box cut
+    by the border is compared as the vehicle's box clipped by the image, so its other
+    edges count); a track without rows keeps its prior. The box edge noise is
     ``pixel_sigma_px`` plus ``relative_sigma`` of the box's size.
     """
     from roadsync.localize.footprint import BORDER_MARGIN_PX, footprint_centres
@@ -83,7 +87,7 @@ def estimate_track_sizes(
         )
     rows = np.flatnonzero(whole & np.isfinite(heading_deg))
     if len(rows) == 0 or n_tracks == 0:
-        return size, sd
+        return size, sd, np.zeros(n_tracks)
     k = np.asarray(codes)[rows]
     box = b[rows]
     ideal = ideal_boxes(cam, box)
@@ -91,13 +95,17 @@ def estimate_track_sizes(
     span = np.maximum(box[:, 2:] - box[:, :2], 1.0)  # width, height in pixels
     sigma = pixel_sigma_px + relative_sigma * np.concatenate([span, span], axis=1)[:, [0, 1, 0, 1]]
     inv_prior = 1.0 / np.maximum(sd, 1e-3) ** 2  # (n_tracks, 3)
+    low = np.zeros(4)
+    high = np.array([cam.width, cam.height, cam.width, cam.height], dtype=float)
     lam = np.full(n_tracks, 1e-2)
 
     def residuals(theta: FloatArray) -> FloatArray:
         s = theta[k, :3]
         turned = psi + theta[k, 3]
         centre = footprint_centres(cam, box, turned, s[:, 0], s[:, 1], s[:, 2], ideal_px=ideal)
-        pred = project_boxes(cam, centre, turned, s)
+        # the detector's box is the vehicle's clipped by the image: an edge beyond the
+        # border is seen at the border
+        pred = np.clip(project_boxes(cam, centre, turned, s), low, high)
         r = (pred - ideal) / sigma
         return np.where(np.isfinite(r), r, 0.0)
 
@@ -138,7 +146,9 @@ def estimate_track_sizes(
     np.add.at(a, k, np.einsum("rei,rej->rij", jac, jac))
     cov = np.linalg.inv(a + np.eye(4)[None] * inv4[:, None, :])
     spread = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
-    return theta[:, :3], spread[:, :3]
+    log_det_prior = -np.sum(np.log(inv4), axis=1)
+    evidence = c + log_det_prior - np.linalg.slogdet(cov)[1]
+    return theta[:, :3], spread[:, :3], evidence
 
 
 def _jacobian(
@@ -170,22 +180,76 @@ def unknown_class(tracks: pd.DataFrame) -> NDArray[np.bool_]:
     return ~names.isin(list(SIZE_PRIORS)).to_numpy()
 
 
+# the classes a class-free track may be, with their shares in urban traffic (a weak
+# preference: the boxes decide where they can)
+CANDIDATES = {"car": 0.6, "van": 0.15, "truck": 0.15, "bus": 0.1}
+MAX_ROWS_PER_TRACK = 24  # whole boxes per track the estimate uses, spread over its time
+
+
+def _spread_rows(codes: NDArray, times: FloatArray, usable: NDArray[np.bool_]) -> NDArray:
+    """Up to MAX_ROWS_PER_TRACK usable rows of each track, evenly spread over its rows."""
+    rows = np.flatnonzero(usable)
+    if len(rows) == 0:
+        return rows
+    order = rows[np.lexsort((times[rows], codes[rows]))]
+    k = codes[order]
+    first = np.r_[0, np.flatnonzero(k[1:] != k[:-1]) + 1]
+    count = np.diff(np.r_[first, len(k)])
+    rank = np.arange(len(k)) - np.repeat(first, count)
+    n = np.repeat(count, count)
+    step = np.maximum(n / MAX_ROWS_PER_TRACK, 1.0)
+    keep = np.floor(rank / step) != np.floor((rank - 1) / step)
+    return order[keep | (rank == 0)]
+
+
 def track_sizes(
     cam: PinholeCamera, tracks: pd.DataFrame, boxes: FloatArray, heading: FloatArray
 ) -> tuple[NDArray, FloatArray, FloatArray]:
-    """Track codes per row, and each track's estimated size and its spread."""
+    """Track codes per row, and each track's estimated size and its spread: from its
+    class's prior where it has a known class; otherwise from the prior of whichever of
+    CANDIDATES the track's boxes make most likely (each a weak prior of that class's
+    typical size, weighed by its evidence and its share), so a vehicle whose boxes do not
+    determine its size is taken as the likeliest kind that fits them."""
+    from roadsync.localize.footprint import BORDER_MARGIN_PX
+
     codes, _ = pd.factorize(tracks["track_id"].to_numpy())
     n = int(codes.max()) + 1
-    prior = np.tile(np.array(GENERIC_SIZE), (n, 1))
-    prior_sd = np.tile(np.array(GENERIC_SIZE_SD), (n, 1))
+    times = tracks["timestamp"].to_numpy(float)
+    b = np.asarray(boxes, dtype=float)
+    m = BORDER_MARGIN_PX
+    whole = (b[:, 0] > m) & (b[:, 1] > m) & (b[:, 2] < cam.width - m) & (b[:, 3] < cam.height - m)
+    # whole boxes only: a box cut by the border is explained by any size once placed
+    # from its other edges (a vehicle cut for its whole track keeps the car's size)
+    rows = _spread_rows(codes, times, whole & np.isfinite(heading) & np.isfinite(b).all(axis=1))
+    known = np.full(n, "", dtype=object)
     if "class" in tracks.columns:
         first = np.full(n, -1)
         first[codes[::-1]] = np.arange(len(codes))[::-1]
         names = tracks["class"].to_numpy()[first].astype(str)
-        for k, name in enumerate(names):
-            cls = name.lower()
-            if cls in SIZE_PRIORS:  # the class prior with its spread
-                prior[k] = SIZE_PRIORS[cls]
-                prior_sd[k] = np.array(SIZE_PRIOR_SD[cls])
-    size, sd = estimate_track_sizes(cam, boxes, codes, heading, prior, prior_sd)
-    return codes, size, sd
+        known = np.array([x.lower() if x.lower() in SIZE_PRIORS else "" for x in names], object)
+    best_size = np.tile(np.array(GENERIC_SIZE), (n, 1))
+    best_sd = np.tile(np.array(GENERIC_SIZE_SD), (n, 1))
+    best = np.full(n, np.inf)
+    sub_codes, sub_boxes, sub_heading = codes[rows], b[rows], heading[rows]
+    for cls, share in CANDIDATES.items():
+        prior = np.tile(np.array(SIZE_PRIORS[cls]), (n, 1))
+        prior_sd = np.tile(np.array(SIZE_PRIOR_SD[cls]), (n, 1))
+        size, sd, evidence = estimate_track_sizes(
+            cam, sub_boxes, sub_codes, sub_heading, prior, prior_sd, whole=np.ones(len(rows), bool)
+        )
+        score = evidence - 2.0 * np.log(share)
+        take = (known == "") & (score < best)
+        best_size[take], best_sd[take], best[take] = size[take], sd[take], score[take]
+    for cls in {str(x) for x in known if x}:
+        sel = known == cls
+        prior = np.tile(np.array(SIZE_PRIORS[cls]), (n, 1))
+        prior_sd = np.tile(np.array(SIZE_PRIOR_SD[cls]), (n, 1))
+        size, sd, _ = estimate_track_sizes(
+            cam, sub_boxes, sub_codes, sub_heading, prior, prior_sd, whole=np.ones(len(rows), bool)
+        )
+        best_size[sel], best_sd[sel] = size[sel], sd[sel]
+    # a track with no usable box: the likeliest kind's prior is the car's
+    unseen = ~np.isin(np.arange(n), sub_codes) & (known == "")
+    best_size[unseen] = SIZE_PRIORS["car"]
+    best_sd[unseen] = SIZE_PRIOR_SD["car"]
+    return codes, best_size, best_sd

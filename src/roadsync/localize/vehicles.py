@@ -9,6 +9,8 @@ bottom centre instead).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
@@ -20,11 +22,17 @@ from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_g
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.localize.footprint import (
     BORDER_MARGIN_PX,
+    HEADING_SIGMA_DEG,
     bottom_centres,
     footprint_centres,
     remove_box_bias,
 )
-from roadsync.localize.motion import bridge_weak_rows, track_headings
+from roadsync.localize.motion import (
+    bridge_weak_rows,
+    fill_forward,
+    near_reliable,
+    track_headings,
+)
 from roadsync.localize.priors import (
     IDEAL_COLUMNS,
     PRIOR_COLUMNS,
@@ -33,8 +41,9 @@ from roadsync.localize.priors import (
 )
 from roadsync.localize.size import track_sizes as estimate_sizes
 from roadsync.localize.size import unknown_class
+from roadsync.localize.smooth import JERK, Smoothed, noise_scale, smooth_tracks
 
-__all__ = ["localize_tracks", "track_footprints"]
+__all__ = ["VehicleEstimate", "estimate_vehicles", "localize_tracks", "track_footprints"]
 
 FloatArray = NDArray[np.float64]
 
@@ -132,8 +141,264 @@ def track_footprints(
     return points
 
 
-def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFrame:
-    """lat/lon of each row's footprint centre, rows in the input's order.
+# the contract's optional output columns, in this order
+EXTRA_COLUMNS = ("speed_mps", "heading_deg", "length_m", "width_m", "height_m", "sigma_m")
+
+# the footprint's own error (size and heading model) beside the pixel noise, metres
+MODEL_SIGMA_M = 0.1
+# a box cut by the border is placed from its other edges and the size: how far off
+CUT_SIGMA_M = (1.5, 0.5)  # along the line of sight, across
+# ... unless whole boxes of its track are this near in time: then it is left to the
+# motion (a noise that gives it no weight)
+BRIDGE_S = 1.5
+BRIDGED_SIGMA_M = 100.0
+# a box edge's noise: pixels plus a share of the box's size (detectors' jitter)
+EDGE_SIGMA_PX = 1.5
+EDGE_SIGMA_REL = 0.02
+# the slowest a vehicle moves for its velocity to give its heading (m/s)
+MIN_HEADING_SPEED_MPS = 0.5
+# and the largest error of the velocity's direction for it to give the heading (degrees)
+HEADING_SD_DEG = 5.0
+
+
+@dataclass(frozen=True)
+class VehicleEstimate:
+    """Per row (in the input's order) of ``estimate_vehicles``: footprint centre (n, 2,
+    camera ENU), velocity (n, 2, m/s; NaN unsmoothed), heading of travel (degrees,
+    clockwise from north; the sign unknown for a vehicle never seen moving), size (the
+    vehicle's, per track), and the 1-sigma of the position (the RMS of its 2D error)
+    given the camera."""
+
+    position_en: FloatArray
+    velocity_en: FloatArray
+    heading_deg: FloatArray
+    length_m: FloatArray
+    width_m: FloatArray
+    height_m: FloatArray
+    sigma_m: FloatArray
+
+
+def _row_noise(
+    cam: PinholeCamera,
+    boxes: FloatArray,
+    points: FloatArray,
+    weak: NDArray[np.bool_],
+    px: float,
+    bridged: NDArray[np.bool_] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Each row's position noise (1-sigma, metres) along the camera's line of sight and
+    across it: a box edge's pixel noise through the ground's depression angle (along:
+    (R^2 + H^2) / (H f) per pixel at ground range R, pole height H) and its column
+    (across: sqrt(R^2 + H^2) / f), the footprint model's own error, and a cut box's;
+    ``bridged``: cut boxes near whole ones of their track, which the motion places
+    better than their own edges do (they weigh nothing)."""
+    r2 = np.einsum("ij,ij->i", points, points) + cam.height_m**2
+    fy = cam.focal_px
+    fx = cam.focal_px * cam.aspect
+    h_px = np.clip(boxes[:, 3] - boxes[:, 1], 1.0, None)
+    w_px = np.clip(boxes[:, 2] - boxes[:, 0], 1.0, None)
+    along = (px + EDGE_SIGMA_REL * h_px) * r2 / (max(cam.height_m, 0.5) * fy)
+    across = (px + EDGE_SIGMA_REL * w_px) * np.sqrt(r2) / fx
+    along = np.hypot(along, MODEL_SIGMA_M)
+    across = np.hypot(across, MODEL_SIGMA_M)
+    along = np.where(weak, np.hypot(along, CUT_SIGMA_M[0]), along)
+    across = np.where(weak, np.hypot(across, CUT_SIGMA_M[1]), across)
+    if bridged is not None:
+        along = np.where(bridged, BRIDGED_SIGMA_M, along)
+        across = np.where(bridged, BRIDGED_SIGMA_M, across)
+    return along, across
+
+
+def _systematic_sigma(
+    length: FloatArray, spread: tuple[FloatArray, ...], heading_sd_deg: FloatArray
+) -> FloatArray:
+    """The part of a row's position error that its track shares and smoothing does not
+    average away (RMS, metres): the vehicle's size against the one assumed (the centre
+    sits half the length and width from the corner the box sees) and its heading (the
+    corner turns about the centre by half the length times the heading's error)."""
+    sd_l, sd_w = spread[0], spread[1]
+    turn = 0.5 * length * np.radians(heading_sd_deg)
+    return np.sqrt((0.5 * sd_l) ** 2 + (0.5 * sd_w) ** 2 + turn**2 + MODEL_SIGMA_M**2)
+
+
+def _travel_heading(
+    ids: NDArray,
+    times: FloatArray,
+    smoothed: Smoothed,
+    default_deg: float,
+    causal: bool,
+) -> FloatArray:
+    """Heading of travel: the smoothed velocity's where the vehicle moves fast enough for
+    it to be sure; elsewhere (slow or standing) the track's axis of motion on the
+    smoothed positions (``track_headings``: the displacement over a few seconds, the
+    axis of a straight track, the heading it had when it last moved or its lane's),
+    turned to agree with the velocity's nearest in time. ``causal``: from the rows
+    before only."""
+    v = smoothed.velocity_en
+    with np.errstate(invalid="ignore"):
+        sure = (smoothed.heading_sd_deg() <= HEADING_SD_DEG) & (
+            smoothed.speed_mps >= MIN_HEADING_SPEED_MPS
+        )
+    own = np.where(sure, np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0, np.nan)
+    axis = track_headings(ids, times, smoothed.position_en, default_deg, causal=causal)
+    # the sign of travel is sure long before its direction is to a few degrees: the
+    # velocity's where the speed is twice its error, else the nearest sure heading
+    vsd = smoothed.velocity_sd_mps
+    with np.errstate(invalid="ignore"):
+        signed = smoothed.speed_mps >= 2.0 * np.fmax(vsd[:, 0], vsd[:, 1])
+    towards = np.where(signed, np.degrees(np.arctan2(v[:, 0], v[:, 1])), np.nan)
+    towards = fill_forward(ids, times, towards, backward=not causal)
+    flip = np.isfinite(towards) & (np.cos(np.radians(axis - towards)) < 0.0)
+    axis = np.where(flip, axis + 180.0, axis) % 360.0
+    return np.where(sure, own, axis)
+
+
+def estimate_vehicles(
+    cam: PinholeCamera,
+    tracks: pd.DataFrame,
+    *,
+    box_bias: tuple[float, ...] = NO_BIAS,
+    smooth: bool = True,
+    causal: bool = False,
+    pixel_sigma_px: float | None = None,
+    jerk: float = JERK,
+    sizes: str = "unknown",
+) -> VehicleEstimate:
+    """Every row's vehicle: footprint centre, velocity, heading, size and its 1-sigma.
+
+    Two passes over the tracks. (1) Footprints from the heading of each track's motion
+    and the class prior's size (a generic vehicle's without a class), smoothed
+    (``smooth.smooth_tracks``, with each row's noise from the camera's geometry); the
+    residuals give the factor by which that noise is off for this camera's detector.
+    (2) The heading of travel from the smoothed velocity; each track's size from all its
+    whole boxes at those headings (``sizes``: ``"unknown"`` for the tracks without a
+    known class, ``"all"``, or ``"none"``); footprints again, smoothed with the noise
+    rescaled. Boxes cut by the border are placed from the track's size and weigh less.
+    ``causal``: the Kalman filter instead of the smoother, headings from the past only
+    and no per-track size (a live feed has not yet seen the track's later boxes); the
+    noise factor is still one per call. ``smooth=False``: each box on its own (cut boxes
+    bridged from their track's whole ones), the heading from its track's motion.
+    """
+    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
+    n = len(boxes)
+    with_prior = with_size_prior(tracks)
+    length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
+    spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
+    if not cam.dist:
+        ideal = boxes
+    elif all(c in tracks.columns for c in IDEAL_COLUMNS):
+        ideal = tracks[list(IDEAL_COLUMNS)].to_numpy(float)
+    else:
+        ideal = ideal_boxes(cam, boxes)
+    plain = remove_box_bias(boxes, box_bias, cam.width, cam.height) if any(box_bias) else boxes
+    m = BORDER_MARGIN_PX
+    weak = (boxes[:, 3] >= cam.height - 2.0 * m) | (
+        (boxes[:, 0] <= m) & (boxes[:, 2] >= cam.width - m)
+    )
+
+    def place(heading: FloatArray) -> FloatArray:
+        return footprint_centres(
+            cam,
+            boxes,
+            heading,
+            length,
+            width,
+            height,
+            size_sd_m=spread,
+            ideal_px=ideal,
+            box_bias=box_bias,
+        )
+
+    points = bottom_centres(
+        cam.without_distortion(),
+        remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
+    )
+    if not smooth:
+        points = track_footprints(cam, tracks, box_bias=box_bias)
+        heading = track_headings(ids, times, points, cam.heading_deg)
+        nan2 = np.full((n, 2), np.nan)
+        px = pixel_sigma_px if pixel_sigma_px and np.isfinite(pixel_sigma_px) else EDGE_SIGMA_PX
+        along, across = _row_noise(cam, plain, points, weak, px)
+        return VehicleEstimate(
+            points, nan2, heading, length, width, height, np.hypot(along, across)
+        )
+    px = pixel_sigma_px if pixel_sigma_px and np.isfinite(pixel_sigma_px) else EDGE_SIGMA_PX
+    if causal:
+        # a first heading from the past motion of the box bottoms
+        along, across = _row_noise(cam, plain, points, weak, px)
+        first = smooth_tracks(ids, times, points, along, lateral_m=across, causal=True, jerk=jerk)
+        heading = _travel_heading(ids, times, first, cam.heading_deg, causal=True)
+    else:
+        heading = track_headings(ids, times, points, cam.heading_deg)
+    bridged = weak & near_reliable(ids, times, ~weak, BRIDGE_S, after=not causal)
+    points = place(heading)
+    along, across = _row_noise(cam, plain, points, weak, px, bridged)
+    smoothed = smooth_tracks(ids, times, points, along, lateral_m=across, causal=causal, jerk=jerk)
+    whole = ~weak & np.isfinite(smoothed.z2)
+    scale = float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
+    heading = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
+    estimate = np.zeros(n, bool)
+    if not causal and sizes != "none":
+        estimate = unknown_class(tracks) if sizes == "unknown" else np.ones(n, bool)
+    if estimate.any():
+        codes, size, sd = estimate_sizes(cam, tracks, plain, heading)
+        length, width, height = (
+            np.where(estimate, size[codes, k], x) for k, x in enumerate((length, width, height))
+        )
+        spread = tuple(np.where(estimate, sd[codes, k], x) for k, x in enumerate(spread))
+    points = place(heading)
+    along, across = _row_noise(cam, plain, points, weak, px, bridged)
+    smoothed = smooth_tracks(
+        ids, times, points, scale * along, lateral_m=scale * across, causal=causal, jerk=jerk
+    )
+    heading = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
+    heading_sd = np.clip(smoothed.heading_sd_deg(), 0.0, HEADING_SIGMA_DEG)
+    systematic = _systematic_sigma(length, spread, np.where(weak, 0.0, heading_sd))
+    return VehicleEstimate(
+        smoothed.position_en,
+        smoothed.velocity_en,
+        heading,
+        length,
+        width,
+        height,
+        np.hypot(smoothed.sigma_m, systematic),
+    )
+
+
+def _calibration_rms(camera: CalibratedCamera, distance_m: FloatArray) -> FloatArray:
+    """The calibration's share of the position error (RMS, metres) at each ground
+    distance from the camera: the fit's own table (``fit.uncertainty``) interpolated;
+    zero for a camera without one (given, not fitted)."""
+    unc = camera.fit.get("uncertainty") if isinstance(camera.fit, dict) else None
+    if not isinstance(unc, dict):
+        return np.zeros(len(distance_m))
+    d = np.asarray(unc.get("distance_m") or [], dtype=float)
+    r = np.asarray(unc.get("calibration_rms_m") or [], dtype=float)
+    ok = np.isfinite(d) & np.isfinite(r)
+    if len(d) != len(r) or not ok.any():
+        return np.zeros(len(distance_m))
+    return np.interp(distance_m, d[ok], r[ok])
+
+
+def localize_tracks(
+    camera: CalibratedCamera,
+    tracks: pd.DataFrame,
+    *,
+    smooth: bool = True,
+    causal: bool = False,
+) -> pd.DataFrame:
+    """lat/lon of each row's footprint centre, rows in the input's order, with the
+    vehicle as estimated from its track (``estimate_vehicles``): ``speed_mps``,
+    ``heading_deg`` (direction of travel, clockwise from north), ``length_m``,
+    ``width_m``, ``height_m`` and ``sigma_m`` (1-sigma position error: the RMS of the 2D
+    error, the track's and the calibration's together).
+
+    ``smooth`` (default): each track's positions smoothed with its motion (a
+    forward-backward smoother; ``causal``: a forward filter with no look-ahead, for
+    live use); ``smooth=False``: every box placed on its own (speed NaN). The paper's
+    camera model (``paper-lphi``) is never smoothed: L_phi of the box's bottom centre
+    (the size and speed columns NaN).
 
     ``timestamp`` is returned on the site clock (camera time minus time_offset_s). Rows
     that cannot be localised get NaN lat/lon and say why in ``flag``: ``outside_image``
@@ -142,6 +407,7 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
     the road); ``flag`` is empty for the others.
     """
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    n = len(boxes)
     finite = np.isfinite(boxes).all(axis=1)
     with np.errstate(invalid="ignore"):
         empty = ~finite | (boxes[:, 0] >= boxes[:, 2]) | (boxes[:, 1] >= boxes[:, 3])
@@ -154,7 +420,8 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
     ok = ~(empty | outside)
     cam = camera.pinhole()
     plane = TangentPlane(camera.lat, camera.lon)
-    en = np.full((len(tracks), 2), np.nan)
+    en = np.full((n, 2), np.nan)
+    extra = {c: np.full(n, np.nan) for c in EXTRA_COLUMNS}
     if camera.model == "paper-lphi":
         p = PaperParams(camera.vfov_deg, camera.pitch_deg, camera.height_m, camera.heading_deg)
         d, a = paper_distance_bearing(
@@ -163,11 +430,35 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
         lat_ok, lon_ok = paper_geodetic(d, a, camera.lat, camera.lon)
         en[ok] = np.asarray(plane.enu(lat_ok, lon_ok))[..., :2].reshape(-1, 2)
     elif ok.any():
-        en[ok] = track_footprints(cam, tracks[ok], box_bias=camera.box_bias)
+        unc = camera.fit.get("uncertainty") if isinstance(camera.fit, dict) else None
+        px = unc.get("pixel_sigma") if isinstance(unc, dict) else None
+        est = estimate_vehicles(
+            cam,
+            tracks[ok],
+            box_bias=camera.box_bias,
+            smooth=smooth,
+            causal=causal,
+            pixel_sigma_px=float(px) if isinstance(px, int | float) else None,
+        )
+        en[ok] = est.position_en
+        dist = np.hypot(est.position_en[:, 0], est.position_en[:, 1])
+        sigma = np.hypot(est.sigma_m, _calibration_rms(camera, dist))
+        for name, values in (
+            ("speed_mps", np.hypot(est.velocity_en[:, 0], est.velocity_en[:, 1])),
+            ("heading_deg", est.heading_deg),
+            ("length_m", est.length_m),
+            ("width_m", est.width_m),
+            ("height_m", est.height_m),
+            ("sigma_m", sigma),
+        ):
+            extra[name][ok] = values
     lat, lon = plane.geodetic(en[:, 0], en[:, 1])
     flag = np.where(empty, "empty_box", np.where(outside, "outside_image", ""))
-    flag = np.where(ok & ~np.isfinite(en).all(axis=1), "above_horizon", flag)
-    out = pd.DataFrame(
+    placed = np.isfinite(en).all(axis=1)
+    flag = np.where(ok & ~placed, "above_horizon", flag)
+    for values in extra.values():
+        values[~placed] = np.nan
+    return pd.DataFrame(
         {
             "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
             "track_id": tracks["track_id"].to_numpy(),
@@ -176,6 +467,6 @@ def localize_tracks(camera: CalibratedCamera, tracks: pd.DataFrame) -> pd.DataFr
             "east_m": en[:, 0],
             "north_m": en[:, 1],
             "flag": flag,
+            **extra,
         }
     )
-    return out

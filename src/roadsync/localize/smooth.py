@@ -1,0 +1,406 @@
+"""Smoothed trajectories: each track's footprint centre, velocity and uncertainty.
+
+The motion model is a vehicle of constant velocity driven by white acceleration (the
+nearly-constant-velocity model; a turn is a steady lateral acceleration it follows with
+a lag of a fraction of a second at ``accel_mps2``). Positions are measured with an
+error that is larger along the camera's line of sight than across it (``noise_m``
+along ``axis_deg``, ``lateral_m`` across).
+
+* Smoothed (the default, every row seen): the penalised least squares
+
+      sum_i |x_i - y_i|^2 / s_i^2  +  sum_j |a_j|^2 / var(a_j)
+
+  with ``a_j`` the second divided difference of the positions at row ``j`` (its mean
+  acceleration over the two neighbouring steps, whose variance a white acceleration of
+  ``accel_mps2`` per second gives it): the discrete cubic smoothing spline, i.e. the
+  forward-backward smoother of the same motion model. Every track and both coordinates
+  are one banded system that LAPACK solves (``scipy.linalg.solveh_banded``); the weights
+  ``s_i`` are the along-sight noise, the larger one. The posterior variance of each
+  position (the diagonal of the system's inverse) comes from the same factorisation
+  solved with spaced unit probes, exact to the correlation of rows ``_PROBES`` apart.
+* Causal (``causal=True``, no look-ahead, for live use): the Kalman filter of the same
+  model with each row's full 2 x 2 noise, vectorised over tracks with ``simdkalman``'s
+  primitives (tracks sorted by length, so each step updates the tracks still running).
+
+A track is split where its motion is impossible (an id switch: a jump faster than
+``max_speed_mps``) or where it is lost longer than ``max_gap_s``.
+
+``Smoothed.z2`` is each row's squared along-sight residual over its expected variance
+(1 on average when the noise given is right): ``noise_scale`` turns it into the factor
+by which the noise given was off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import cho_solve_banded, cholesky_banded
+
+__all__ = ["Smoothed", "noise_scale", "smooth_tracks"]
+
+FloatArray = NDArray[np.float64]
+
+JERK = 1.4  # m / s^2.5: the white jerk of an urban vehicle (see the module)
+ORDER = 3  # the smoothed derivative: 3, jerk (the constant-acceleration model)
+MAX_SEGMENT_ROWS = 4096  # longer segments are smoothed in pieces (bounded loops)
+_CHI2_1_MEDIAN = 0.454936  # the median of a chi-square of one degree of freedom
+
+
+@dataclass(frozen=True)
+class Smoothed:
+    """Per row, in the input's order (NaN / -1 where the row had no position): the
+    smoothed position (n, 2) and velocity (n, 2, m/s), the posterior standard deviations
+    of both along each axis of the noise (n, 2: along ``axis_deg``, across), that axis
+    (n, 2: a unit vector east, north), the squared normalised along-sight residual
+    ``z2`` (n,) and the segment (n,)."""
+
+    position_en: FloatArray
+    velocity_en: FloatArray
+    sd_m: FloatArray
+    velocity_sd_mps: FloatArray
+    axis_en: FloatArray
+    z2: FloatArray
+    segment: NDArray[np.int64]
+
+    @property
+    def sigma_m(self) -> FloatArray:
+        """The RMS of the 2D position error: sqrt(sd_along^2 + sd_across^2)."""
+        return np.asarray(np.hypot(self.sd_m[:, 0], self.sd_m[:, 1]))
+
+    @property
+    def speed_mps(self) -> FloatArray:
+        return np.asarray(np.hypot(self.velocity_en[:, 0], self.velocity_en[:, 1]))
+
+    def heading_sd_deg(self) -> FloatArray:
+        """The standard deviation of the velocity's direction (degrees): its error
+        across the direction of travel over the speed (infinite standing)."""
+        v = self.velocity_en
+        speed = np.hypot(v[:, 0], v[:, 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            normal = np.stack([-v[:, 1], v[:, 0]], axis=1) / speed[:, None]
+            a = self.axis_en
+            on_axis = np.abs(normal[:, 0] * a[:, 0] + normal[:, 1] * a[:, 1])
+            across = np.sqrt(1.0 - np.clip(on_axis, 0.0, 1.0) ** 2)
+            sd = np.hypot(on_axis * self.velocity_sd_mps[:, 0], across * self.velocity_sd_mps[:, 1])
+            out = np.degrees(np.arctan2(sd, speed))
+        return np.where(speed > 0, out, np.inf)
+
+
+def noise_scale(z2: ArrayLike) -> float:
+    """The factor by which the noise given to ``smooth_tracks`` was off, from its rows'
+    ``z2`` (robust: the median against a chi-square's; 1.0 without rows)."""
+    z = np.asarray(z2, dtype=float)
+    z = z[np.isfinite(z)]
+    if len(z) < 10:
+        return 1.0
+    return float(np.sqrt(np.median(z) / _CHI2_1_MEDIAN))
+
+
+def _segments(
+    codes: NDArray,
+    t: FloatArray,
+    p: FloatArray,
+    s: FloatArray,
+    max_gap_s: float,
+    max_speed_mps: float,
+) -> NDArray[np.int64]:
+    """Segment ids of rows sorted by (track, time): a new one at each new track, gap or
+    jump no vehicle makes (beyond four sigma of both rows' noise), and every
+    ``MAX_SEGMENT_ROWS`` rows."""
+    n = len(t)
+    new = np.ones(n, bool)
+    if n > 1:
+        dt = np.diff(t)
+        step = np.hypot(*np.diff(p, axis=0).T)
+        slack = 1.0 + 4.0 * np.hypot(s[1:], s[:-1])
+        fast = step > max_speed_mps * np.maximum(dt, 0.05) + slack
+        new[1:] = (codes[1:] != codes[:-1]) | (dt > max_gap_s) | fast
+    seg = np.cumsum(new) - 1
+    # position inside the segment; a new piece every MAX_SEGMENT_ROWS
+    first = np.flatnonzero(new)
+    pos = np.arange(n) - first[seg]
+    new |= (pos > 0) & (pos % MAX_SEGMENT_ROWS == 0)
+    return np.cumsum(new) - 1
+
+
+def _bspline_centre(order: int) -> float:
+    """The centred cardinal B-spline of ``order`` at its centre (2/3 for order 4)."""
+    x = order / 2.0
+    total = sum(
+        (-1) ** k * math.comb(order, k) * max(x - k, 0.0) ** (order - 1) for k in range(order + 1)
+    )
+    return total / math.factorial(order - 1)
+
+
+def _band(t: FloatArray, seg: NDArray, w: FloatArray, q: float) -> FloatArray:
+    """The upper banded form (ORDER + 1, n) of W + D^T K D: D the ORDER-th divided
+    differences (times ORDER!) of the positions inside each segment, each the mean of
+    the ORDER-th derivative over its rows weighted by a B-spline, and K their inverse
+    variances under white noise of spectral density ``q`` on that derivative."""
+    d = ORDER
+    n = len(t)
+    ab = np.zeros((d + 1, n))
+    ab[d] = w
+    if n <= d:
+        return ab
+    same = np.ones(n - d, bool)
+    for m in range(1, d + 1):
+        same &= seg[m : n - d + m] == seg[: n - d]
+    first = np.flatnonzero(same)
+    tt = np.stack([t[first + m] for m in range(d + 1)], axis=1)
+    gaps = np.diff(tt, axis=1)
+    keep = (gaps > 1e-6).all(axis=1)
+    first, tt = first[keep], tt[keep]
+    c = np.full((len(first), d + 1), float(math.factorial(d)))
+    for a in range(d + 1):
+        for m in range(d + 1):
+            if m != a:
+                c[:, a] /= tt[:, a] - tt[:, m]
+    # a B-spline of unit mass over the span (its knots evenly spread): the derivative's
+    # white noise q gives its weighted mean the variance q * B_2d(d) * d / span
+    var = q * _bspline_centre(2 * d) * d / (tt[:, -1] - tt[:, 0])
+    k = 1.0 / var
+    for a in range(d + 1):
+        for b in range(a, d + 1):
+            # A[row, row + (b - a)] with row = first + a: distinct rows for each (a, b),
+            # so a plain indexed add accumulates correctly
+            ab[d - (b - a), first + b] += k * c[:, a] * c[:, b]
+    return ab
+
+
+def _inverse_band(u: FloatArray, seg: NDArray) -> tuple[FloatArray, FloatArray]:
+    """diag(A^-1) (n,) and the band above it (n, b: A^-1[i, i + m], m = 1..b) of the
+    block-diagonal (one block a segment) banded SPD matrix A,
+    exactly, from its Cholesky factor A = U^T U (upper banded, ``u[b + i - j, j] =
+    U[i, j]``): Takahashi's recurrence for the band of the inverse, row by row from each
+    segment's end, vectorised over the segments (sorted by length: step j updates those
+    longer than j)."""
+    b = u.shape[0] - 1
+    n = u.shape[1]
+    starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    lengths = np.diff(np.r_[starts, n])
+    lanes = np.argsort(-lengths, kind="stable")
+    last, lane_len = starts[lanes] + lengths[lanes] - 1, lengths[lanes]
+    # window[k] = Sigma over the b rows after the current one (zero past the segment)
+    window = np.zeros((len(lanes), b, b))
+    diag = np.empty(n)
+    band = np.zeros((n, b))
+    cols = np.arange(1, b + 1)
+    for j in range(int(lane_len.max())):
+        k = int(np.count_nonzero(lane_len > j))
+        i = last[:k] - j
+        window = window[:k]
+        uii = u[b, i]
+        # U[i, i + m], m = 1..b (zero past the segment: rows beyond its end are in the
+        # window as zeros, and U is block diagonal)
+        jj = i[:, None] + cols[None, :]
+        inside = cols[None, :] <= j
+        uim = np.where(inside, u[b - cols[None, :], np.minimum(jj, n - 1)], 0.0)
+        row = -np.einsum("km,kmc->kc", uim, window) / uii[:, None]
+        sii = 1.0 / (uii * uii) - np.einsum("km,km->k", uim, row) / uii
+        diag[i] = sii
+        band[i] = row
+        shifted = np.empty_like(window)
+        shifted[:, 0, 0] = sii
+        shifted[:, 0, 1:] = row[:, :-1]
+        shifted[:, 1:, 0] = row[:, :-1]
+        shifted[:, 1:, 1:] = window[:, :-1, :-1]
+        window = shifted
+    return np.clip(diag, 0.0, None), band
+
+
+def _velocity(
+    t: FloatArray, p: FloatArray, seg: NDArray, var: FloatArray, band: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Central differences inside each segment (one-sided at its ends; zero alone), and
+    their variance from the positions' (diagonal ``var`` and ``band`` of the inverse)."""
+    n = len(t)
+    if n < 2:
+        return np.zeros((n, 2)), np.full(n, np.inf)
+    idx = np.arange(n)
+    prev = np.where((idx > 0) & (np.r_[-1, seg[:-1]] == seg), idx - 1, idx)
+    nxt = np.where((idx < n - 1) & (np.r_[seg[1:], -1] == seg), idx + 1, idx)
+    dt = t[nxt] - t[prev]
+    lag = nxt - prev  # 0, 1 or 2
+    cov = np.where(lag > 0, band[prev, np.clip(lag - 1, 0, band.shape[1] - 1)], var[prev])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = (p[nxt] - p[prev]) / dt[:, None]
+        v_var = np.clip(var[prev] + var[nxt] - 2.0 * cov, 0.0, None) / (dt * dt)
+    moved = dt > 1e-9
+    return np.where(moved[:, None], v, 0.0), np.where(moved, v_var, np.inf)
+
+
+def _along(axis_rad: FloatArray) -> FloatArray:
+    """Unit vectors (n, 2: east, north) of bearings."""
+    return np.stack([np.sin(axis_rad), np.cos(axis_rad)], axis=1)
+
+
+def smooth_tracks(
+    track_ids: ArrayLike,
+    times: ArrayLike,
+    points_en: ArrayLike,
+    noise_m: ArrayLike,
+    *,
+    lateral_m: ArrayLike | None = None,
+    axis_deg: ArrayLike | None = None,
+    jerk: float = JERK,
+    causal: bool = False,
+    max_gap_s: float = 2.0,
+    max_speed_mps: float = 70.0,
+) -> Smoothed:
+    """Smooth every track's positions (n, 2) (see the module). ``noise_m`` (n,): the
+    1-sigma error along ``axis_deg`` (n,, a bearing; default the bearing of the point
+    from the origin, i.e. the line of sight of a sensor there); ``lateral_m``: across
+    it (default ``noise_m``); ``jerk``: the white jerk's spectral density is jerk^2
+    (m^2 / s^5)."""
+    ids = np.asarray(track_ids)
+    t_all = np.asarray(times, dtype=float)
+    p_all = np.asarray(points_en, dtype=float).reshape(-1, 2)
+    n = len(t_all)
+    s_all = np.broadcast_to(np.asarray(noise_m, dtype=float), (n,))
+    lat_all = s_all if lateral_m is None else np.broadcast_to(np.asarray(lateral_m, float), (n,))
+    if axis_deg is None:
+        ax_all = np.arctan2(p_all[:, 0], p_all[:, 1])
+    else:
+        ax_all = np.radians(np.broadcast_to(np.asarray(axis_deg, float), (n,)))
+    out_p = np.full((n, 2), np.nan)
+    out_v = np.full((n, 2), np.nan)
+    out_sd = np.full((n, 2), np.nan)
+    out_vsd = np.full((n, 2), np.nan)
+    out_ax = np.full((n, 2), np.nan)
+    out_z = np.full(n, np.nan)
+    out_seg = np.full(n, -1, np.int64)
+    ok = (
+        np.isfinite(p_all).all(axis=1)
+        & np.isfinite(t_all)
+        & np.isfinite(s_all)
+        & np.isfinite(lat_all)
+        & np.isfinite(ax_all)
+    )
+    if not ok.any():
+        return Smoothed(out_p, out_v, out_sd, out_vsd, out_ax, out_z, out_seg)
+    rows = np.flatnonzero(ok)
+    codes = pd.factorize(ids[rows])[0]
+    order = np.lexsort((t_all[rows], codes))
+    r = rows[order]
+    t, p = t_all[r], p_all[r]
+    s = np.maximum(s_all[r], 1e-3)
+    lat = np.clip(lat_all[r], 1e-3, None)
+    u = _along(ax_all[r])
+    seg = _segments(codes[order], t, p, s, max_gap_s, max_speed_mps)
+    run = _filter if causal else _smooth
+    sp, v, sd, v_sd, z2 = run(t, p, s, lat, u, seg, jerk * jerk)
+    out_p[r], out_v[r], out_sd[r], out_vsd[r], out_z[r] = sp, v, sd, v_sd, z2
+    out_seg[r] = seg
+    out_ax[r] = u
+    return Smoothed(out_p, out_v, out_sd, out_vsd, out_ax, out_z, out_seg)
+
+
+def _smooth(
+    t: FloatArray,
+    p: FloatArray,
+    s: FloatArray,
+    lat: FloatArray,
+    u: FloatArray,
+    seg: NDArray,
+    q: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The banded smoother (rows sorted by segment and time)."""
+    w = 1.0 / (s * s)
+    factor = cholesky_banded(_band(t, seg, w, q), lower=False, check_finite=False)
+    sp = cho_solve_banded((factor, False), p * w[:, None], check_finite=False)
+    var, band = _inverse_band(factor, seg)
+    # the same linear smoother applied to the across-sight noise, smaller by lat / s
+    # on every row: its variance scales alike (rows nearby have nearly the same ratio)
+    ratio = np.stack([np.ones(len(s)), np.minimum(lat / s, 1.0)], axis=1)
+    sd = np.sqrt(var)[:, None] * ratio
+    # residuals along the sight line against their variance s^2 (1 - leverage)
+    res = np.einsum("ij,ij->i", p - sp, u)
+    free = 1.0 - var * w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z2 = np.where(free > 0.1, res * res * w / free, np.nan)  # not a row alone
+    v, v_var = _velocity(t, sp, seg, var, band)
+    return sp, v, sd, np.sqrt(v_var)[:, None] * ratio, z2
+
+
+def _transition(dt: FloatArray, q: float) -> tuple[FloatArray, FloatArray]:
+    """State transition and process noise (k, 6, 6) of the constant-acceleration model
+    over steps dt (k,), state (e, n, ve, vn, ae, an), white jerk of density q."""
+    k = len(dt)
+    f = np.tile(np.eye(6), (k, 1, 1))
+    qq = np.zeros((k, 6, 6))
+    # per axis: [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]
+    powers = {(0, 0): (5, 20.0), (0, 1): (4, 8.0), (0, 2): (3, 6.0), (1, 1): (3, 3.0)}
+    powers |= {(1, 2): (2, 2.0), (2, 2): (1, 1.0)}
+    for axis in (0, 1):
+        pos, vel, acc = axis, 2 + axis, 4 + axis
+        f[:, pos, vel] = f[:, vel, acc] = dt
+        f[:, pos, acc] = 0.5 * dt * dt
+        idx = (pos, vel, acc)
+        for (a, b), (power, div) in powers.items():
+            qq[:, idx[a], idx[b]] = qq[:, idx[b], idx[a]] = q * dt**power / div
+    return f, qq
+
+
+def _filter(
+    t: FloatArray,
+    p: FloatArray,
+    s: FloatArray,
+    lat: FloatArray,
+    u: FloatArray,
+    seg: NDArray,
+    q: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The Kalman filter of the constant-acceleration model over all segments at once
+    (rows sorted by segment and time)."""
+    from simdkalman.primitives import predict, predict_observation, update
+
+    n = len(t)
+    starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    lengths = np.diff(np.r_[starts, n])
+    lanes = np.argsort(-lengths, kind="stable")  # longest first: step j runs a prefix
+    lane_start, lane_len = starts[lanes], lengths[lanes]
+    # each row's 2 x 2 noise: s^2 along u, lat^2 across
+    across = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    cov = (s * s)[:, None, None] * np.einsum("ni,nj->nij", u, u)
+    cov += (lat * lat)[:, None, None] * np.einsum("ni,nj->nij", across, across)
+    h = np.zeros((2, 6))
+    h[0, 0] = h[1, 1] = 1.0
+    first = lane_start
+    m = np.zeros((len(lanes), 6, 1))
+    m[:, :2, 0] = p[first]
+    pc = np.zeros((len(lanes), 6, 6))
+    pc[:, :2, :2] = cov[first]
+    pc[:, 2, 2] = pc[:, 3, 3] = 15.0**2  # a vehicle's speed before it is seen
+    pc[:, 4, 4] = pc[:, 5, 5] = 3.0**2  # and its acceleration
+    sp, v, sd, v_sd = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    z2 = np.empty(n)
+    for j in range(int(lane_len.max())):
+        k = int(np.count_nonzero(lane_len > j))  # the lanes still running
+        idx = lane_start[:k] + j
+        m, pc = m[:k], pc[:k]
+        if j > 0:
+            m, pc = predict(m, pc, *_transition(t[idx] - t[idx - 1], q))
+        y = p[idx][:, :, None]
+        r_j = cov[idx]
+        along, side = u[idx], across[idx]
+        if j > 0:
+            obs_m, obs_c = predict_observation(m, pc, h, r_j)
+            innov = np.einsum("ki,ki->k", y[:, :, 0] - obs_m[:, :, 0], along)
+            z2[idx] = innov**2 / np.einsum("ki,kij,kj->k", along, obs_c, along)
+        else:
+            z2[idx] = np.nan  # the first row is its own prediction
+        m, pc = update(m, pc, h, r_j, y)
+        sp[idx] = m[:, :2, 0]
+        v[idx] = m[:, 2:4, 0]
+        pos = pc[:, :2, :2]
+        sd[idx, 0] = np.sqrt(np.einsum("ki,kij,kj->k", along, pos, along))
+        sd[idx, 1] = np.sqrt(np.einsum("ki,kij,kj->k", side, pos, side))
+        vel = pc[:, 2:4, 2:4]
+        v_sd[idx, 0] = np.sqrt(np.einsum("ki,kij,kj->k", along, vel, along))
+        v_sd[idx, 1] = np.sqrt(np.einsum("ki,kij,kj->k", side, vel, side))
+    return sp, v, sd, v_sd, z2
