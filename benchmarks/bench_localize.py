@@ -49,6 +49,7 @@ import functools
 import inspect
 import itertools
 import math
+import subprocess
 import tempfile
 import time
 from collections.abc import Callable
@@ -95,6 +96,30 @@ MODES: dict[str, dict[str, bool]] = {
 NEW_COLUMNS = ("speed_mps", "heading_deg", "length_m", "width_m", "height_m", "sigma_m")
 
 Localizer = Callable[[CalibratedCamera, pd.DataFrame], pd.DataFrame]
+
+
+def source() -> dict[str, Any]:
+    """Which roadsync was measured: its path, the commit of its checkout and whether
+    the localiser's files differ from that commit."""
+    import roadsync
+
+    where = Path(roadsync.__file__).resolve().parent
+    out: dict[str, Any] = {"roadsync_path": str(where)}
+    try:
+        git = ["git", "-C", str(where)]
+        out["commit"] = subprocess.run(
+            [*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            [*git, "status", "--porcelain", "--", str(where / "localize")],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        out["localize_uncommitted_changes"] = bool(dirty)
+    except (OSError, subprocess.CalledProcessError):
+        out["commit"] = None
+    return out
 
 
 def _call(cam: CalibratedCamera, tracks: pd.DataFrame, kw: dict[str, bool]) -> pd.DataFrame:
@@ -428,6 +453,7 @@ def main() -> None:
     data = {
         "modes_available": {k: v is not None for k, v in modes.items()},
         "localize_tracks_signature": str(inspect.signature(localize_tracks)),
+        "source": source(),
         "seeds": seeds,
         "oracle": oracle_rows,
         "fitted": fitted_rows,
