@@ -222,17 +222,39 @@ def position_differences(streamed: Path, whole: Path) -> dict[str, Any]:
     }
 
 
-def accuracy(work: Path, presets: list[str], seconds: float, chunk_rows: int) -> dict[str, Any]:
-    """Footprint-centre RMSE within 60 m against the generator's truth (the true
-    camera), the whole file localised at once against streamed with the command's
-    windows, chunks of ``chunk_rows`` (small: many chunk edges), per camera."""
+def _streamed(
+    work: Path, camera: Any, tracks: pd.DataFrame, windows: tuple[float, float], chunk_rows: int
+) -> tuple[pd.DataFrame, str | None]:
+    """``tracks`` localised by the streaming path (written in the file's order, read
+    back in the order given) and why it was not streamed, if it was not."""
     import numpy as np
     import pandas as pd
 
     from roadsync.io.stream import localize_stream
+
+    order = np.argsort(tracks["row"].to_numpy(), kind="stable")  # the file's order
+    src, dst = work / "acc-tracks.csv", work / "acc-positions.parquet"
+    tracks.iloc[order].drop(columns=["row"]).to_csv(src, index=False)
+    summary = localize_stream(
+        camera, src, dst, chunk_rows=chunk_rows, context_s=windows[0], lookahead_s=windows[1]
+    )
+    back = np.empty_like(order)
+    back[order] = np.arange(len(order))
+    return pd.read_parquet(dst).iloc[back].reset_index(drop=True), summary.whole_file
+
+
+def accuracy(work: Path, presets: list[str], seconds: float, chunk_rows: int) -> dict[str, Any]:
+    """Footprint-centre RMSE within 60 m against the generator's truth (the true
+    camera), the whole file localised at once against streamed with the command's
+    windows (and with 10 s of context and 5 s of look-ahead), chunks of ``chunk_rows``
+    (small: many chunk edges), per camera."""
+    import numpy as np
+
+    from roadsync.io.stream import CONTEXT_S, LOOKAHEAD_S
     from roadsync.sim import PRESETS, simulate_to
     from roadsync.sim.truth_eval import Truth, camera_truth_rows, localised_rows, oracle_camera
 
+    windows = [(CONTEXT_S, LOOKAHEAD_S), (10.0, 5.0)]
     out: dict[str, Any] = {}
     for preset in [p for p in presets if p in PRESETS]:
         site = simulate_to(work / f"acc-{preset}", preset=preset, seed=0, duration_s=seconds)
@@ -241,35 +263,28 @@ def accuracy(work: Path, presets: list[str], seconds: float, chunk_rows: int) ->
         for cam_id in truth.meta["cameras"]:
             cam = oracle_camera(truth, cam_id)
             rows = camera_truth_rows(truth, cam_id)
-            notes: list[str] = []
-
-            def streamed(camera: Any, tracks: pd.DataFrame, notes: list[str] = notes) -> Any:
-                order = np.argsort(tracks["row"].to_numpy(), kind="stable")  # file order
-                src = work / "acc-tracks.csv"
-                tracks.iloc[order].drop(columns=["row"]).to_csv(src, index=False)
-                dst = work / "acc-positions.parquet"
-                summary = localize_stream(camera, src, dst, chunk_rows=chunk_rows)
-                if summary.whole_file:
-                    notes.append(summary.whole_file)
-                res = pd.read_parquet(dst)
-                back = np.empty_like(order)
-                back[order] = np.arange(len(order))
-                return res.iloc[back].reset_index(drop=True)
-
-            figures = {}
-            for name, loc in (("whole_file", None), ("streamed", streamed)):
-                got = localised_rows(truth, cam, rows=rows, localize=loc)
-                near = got["scored"].to_numpy(bool) & (got["distance_m"].to_numpy() <= 60.0)
-                figures[f"{name}_rmse_m"] = round(
-                    float(np.sqrt(np.mean(got.loc[near, "error_m"].to_numpy() ** 2))), 4
-                )
-            figures["ratio"] = round(figures["streamed_rmse_m"] / figures["whole_file_rmse_m"], 3)
-            figures["rows"] = len(rows)
-            if notes:
-                figures["not_streamed"] = notes[0]
+            got = localised_rows(truth, cam, rows=rows)
+            near = got["scored"].to_numpy(bool) & (got["distance_m"].to_numpy() <= 60.0)
+            whole = float(np.sqrt(np.mean(got.loc[near, "error_m"].to_numpy() ** 2)))
+            figures: dict[str, Any] = {"rows": len(rows), "whole_file_rmse_m": round(whole, 4)}
+            for w in windows:
+                loc, note = _streamed(work, cam, rows_for_localiser(rows), w, chunk_rows)
+                got = localised_rows(truth, cam, rows=rows, localize=lambda _c, _t, r=loc: r)
+                err = got.loc[near, "error_m"].to_numpy()
+                key = f"streamed_{w[0]:g}s_{w[1]:g}s"
+                figures[f"{key}_rmse_m"] = round(float(np.sqrt(np.mean(err**2))), 4)
+                figures[f"{key}_ratio"] = round(figures[f"{key}_rmse_m"] / whole, 3)
+                if note:
+                    figures[f"{key}_not_streamed"] = note
             per_cam[cam_id] = figures
         out[preset] = per_cam
     return out
+
+
+def rows_for_localiser(rows: pd.DataFrame) -> pd.DataFrame:
+    """The camera's columns of :func:`camera_truth_rows` (what localised_rows passes)."""
+    truth_cols = {"vehicle_id", "kind", "site_t", "distance_m"}
+    return rows[[c for c in rows.columns if c not in truth_cols and not c.startswith("true_")]]
 
 
 def baseline_tree(work: Path, commit: str) -> Path:

@@ -408,13 +408,13 @@ def localize(
         500_000, "--chunk-rows", min=1, help="Rows read and localised at a time."
     ),
     context_s: float = typer.Option(
-        10.0, "--context-s", min=0.0, help="Seconds of earlier rows localised with each chunk."
+        60.0, "--context-s", min=0.0, help="Seconds of earlier rows localised with each chunk."
     ),
     lookahead_s: float | None = typer.Option(
         None,
         "--lookahead-s",
         min=0.0,
-        help="Seconds of rows held back for the next chunk (default 5; 0 with --causal).",
+        help="Seconds of rows held back for the next chunk (default 60; 0 with --causal).",
     ),
     causal: bool = typer.Option(
         False, "--causal", help="No look-ahead: each row from the rows before it (live use)."

@@ -7,6 +7,7 @@ import functools
 import inspect
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -173,7 +174,7 @@ def test_intersection_with_queues_equals_whole_file_given_its_span(
 ) -> None:
     """Queued vehicles take their heading from when they last moved (or will move), any
     time away: with context and look-ahead over the file's span, small chunks change
-    nothing; the default windows stay within centimetres for most rows."""
+    nothing; windows of 10 s and 5 s stay within centimetres for most rows."""
     cam, df = intersection
     src = _write(df, tmp_path / "tracks.csv")
     whole = _whole_file(cam, src)
@@ -182,7 +183,9 @@ def test_intersection_with_queues_equals_whole_file_given_its_span(
         cam, src, out, chunk_rows=611, context_s=30.0, lookahead_s=30.0, localizer=PER_BOX
     )
     _same_rows(_read_out(out), whole)
-    localize_stream(cam, src, out, chunk_rows=611, localizer=PER_BOX)  # 10 s before, 5 after
+    localize_stream(
+        cam, src, out, chunk_rows=611, context_s=10.0, lookahead_s=5.0, localizer=PER_BOX
+    )
     got = _read_out(out)
     moved = np.hypot(got["east_m"] - whole["east_m"], got["north_m"] - whole["north_m"])
     assert np.nanquantile(moved, 0.9) < 0.05
@@ -256,7 +259,9 @@ def test_file_out_of_time_order_is_localised_whole(
     by_track = df.sort_values(["track_id", "timestamp"], kind="stable").reset_index(drop=True)
     src = _write(by_track, tmp_path / "tracks.csv")
     out = tmp_path / "pos.csv"
-    summary = localize_stream(cam, src, out, chunk_rows=500, localizer=PER_BOX)
+    summary = localize_stream(
+        cam, src, out, chunk_rows=500, context_s=5.0, lookahead_s=5.0, localizer=PER_BOX
+    )
     assert summary.whole_file is not None and "earlier than a row above it" in summary.whole_file
     assert summary.calls == 1
     _same_rows(_read_out(out), _whole_file(cam, src))
@@ -300,7 +305,9 @@ def test_bad_row_in_a_later_chunk_names_the_file_row_and_leaves_nothing(
         return localize_tracks(camera, tracks)
 
     with pytest.raises(InputError) as exc:
-        localize_stream(cam, src, out, chunk_rows=500, localizer=counting)
+        localize_stream(
+            cam, src, out, chunk_rows=500, context_s=5.0, lookahead_s=5.0, localizer=counting
+        )
     _check(exc, src, row, column)
     assert len(calls) >= 2  # earlier chunks had been written
     _no_leftovers(tmp_path, {src.name})
@@ -547,7 +554,7 @@ def test_extra_columns_pass_through_after_the_contracts(
 
     for suffix in (".csv", ".parquet"):
         out = tmp_path / f"pos{suffix}"
-        localize_stream(cam, src, out, chunk_rows=999, localizer=richer)
+        localize_stream(cam, src, out, chunk_rows=999, lookahead_s=5.0, localizer=richer)
         got = _read_out(out)
         assert list(got.columns[:5]) == ["timestamp", "track_id", "lat", "lon", "sigma_m"]
         assert {"speed_mps", "east_m", "north_m", "flag"} <= set(got.columns)
@@ -588,9 +595,23 @@ def test_cli_streams_and_notes_a_file_out_of_order(
     assert f"{len(df)} rows" in res.output and "note:" not in res.output
     assert len(pd.read_parquet(out)) == len(df)
     by_track = _write(df.sort_values(["track_id", "timestamp"]), tmp_path / "sorted.csv")
-    res = CliRunner().invoke(app, [*args[:-1], str(by_track), "--out", str(tmp_path / "p2.csv")])
+    res = CliRunner().invoke(
+        app, [*args[:-1], str(by_track), "--out", str(tmp_path / "p2.csv"), "--context-s", "5"]
+    )
     assert res.exit_code == 0, res.output
     assert "note:" in res.output and "whole table" in res.output
+
+
+def test_cli_defaults_are_the_librarys() -> None:
+    import typer.main
+
+    from roadsync.io import stream
+
+    command: Any = typer.main.get_command(app)
+    params = {p.name: p.default for p in command.commands["localize"].params}
+    assert params["chunk_rows"] == stream.CHUNK_ROWS
+    assert params["context_s"] == stream.CONTEXT_S
+    assert params["lookahead_s"] is None  # stream.LOOKAHEAD_S, or 0 with --causal
 
 
 def test_cli_causal_needs_a_localiser_with_a_causal_mode(

@@ -82,8 +82,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 CHUNK_ROWS = 500_000  # rows read, checked and localised at a time
-CONTEXT_S = 10.0  # seconds of rows before those written, localised with them
-LOOKAHEAD_S = 5.0  # seconds of rows held back, written once the rows after them are read
+# Seconds of rows localised with those written, before them (context) and after them
+# (look-ahead, held back until read). A red light's length: a vehicle queued that long
+# keeps its approach and its driving off, where its heading and (without a class) its
+# size show. Measured (benchmarks/bench_localize_cli.py, 5,000-row chunks: an edge every
+# 20 s): 60/60 s within 0.3 % of the whole file's RMSE on the class-free intersection,
+# 10/5 s up to 3.5 times it; each call localises these rows once more (at 230 rows/s
+# and 500,000-row chunks, 5 % more work).
+CONTEXT_S = 60.0
+LOOKAHEAD_S = 60.0
 
 OUTPUT_FIRST = ("timestamp", "track_id", "lat", "lon")  # the contract's columns, in order
 # the columns read from a camera-track file (others are not the localiser's)
