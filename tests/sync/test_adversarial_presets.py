@@ -96,8 +96,16 @@ def test_sparse_long_focus_error_band(tmp_path: Path) -> None:
     o = res.outcomes["cam-long"]
     assert o.camera is not None and o.status != "failed", o.fit.get("reasons")
     e = localisation_errors(truth, o.camera, t_min=FIT_S, max_dist_m=None)
-    best = localisation_errors(
-        truth, oracle_camera(truth, "cam-long"), t_min=FIT_S, max_dist_m=None, unbiased_boxes=True
-    )
     assert e["rmse_m"] <= 1.6, e["rmse_m"]
+    # the calibration against the best a camera can do, box by box (smoothing averages
+    # the boxes' noise away, not the calibration's error)
+    e = localisation_errors(truth, o.camera, t_min=FIT_S, max_dist_m=None, smooth=False)
+    best = localisation_errors(
+        truth,
+        oracle_camera(truth, "cam-long"),
+        t_min=FIT_S,
+        max_dist_m=None,
+        unbiased_boxes=True,
+        smooth=False,
+    )
     assert e["rmse_m"] <= 1.6 * best["rmse_m"], (e["rmse_m"], best["rmse_m"])

@@ -18,6 +18,7 @@ __all__ = [
     "lane_headings",
     "near_reliable",
     "segments",
+    "sort_by_track",
     "track_headings",
 ]
 
@@ -101,6 +102,16 @@ def lane_headings(
     return _flow_headings(points_en, heading_deg, query_en, cell_m)
 
 
+def sort_by_track(codes: NDArray, times: FloatArray) -> NDArray:
+    """The order of rows by (track code, time); the identity, found in one pass, for
+    rows that are in that order already (as the localiser hands them on)."""
+    if len(codes) > 1:
+        dc = np.diff(codes)
+        if (dc >= 0).all() and ((dc > 0) | (np.diff(times) >= 0)).all():
+            return np.arange(len(codes))
+    return np.lexsort((times, codes))
+
+
 def _by_track(
     track_ids: ArrayLike, times: ArrayLike
 ) -> tuple[NDArray, NDArray, FloatArray, NDArray, NDArray]:
@@ -108,7 +119,7 @@ def _by_track(
     first and last sorted index of each row's track."""
     t = np.asarray(times, dtype=float)
     codes = pd.factorize(np.asarray(track_ids))[0]  # hashing: strings sort slowly
-    order = np.lexsort((t, codes))
+    order = sort_by_track(codes, t)
     sc = codes[order]
     starts, stops = segments(sc)
     seg = np.repeat(np.arange(len(starts)), stops - starts)

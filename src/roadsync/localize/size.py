@@ -183,6 +183,10 @@ def unknown_class(tracks: pd.DataFrame) -> NDArray[np.bool_]:
 # the classes a class-free track may be, with their shares in urban traffic (a weak
 # preference: the boxes decide where they can)
 CANDIDATES = {"car": 0.6, "van": 0.15, "truck": 0.15, "bus": 0.1}
+# and how much better (-2 log) a kind other than a car must explain a track's boxes to
+# be taken: measured on the real site's cameras (calibrated, not true ones), whose small
+# errors of scale let a car's boxes fit a van's or a truck's size a little better
+OTHER_MARGIN = 4.0
 MAX_ROWS_PER_TRACK = 24  # whole boxes per track the estimate uses, spread over its time
 
 
@@ -218,9 +222,12 @@ def track_sizes(
     b = np.asarray(boxes, dtype=float)
     m = BORDER_MARGIN_PX
     whole = (b[:, 0] > m) & (b[:, 1] > m) & (b[:, 2] < cam.width - m) & (b[:, 3] < cam.height - m)
-    # whole boxes only: a box cut by the border is explained by any size once placed
-    # from its other edges (a vehicle cut for its whole track keeps the car's size)
-    rows = _spread_rows(codes, times, whole & np.isfinite(heading) & np.isfinite(b).all(axis=1))
+    # whole boxes only: a box cut by the border, placed from its other edges, is
+    # explained by almost any size (measured: letting a track seen only cut choose its
+    # kind from its cut boxes placed cars of the real site as trucks, metres off), so a
+    # vehicle cut for its whole track keeps the car's size
+    usable = np.isfinite(heading) & np.isfinite(b).all(axis=1)
+    rows = _spread_rows(codes, times, usable & whole)
     known = np.full(n, "", dtype=object)
     if "class" in tracks.columns:
         first = np.full(n, -1)
@@ -237,17 +244,16 @@ def track_sizes(
         size, sd, evidence = estimate_track_sizes(
             cam, sub_boxes, sub_codes, sub_heading, prior, prior_sd, whole=np.ones(len(rows), bool)
         )
-        score = evidence - 2.0 * np.log(share)
+        score = evidence - 2.0 * np.log(share) + (0.0 if cls == "car" else OTHER_MARGIN)
         take = (known == "") & (score < best)
         best_size[take], best_sd[take], best[take] = size[take], sd[take], score[take]
+    # a known class keeps its prior: measured on the real site (calibrated cameras),
+    # estimating a classed vehicle's size from its boxes placed it worse (cam-south2
+    # within 60 m: 0.65 m against 0.54 m with the class's typical size)
     for cls in {str(x) for x in known if x}:
         sel = known == cls
-        prior = np.tile(np.array(SIZE_PRIORS[cls]), (n, 1))
-        prior_sd = np.tile(np.array(SIZE_PRIOR_SD[cls]), (n, 1))
-        size, sd, _ = estimate_track_sizes(
-            cam, sub_boxes, sub_codes, sub_heading, prior, prior_sd, whole=np.ones(len(rows), bool)
-        )
-        best_size[sel], best_sd[sel] = size[sel], sd[sel]
+        best_size[sel] = SIZE_PRIORS[cls]
+        best_sd[sel] = SIZE_PRIOR_SD[cls]
     # a track with no usable box: the likeliest kind's prior is the car's
     unseen = ~np.isin(np.arange(n), sub_codes) & (known == "")
     best_size[unseen] = SIZE_PRIORS["car"]

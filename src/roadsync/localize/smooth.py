@@ -40,6 +40,8 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
+from roadsync.localize.motion import sort_by_track
+
 __all__ = ["Smoothed", "noise_scale", "smooth_tracks"]
 
 FloatArray = NDArray[np.float64]
@@ -147,28 +149,27 @@ def _band(t: FloatArray, seg: NDArray, w: FloatArray, q: float) -> FloatArray:
     ab[d] = w
     if n <= d:
         return ab
-    same = np.ones(n - d, bool)
+    m_rows = n - d  # windows of rows j..j+d, j = 0..n-d-1
+    tt = [t[m : m_rows + m] for m in range(d + 1)]
+    valid = np.ones(m_rows, bool)
     for m in range(1, d + 1):
-        same &= seg[m : n - d + m] == seg[: n - d]
-    first = np.flatnonzero(same)
-    tt = np.stack([t[first + m] for m in range(d + 1)], axis=1)
-    gaps = np.diff(tt, axis=1)
-    keep = (gaps > 1e-6).all(axis=1)
-    first, tt = first[keep], tt[keep]
-    c = np.full((len(first), d + 1), float(math.factorial(d)))
+        valid &= (seg[m : m_rows + m] == seg[:m_rows]) & (tt[m] - tt[m - 1] > 1e-6)
+    c = []
     for a in range(d + 1):
+        den = np.ones(m_rows)
         for m in range(d + 1):
             if m != a:
-                c[:, a] /= tt[:, a] - tt[:, m]
+                den *= np.where(valid, tt[a] - tt[m], 1.0)
+        c.append(math.factorial(d) / den)
     # a B-spline of unit mass over the span (its knots evenly spread): the derivative's
     # white noise q gives its weighted mean the variance q * B_2d(d) * d / span
-    var = q * _bspline_centre(2 * d) * d / (tt[:, -1] - tt[:, 0])
-    k = 1.0 / var
+    span = np.where(valid, tt[d] - tt[0], 1.0)
+    k = np.where(valid, span / (q * _bspline_centre(2 * d) * d), 0.0)
     for a in range(d + 1):
+        ka = k * c[a]
         for b in range(a, d + 1):
-            # A[row, row + (b - a)] with row = first + a: distinct rows for each (a, b),
-            # so a plain indexed add accumulates correctly
-            ab[d - (b - a), first + b] += k * c[:, a] * c[:, b]
+            # A[j + a, j + b] for window j: row j + a, stored at column j + b
+            ab[d - (b - a), b : m_rows + b] += ka * c[b]
     return ab
 
 
@@ -285,7 +286,7 @@ def smooth_tracks(
         return Smoothed(out_p, out_v, out_sd, out_vsd, out_ax, out_z, out_seg)
     rows = np.flatnonzero(ok)
     codes = pd.factorize(ids[rows])[0]
-    order = np.lexsort((t_all[rows], codes))
+    order = sort_by_track(codes, t_all[rows])
     r = rows[order]
     t, p = t_all[r], p_all[r]
     s = np.maximum(s_all[r], 1e-3)

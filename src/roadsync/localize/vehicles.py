@@ -9,7 +9,7 @@ bottom centre instead).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
@@ -31,6 +31,7 @@ from roadsync.localize.motion import (
     bridge_weak_rows,
     fill_forward,
     near_reliable,
+    sort_by_track,
     track_headings,
 )
 from roadsync.localize.priors import (
@@ -267,18 +268,58 @@ def estimate_vehicles(
     """Every row's vehicle: footprint centre, velocity, heading, size and its 1-sigma.
 
     Two passes over the tracks. (1) Footprints from the heading of each track's motion
-    and the class prior's size (a generic vehicle's without a class), smoothed
+    and the class prior's size (a car's without a class), smoothed
     (``smooth.smooth_tracks``, with each row's noise from the camera's geometry); the
     residuals give the factor by which that noise is off for this camera's detector.
-    (2) The heading of travel from the smoothed velocity; each track's size from all its
-    whole boxes at those headings (``sizes``: ``"unknown"`` for the tracks without a
-    known class, ``"all"``, or ``"none"``); footprints again, smoothed with the noise
-    rescaled. Boxes cut by the border are placed from the track's size and weigh less.
+    (2) The heading of travel from the smoothed velocity; with ``sizes="unknown"`` each
+    track without a known class gets the size its whole boxes show at those headings
+    (``size.track_sizes``: the likeliest of a car, van, truck or bus, fitted; a known
+    class keeps its typical size; ``"none"``: no estimate); footprints again, smoothed
+    with the noise rescaled. A box cut by the border near whole boxes of its track is
+    left to the motion; one far from any is placed from the track's size, weighing
+    less.
     ``causal``: the Kalman filter instead of the smoother, headings from the past only
-    and no per-track size (a live feed has not yet seen the track's later boxes); the
-    noise factor is still one per call. ``smooth=False``: each box on its own (cut boxes
-    bridged from their track's whole ones), the heading from its track's motion.
+    and no per-track size (a live feed has not yet seen the track's later boxes), the
+    noise not rescaled from the residuals; the directions of the lanes a standing
+    vehicle may take are still learnt from the whole call's traffic. ``smooth=False``:
+    each box on its own (cut boxes bridged from their track's whole ones), the heading
+    from its track's motion.
     """
+    keep = ["x1", "y1", "x2", "y2", "timestamp", "class", *IDEAL_COLUMNS]
+    keep += [*PRIOR_COLUMNS, *PRIOR_SD_COLUMNS]
+    codes = pd.factorize(tracks["track_id"].to_numpy())[0]
+    times = tracks["timestamp"].to_numpy(float)
+    order = sort_by_track(codes, times)
+    inner = pd.DataFrame(
+        {c: tracks[c].to_numpy()[order] for c in keep if c in tracks.columns}
+    ).assign(track_id=codes[order])
+    est = _estimate_sorted(
+        cam,
+        inner,
+        box_bias=box_bias,
+        smooth=smooth,
+        causal=causal,
+        pixel_sigma_px=pixel_sigma_px,
+        jerk=jerk,
+        sizes=sizes,
+    )
+    back = np.empty(len(order), np.int64)
+    back[order] = np.arange(len(order))
+    return VehicleEstimate(*(np.asarray(getattr(est, f.name))[back] for f in fields(est)))
+
+
+def _estimate_sorted(
+    cam: PinholeCamera,
+    tracks: pd.DataFrame,
+    *,
+    box_bias: tuple[float, ...],
+    smooth: bool,
+    causal: bool,
+    pixel_sigma_px: float | None,
+    jerk: float,
+    sizes: str,
+) -> VehicleEstimate:
+    """``estimate_vehicles`` on rows sorted by (track, time) with integer track ids."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     n = len(boxes)
@@ -336,11 +377,14 @@ def estimate_vehicles(
     along, across = _row_noise(cam, plain, points, weak, px, bridged)
     smoothed = smooth_tracks(ids, times, points, along, lateral_m=across, causal=causal, jerk=jerk)
     whole = ~weak & np.isfinite(smoothed.z2)
-    scale = float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
+    # the factor by which the modelled noise is off for this detector, from the
+    # residuals of the whole call (causal: none, a live row cannot wait for the others;
+    # the fit's own pixel noise sets the level)
+    scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
     heading = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
     estimate = np.zeros(n, bool)
     if not causal and sizes != "none":
-        estimate = unknown_class(tracks) if sizes == "unknown" else np.ones(n, bool)
+        estimate = unknown_class(tracks)
     if estimate.any():
         codes, size, sd = estimate_sizes(cam, tracks, plain, heading)
         length, width, height = (

@@ -254,9 +254,11 @@ def localisation_errors(
     t_max: float | None = None,
     max_dist_m: float | None = 60.0,
     unbiased_boxes: bool = False,
+    smooth: bool = True,
 ) -> dict[str, float]:
     """RMSE, median and p90 (m) of footprint centres against truth, on the camera's rows
-    with site time in [t_min, t_max] and true distance from the pole <= max_dist_m.
+    with site time in [t_min, t_max] and true distance from the pole <= max_dist_m
+    (localised by ``localize_tracks``, its tracks smoothed unless ``smooth`` is False).
 
     With ``unbiased_boxes`` the camera's detector bias (truth's box_offset_rel/px) is
     taken out of the boxes first: the localiser's own error, as with a perfect detector.
@@ -273,7 +275,7 @@ def localisation_errors(
         keep &= t_site <= t_max
     tracks, t_site = tracks[keep].reset_index(drop=True), t_site[keep]
     true_en = truth.vehicle_at(tracks["vehicle_id"].to_numpy(), t_site)
-    loc = localize_tracks(camera, tracks)
+    loc = localize_tracks(camera, tracks, smooth=smooth)
     est_en = truth.plane.enu(loc["lat"].to_numpy(), loc["lon"].to_numpy())
     pole = np.array([true_c["east_m"], true_c["north_m"]])
     dist = np.hypot(*(true_en - pole).T)

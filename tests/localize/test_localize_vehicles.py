@@ -1,0 +1,115 @@
+"""localize_tracks with the vehicle estimated from its track: the contract's optional
+columns, their invariances and their errors against the generator's truth (true camera,
+so the localiser alone is judged)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from roadsync.localize import localize_tracks
+from roadsync.localize.vehicles import EXTRA_COLUMNS
+from roadsync.sim import simulate_to
+from roadsync.sim.truth_eval import Truth, camera_truth_rows, localised_rows, oracle_camera
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Truth, str]:
+    site = simulate_to(tmp_path_factory.mktemp("loc") / "s", preset="default", seed=1)
+    return Truth(site.parent), "cam-north"
+
+
+def _rows(scene: tuple[Truth, str]) -> tuple[Truth, pd.DataFrame]:
+    truth, cam = scene
+    return truth, camera_truth_rows(truth, cam)
+
+
+def _tracks(rows: pd.DataFrame) -> pd.DataFrame:
+    return rows[["timestamp", "track_id", "x1", "y1", "x2", "y2", "score", "class"]]
+
+
+def test_every_localised_row_has_the_optional_columns(scene: tuple[Truth, str]) -> None:
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    out = localize_tracks(cam, _tracks(rows))
+    assert list(out.columns[:4]) == ["timestamp", "track_id", "lat", "lon"]
+    placed = out["lat"].notna()
+    for c in EXTRA_COLUMNS:
+        assert out.loc[placed, c].notna().all(), c
+        assert out.loc[~placed, c].isna().all(), c
+    assert (out.loc[placed, "sigma_m"] > 0).all()
+    assert out.loc[placed, "heading_deg"].between(0.0, 360.0).all()
+    per_box = localize_tracks(cam, _tracks(rows), smooth=False)
+    assert per_box["speed_mps"].isna().all()  # no velocity box by box
+    assert per_box.loc[placed, "sigma_m"].notna().all()
+
+
+def test_row_order_does_not_matter(scene: tuple[Truth, str]) -> None:
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    tracks = _tracks(rows).iloc[:4000]
+    base = localize_tracks(cam, tracks)
+    perm = np.random.default_rng(0).permutation(len(tracks))
+    shuffled = localize_tracks(cam, tracks.iloc[perm]).iloc[np.argsort(perm)]
+    # the same rows, to the rounding of sums taken in another order
+    np.testing.assert_allclose(shuffled["east_m"], base["east_m"], atol=1e-3)
+    np.testing.assert_allclose(shuffled["north_m"], base["north_m"], atol=1e-3)
+    for c in EXTRA_COLUMNS:
+        np.testing.assert_allclose(
+            shuffled[c].to_numpy(float), base[c].to_numpy(float), rtol=1e-3, atol=1e-3
+        )
+
+
+def test_causal_rows_do_not_depend_on_the_later_rows_of_their_track(
+    scene: tuple[Truth, str],
+) -> None:
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    tracks = _tracks(rows).reset_index(drop=True)
+    # a long moving track; its boxes after its middle moved 40 px right
+    moving = rows.groupby("track_id")["true_speed_mps"].min()
+    counts = tracks["track_id"].value_counts()
+    tid = next(t for t in counts.index if moving.get(t, 0.0) > 3.0 and counts[t] >= 60)
+    sel = np.flatnonzero((tracks["track_id"] == tid).to_numpy())
+    cut_t = tracks.loc[sel, "timestamp"].median()
+    later = sel[tracks.loc[sel, "timestamp"].to_numpy() > cut_t]
+    changed = tracks.copy()
+    changed.loc[later, ["x1", "x2"]] += 40.0
+    a = localize_tracks(cam, tracks, causal=True)
+    b = localize_tracks(cam, changed, causal=True)
+    early = sel[tracks.loc[sel, "timestamp"].to_numpy() <= cut_t]
+    # (to the rounding of the lanes' directions, which are learnt from the whole call)
+    for c in ("east_m", "north_m", "speed_mps", "heading_deg", "sigma_m"):
+        np.testing.assert_allclose(a.loc[early, c], b.loc[early, c], rtol=0, atol=1e-6)
+    moved = np.hypot(
+        a.loc[later, "east_m"] - b.loc[later, "east_m"],
+        a.loc[later, "north_m"] - b.loc[later, "north_m"],
+    )
+    assert moved.max() > 0.5  # the later rows do follow their boxes
+
+
+def test_errors_against_truth(scene: tuple[Truth, str]) -> None:
+    """Measured on this scene (true camera): within 60 m per box 0.4-0.5 m, smoothed
+    0.3 m; speed 0.2 m/s and heading 4 deg RMS for moving vehicles. Bands: smoothing
+    never worse than per box, and the figures within about 1.5x of those measured."""
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    box = localised_rows(
+        truth, cam, rows=rows, localize=lambda c, t: localize_tracks(c, t, smooth=False)
+    )
+    smooth = localised_rows(truth, cam, rows=rows)
+    near = lambda d: d[d["scored"] & (d["distance_m"] <= 60.0)]  # noqa: E731
+    rmse = lambda e: float(np.sqrt(np.mean(np.square(e))))  # noqa: E731
+    e_box, e_smooth = rmse(near(box)["error_m"]), rmse(near(smooth)["error_m"])
+    assert e_smooth <= e_box, (e_smooth, e_box)
+    assert e_smooth <= 0.5, e_smooth
+    moving = near(smooth)
+    moving = moving[moving["true_speed_mps"] > 1.0]
+    assert rmse(moving["speed_mps"] - moving["true_speed_mps"]) <= 0.35
+    turn = np.degrees(
+        np.angle(np.exp(1j * np.radians(moving["heading_deg"] - moving["true_heading_deg"])))
+    )
+    assert rmse(turn) <= 6.0
+    inside = (near(smooth)["error_m"] <= near(smooth)["sigma_m"]).mean()
+    assert 0.55 <= inside <= 0.9, inside
