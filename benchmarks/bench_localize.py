@@ -230,6 +230,20 @@ def worst_track(rows: pd.DataFrame, image_height: int) -> dict[str, Any]:
     }
 
 
+_POSITION_KEYS = ("n", "rmse_m", "median_m", "p90_m")
+
+
+def _rounded(x: Any) -> Any:
+    """Floats to 4 decimals (a results file a reader can open), recursively."""
+    if isinstance(x, dict):
+        return {k: _rounded(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_rounded(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return None if not np.isfinite(x) else round(float(x), 4)
+    return x
+
+
 def camera_figures(rows: pd.DataFrame, image_height: int, long_focus: bool) -> dict[str, Any]:
     """Every figure of one camera in one mode (see the module)."""
     scored = rows[rows["scored"].to_numpy(bool)]
@@ -237,7 +251,7 @@ def camera_figures(rows: pd.DataFrame, image_height: int, long_focus: bool) -> d
     near = scored[d <= 60.0]
     out: dict[str, Any] = {
         "within_60m": range_figures(near),
-        "all": range_figures(scored),
+        "all": {k: v for k, v in range_figures(scored).items() if k in _POSITION_KEYS},
         "worst_track": worst_track(near, image_height),
         "by_class_rmse_60m": {
             str(k): _rmse(v.to_numpy(float)) for k, v in near.groupby("true_class")["error_m"]
@@ -459,7 +473,7 @@ def main() -> None:
         "fitted": fitted_rows,
         "acceptance": acceptance(oracle_rows),
     }
-    out = write_result("localize-quick" if args.quick else "localize", data)
+    out = write_result("localize-quick" if args.quick else "localize", _rounded(data))
     print(f"wrote {out}")
 
 
