@@ -4,7 +4,7 @@ The class-free scene (seed 0, 60 s: a trailer and a truck stand cut by the image
 bottom edge, no class column) and the long-focus highway (seed 0, 60 s), localised per
 box, smoothed along the track and causally. The bands are what
 ``benchmarks/bench_localize.py``'s figures give on these scenes at the localiser of
-b5d8331, with a margin (each test says both). Issue 12's targets that this localiser
+0ecae1d, with a margin (each test says both). Issue 12's targets that this localiser
 does not meet are strict xfails with the measured figure: they fail once it meets them,
 to be made plain tests then.
 """
@@ -132,7 +132,7 @@ def test_smoothed_columns_and_rows(class_free: Scene) -> None:
 
 
 def test_smoothed_bands_on_the_class_free_scene(class_free: Scene) -> None:
-    """Smoothed, true camera, within 60 m. Measured at b5d8331: cars 0.11-0.18 m RMS per
+    """Smoothed, true camera, within 60 m. Measured at 0ecae1d: cars 0.11-0.18 m RMS per
     camera (per box 0.35-0.40), 94-99 % of the tracks with a median error <= 1.5 m;
     the heavy vehicles standing cut by the bottom edge on cam-north and cam-west, whose
     tracks have whole boxes, 1.6 and 1.2 m RMS (per box 6.8 and 6.2 m). Bands: cars
@@ -160,7 +160,7 @@ def test_smoothed_bands_on_the_class_free_scene(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at b5d8331: cam-south's trailer, cut by the bottom "
+    reason="issue 12 target not met at 0ecae1d: cam-south's trailer, cut by the bottom "
     "edge for its whole stay, is 12.3 m off smoothed as per box (cam-south 2.55 m RMS; "
     "worst track medians 1.5-12.4 m)",
 )
@@ -184,7 +184,7 @@ def _motion_errors(s: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_speed_and_heading_of_moving_vehicles(class_free: Scene) -> None:
-    """Moving vehicles (true speed > 1 m/s) within 60 m, smoothed. Measured at b5d8331:
+    """Moving vehicles (true speed > 1 m/s) within 60 m, smoothed. Measured at 0ecae1d:
     speed 0.17-0.27 m/s RMS (issue 12's target 0.5), heading 2.9-5.6 deg RMS with a
     median error of 0.3-0.6 deg (the RMS from slow vehicles). Bands: speed < 0.4 m/s,
     heading RMS < 8 deg, median < 1 deg."""
@@ -200,7 +200,7 @@ def test_speed_and_heading_of_moving_vehicles(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at b5d8331: heading 3.3-5.6 deg RMS on three cameras",
+    reason="issue 12 target not met at 0ecae1d: heading 3.3-5.6 deg RMS on three cameras",
 )
 def test_issue_12_heading_target(class_free: Scene) -> None:
     """Issue 12: heading RMSE <= 3 deg for moving vehicles within 60 m."""
@@ -226,7 +226,7 @@ def _coverage(scene: Scene) -> tuple[float, float]:
 def test_sigma_coverage_band(class_free: Scene) -> None:
     """sigma_m is meant as the 1-sigma of the 2D error (sqrt(sigma_e^2 + sigma_n^2)):
     for a Gaussian error 63 % of rows within it, 68 % of each axis within sigma_m /
-    sqrt 2 (a per-axis sigma would give 39 %). Measured at b5d8331: 84 % and 84 %
+    sqrt 2 (a per-axis sigma would give 39 %). Measured at 0ecae1d: 84 % and 84 %
     (sigma_m too wide for most rows, too narrow for the cut heavy vehicles). Band:
     70-95 % (both)."""
     radial, axis = _coverage(class_free)
@@ -237,7 +237,7 @@ def test_sigma_coverage_band(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at b5d8331: 84 % of rows within sigma_m (asked 60-75 %)",
+    reason="issue 12 target not met at 0ecae1d: 84 % of rows within sigma_m (asked 60-75 %)",
 )
 def test_issue_12_sigma_target(class_free: Scene) -> None:
     radial, _ = _coverage(class_free)
@@ -245,8 +245,8 @@ def test_issue_12_sigma_target(class_free: Scene) -> None:
 
 
 def test_causal_bands(class_free: Scene) -> None:
-    """Causal, within 60 m. Measured at b5d8331: RMSE 1.00-1.05 x per box (1.2-2.7 m),
-    speed 1.0-1.6 m/s RMS. Bands: under 1.15 x per box, speed < 2 m/s."""
+    """Causal, within 60 m. Measured at 0ecae1d: RMSE 1.00-1.05 x per box (1.2-2.7 m),
+    speed 0.9-1.6 m/s RMS. Bands: under 1.15 x per box, speed < 2 m/s."""
     for c in class_free.cams:
         causal = class_free.scored(c, "causal")
         assert _rmse(causal["error_m"]) < 1.15 * _rmse(class_free.scored(c, "per_box")["error_m"])
@@ -257,7 +257,7 @@ def test_causal_bands(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at b5d8331: causal 4-5.8 x the smoothed RMSE (it "
+    reason="issue 12 target not met at 0ecae1d: causal 4-5.8 x the smoothed RMSE (it "
     "places the cut heavy vehicles as per box)",
 )
 def test_issue_12_causal_target(class_free: Scene) -> None:
@@ -270,8 +270,8 @@ def test_issue_12_causal_target(class_free: Scene) -> None:
 
 def test_long_focus_far_band(long_focus: Scene) -> None:
     """Issue 12: the 160-200 m band's RMSE at least 30 % below per box, same camera.
-    Measured at b5d8331: per box 1.26 m, smoothed 0.44 m (0.35 x), causal 0.69 m
-    (0.55 x). Bands: smoothed <= 0.5 x per box, causal <= 0.7 x."""
+    Measured at 0ecae1d: per box 1.26 m, smoothed 0.44 m (0.35 x), causal 0.66 m
+    (0.53 x). Bands: smoothed <= 0.5 x per box, causal <= 0.7 x."""
     (c,) = long_focus.cams
     band = {}
     for mode in ("per_box", "smoothed", "causal"):
