@@ -10,8 +10,8 @@ camera). Each measurement is its own process, pinned to one core (``taskset``, w
 1. ``roadsync localize`` CSV -> CSV and Parquet -> Parquet (the streaming path).
 2. The same command's reading, checking, context windows and writing alone: the
    streaming library call with a localiser that only copies its input's boxes into
-   its output's columns (what the command would take with an infinitely fast
-   localiser).
+   the real localiser's output columns (what the command would take with an
+   infinitely fast localiser).
 3. The whole-file path as ``localize`` was before streaming (the whole file read by
    ``read_camera_track_file``, one ``localize_tracks`` call, ``write_csv_atomic``),
    with this tree's localiser, and ``--baseline``'s command (default: the commit before
@@ -140,34 +140,49 @@ def _rate(res: dict[str, Any], rows: int) -> dict[str, Any]:
     return {**res, "stdout": res["stdout"][-300:], "rows_per_s": round(rows / res["wall_s"])}
 
 
-def copy_localizer(camera: Any, tracks: pd.DataFrame) -> pd.DataFrame:
-    """A stand-in localiser with the real one's columns: the boxes copied, no maths."""
+def copy_localizer(columns: dict[str, str]) -> Any:
+    """A stand-in localiser with the real one's output columns (``columns``: name ->
+    dtype kind, from the real one on a sample) and no maths: every number a copy of a
+    box edge's pixels, scaled, as many digits as a computed value writes."""
     import numpy as np
     import pandas as pd
 
-    b = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    east, north = 0.05 * (b[:, 0] + b[:, 2]) - 96.0, 0.1 * b[:, 3] - 50.0
-    return pd.DataFrame(
-        {
+    def localize(camera: Any, tracks: pd.DataFrame) -> pd.DataFrame:
+        b = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+        east, north = 0.05 * (b[:, 0] + b[:, 2]) - 96.0 + 1e-9, 0.1 * b[:, 3] - 50.0 + 1e-9
+        made = {
             "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
             "track_id": tracks["track_id"].to_numpy(),
             "lat": camera.lat + north / 111_000.0,
             "lon": camera.lon + east / 96_000.0,
-            "east_m": east,
-            "north_m": north,
             "flag": np.where(np.isfinite(east), "", "above_horizon"),
         }
-    )
+        out = {}
+        for k, (name, kind) in enumerate(columns.items()):
+            if name in made:
+                out[name] = made[name]
+            elif kind == "f":
+                out[name] = (east if k % 2 else north) * (1.0 + 0.1 * k)
+            else:
+                out[name] = made["flag"]
+        return pd.DataFrame(out)
+
+    return localize
 
 
 def io_only(cameras: str, src: str, out: str, chunk_rows: int) -> None:
-    """Child: the streaming path with ``copy_localizer``."""
+    """Child: the streaming path with ``copy_localizer`` in the real localiser's
+    columns (learnt from it on the file's first 2,000 rows)."""
     from roadsync.io.cameras_json import read_cameras_file
-    from roadsync.io.stream import localize_stream
+    from roadsync.io.stream import localize_stream, read_camera_chunks
+    from roadsync.sync import localize_tracks
 
     cam = read_cameras_file(cameras).cameras[CAMERA]
-    s = localize_stream(cam, src, out, chunk_rows=chunk_rows, localizer=copy_localizer)
-    print(f"{s.rows} rows, {s.chunks} chunks, at most {s.max_rows} rows at once")
+    sample = localize_tracks(cam, next(read_camera_chunks(src, chunk_rows=2000)))
+    columns = {str(c): sample[c].dtype.kind for c in sample.columns}
+    fake = copy_localizer(columns)
+    s = localize_stream(cam, src, out, chunk_rows=chunk_rows, localizer=fake)
+    print(f"{s.rows} rows, {s.chunks} chunks, at most {s.max_rows} rows at once; {list(columns)}")
 
 
 def whole_file(cameras: str, src: str, out: str) -> None:
