@@ -3,8 +3,9 @@
 The class-free scene (seed 0, 60 s: a trailer and a truck stand cut by the image's
 bottom edge, no class column) and the long-focus highway (seed 0, 60 s), localised per
 box, smoothed along the track and causally. The bands are what
-``benchmarks/bench_localize.py``'s figures give on these scenes at the localiser of
-0ecae1d, with a margin (each test says both). Issue 12's targets that this localiser
+``benchmarks/bench_localize.py``'s figures give on these scenes (first at 0ecae1d,
+re-measured when the default size became the likeliest kind's typical size), with a
+margin (each test says both). Issue 12's targets that this localiser
 does not meet are strict xfails with the measured figure: they fail once it meets them,
 to be made plain tests then.
 """
@@ -132,19 +133,20 @@ def test_smoothed_columns_and_rows(class_free: Scene) -> None:
 
 
 def test_smoothed_bands_on_the_class_free_scene(class_free: Scene) -> None:
-    """Smoothed, true camera, within 60 m. Measured at 0ecae1d: cars 0.11-0.18 m RMS per
-    camera (per box 0.35-0.40), 94-99 % of the tracks with a median error <= 1.5 m;
-    the heavy vehicles standing cut by the bottom edge on cam-north and cam-west, whose
-    tracks have whole boxes, 1.6 and 1.2 m RMS (per box 6.8 and 6.2 m). Bands: cars
-    < 0.3 m and under 0.6 x per box, >= 90 % of the tracks <= 1.5 m, those cut rows
-    under half their per-box error."""
+    """Smoothed, true camera, within 60 m, class-free tracks sized as the likeliest
+    kind's typical size (the default). Measured: cars 0.19-0.27 m RMS per camera (per box
+    0.35-0.40; 0.11-0.18 with ``sizes="fitted"``), 94-99 % of the tracks with a median
+    error <= 1.5 m; the heavy vehicles standing cut by the bottom edge on cam-north and
+    cam-west, whose tracks have whole boxes, 0.1 and 2.1 m RMS (per box 6.8 and 6.2 m).
+    Bands: cars < 0.35 m and under 0.8 x per box, >= 90 % of the tracks <= 1.5 m, those
+    cut rows under half their per-box error."""
     cut_smooth: list[float] = []
     cut_box: list[float] = []
     for c in class_free.cams:
         s, b = class_free.scored(c, "smoothed"), class_free.scored(c, "per_box")
         cars, cars_box = s[s["true_class"] == "car"], b[b["true_class"] == "car"]
-        assert _rmse(cars["error_m"]) < 0.3, c
-        assert _rmse(cars["error_m"]) < 0.6 * _rmse(cars_box["error_m"]), c
+        assert _rmse(cars["error_m"]) < 0.35, c
+        assert _rmse(cars["error_m"]) < 0.8 * _rmse(cars_box["error_m"]), c
         g = s.groupby("track_id")["error_m"]
         med = g.median()[g.size() >= 10]
         assert len(med) >= 30 and (med <= 1.5).mean() >= 0.90, c
@@ -160,9 +162,9 @@ def test_smoothed_bands_on_the_class_free_scene(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at 0ecae1d: cam-south's trailer, cut by the bottom "
-    "edge for its whole stay, is 12.3 m off smoothed as per box (cam-south 2.55 m RMS; "
-    "worst track medians 1.5-12.4 m)",
+    reason="issue 12 target not met: cam-south's trailer, cut by the bottom edge for its "
+    "whole stay, is 12.3 m off smoothed as per box (cam-south 2.57 m RMS; worst track "
+    "medians 1.7-12.4 m)",
 )
 def test_issue_12_target_on_the_class_free_scene(class_free: Scene) -> None:
     """Issue 12: <= 1.0 m RMSE within 60 m on every camera, no track's median error above
@@ -184,15 +186,15 @@ def _motion_errors(s: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_speed_and_heading_of_moving_vehicles(class_free: Scene) -> None:
-    """Moving vehicles (true speed > 1 m/s) within 60 m, smoothed. Measured at 0ecae1d:
-    speed 0.17-0.27 m/s RMS (issue 12's target 0.5), heading 2.9-5.6 deg RMS with a
-    median error of 0.3-0.6 deg (the RMS from slow vehicles). Bands: speed < 0.4 m/s,
-    heading RMS < 8 deg, median < 1 deg."""
+    """Moving vehicles (true speed > 1 m/s) within 60 m, smoothed. Measured: speed
+    0.21-0.40 m/s RMS, heading 2.9-5.6 deg RMS with a median error of 0.3-0.7 deg (the
+    RMS from slow vehicles). Bands: speed < 0.5 m/s (issue 12's target), heading RMS
+    < 8 deg, median < 1 deg."""
     for c in class_free.cams:
         d_speed, d_head = _motion_errors(class_free.scored(c, "smoothed"))
         assert len(d_speed) > 1000, c
         assert np.isfinite(d_speed).all() and np.isfinite(d_head).all(), c
-        assert _rmse(d_speed) < 0.4, c
+        assert _rmse(d_speed) < 0.5, c
         assert _rmse(d_head) < 8.0, c
         assert np.median(np.abs(d_head)) < 1.0, c
 
@@ -200,7 +202,7 @@ def test_speed_and_heading_of_moving_vehicles(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at 0ecae1d: heading 3.3-5.6 deg RMS on three cameras",
+    reason="issue 12 target not met: heading 3.3-5.6 deg RMS on three cameras",
 )
 def test_issue_12_heading_target(class_free: Scene) -> None:
     """Issue 12: heading RMSE <= 3 deg for moving vehicles within 60 m."""
@@ -226,9 +228,8 @@ def _coverage(scene: Scene) -> tuple[float, float]:
 def test_sigma_coverage_band(class_free: Scene) -> None:
     """sigma_m is meant as the 1-sigma of the 2D error (sqrt(sigma_e^2 + sigma_n^2)):
     for a Gaussian error 63 % of rows within it, 68 % of each axis within sigma_m /
-    sqrt 2 (a per-axis sigma would give 39 %). Measured at 0ecae1d: 84 % and 84 %
-    (sigma_m too wide for most rows, too narrow for the cut heavy vehicles). Band:
-    70-95 % (both)."""
+    sqrt 2 (a per-axis sigma would give 39 %). Measured: 85 % and 85 % (sigma_m too wide
+    for most rows, too narrow for the cut heavy vehicles). Band: 70-95 % (both)."""
     radial, axis = _coverage(class_free)
     assert 0.70 <= radial <= 0.95, radial
     assert 0.70 <= axis <= 0.95, axis
@@ -237,7 +238,7 @@ def test_sigma_coverage_band(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at 0ecae1d: 84 % of rows within sigma_m (asked 60-75 %)",
+    reason="issue 12 target not met: 85 % of rows within sigma_m (asked 60-75 %)",
 )
 def test_issue_12_sigma_target(class_free: Scene) -> None:
     radial, _ = _coverage(class_free)
@@ -257,8 +258,8 @@ def test_causal_bands(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met at 0ecae1d: causal 4-5.8 x the smoothed RMSE (it "
-    "places the cut heavy vehicles as per box)",
+    reason="issue 12 target not met: causal 1.1-3.7 x the smoothed RMSE (it places the "
+    "cut heavy vehicles as per box: it has no per-track size)",
 )
 def test_issue_12_causal_target(class_free: Scene) -> None:
     """Issue 12: causal mode within 1.2 x the smoothed RMSE."""

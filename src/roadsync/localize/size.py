@@ -47,6 +47,9 @@ _UPPER = np.array([25.0, 3.2, 5.0])
 _STEP = np.array([0.05, 0.02, 0.02, 0.1])  # metres and degrees, numerical Jacobian
 HEADING_SD_DEG = 4.0
 _MAX_TURN_DEG = 15.0
+# a track that never moves surely (a parked vehicle): its heading is its lane's or its
+# axis's guess, on the real site 55 degrees off for a parked van
+STANDING_HEADING_SD_DEG = 45.0
 
 
 def estimate_track_sizes(
@@ -61,6 +64,7 @@ def estimate_track_sizes(
     iterations: int = 6,
     pixel_sigma_px: float = 1.5,
     relative_sigma: float = 0.02,
+    heading_sd_deg: FloatArray | float = HEADING_SD_DEG,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Length, width, height (n_tracks, 3) and their standard deviations of the tracks
     ``codes`` (0..n_tracks-1 per row) from their boxes (rows, 4, as detected), and each
@@ -72,7 +76,9 @@ def estimate_track_sizes(
     ``whole``: the rows to use (default: those not within the border margin; a box cut
     by the border is compared as the vehicle's box clipped by the image, so its other
     edges count); a track without rows keeps its prior. The box edge noise is
-    ``pixel_sigma_px`` plus ``relative_sigma`` of the box's size.
+    ``pixel_sigma_px`` plus ``relative_sigma`` of the box's size. ``heading_sd_deg``
+    (per track or one for all): how far the given heading may be off, the prior of the
+    turn solved with the size (up to 3.75 of it, at most 90 degrees).
     """
     from roadsync.localize.footprint import BORDER_MARGIN_PX, footprint_centres
 
@@ -115,9 +121,11 @@ def estimate_track_sizes(
 
     theta = np.column_stack([size, np.zeros(n_tracks)])  # length, width, height, turn
     prior4 = np.column_stack([np.asarray(prior_m, dtype=float), np.zeros(n_tracks)])
-    inv4 = np.column_stack([inv_prior, np.full(n_tracks, 1.0 / HEADING_SD_DEG**2)])
-    lower = np.append(_LOWER, -_MAX_TURN_DEG)
-    upper = np.append(_UPPER, _MAX_TURN_DEG)
+    turn_sd = np.broadcast_to(np.asarray(heading_sd_deg, dtype=float), (n_tracks,))
+    inv4 = np.column_stack([inv_prior, 1.0 / turn_sd**2])
+    max_turn = np.minimum(_MAX_TURN_DEG / HEADING_SD_DEG * turn_sd, 90.0)
+    lower = np.column_stack([np.tile(_LOWER, (n_tracks, 1)), -max_turn])
+    upper = np.column_stack([np.tile(_UPPER, (n_tracks, 1)), max_turn])
     r = residuals(theta)
     c = cost(theta, r)
     for _ in range(iterations):
@@ -207,13 +215,33 @@ def _spread_rows(codes: NDArray, times: FloatArray, usable: NDArray[np.bool_]) -
 
 
 def track_sizes(
-    cam: PinholeCamera, tracks: pd.DataFrame, boxes: FloatArray, heading: FloatArray
+    cam: PinholeCamera,
+    tracks: pd.DataFrame,
+    boxes: FloatArray,
+    heading: FloatArray,
+    moving: NDArray[np.bool_] | None = None,
+    *,
+    fitted: bool = False,
 ) -> tuple[NDArray, FloatArray, FloatArray]:
     """Track codes per row, and each track's estimated size and its spread: from its
     class's prior where it has a known class; otherwise from the prior of whichever of
     CANDIDATES the track's boxes make most likely (each a weak prior of that class's
     typical size, weighed by its evidence and its share), so a vehicle whose boxes do not
-    determine its size is taken as the likeliest kind that fits them."""
+    determine its size is taken as the likeliest kind that fits them. ``moving``: the
+    rows whose heading is the vehicle's own (from its velocity); for a track with none (a
+    vehicle that stands for its whole track, its heading a guess from its lane or its
+    axis) the turn solved with the size is free (``STANDING_HEADING_SD_DEG``), since
+    from one angle a wrong heading is explained as well by a longer vehicle as by a
+    turned one, and the likelier kind then wins.
+
+    The size returned is the chosen kind's typical size, or with ``fitted`` the size
+    fitted to the boxes from that kind's prior. Measured (class-free tracks): on
+    generated scenes, whose boxes are exact projections of 3D boxes, the fitted size
+    places vehicles better (0.24-0.81 m against 0.37-0.81 m within 60 m, true camera);
+    on the real site's cam-south2 with its fitted camera it places them worse (a van
+    fitted 6.9 m long against its 6.1 m: 0.93 m against 0.50 m for the van's typical
+    size; the camera within 60 m 0.62 m against 0.53 m), so the typical size is the
+    default."""
     from roadsync.localize.footprint import BORDER_MARGIN_PX
 
     codes, _ = pd.factorize(tracks["track_id"].to_numpy())
@@ -227,6 +255,11 @@ def track_sizes(
     # kind from its cut boxes placed cars of the real site as trucks, metres off), so a
     # vehicle cut for its whole track keeps the car's size
     usable = np.isfinite(heading) & np.isfinite(b).all(axis=1)
+    turn_sd = np.full(n, HEADING_SD_DEG)
+    if moving is not None:
+        seen_moving = np.zeros(n, bool)
+        seen_moving[codes[np.asarray(moving, bool)]] = True
+        turn_sd[~seen_moving] = STANDING_HEADING_SD_DEG
     rows = _spread_rows(codes, times, usable & whole)
     known = np.full(n, "", dtype=object)
     if "class" in tracks.columns:
@@ -242,10 +275,19 @@ def track_sizes(
         prior = np.tile(np.array(SIZE_PRIORS[cls]), (n, 1))
         prior_sd = np.tile(np.array(SIZE_PRIOR_SD[cls]), (n, 1))
         size, sd, evidence = estimate_track_sizes(
-            cam, sub_boxes, sub_codes, sub_heading, prior, prior_sd, whole=np.ones(len(rows), bool)
+            cam,
+            sub_boxes,
+            sub_codes,
+            sub_heading,
+            prior,
+            prior_sd,
+            whole=np.ones(len(rows), bool),
+            heading_sd_deg=turn_sd,
         )
         score = evidence - 2.0 * np.log(share) + (0.0 if cls == "car" else OTHER_MARGIN)
         take = (known == "") & (score < best)
+        if not fitted:
+            size, sd = prior, prior_sd
         best_size[take], best_sd[take], best[take] = size[take], sd[take], score[take]
     # a known class keeps its prior: measured on the real site (calibrated cameras),
     # estimating a classed vehicle's size from its boxes placed it worse (cam-south2

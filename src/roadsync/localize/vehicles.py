@@ -98,7 +98,7 @@ def track_footprints(
     if unknown.any():
         heading = track_headings(ids, times, points, cam.heading_deg)
         plain = remove_box_bias(boxes, box_bias, cam.width, cam.height)
-        codes, size, sd = estimate_sizes(cam, tracks, plain, heading)
+        codes, size, sd = estimate_sizes(cam, tracks, plain, heading, fitted=True)
         length, width, height = (
             np.where(unknown, size[codes, k], x) for k, x in enumerate((length, width, height))
         )
@@ -228,12 +228,13 @@ def _travel_heading(
     smoothed: Smoothed,
     default_deg: float,
     causal: bool,
-) -> FloatArray:
-    """Heading of travel: the smoothed velocity's where the vehicle moves fast enough for
-    it to be sure; elsewhere (slow or standing) the track's axis of motion on the
-    smoothed positions (``track_headings``: the displacement over a few seconds, the
-    axis of a straight track, the heading it had when it last moved or its lane's),
-    turned to agree with the velocity's nearest in time. ``causal``: from the rows
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Heading of travel, and where it is the vehicle's own (its velocity's): the
+    smoothed velocity's where the vehicle moves fast enough for it to be sure;
+    elsewhere (slow or standing) the track's axis of motion on the smoothed positions
+    (``track_headings``: the displacement over a few seconds, the axis of a straight
+    track, the heading it had when it last moved or its lane's), turned to agree with
+    the velocity's nearest in time. ``causal``: from the rows
     before only."""
     v = smoothed.velocity_en
     with np.errstate(invalid="ignore"):
@@ -251,7 +252,7 @@ def _travel_heading(
     towards = fill_forward(ids, times, towards, backward=not causal)
     flip = np.isfinite(towards) & (np.cos(np.radians(axis - towards)) < 0.0)
     axis = np.where(flip, axis + 180.0, axis) % 360.0
-    return np.where(sure, own, axis)
+    return np.where(sure, own, axis), sure
 
 
 def estimate_vehicles(
@@ -263,7 +264,7 @@ def estimate_vehicles(
     causal: bool = False,
     pixel_sigma_px: float | None = None,
     jerk: float = JERK,
-    sizes: str = "unknown",
+    sizes: str = "kind",
 ) -> VehicleEstimate:
     """Every row's vehicle: footprint centre, velocity, heading, size and its 1-sigma.
 
@@ -271,13 +272,13 @@ def estimate_vehicles(
     and the class prior's size (a car's without a class), smoothed
     (``smooth.smooth_tracks``, with each row's noise from the camera's geometry); the
     residuals give the factor by which that noise is off for this camera's detector.
-    (2) The heading of travel from the smoothed velocity; with ``sizes="unknown"`` each
-    track without a known class gets the size its whole boxes show at those headings
-    (``size.track_sizes``: the likeliest of a car, van, truck or bus, fitted; a known
-    class keeps its typical size; ``"none"``: no estimate); footprints again, smoothed
-    with the noise rescaled. A box cut by the border near whole boxes of its track is
-    left to the motion; one far from any is placed from the track's size, weighing
-    less.
+    (2) The heading of travel from the smoothed velocity; with ``sizes="kind"`` each
+    track without a known class gets the typical size of the kind its whole boxes show
+    at those headings (``size.track_sizes``: the likeliest of a car, van, truck or bus;
+    a known class keeps its typical size; ``"fitted"``: the size fitted to its boxes;
+    ``"none"``: a car's); footprints again, smoothed with the noise rescaled. A box cut
+    by the border near whole boxes of its track is left to the motion; one far from any
+    is placed from the track's size, weighing less.
     ``causal``: the Kalman filter instead of the smoother, headings from the past only
     and no per-track size (a live feed has not yet seen the track's later boxes), the
     noise not rescaled from the residuals; the directions of the lanes a standing
@@ -285,6 +286,8 @@ def estimate_vehicles(
     each box on its own (cut boxes bridged from their track's whole ones), the heading
     from its track's motion.
     """
+    if sizes not in ("kind", "fitted", "none"):
+        raise ValueError(f"sizes: expected 'kind', 'fitted' or 'none', got {sizes!r}")
     keep = ["x1", "y1", "x2", "y2", "timestamp", "class", *IDEAL_COLUMNS]
     keep += [*PRIOR_COLUMNS, *PRIOR_SD_COLUMNS]
     codes = pd.factorize(tracks["track_id"].to_numpy())[0]
@@ -369,7 +372,7 @@ def _estimate_sorted(
         # a first heading from the past motion of the box bottoms
         along, across = _row_noise(cam, plain, points, weak, px)
         first = smooth_tracks(ids, times, points, along, lateral_m=across, causal=True, jerk=jerk)
-        heading = _travel_heading(ids, times, first, cam.heading_deg, causal=True)
+        heading, _ = _travel_heading(ids, times, first, cam.heading_deg, causal=True)
     else:
         heading = track_headings(ids, times, points, cam.heading_deg)
     bridged = weak & near_reliable(ids, times, ~weak, BRIDGE_S, after=not causal)
@@ -381,12 +384,14 @@ def _estimate_sorted(
     # residuals of the whole call (causal: none, a live row cannot wait for the others;
     # the fit's own pixel noise sets the level)
     scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
-    heading = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
+    heading, moving = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
     estimate = np.zeros(n, bool)
     if not causal and sizes != "none":
         estimate = unknown_class(tracks)
     if estimate.any():
-        codes, size, sd = estimate_sizes(cam, tracks, plain, heading)
+        codes, size, sd = estimate_sizes(
+            cam, tracks, plain, heading, moving, fitted=sizes == "fitted"
+        )
         length, width, height = (
             np.where(estimate, size[codes, k], x) for k, x in enumerate((length, width, height))
         )
@@ -396,7 +401,7 @@ def _estimate_sorted(
     smoothed = smooth_tracks(
         ids, times, points, scale * along, lateral_m=scale * across, causal=causal, jerk=jerk
     )
-    heading = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
+    heading, _ = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
     heading_sd = np.clip(smoothed.heading_sd_deg(), 0.0, HEADING_SIGMA_DEG)
     systematic = _systematic_sigma(length, spread, np.where(weak, 0.0, heading_sd))
     return VehicleEstimate(
@@ -431,6 +436,7 @@ def localize_tracks(
     *,
     smooth: bool = True,
     causal: bool = False,
+    sizes: str = "kind",
 ) -> pd.DataFrame:
     """lat/lon of each row's footprint centre, rows in the input's order, with the
     vehicle as estimated from its track (``estimate_vehicles``): ``speed_mps``,
@@ -440,7 +446,9 @@ def localize_tracks(
 
     ``smooth`` (default): each track's positions smoothed with its motion (a
     forward-backward smoother; ``causal``: a forward filter with no look-ahead, for
-    live use); ``smooth=False``: every box placed on its own (speed NaN). The paper's
+    live use); ``smooth=False``: every box placed on its own (speed NaN). ``sizes``: how
+    a track without a known class is sized (``estimate_vehicles``: ``"kind"``, the
+    typical size of the likeliest kind; ``"fitted"``; ``"none"``, a car's). The paper's
     camera model (``paper-lphi``) is never smoothed: L_phi of the box's bottom centre
     (the size and speed columns NaN).
 
@@ -483,6 +491,7 @@ def localize_tracks(
             smooth=smooth,
             causal=causal,
             pixel_sigma_px=float(px) if isinstance(px, int | float) else None,
+            sizes=sizes,
         )
         en[ok] = est.position_en
         dist = np.hypot(est.position_en[:, 0], est.position_en[:, 1])
