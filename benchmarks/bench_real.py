@@ -53,13 +53,23 @@ def real_site(out: Path, with_intrinsics: bool) -> Path:
     return path
 
 
-def later_window_errors(camera: Any, cam_id: str) -> dict[str, Any]:
-    """Errors of the later window's boxes against their true footprint centres."""
+# the localiser's modes measured beside the default (smoothed, the kind's typical size)
+MODES: dict[str, dict[str, Any]] = {
+    "per_box": {"smooth": False},
+    "causal": {"causal": True},
+    "fitted_sizes": {"sizes": "fitted"},
+    "car_sizes": {"sizes": "none"},
+}
+
+
+def later_window_errors(camera: Any, cam_id: str, **options: Any) -> dict[str, Any]:
+    """Errors of the later window's boxes against their true footprint centres
+    (localised by ``localize_tracks`` with ``options``: by default smoothed)."""
     truth = json.loads((REAL / "truth" / "truth.json").read_text())
     boxes = read_camera_tracks(REAL / "truth" / f"{cam_id}-test.csv")
     true = pd.read_csv(REAL / "truth" / f"{cam_id}-test-truth.csv", dtype={"track_id": str})
     rows = boxes.merge(true, on=["timestamp", "track_id"], suffixes=("", "_true"))
-    loc = localize_tracks(camera, rows)
+    loc = localize_tracks(camera, rows, **options)
     plane = TangentPlane(*truth["origin"])
     est = plane.enu(loc["lat"].to_numpy(), loc["lon"].to_numpy())
     tru = plane.enu(rows["lat"].to_numpy(), rows["lon"].to_numpy())
@@ -120,13 +130,25 @@ def main() -> None:
                     }
                     if o.camera is not None:
                         row["later_window"] = later_window_errors(o.camera, cid)
+                        row["later_window_modes"] = {
+                            name: {
+                                k: v
+                                for k, v in later_window_errors(o.camera, cid, **opts).items()
+                                if k != "per_track"
+                            }
+                            for name, opts in MODES.items()
+                        }
                         row["parameters"] = parameters(o.camera, cid)
                     runs.append(row)
                     lw = row.get("later_window", {})
                     print(
                         f"{cid:10s} intrinsics {with_k!s:5s} {method:8s} {o.status:8s} "
                         f"within 60 m {lw.get('rmse_60_m', float('nan')):.2f} m, "
-                        f"all {lw.get('rmse_all_m', float('nan')):.2f} m",
+                        f"all {lw.get('rmse_all_m', float('nan')):.2f} m; within 60 m "
+                        + ", ".join(
+                            f"{k} {v['rmse_60_m']:.2f}"
+                            for k, v in row.get("later_window_modes", {}).items()
+                        ),
                         flush=True,
                     )
     out = write_result("real", {"site": str(REAL), "runs": runs})

@@ -419,6 +419,15 @@ def localize(
     causal: bool = typer.Option(
         False, "--causal", help="No look-ahead: each row from the rows before it (live use)."
     ),
+    per_box: bool = typer.Option(
+        False, "--per-box", help="Each box on its own, not smoothed along its track."
+    ),
+    sizes: str = typer.Option(
+        "kind",
+        "--sizes",
+        help="A track without a known class: 'kind' (the typical size of the likeliest of "
+        "car, van, truck, bus), 'fitted' (the size fitted to its boxes) or 'none' (a car's).",
+    ),
 ) -> None:
     from pathlib import Path
 
@@ -433,6 +442,14 @@ def localize(
         if camera not in cams.cameras:
             raise _no_camera(cams, camera, cameras)
         options: dict[str, Any] = {}
+        if sizes not in ("kind", "fitted", "none"):
+            raise InputError(f"--sizes: expected kind, fitted or none, got {sizes!r}")
+        if causal and per_box:
+            raise InputError("--causal and --per-box: choose one (per box has no look-ahead)")
+        if per_box:
+            options["smooth"] = False
+        if sizes != "kind":
+            options["sizes"] = sizes
         if causal:
             options["causal"] = True
             if not _accepts("causal"):

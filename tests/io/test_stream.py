@@ -634,3 +634,35 @@ def test_cli_causal_needs_a_localiser_with_a_causal_mode(
     else:
         assert res.exit_code == 2
         assert "causal" in res.output and not out.exists()
+
+
+def test_cli_per_box_and_sizes(
+    intersection: tuple[CalibratedCamera, pd.DataFrame], tmp_path: Path
+) -> None:
+    cam, df = intersection
+    df = df.drop(columns="class")  # as most trackers write them
+    cams = write_cameras_json(tmp_path / "cameras.json", "site", {cam.id: cam})
+    src = _write(df, tmp_path / "t.csv")
+    base = ["localize", "--cameras", str(cams), "--camera", cam.id, "--tracks", str(src)]
+    got = {}
+    for name, extra in (
+        ("smoothed", []),
+        ("per_box", ["--per-box"]),
+        ("none", ["--sizes", "none"]),
+    ):
+        out = tmp_path / f"{name}.csv"
+        res = CliRunner().invoke(app, [*base, "--out", str(out), *extra])
+        assert res.exit_code == 0, res.output
+        got[name] = pd.read_csv(out)
+        assert len(got[name]) == len(df)
+    placed = got["smoothed"]["lat"].notna()
+    assert got["smoothed"].loc[placed, "speed_mps"].notna().all()
+    assert got["per_box"].loc[placed, "speed_mps"].isna().all()  # nothing smoothed
+    expected = localize_tracks(cam, df, smooth=False)
+    np.testing.assert_allclose(got["per_box"]["east_m"], expected["east_m"], atol=1e-6)
+    np.testing.assert_allclose(got["none"]["length_m"][placed], 4.6)  # a car's, every track
+    assert (got["smoothed"]["length_m"][placed] > 5.0).any()  # some kinds other than cars
+    for extra in (["--sizes", "huge"], ["--per-box", "--causal"]):
+        out = tmp_path / "bad.csv"
+        res = CliRunner().invoke(app, [*base, "--out", str(out), *extra])
+        assert res.exit_code == 2 and not out.exists(), res.output
