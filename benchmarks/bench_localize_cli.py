@@ -17,7 +17,8 @@ camera). Each measurement is its own process, pinned to one core (``taskset``, w
    with this tree's localiser, and ``--baseline``'s command (default: the commit before
    streaming) as it was, from ``git archive``.
 4. The library call ``localize_tracks`` in this process on the same rows, in the
-   chunks the command gives it (boxes per second), and how far the streamed positions
+   chunks the command gives it (boxes per second; smoothed, the default, and per box
+   and causal), and how far the streamed positions
    are from the whole-file path's.
 5. Accuracy: on generated scenes (the default intersection, the class-free one with
    queues), the footprint-centre RMSE within 60 m of the true camera's positions when
@@ -201,8 +202,11 @@ def whole_file(cameras: str, src: str, out: str) -> None:
 # ------------------------------------------------------------------------ parts
 
 
-def library_rate(data: dict[str, Any], chunk_rows: int) -> dict[str, Any]:
-    """localize_tracks on the same rows, chunk by chunk as the command calls it."""
+def library_rate(
+    data: dict[str, Any], chunk_rows: int, options: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """localize_tracks on the same rows, chunk by chunk as the command calls it (with
+    ``options``: another of its modes)."""
     from roadsync.io.cameras_json import read_cameras_file
     from roadsync.io.stream import read_camera_chunks
     from roadsync.sync import localize_tracks
@@ -211,7 +215,7 @@ def library_rate(data: dict[str, Any], chunk_rows: int) -> dict[str, Any]:
     seconds, rows = 0.0, 0
     for chunk in read_camera_chunks(data["csv"], chunk_rows=chunk_rows):
         t0 = time.perf_counter()
-        localize_tracks(cam, chunk)
+        localize_tracks(cam, chunk, **(options or {}))
         seconds += time.perf_counter() - t0
         rows += len(chunk)
     return {"boxes": rows, "seconds": round(seconds, 2), "boxes_per_s": round(rows / seconds)}
@@ -342,7 +346,8 @@ def child(argv: list[str]) -> None:
     elif kind == "whole":
         whole_file(*rest)
     elif kind == "library":
-        print(json.dumps(library_rate(json.loads(rest[0]), int(rest[1]))))
+        options = json.loads(rest[2]) if len(rest) > 2 else None
+        print(json.dumps(library_rate(json.loads(rest[0]), int(rest[1]), options)))
     elif kind == "diff":
         print(json.dumps(position_differences(Path(rest[0]), Path(rest[1]))))
     elif kind == "accuracy":
@@ -423,6 +428,13 @@ def main() -> None:
         lib = run([py, me, "--child", "library", json.dumps(data), str(chunk_rows)])
         result["library"] = json.loads(lib["stdout"])
         print("library", result["library"], flush=True)
+        modes: dict[str, Any] = {}
+        for name, opts in (("per_box", {"smooth": False}), ("causal", {"causal": True})):
+            call = [py, me, "--child", "library", json.dumps(data), str(chunk_rows)]
+            lib_mode = run([*call, json.dumps(opts)])
+            modes[name] = json.loads(lib_mode["stdout"])
+            print("library", name, modes[name], flush=True)
+        result["library_other_modes"] = modes
         lib_s = result["library"]["seconds"]
         result["command_minus_library_s"] = {
             k: round(v["wall_s"] - lib_s, 2) for k, v in e2e.items()
