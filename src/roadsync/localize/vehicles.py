@@ -359,7 +359,7 @@ def _estimate_sorted(
         remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
     )
     if not smooth:
-        points = track_footprints(cam, tracks, box_bias=box_bias)
+        points = track_footprints(cam, with_prior, box_bias=box_bias)
         heading = track_headings(ids, times, points, cam.heading_deg)
         nan2 = np.full((n, 2), np.nan)
         px = pixel_sigma_px if pixel_sigma_px and np.isfinite(pixel_sigma_px) else EDGE_SIGMA_PX
