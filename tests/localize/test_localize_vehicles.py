@@ -113,3 +113,34 @@ def test_errors_against_truth(scene: tuple[Truth, str]) -> None:
     assert rmse(turn) <= 6.0
     inside = (near(smooth)["error_m"] <= near(smooth)["sigma_m"]).mean()
     assert 0.55 <= inside <= 0.9, inside
+
+
+def test_sigma_never_below_what_the_fit_measured_for_smoothed_tracks(
+    scene: tuple[Truth, str],
+) -> None:
+    """A camera whose fit measured 2 m RMS for smoothed positions of its matched vehicles
+    at 20-45 m: smoothed rows there get sigma_m >= that (interpolated), rows beyond the
+    measured distances and per-box rows keep the model's."""
+    from dataclasses import replace
+
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    unc = {
+        "distance_m": [10.0, 20.0, 30.0, 45.0, 60.0, 80.0],
+        "smoothed_rms_m": [None, 2.0, 2.5, 2.0, None, None],
+    }
+    measured = replace(cam, fit={"uncertainty": unc})
+    plain = localize_tracks(cam, _tracks(rows))
+    floored = localize_tracks(measured, _tracks(rows))
+    dist = np.hypot(plain["east_m"], plain["north_m"])
+    inside = ((dist >= 20.0) & (dist <= 45.0)).to_numpy()
+    beyond = (dist > 55.0).to_numpy()
+    assert inside.sum() > 500 and beyond.sum() > 500
+    assert (floored["sigma_m"][inside] >= 2.0 - 1e-9).all()
+    assert (plain["sigma_m"][inside] < 2.0).mean() > 0.9  # the floor did something
+    np.testing.assert_array_equal(floored["sigma_m"][beyond], plain["sigma_m"][beyond])
+    np.testing.assert_array_equal(floored["east_m"], plain["east_m"])  # positions unchanged
+    per_box = localize_tracks(measured, _tracks(rows), smooth=False)
+    np.testing.assert_array_equal(
+        per_box["sigma_m"], localize_tracks(cam, _tracks(rows), smooth=False)["sigma_m"]
+    )

@@ -23,7 +23,7 @@ from roadsync.localize.priors import (
     with_ideal_boxes,
     with_size_prior,
 )
-from roadsync.localize.vehicles import localize_tracks, track_footprints
+from roadsync.localize.vehicles import estimate_vehicles, localize_tracks, track_footprints
 
 __all__ = [
     "BORDER_MARGIN_PX",
@@ -34,6 +34,7 @@ __all__ = [
     "SIZE_PRIOR_SD",
     "bottom_centres",
     "bridge_weak_rows",
+    "estimate_vehicles",
     "footprint_centres",
     "localize_tracks",
     "remove_box_bias",

@@ -424,10 +424,33 @@ def _calibration_rms(camera: CalibratedCamera, distance_m: FloatArray) -> FloatA
         return np.zeros(len(distance_m))
     d = np.asarray(unc.get("distance_m") or [], dtype=float)
     r = np.asarray(unc.get("calibration_rms_m") or [], dtype=float)
+    if len(d) != len(r):
+        return np.zeros(len(distance_m))
     ok = np.isfinite(d) & np.isfinite(r)
-    if len(d) != len(r) or not ok.any():
+    if not ok.any():
         return np.zeros(len(distance_m))
     return np.interp(distance_m, d[ok], r[ok])
+
+
+def _smoothed_floor(camera: CalibratedCamera, distance_m: FloatArray) -> FloatArray:
+    """The RMS error of smoothed positions that the fit measured on its own matched
+    vehicles (``fit.uncertainty.smoothed_rms_m``), interpolated between the distances it
+    measured; NaN elsewhere, and for a camera without it (given, or an older file)."""
+    out = np.full(len(distance_m), np.nan)
+    unc = camera.fit.get("uncertainty") if isinstance(camera.fit, dict) else None
+    if not isinstance(unc, dict) or not isinstance(unc.get("smoothed_rms_m"), list):
+        return out
+    d = np.asarray(unc.get("distance_m") or [], dtype=float)
+    r = np.array([np.nan if x is None else x for x in unc["smoothed_rms_m"]], dtype=float)
+    if len(d) != len(r):
+        return out
+    ok = np.isfinite(d) & np.isfinite(r)
+    if not ok.any():
+        return out
+    d, r = d[ok], r[ok]
+    inside = (distance_m >= d.min() - 5.0) & (distance_m <= d.max() + 5.0)
+    out[inside] = np.interp(distance_m[inside], d, r)
+    return out
 
 
 def localize_tracks(
@@ -442,7 +465,9 @@ def localize_tracks(
     vehicle as estimated from its track (``estimate_vehicles``): ``speed_mps``,
     ``heading_deg`` (direction of travel, clockwise from north), ``length_m``,
     ``width_m``, ``height_m`` and ``sigma_m`` (1-sigma position error: the RMS of the 2D
-    error, the track's and the calibration's together).
+    error, the track's and the calibration's together; smoothed, never below the RMS
+    error the fit measured for smoothed positions of its matched vehicles at that
+    distance, ``fit.uncertainty.smoothed_rms_m``).
 
     ``smooth`` (default): each track's positions smoothed with its motion (a
     forward-backward smoother; ``causal``: a forward filter with no look-ahead, for
@@ -496,6 +521,11 @@ def localize_tracks(
         en[ok] = est.position_en
         dist = np.hypot(est.position_en[:, 0], est.position_en[:, 1])
         sigma = np.hypot(est.sigma_m, _calibration_rms(camera, dist))
+        if smooth:
+            # no smoothed row is surer than the fit found its own matched vehicles to be
+            # (measured on the real site: the model alone left 3-31 % of the rows
+            # within sigma_m, the errors being the vehicles' own, shared along a track)
+            sigma = np.fmax(sigma, _smoothed_floor(camera, dist))
         for name, values in (
             ("speed_mps", np.hypot(est.velocity_en[:, 0], est.velocity_en[:, 1])),
             ("heading_deg", est.heading_deg),

@@ -71,9 +71,15 @@ def position_error_model(
     ref_dist_m: NDArray | None = None,
     residual_m: NDArray | None = None,
     terms: dict[str, Any] | None = None,
-) -> dict[str, list[float]]:
+    smoothed_residual_m: NDArray | None = None,
+) -> dict[str, list[Any]]:
     """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M. ``terms``:
-    ``error_terms(fit)``, when the caller builds several models of one fit."""
+    ``error_terms(fit)``, when the caller builds several models of one fit.
+    ``smoothed_residual_m``: the matched rows' errors when their tracks are smoothed (the
+    localiser's default), whose RMS per distance is recorded as ``smoothed_rms_m``
+    (null where fewer than 30 rows measure it): the part of the error that smoothing
+    does not remove (the calibration's, a vehicle's size and model), which the
+    localiser's ``sigma_m`` does not go below."""
     t = error_terms(fit) if terms is None else terms
     emp_rms, emp_p90 = (np.full(len(DISTANCES_M), np.nan),) * 2
     if ref_dist_m is not None and residual_m is not None:
@@ -83,7 +89,7 @@ def position_error_model(
     rms = np.sqrt(box_rms**2 + t["cal_rms"] ** 2)
     p90 = np.sqrt(box_p90**2 + t["cal_p90"] ** 2)
     ok = t["ok"]
-    return {
+    out: dict[str, list[Any]] = {
         "distance_m": DISTANCES_M[ok].tolist(),
         "rms_m": rms[ok].tolist(),
         "p90_m": p90[ok].tolist(),
@@ -91,6 +97,10 @@ def position_error_model(
         "measured": np.isfinite(emp_rms)[ok].tolist(),
         "pixel_sigma": t["pixel_sigma"],
     }
+    if ref_dist_m is not None and smoothed_residual_m is not None:
+        smooth_rms, _ = _empirical(np.asarray(ref_dist_m), np.asarray(smoothed_residual_m))
+        out["smoothed_rms_m"] = [float(x) if np.isfinite(x) else None for x in smooth_rms[ok]]
+    return out
 
 
 def error_terms(fit: LsqFit) -> dict[str, Any]:

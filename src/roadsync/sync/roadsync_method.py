@@ -36,6 +36,7 @@ from roadsync.localize import (
     BORDER_MARGIN_PX,
     IDEAL_COLUMNS,
     PRIOR_COLUMNS,
+    estimate_vehicles,
     footprint_centres,
     track_footprints,
     with_ideal_boxes,
@@ -75,6 +76,7 @@ from roadsync.sync.quality import (
     error_terms,
     matched_vehicles,
     position_error_model,
+    robust_px,
     robust_sigma,
 )
 from roadsync.sync.sampling import (
@@ -901,7 +903,14 @@ def sync_camera_roadsync(
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
     terms = error_terms(fit)
-    model = position_error_model(fit, data, ref_dist_m, residual_m, terms)
+    # the same rows as localize places them by default (each track smoothed with its
+    # motion, the likeliest kind's size where no class is given)
+    smoothed_en = estimate_vehicles(
+        fit.camera, rows, box_bias=fit.box_bias, pixel_sigma_px=robust_px(fit)
+    ).position_en
+    model = position_error_model(
+        fit, data, ref_dist_m, residual_m, terms, np.hypot(*(smoothed_en - ref_en).T)
+    )
     # the calibration's own error, for the status: the matched boxes localised as the
     # reference vehicles they are (their size and heading), so that a class prior that
     # misjudges a trailer does not count against the camera
