@@ -90,9 +90,11 @@ def later_window_errors(camera: Any, cam_id: str, **options: Any) -> dict[str, A
         for t in rows["track_id"].unique()
         for g in [(rows["track_id"] == t).to_numpy()]
     }
+    sigma = loc["sigma_m"].to_numpy(float)
     return {
         "rmse_60_m": rms(err[ok & (dist <= 60.0)]),
         "rmse_all_m": rms(err[ok]),
+        "within_sigma_m": float(np.mean(err[ok] <= sigma[ok])) if ok.any() else float("nan"),
         "rows": len(err),
         "not_localised": int((~ok).sum()),
         "per_track": per_track,
