@@ -1,0 +1,642 @@
+"""Geometric single-image calibration: pitch, roll and focal length from vanishing points.
+
+No training and no network. The steps:
+
+1. line segments (OpenCV's LSD, :mod:`roadsync.calib.segments`);
+2. vanishing points by a sequential RANSAC over segment pairs, each refined by least
+   squares on its inliers (:mod:`roadsync.calib.vanishing`);
+3. the vertical vanishing point (where poles, posts and building edges meet: below the
+   image for a camera looking down) and the horizontal ones (road markings, kerbs,
+   gantries: on the horizon) chosen as the pair, and further points, that one pinhole
+   camera explains: with the principal point p at the image centre (or given), square
+   pixels and no lens distortion, a horizontal vanishing point h and the vertical one z
+   satisfy (z - p) . (h - p) = -f^2;
+4. one least-squares fit of (pitch, roll, focal length, one heading per horizontal
+   direction) to every segment that agrees with a vanishing point of the model (the
+   residual is the sine of the angle between the segment and the line from its midpoint
+   to its vanishing point, weighted by the square root of its length, soft-L1 loss);
+5. sigmas: the larger of the fit's own (its Jacobian and residual scatter) and a
+   bootstrap over the segments (refits on resampled segments).
+
+Conventions are roadsync's (:class:`roadsync.geometry.camera.PinholeCamera`): pitch
+positive looking down, roll positive when the image appears rotated clockwise, both
+against gravity (the vertical), vfov from the focal length and the image height.
+
+**Degeneracy.** The focal length follows from the distance of the vertical vanishing
+point from p times the distance of the horizon from p. When either is at infinity (a
+level camera: the posts stay parallel and the horizon runs through p; or a road seen
+only across, its lines parallel to the image) the product is 0 x infinity and the image
+does not determine the focal length. Then ``focal_px`` and ``vfov_deg`` are ``None``
+(``focal_status`` says why), pitch is computed at a nominal field of view and its sigma
+covers the pitches that every plausible field of view gives. A focal length the caller
+knows (``focal_px=``) is held fixed instead.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from roadsync.calib.segments import detect_segments
+from roadsync.calib.vanishing import (
+    Segments,
+    VanishingPoint,
+    find_vanishing_points,
+    sin_angle_to_vp,
+)
+from roadsync.geometry.camera import (
+    PinholeCamera,
+    focal_from_vfov,
+    rotation_enu_to_cam,
+    vfov_from_focal,
+)
+
+__all__ = [
+    "GeometricConfig",
+    "GeometricEstimate",
+    "draw_geometric",
+    "estimate_from_segments",
+    "estimate_geometric",
+]
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GeometricConfig:
+    """Settings of :func:`estimate_geometric` (defaults used for every measured figure)."""
+
+    min_length_frac: float = 0.015  # shortest segment kept, share of the image diagonal
+    max_segments: int = 800  # the longest ones kept
+    inlier_deg: float = 1.5  # a segment agrees with a vanishing point within this angle
+    ransac_iters: int = 800  # segment pairs tried per vanishing point
+    max_vanishing_points: int = 6
+    min_inliers: int = 6  # segments a vanishing point needs
+    vertical_within_deg: float = 45.0  # the vertical point lies within this of image-down
+    vfov_range_deg: tuple[float, float] = (10.0, 130.0)  # plausible fields of view
+    nominal_vfov_deg: float = 50.0  # pitch is computed at this field of view when f is unknown
+    horizon_within_deg: float = 3.0  # a further point is horizontal within this elevation
+    max_rel_focal_sigma: float = 0.2  # above this 1-sigma share the focal is undetermined
+    n_bootstrap: int = 20  # refits on resampled segments for the sigmas (0: fit's own only)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class GeometricEstimate:
+    """The result: angles in degrees, focal length in pixels (``None`` when undetermined),
+    each with its 1-sigma; ``status`` is ``ok`` or ``failed`` (then ``reason`` says why and
+    the angles are ``None``)."""
+
+    width: int
+    height: int
+    principal_point_px: tuple[float, float]
+    pitch_deg: float | None
+    roll_deg: float | None
+    vfov_deg: float | None
+    focal_px: float | None
+    pitch_sigma_deg: float | None
+    roll_sigma_deg: float | None
+    vfov_sigma_deg: float | None
+    focal_sigma_px: float | None
+    focal_status: str  # estimated | given | undetermined
+    status: str = "ok"
+    reason: str = ""
+    focal_used_px: float | None = None  # the focal behind pitch (the nominal one if unknown)
+    vanishing_points: list[dict[str, Any]] = field(default_factory=list)
+    n_segments: int = 0
+    segments_px: FloatArray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
+    labels: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp), repr=False)
+
+    def camera(self, height_m: float = 8.0, heading_deg: float = 0.0) -> PinholeCamera | None:
+        """A PinholeCamera with these angles (at the nominal focal when undetermined)."""
+        if self.pitch_deg is None or self.roll_deg is None or self.focal_used_px is None:
+            return None
+        return PinholeCamera(
+            width=self.width,
+            height=self.height,
+            focal_px=self.focal_used_px,
+            heading_deg=heading_deg,
+            pitch_deg=self.pitch_deg,
+            roll_deg=self.roll_deg,
+            height_m=height_m,
+            cx=self.principal_point_px[0],
+            cy=self.principal_point_px[1],
+        )
+
+    def horizon_px(self) -> tuple[tuple[float, float], tuple[float, float]] | None:
+        """Two points (left and right image border) of the horizon, pixels."""
+        cam = self.camera()
+        if cam is None:
+            return None
+        v = cam.horizon_row(np.array([0.0, float(self.width)]))
+        return (0.0, float(v[0])), (float(self.width), float(v[1]))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-able summary (no segment arrays), figures rounded."""
+        out = {
+            k: v
+            for k, v in asdict(self).items()
+            if k not in ("segments_px", "labels", "principal_point_px")
+        }
+        out = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in out.items()}
+        out["method"] = "geometric"
+        out["principal_point_px"] = [round(c, 2) for c in self.principal_point_px]
+        hz = self.horizon_px()
+        out["horizon_px"] = None if hz is None else [[round(c, 2) for c in p] for p in hz]
+        return out
+
+
+# ----------------------------------------------------------------------------- model
+
+
+def _model_vps(params: FloatArray, n_h: int, focal_n: float | None) -> FloatArray:
+    """Homogeneous vanishing points (1 + n_h, 3): the vertical, then one per heading.
+    ``params`` = pitch, roll (rad), [log focal], headings (rad)."""
+    pitch, roll = params[0], params[1]
+    f = math.exp(params[2]) if focal_n is None else focal_n
+    headings = params[3:] if focal_n is None else params[2:]
+    r = rotation_enu_to_cam(0.0, math.degrees(pitch), math.degrees(roll))
+    dirs = np.concatenate(
+        [[[0.0, 0.0, 1.0]], np.stack([np.sin(headings), np.cos(headings), 0 * headings], 1)]
+    )[: 1 + n_h]
+    cam = dirs @ r.T
+    return np.stack([f * cam[:, 0], f * cam[:, 1], cam[:, 2]], axis=1)
+
+
+def _residuals(
+    params: FloatArray, segs: Segments, labels: NDArray[np.intp], w: FloatArray, n_h: int,
+    focal_n: float | None,
+) -> FloatArray:  # fmt: skip
+    vps = _model_vps(params, n_h, focal_n)
+    dx = vps[labels, 0] - segs.mid[:, 0] * vps[labels, 2]
+    dy = vps[labels, 1] - segs.mid[:, 1] * vps[labels, 2]
+    cross = segs.direction[:, 0] * dy - segs.direction[:, 1] * dx
+    return np.asarray(w * cross / np.maximum(np.hypot(dx, dy), 1e-15))
+
+
+@dataclass
+class _Fit:
+    params: FloatArray
+    n_h: int
+    focal_n: float | None  # fixed focal (scaled units), None when fitted
+    labels: NDArray[np.intp]  # per segment: 0 vertical, k horizontal k, -1 none
+    cov: FloatArray
+
+    @property
+    def focal(self) -> float:
+        return math.exp(self.params[2]) if self.focal_n is None else self.focal_n
+
+
+def _solve(fit: _Fit, segs: Segments, f_bounds: tuple[float, float]) -> _Fit:
+    """Least squares over the segments labelled with a vanishing point."""
+    use = fit.labels >= 0
+    sub, lab = segs.subset(use), fit.labels[use]
+    w = np.sqrt(sub.length_px / np.median(sub.length_px))
+    lo = np.full(len(fit.params), -np.inf)
+    hi = np.full(len(fit.params), np.inf)
+    lo[:2], hi[:2] = [-1.55, -math.pi], [1.55, math.pi]
+    if fit.focal_n is None:
+        lo[2], hi[2] = math.log(f_bounds[0]), math.log(f_bounds[1])
+    x0 = np.clip(fit.params, lo + 1e-9, hi - 1e-9)
+    scale = math.sin(math.radians(0.5))
+    res = least_squares(
+        _residuals, x0, bounds=(lo, hi), loss="soft_l1", f_scale=scale,
+        args=(sub, lab, w, fit.n_h, fit.focal_n),
+    )  # fmt: skip
+    dof = max(1, len(res.fun) - len(res.x))
+    s2 = float(np.sum(res.fun**2)) / dof
+    jtj = res.jac.T @ res.jac
+    cov = np.linalg.pinv(jtj) * s2 if np.all(np.isfinite(jtj)) else np.full_like(jtj, np.inf)
+    return _Fit(res.x, fit.n_h, fit.focal_n, fit.labels, cov)
+
+
+def _relabel(fit: _Fit, segs: Segments, sin_thr: float) -> NDArray[np.intp]:
+    """Each segment to the model vanishing point it agrees with best (-1: none)."""
+    err = sin_angle_to_vp(segs, _model_vps(fit.params, fit.n_h, fit.focal_n))
+    best = np.argmin(err, axis=0)
+    return np.where(err[best, np.arange(len(segs))] < sin_thr, best, -1).astype(np.intp)
+
+
+# ----------------------------------------------------------------------------- start
+
+
+@dataclass(frozen=True)
+class _Vertical:
+    index: int
+    point: FloatArray
+    down: FloatArray  # unit image direction from the principal point towards image-down
+    inv_dist: float  # 1 / signed distance of the point along ``down`` (0: at infinity)
+
+
+def _as_vertical(vp: VanishingPoint, i: int, cfg: GeometricConfig) -> _Vertical | None:
+    """The point as a vertical vanishing point, or None where no camera looking down (or
+    up by at most 2-3 degrees) with a roll within ``vertical_within_deg`` would put it."""
+    v = vp.point
+    xy = np.hypot(v[0], v[1])
+    if xy < 1e-9:
+        return None  # at the principal point: a camera looking straight down
+    down = v[:2] / xy * (1.0 if v[1] >= 0 else -1.0)
+    if math.degrees(math.acos(min(1.0, float(down[1])))) > cfg.vertical_within_deg:
+        return None
+    inv_dist = float(v[2] / (v[:2] @ down))
+    if inv_dist < -0.05:  # above the image centre, nearer than 20 x the image's long side:
+        return None  # a camera looking up by more than 2-3 degrees (not a roadside camera)
+    return _Vertical(i, v, down, inv_dist)
+
+
+def _horizon_offset(vp: FloatArray, vert: _Vertical) -> tuple[float, float]:
+    """(n, w): the point's homogeneous offset along ``down`` and weight, with w >= 0
+    (offset = n / w: the horizon's signed distance from the principal point)."""
+    sign = 1.0 if vp[2] >= 0 else -1.0
+    return float(sign * vp[:2] @ vert.down), float(sign * vp[2])
+
+
+def _pair_focal(
+    vert: _Vertical, vp: FloatArray, f_bounds: tuple[float, float], tol: float
+) -> float | None:
+    """The focal (scaled units) at which ``vp`` is horizontal for ``vert``: NaN when any
+    plausible focal fits (the product is 0 x infinity), None when none does."""
+    n, w = _horizon_offset(vp, vert)
+    # horizon offset d = -f^2 inv_dist: n = -f^2 inv_dist w for some f in the bounds
+    ends = [-(f**2) * vert.inv_dist * w for f in f_bounds]
+    if not min(ends) - tol <= n <= max(ends) + tol:
+        return None
+    denom = -vert.inv_dist * w
+    if abs(denom) < 1e-6 or n / denom <= 0:
+        return math.nan
+    f = math.sqrt(n / denom)
+    return f if f_bounds[0] <= f <= f_bounds[1] else math.nan
+
+
+def _angles_from_vertical(vp: FloatArray, vert: _Vertical, f: float) -> tuple[float, float]:
+    """(pitch, roll) in radians of the camera whose image-down vanishing point is ``vp``."""
+    ray = np.array([vp[0], vp[1], f * vp[2]])
+    ray = ray if ray[:2] @ vert.down >= 0 else -ray
+    down = ray / np.linalg.norm(ray)
+    return math.asin(float(np.clip(down[2], -1, 1))), math.atan2(-down[0], down[1])
+
+
+def _heading(vp: FloatArray, pitch: float, roll: float, f: float) -> float:
+    r = rotation_enu_to_cam(0.0, math.degrees(pitch), math.degrees(roll))
+    enu = r.T @ np.array([vp[0], vp[1], f * vp[2]])
+    return math.atan2(enu[0], enu[1])
+
+
+def _elevation(vp: FloatArray, vert: _Vertical, f: float) -> float:
+    """Elevation (rad, unsigned) above the horizontal plane of the direction whose
+    vanishing point is ``vp``, for the camera with vertical point ``vert`` and focal f."""
+    z = vert.point
+    down = np.array([z[0], z[1], f * z[2]])
+    ray = np.array([vp[0], vp[1], f * vp[2]])
+    cos = abs(float(down @ ray)) / float(np.linalg.norm(down) * np.linalg.norm(ray))
+    return math.asin(min(1.0, cos))
+
+
+def _choose(
+    vps: list[VanishingPoint], cfg: GeometricConfig, f_bounds: tuple[float, float], f0: float
+) -> tuple[_Vertical, list[int], float] | None:
+    """The vertical point, the horizontal ones and a start focal that explain the most
+    segment length together: every (vertical, horizontal) pair that a plausible focal
+    fits is a hypothesis; it gathers the support of every point whose direction is
+    within ``horizon_within_deg`` of horizontal for it."""
+    tol = 0.02
+    limit = math.radians(cfg.horizon_within_deg)
+    best: tuple[float, _Vertical, list[int], float] | None = None
+    for i, vp in enumerate(vps):
+        vert = _as_vertical(vp, i, cfg)
+        if vert is None:
+            continue
+        for j, other in enumerate(vps):
+            f = None if j == i else _pair_focal(vert, other.point, f_bounds, tol)
+            if f is None:
+                continue
+            f_start = f0 if math.isnan(f) else f
+            horiz = [j] + [
+                k
+                for k in range(len(vps))
+                if k not in (i, j) and _elevation(vps[k].point, vert, f_start) < limit
+            ]
+            score = vp.support_px + sum(vps[k].support_px for k in horiz)
+            if best is None or score > best[0]:
+                best = (score, vert, horiz, f_start)
+    return None if best is None else best[1:]
+
+
+def _start_fit(
+    vps: list[VanishingPoint], choice: tuple[_Vertical, list[int], float], fixed: float | None
+) -> _Fit:
+    vert, horiz, f = choice
+    f = fixed if fixed is not None else f
+    pitch, roll = _angles_from_vertical(vps[vert.index].point, vert, f)
+    headings = [_heading(vps[k].point, pitch, roll, f) for k in horiz]
+    labels = np.full(len(vps[0].inliers), -1, dtype=np.intp)
+    for label, k in enumerate([vert.index, *horiz]):
+        labels[vps[k].inliers] = label
+    head = [pitch, roll] if fixed is not None else [pitch, roll, math.log(f)]
+    params = np.array(head + headings, dtype=float)
+    return _Fit(params, len(horiz), fixed, labels, np.zeros((len(params), len(params))))
+
+
+def _with_focal(fit: _Fit, focal_n: float) -> _Fit:
+    """The same fit with the focal held at ``focal_n``."""
+    params = fit.params if fit.focal_n is not None else np.delete(fit.params, 2)
+    return _Fit(params.copy(), fit.n_h, focal_n, fit.labels, fit.cov)
+
+
+def _fit_all(fit: _Fit, segs: Segments, f_bounds: tuple[float, float], sin_thr: float) -> _Fit:
+    """Alternate least squares and relabelling of every segment, then a last solve."""
+    for _ in range(3):
+        fit = _solve(fit, segs, f_bounds)
+        labels = _relabel(fit, segs, sin_thr)
+        if np.array_equal(labels, fit.labels):
+            return fit
+        fit.labels = labels
+    return _solve(fit, segs, f_bounds)
+
+
+def _focal_determined(
+    fit: _Fit, f_bounds: tuple[float, float], cfg: GeometricConfig, drop: int = -1
+) -> str:
+    """'' when the fitted focal is determined, else the reason it is not (``drop``: a
+    horizontal direction left out of the fit)."""
+    if fit.n_h - (drop > 0) == 0 or not np.any(fit.labels == 0):
+        return "no vertical and horizontal vanishing points together"
+    rel = math.sqrt(max(0.0, float(fit.cov[2, 2])))
+    log_f = float(fit.params[2])
+    if min(abs(log_f - math.log(b)) for b in f_bounds) < 0.01:
+        return "the fitted focal length runs to the end of the plausible range"
+    if not rel <= cfg.max_rel_focal_sigma:
+        return (
+            f"a vanishing point near infinity leaves the focal length free (1-sigma "
+            f"{100 * rel:.0f} % of it): a level camera, or lines parallel to the image plane"
+        )
+    return ""
+
+
+def _leave_one_direction_out(
+    fit: _Fit, segs: Segments, f_bounds: tuple[float, float], cfg: GeometricConfig
+) -> FloatArray:
+    """(m, 3): pitch, roll, focal refitted without each horizontal direction's segments
+    in turn, where what is left still determines the fit (empty with fewer than two
+    such): how much the line families disagree, e.g. a road that is not level, which
+    resampling segments cannot show."""
+    out = []
+    for k in range(1, fit.n_h + 1) if fit.n_h >= 2 else ():
+        labels = np.where(fit.labels == k, -1, fit.labels)
+        res = _solve(_Fit(fit.params.copy(), fit.n_h, fit.focal_n, labels, fit.cov), segs, f_bounds)
+        if fit.focal_n is None and _focal_determined(res, f_bounds, cfg, drop=k):
+            continue  # the rest is degenerate (e.g. only a point at infinity is left)
+        out.append([res.params[0], res.params[1], res.focal])
+    return np.array(out).reshape(-1, 3)
+
+
+def _bootstrap(
+    fit: _Fit, segs: Segments, f_bounds: tuple[float, float], n: int, seed: int
+) -> FloatArray:
+    """(n, 3): pitch, roll (rad) and focal (scaled) of refits on resampled segments."""
+    used = np.flatnonzero(fit.labels >= 0)
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        idx = rng.choice(used, size=len(used), replace=True)
+        sub = _Fit(fit.params.copy(), fit.n_h, fit.focal_n, fit.labels[idx], fit.cov)
+        res = _solve(sub, segs.subset(idx), f_bounds)
+        out.append([res.params[0], res.params[1], res.focal])
+    return np.array(out).reshape(-1, 3)
+
+
+# ----------------------------------------------------------------------------- public
+
+
+def estimate_from_segments(
+    segments_px: FloatArray,
+    width: int,
+    height: int,
+    *,
+    principal_point_px: tuple[float, float] | None = None,
+    focal_px: float | None = None,
+    config: GeometricConfig | None = None,
+) -> GeometricEstimate:
+    """Pitch, roll, focal length and their sigmas from line segments (n, 4: x1 y1 x2 y2,
+    pixels) of a ``width`` x ``height`` image. ``principal_point_px``: (cx, cy), default
+    the image centre; ``focal_px``: a known focal length to hold fixed."""
+    cfg = config or GeometricConfig()
+    if int(width) <= 0 or int(height) <= 0:
+        raise ValueError(f"width, height: expected a positive image size, got {width}x{height}")
+    if focal_px is not None and not (math.isfinite(focal_px) and focal_px > 0):
+        raise ValueError(f"focal_px: expected a focal length > 0 in pixels, got {focal_px}")
+    pp = principal_point_px or (width / 2.0, height / 2.0)
+    scale = float(max(width, height))
+    segs = Segments.from_pixels(np.asarray(segments_px, dtype=float), pp, scale)
+    lo, hi = (float(focal_from_vfov(v, height)) / scale for v in sorted(cfg.vfov_range_deg)[::-1])
+    f_bounds = (lo, hi)
+    f_nominal = float(focal_from_vfov(cfg.nominal_vfov_deg, height)) / scale
+    fixed = None if focal_px is None else focal_px / scale
+    sin_thr = math.sin(math.radians(cfg.inlier_deg))
+    vps = _candidates(segs, cfg, sin_thr)
+    choice = _choose(vps, cfg, f_bounds, fixed if fixed is not None else f_nominal)
+    base = {"width": int(width), "height": int(height), "principal_point_px": pp}
+    if choice is None:
+        why = f"{len(vps)} vanishing points among {len(segs)} segments"
+        return _failed(base, len(segs), f"no vertical vanishing point that explains ({why})")
+    fit = _fit_all(_start_fit(vps, choice, fixed), segs, f_bounds, sin_thr)
+    focal_status, reason, spread = ("given" if fixed is not None else "estimated"), "", 0.0
+    if fixed is None:
+        reason = _focal_determined(fit, f_bounds, cfg)
+        if reason:
+            focal_status = "undetermined"
+            ends = [_fit_all(_with_focal(fit, f), segs, f_bounds, sin_thr) for f in f_bounds]
+            spread = 0.5 * abs(float(ends[0].params[0] - ends[1].params[0]))
+            fit = _fit_all(_with_focal(fit, f_nominal), segs, f_bounds, sin_thr)
+    boot = _bootstrap(fit, segs, f_bounds, cfg.n_bootstrap, cfg.seed) if cfg.n_bootstrap else None
+    spreads = (boot, _leave_one_direction_out(fit, segs, f_bounds, cfg))
+    return _estimate(base, fit, segs, scale, focal_status, reason, spread, spreads, segments_px)
+
+
+def _candidates(segs: Segments, cfg: GeometricConfig, sin_thr: float) -> list[VanishingPoint]:
+    """Vanishing points of all segments, and (posts are few beside road markings) up to
+    three more of the near-vertical ones alone, where not already found."""
+
+    def find(sub: Segments, n: int, seed: int) -> list[VanishingPoint]:
+        return find_vanishing_points(
+            sub, max_points=n, min_inliers=cfg.min_inliers, sin_thr=sin_thr,
+            iters=cfg.ransac_iters, seed=seed,
+        )  # fmt: skip
+
+    vps = find(segs, cfg.max_vanishing_points, cfg.seed)
+    steep = np.abs(segs.direction[:, 1]) > math.cos(math.radians(cfg.vertical_within_deg))
+    index = np.flatnonzero(steep)
+    for vp in find(segs.subset(index), 3, cfg.seed + 1):
+        if all(abs(float(vp.point @ other.point)) < 0.9999 for other in vps):
+            inliers = np.zeros(len(segs), dtype=bool)
+            inliers[index[vp.inliers]] = True
+            vps.append(VanishingPoint(vp.point, inliers, vp.support_px))
+    return vps
+
+
+def _failed(base: dict[str, Any], n_segments: int, reason: str) -> GeometricEstimate:
+    log.warning("geometric calibration failed: %s", reason)
+    return GeometricEstimate(
+        width=base["width"],
+        height=base["height"],
+        principal_point_px=base["principal_point_px"],
+        pitch_deg=None,
+        roll_deg=None,
+        vfov_deg=None,
+        focal_px=None,
+        pitch_sigma_deg=None,
+        roll_sigma_deg=None,
+        vfov_sigma_deg=None,
+        focal_sigma_px=None,
+        focal_status="undetermined",
+        status="failed",
+        reason=reason,
+        n_segments=n_segments,
+    )
+
+
+def _sigma(own_var: float, boot: FloatArray | None, jack: FloatArray, col: int) -> float:
+    """The larger of the fit's own 1-sigma and the bootstrap's spread, and in quadrature
+    the leave-one-direction-out (jackknife) spread."""
+    own = math.sqrt(max(0.0, own_var))
+    if boot is not None and len(boot) >= 2:
+        own = max(own, float(np.std(boot[:, col], ddof=1)))
+    n = len(jack)
+    if n < 2:
+        return own
+    jack_var = (n - 1) / n * float(np.sum((jack[:, col] - jack[:, col].mean()) ** 2))
+    return math.sqrt(own**2 + jack_var)
+
+
+def _estimate(
+    base: dict[str, Any], fit: _Fit, segs: Segments, scale: float, focal_status: str,
+    reason: str, pitch_spread: float, spreads: tuple[FloatArray | None, FloatArray],
+    segments_px: FloatArray,
+) -> GeometricEstimate:  # fmt: skip
+    boot, jack = spreads
+    f_px = fit.focal * scale
+    height = base["height"]
+    pitch_sigma = math.hypot(_sigma(float(fit.cov[0, 0]), boot, jack, 0), pitch_spread)
+    focal: float | None = f_px if focal_status == "estimated" else None
+    focal_sigma = vfov = vfov_sigma = None
+    if focal is not None:
+        focal_sigma = _sigma(float(fit.cov[2, 2]) * fit.focal**2, boot, jack, 2) * scale
+        vfov = float(vfov_from_focal(f_px, height))
+        vfov_sigma = math.degrees(4.0 * height / (4.0 * f_px**2 + height**2)) * focal_sigma
+    elif focal_status == "given":
+        focal, focal_sigma, vfov, vfov_sigma = f_px, 0.0, float(vfov_from_focal(f_px, height)), 0.0
+    return GeometricEstimate(
+        **base,
+        pitch_deg=math.degrees(fit.params[0]),
+        roll_deg=math.degrees(fit.params[1]),
+        vfov_deg=vfov,
+        focal_px=focal,
+        pitch_sigma_deg=math.degrees(pitch_sigma),
+        roll_sigma_deg=math.degrees(_sigma(float(fit.cov[1, 1]), boot, jack, 1)),
+        vfov_sigma_deg=vfov_sigma,
+        focal_sigma_px=focal_sigma,
+        focal_status=focal_status,
+        reason=reason,
+        focal_used_px=f_px,
+        vanishing_points=_vp_summary(fit, scale, base["principal_point_px"]),
+        n_segments=len(segs),
+        segments_px=np.asarray(segments_px, dtype=float).reshape(-1, 4),
+        labels=fit.labels,
+    )
+
+
+def _vp_summary(fit: _Fit, scale: float, pp: tuple[float, float]) -> list[dict[str, Any]]:
+    out = []
+    for k, v in enumerate(_model_vps(fit.params, fit.n_h, fit.focal_n)):
+        finite = abs(v[2]) > 1e-9 * np.linalg.norm(v)
+        xy = [v[0] / v[2] * scale + pp[0], v[1] / v[2] * scale + pp[1]] if finite else None
+        out.append({
+            "kind": "vertical" if k == 0 else "horizontal",
+            "point_px": None if xy is None else [round(float(c), 1) for c in xy],
+            "segments": int(np.sum(fit.labels == k)),
+        })  # fmt: skip
+    return out
+
+
+def read_rgb(image: str | Path | NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """An RGB uint8 array from a file path or an array (H, W, 3) / (H, W)."""
+    import cv2
+
+    if isinstance(image, (str, Path)):
+        bgr = cv2.imread(str(image), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"{image}: cannot be read as an image")
+        return np.ascontiguousarray(bgr[..., ::-1])
+    arr = np.asarray(image)
+    if arr.dtype != np.uint8 or not (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 3)):
+        raise ValueError(
+            f"image: expected a uint8 RGB (H, W, 3) or grey (H, W) array, got {arr.dtype} "
+            f"{arr.shape}"
+        )
+    return np.ascontiguousarray(np.repeat(arr[..., None], 3, 2) if arr.ndim == 2 else arr)
+
+
+def estimate_geometric(
+    image: str | Path | NDArray[np.uint8],
+    *,
+    principal_point_px: tuple[float, float] | None = None,
+    focal_px: float | None = None,
+    config: GeometricConfig | None = None,
+) -> GeometricEstimate:
+    """Pitch, roll, vfov and focal length (with sigmas) of one image, from its vanishing
+    points (see the module's docstring). ``image``: a path or a uint8 RGB / grey array."""
+    import cv2
+
+    cfg = config or GeometricConfig()
+    rgb = read_rgb(image)
+    h, w = rgb.shape[:2]
+    gray = np.asarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), dtype=np.uint8)
+    seg = detect_segments(gray, cfg.min_length_frac * math.hypot(w, h), cfg.max_segments)
+    return estimate_from_segments(
+        seg, w, h, principal_point_px=principal_point_px, focal_px=focal_px, config=cfg
+    )
+
+
+_COLOURS = [(40, 220, 40), (255, 170, 0), (0, 160, 255), (230, 0, 230), (0, 230, 230)]
+
+
+def draw_geometric(image: NDArray[np.uint8], est: GeometricEstimate) -> NDArray[np.uint8]:
+    """A copy of the RGB image with the segments (coloured by vanishing point, grey: none),
+    the vanishing points inside the image, the horizon (red) and the figures drawn."""
+    import cv2
+
+    out = np.ascontiguousarray(read_rgb(image).copy())
+    thick = max(1, est.height // 500)
+    for seg, label in zip(est.segments_px, est.labels, strict=False):
+        colour = (150, 150, 150) if label < 0 else _COLOURS[int(label) % len(_COLOURS)]
+        p0, p1 = (int(seg[0]), int(seg[1])), (int(seg[2]), int(seg[3]))
+        cv2.line(out, p0, p1, colour, thick + (label >= 0), cv2.LINE_AA)
+    for k, vp in enumerate(est.vanishing_points):
+        xy = vp["point_px"]
+        if xy is not None and 0 <= xy[0] < est.width and 0 <= xy[1] < est.height:
+            cv2.circle(out, (int(xy[0]), int(xy[1])), 6 * thick + 4, _COLOURS[k % 5], 2 * thick)
+    hz = est.horizon_px()
+    if hz is not None and np.isfinite([hz[0][1], hz[1][1]]).all():
+        clip = 1e6
+        p0 = (0, int(np.clip(hz[0][1], -clip, clip)))
+        p1 = (est.width, int(np.clip(hz[1][1], -clip, clip)))
+        cv2.line(out, p0, p1, (255, 40, 40), 2 * thick, cv2.LINE_AA)
+    scale = max(0.5, est.height / 1000)
+    cv2.putText(out, _caption(est), (10, int(30 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                (255, 40, 40), max(1, thick), cv2.LINE_AA)  # fmt: skip
+    return out
+
+
+def _caption(est: GeometricEstimate) -> str:
+    if est.status != "ok":
+        return f"geometric: failed ({est.reason[:60]})"
+    vfov = "undetermined" if est.vfov_deg is None else f"{est.vfov_deg:.1f}"
+    return f"pitch {est.pitch_deg:.1f} roll {est.roll_deg:.1f} vfov {vfov} deg"
