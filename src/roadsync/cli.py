@@ -108,41 +108,201 @@ def calib_train(
     typer.echo(f"wrote {out} after {meta['steps']} steps in {meta['train_s']} s")
 
 
-@app.command("calibrate-image")
+CALIBRATE_IMAGE_HELP = """Estimate pitch, roll, vfov and focal length of a camera from one image.
+
+--method geometric (the default; needs OpenCV): from the vanishing points of the image's
+line segments (posts and building edges: the vertical; road markings, kerbs, gantries: the
+horizon), principal point at the image centre unless --principal-point, square pixels, no
+lens distortion. --method network: the single-image calibration network (the shipped model,
+or --model: a roadsync model file or a SPEC CamCalib checkpoint; calib extra).
+
+Prints pitch_deg, roll_deg, vfov_deg, focal_px and their 1-sigma pitch_sigma_deg,
+roll_sigma_deg, vfov_sigma_deg, focal_sigma_px (--json: one JSON object with these keys and
+method, focal_status, status, reason, width, height, principal_point_px, horizon_px and,
+geometric only, vanishing_points). Where the image does not determine the focal length (a
+level camera, lines parallel to the image plane) focal_px, vfov_deg and their sigmas are
+null, focal_status is 'undetermined' and reason says why; pitch is then given at a nominal
+50-degree vfov with a sigma that covers every vfov from 10 to 130 degrees. The network gives
+no sigmas (null). Conventions: pitch positive looking down, roll positive when the image
+appears rotated clockwise, vfov from the image height.
+
+Writes nothing unless --draw OUT.jpg (segments coloured by vanishing point, the vanishing
+points inside the image, the horizon). Exit codes: 0 estimated, 2 bad input (an unreadable
+image, a bad option, a drawing that cannot be written), 3 no estimate (no vertical vanishing
+point found; the JSON says so).
+"""
+
+
+@app.command("calibrate-image", help=CALIBRATE_IMAGE_HELP)
 def calibrate_image(
     image: str = typer.Argument(..., help="One frame of the camera (jpg, png)."),
+    method: str = typer.Option("geometric", "--method", help="geometric or network."),
     model: str | None = typer.Option(
-        None, help="Model file or SPEC CamCalib checkpoint; default: the shipped model."
+        None, help="--method network: model file or SPEC CamCalib checkpoint (default: shipped)."
     ),
-    out: str | None = typer.Option(
-        None, help="Image to write with the horizon drawn; default IMAGE.horizon.jpg"
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    draw: str | None = typer.Option(
+        None, "--draw", help="Image to write with the estimate drawn (nothing written without)."
+    ),
+    principal_point: str | None = typer.Option(
+        None, "--principal-point", help="CX,CY in pixels (geometric; default: image centre)."
+    ),
+    focal_px: float | None = typer.Option(
+        None, "--focal-px", help="A known focal length in pixels to hold fixed (geometric)."
     ),
 ) -> None:
-    """Estimate pitch, roll, vfov and focal length from one image (calib extra)."""
-    from pathlib import Path
+    import json
 
-    _need_calib_extra()
+    from roadsync.errors import RoadsyncError
+
+    if method not in ("geometric", "network"):
+        raise typer.BadParameter(
+            f"expected geometric or network, got {method!r}", param_hint="--method"
+        )
+    if method == "geometric" and model is not None:
+        raise typer.BadParameter("--model needs --method network", param_hint="--model")
+    if method == "network" and (principal_point is not None or focal_px is not None):
+        raise typer.BadParameter(
+            "--principal-point and --focal-px are for --method geometric", param_hint="--method"
+        )
+    pp = _principal_point(principal_point)
+    _need_calib_extra(("cv2",) if method == "geometric" else ("torch", "torchvision", "cv2"))
+    try:
+        rgb = _read_calib_image(image)
+        if method == "geometric":
+            result, drawn = _calibrate_geometric(rgb, pp, focal_px, draw is not None)
+        else:
+            result, drawn = _calibrate_network(rgb, model, draw is not None)
+        if draw is not None and drawn is not None:
+            _write_drawing(draw, drawn)
+    except RoadsyncError as exc:
+        _fail(exc)
+    if as_json:
+        typer.echo(json.dumps(result))
+    else:
+        _print_calibration(result)
+        if draw is not None:
+            typer.echo(f"drawn in {draw}")
+    if result.get("status") != "ok":
+        raise typer.Exit(3)
+
+
+def _principal_point(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        cx, cy = (float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(
+            f"expected CX,CY in pixels, got {text!r}", param_hint="--principal-point"
+        ) from None
+    return cx, cy
+
+
+def _read_calib_image(image: str) -> Any:
+    from pathlib import Path
 
     import cv2
     import numpy as np
 
-    from roadsync.calib.infer import draw_horizon, estimate_from_image
+    from roadsync.errors import InputError
 
+    if not Path(image).is_file():
+        raise InputError("no such image file", file=image)
     bgr = cv2.imread(image, cv2.IMREAD_COLOR)
     if bgr is None:
-        typer.echo(f"error: {image}: cannot be read as an image", err=True)
-        raise typer.Exit(2)
-    rgb = np.ascontiguousarray(bgr[..., ::-1], dtype=np.uint8)
-    est = estimate_from_image(rgb, model)
-    typer.echo(
-        f"pitch_deg: {est.pitch_deg:.2f}\nroll_deg: {est.roll_deg:.2f}\n"
-        f"vfov_deg: {est.vfov_deg:.2f}\nfocal_px: {est.focal_px:.1f}"
-    )
+        raise InputError(
+            "cannot be read as an image (missing, unreadable or not an image)", file=image
+        )
+    return np.ascontiguousarray(bgr[..., ::-1], dtype=np.uint8)
+
+
+def _calibrate_geometric(
+    rgb: Any, pp: tuple[float, float] | None, focal_px: float | None, want_drawing: bool
+) -> tuple[dict[str, Any], Any]:
+    from roadsync.calib.geometric import draw_geometric, estimate_geometric
+    from roadsync.errors import InputError
+
+    h, w = rgb.shape[:2]
+    if pp is not None and not (0 <= pp[0] <= w and 0 <= pp[1] <= h):
+        raise InputError(
+            f"expected a point inside the {w}x{h} image, got {pp}", column="--principal-point"
+        )
+    try:
+        est = estimate_geometric(rgb, principal_point_px=pp, focal_px=focal_px)
+    except ValueError as exc:
+        raise InputError(str(exc), column="--focal-px") from None
+    return est.to_dict(), draw_geometric(rgb, est) if want_drawing else None
+
+
+def _calibrate_network(
+    rgb: Any, model: str | None, want_drawing: bool
+) -> tuple[dict[str, Any], Any]:
+    from roadsync.calib.infer import draw_horizon, estimate_from_image
+    from roadsync.errors import InputError
+
+    try:
+        est = estimate_from_image(rgb, model)
+    except (FileNotFoundError, ValueError) as exc:
+        raise InputError(str(exc), file=model) from None
     (_, left), (_, right) = est.horizon_px()
-    typer.echo(f"horizon_row_px: left {left:.1f}, right {right:.1f}")
-    target = Path(out) if out else Path(image).with_suffix(".horizon.jpg")
-    cv2.imwrite(str(target), draw_horizon(rgb, est)[..., ::-1])
-    typer.echo(f"horizon drawn in {target}")
+    result = {
+        "method": "network",
+        "model": est.model,
+        "status": "ok",
+        "reason": "",
+        "width": est.width,
+        "height": est.height,
+        "principal_point_px": [est.width / 2.0, est.height / 2.0],
+        "pitch_deg": round(est.pitch_deg, 3),
+        "roll_deg": round(est.roll_deg, 3),
+        "vfov_deg": round(est.vfov_deg, 3),
+        "focal_px": round(est.focal_px, 3),
+        "pitch_sigma_deg": None,
+        "roll_sigma_deg": None,
+        "vfov_sigma_deg": None,
+        "focal_sigma_px": None,
+        "focal_status": "estimated",
+        "horizon_px": [[0.0, round(left, 2)], [float(est.width), round(right, 2)]],
+    }
+    return result, draw_horizon(rgb, est) if want_drawing else None
+
+
+def _write_drawing(path: str, rgb: Any) -> None:
+    import cv2
+
+    from roadsync.errors import InputError
+
+    try:
+        ok = cv2.imwrite(path, rgb[..., ::-1])
+    except cv2.error as exc:
+        raise InputError(
+            f"cannot write the drawing ({str(exc).strip()[-80:]})", file=path
+        ) from None
+    if not ok:
+        raise InputError("cannot write the drawing (folder missing or not writable?)", file=path)
+
+
+def _print_calibration(result: dict[str, Any]) -> None:
+    def value(key: str, sigma: str, nd: int) -> str:
+        v, s = result.get(key), result.get(sigma)
+        if v is None:
+            return "undetermined" if result.get("status") == "ok" else "-"
+        return f"{v:.{nd}f}" + ("" if s is None else f" (sigma {s:.{nd}f})")
+
+    typer.echo(f"method: {result['method']}")
+    for key, sigma, nd in (
+        ("pitch_deg", "pitch_sigma_deg", 2),
+        ("roll_deg", "roll_sigma_deg", 2),
+        ("vfov_deg", "vfov_sigma_deg", 2),
+        ("focal_px", "focal_sigma_px", 1),
+    ):
+        typer.echo(f"{key}: {value(key, sigma, nd)}")
+    if result.get("reason"):
+        typer.echo(f"note: {result['reason']}")
+    if result.get("horizon_px"):
+        (_, left), (_, right) = result["horizon_px"]
+        typer.echo(f"horizon_row_px: left {left:.1f}, right {right:.1f}")
 
 
 @app.command()
@@ -168,10 +328,10 @@ def simulate(
         typer.echo(str(path))
 
 
-def _need_calib_extra() -> None:
+def _need_calib_extra(modules: tuple[str, ...] = ("torch", "torchvision", "cv2")) -> None:
     import importlib.util
 
-    missing = [m for m in ("torch", "torchvision", "cv2") if importlib.util.find_spec(m) is None]
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
     if missing:
         typer.echo(
             f"error: needs {', '.join(missing)}: pip install 'roadsync[calib]' "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -70,11 +72,20 @@ def test_cli_calibrate_image(tmp_path) -> None:
 
     image = tmp_path / "frame.png"
     cv2.imwrite(str(image), _scene(15.0, 0.0, 40.0)[..., ::-1])
-    result = CliRunner().invoke(app, ["calibrate-image", str(image)])
+    result = CliRunner().invoke(app, ["calibrate-image", str(image), "--method", "network"])
     assert result.exit_code == 0, result.output
     for key in ("pitch_deg", "roll_deg", "vfov_deg", "focal_px"):
         assert key in result.output
-    drawn = cv2.imread(str(tmp_path / "frame.horizon.jpg"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frame.png"]  # nothing written
+    args = ["calibrate-image", str(image), "--method", "network", "--json", "--draw"]
+    result = CliRunner().invoke(app, [*args, str(tmp_path / "drawn.jpg")])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    assert out["method"] == "network" and out["pitch_sigma_deg"] is None
+    assert out["focal_px"] == pytest.approx(
+        out["height"] / 2 / math.tan(math.radians(out["vfov_deg"]) / 2), rel=1e-3
+    )
+    drawn = cv2.imread(str(tmp_path / "drawn.jpg"))
     assert drawn is not None and drawn.shape == (240, 400, 3)
 
 
@@ -95,4 +106,4 @@ def test_cli_calibrate_image_refuses_an_unreadable_image(tmp_path) -> None:
     result = CliRunner().invoke(app, ["calibrate-image", str(bad)])
     assert result.exit_code == 2
     assert "not-an-image.png" in result.output and "cannot be read" in result.output
-    assert not (tmp_path / "not-an-image.horizon.jpg").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["not-an-image.png"]
