@@ -1,0 +1,270 @@
+"""Geometric single-image calibration (vanishing points) against the shipped network, on
+the three real TUMTraf frames and transformed copies of them.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_calib_geometric.py [--no-network]
+
+Writes benchmarks/results/calib_geometric.json: per frame the truth (from the frame's
+calibration file and the LiDAR-to-base transform, :func:`roadsync.calib.reference.tumtraf_truth`),
+each method's estimate and error, and the equivariance figures:
+
+- ``rotate_+8`` / ``rotate_-8``: the image rotated by 8 degrees about its centre
+  (cv2's sign: + is counter-clockwise, so roll should move by -8 / +8), then cut to the
+  largest centred rectangle inside the rotated frame (no black corners), so the
+  principal point stays at the centre: roll should move by exactly the rotation, pitch
+  and focal should stay;
+- ``crop_top`` / ``crop_bottom``: the top or bottom quarter cut off; the principal point
+  is assumed at the new image's centre, so the horizon row at the centre column, in the
+  original's pixels, should stay put (what is compared; pitch moves with the assumed
+  principal point);
+- ``zoom_2x``: the centre half (width and height) upscaled by 2: the focal should double
+  (pitch and roll stay).
+
+Targets (issue 13): pitch and roll within 2 deg of truth, vfov within 15 %; roll moves
+by the rotation within 1.5 deg; focal ratio 2 within 15 % where determined.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_result
+from roadsync.calib.geometric import estimate_geometric
+from roadsync.calib.reference import tumtraf_truth
+
+ROOT = Path(__file__).resolve().parents[1]
+TUMTRAF = ROOT.parent / "shared" / "data" / "tumtraf"
+FRAMES = {
+    "s110_camera_basler_south2_8mm.jpg": "s110_camera_basler_south2_8mm.json",
+    "1651673053_741453105_s110_camera_basler_south2_8mm.jpg": "s110_camera_basler_south2_8mm.json",
+    "1651673069_860530393_s110_camera_basler_south1_8mm.jpg": "s110_camera_basler_south1_8mm.json",
+}
+
+
+def rotate_inscribed(rgb: np.ndarray, angle_deg: float) -> np.ndarray:
+    """Rotate about the centre (cv2 sign) and cut the largest centred rectangle of the
+    same aspect inside the rotated frame."""
+    h, w = rgb.shape[:2]
+    m = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), angle_deg, 1.0)
+    rot = cv2.warpAffine(rgb, m, (w, h), flags=cv2.INTER_LINEAR)
+    c, s = abs(math.cos(math.radians(angle_deg))), abs(math.sin(math.radians(angle_deg)))
+    k = min(w / (w * c + h * s), h / (w * s + h * c))
+    cw, ch = int(w * k) // 2 * 2, int(h * k) // 2 * 2
+    x0, y0 = (w - cw) // 2, (h - ch) // 2
+    return np.ascontiguousarray(rot[y0 : y0 + ch, x0 : x0 + cw])
+
+
+def transforms(rgb: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:
+    """name -> (image, row offset of the crop in the original's pixels)."""
+    h, w = rgb.shape[:2]
+    q = h // 4
+    zoom = cv2.resize(
+        rgb[h // 4 : h // 4 + h // 2, w // 4 : w // 4 + w // 2],
+        (w, h),
+        interpolation=cv2.INTER_CUBIC,
+    )
+    return {
+        "rotate_+8": (rotate_inscribed(rgb, 8.0), 0.0),
+        "rotate_-8": (rotate_inscribed(rgb, -8.0), 0.0),
+        "crop_top": (np.ascontiguousarray(rgb[q:]), float(q)),
+        "crop_bottom": (np.ascontiguousarray(rgb[: h - q]), 0.0),
+        "zoom_2x": (np.ascontiguousarray(zoom), 0.0),
+    }
+
+
+def centre_horizon_row(est: Any, offset: float) -> float | None:
+    hz = est.horizon_px() if hasattr(est, "horizon_px") else None
+    if hz is None:
+        return None
+    (_, y0), (_, y1) = hz
+    return float(0.5 * (y0 + y1)) + offset
+
+
+def summary(est: Any) -> dict[str, Any]:
+    keys = (
+        "pitch_deg",
+        "roll_deg",
+        "vfov_deg",
+        "focal_px",
+        "pitch_sigma_deg",
+        "roll_sigma_deg",
+        "vfov_sigma_deg",
+        "focal_sigma_px",
+        "focal_status",
+    )
+    out = {k: getattr(est, k, None) for k in keys}
+    return {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}
+
+
+def errors(est: Any, truth: dict[str, float]) -> dict[str, Any]:
+    def diff(a: float | None, b: float) -> float | None:
+        return None if a is None else round(a - b, 3)
+
+    vfov = getattr(est, "vfov_deg", None)
+    return {
+        "pitch_deg": diff(est.pitch_deg, truth["pitch_deg"]),
+        "roll_deg": diff(est.roll_deg, truth["roll_deg"]),
+        "vfov_rel": None if vfov is None else round(vfov / truth["vfov_deg"] - 1.0, 4),
+        "vfov_rel_vs_projection_K": None
+        if vfov is None
+        else round(vfov / truth["vfov_deg_projection"] - 1.0, 4),
+    }
+
+
+def equivariance(
+    name: str, base: Any, est: Any, angle_or_offset: float, width: int
+) -> dict[str, Any]:
+    out: dict[str, Any] = {"estimate": summary(est)}
+    if base.pitch_deg is None or est.pitch_deg is None:
+        out["note"] = "no estimate"
+        return out
+    if name.startswith("rotate"):
+        expected = -float(name.split("_")[1])  # cv2 + = counter-clockwise = roll down
+        moved = est.roll_deg - base.roll_deg
+        out.update(
+            roll_moved_deg=round(moved, 3),
+            expected_deg=expected,
+            error_deg=round(moved - expected, 3),
+            ok=abs(moved - expected) <= 1.5,
+            pitch_moved_deg=round(est.pitch_deg - base.pitch_deg, 3),
+        )
+    elif name.startswith("crop"):
+        before, after = centre_horizon_row(base, 0.0), centre_horizon_row(est, angle_or_offset)
+        if before is not None and after is not None:
+            out.update(
+                horizon_row_before_px=round(before, 1),
+                horizon_row_after_px=round(after, 1),
+                moved_px=round(after - before, 1),
+                moved_deg_at_focal=_deg(after - before, base.focal_used_px),
+            )
+            out["ok"] = abs(out["moved_deg_at_focal"]) <= 1.0
+    else:
+        out["pitch_moved_deg"] = round(est.pitch_deg - base.pitch_deg, 3)
+        if base.focal_px is None or est.focal_px is None:
+            out.update(note="focal undetermined", ok=None)
+        else:
+            ratio = est.focal_px / base.focal_px
+            out.update(focal_ratio=round(ratio, 4), ok=abs(ratio / 2.0 - 1.0) <= 0.15)
+    return out
+
+
+def _deg(px: float, focal_px: float) -> float:
+    return round(math.degrees(math.atan(px / focal_px)), 3)
+
+
+def network_estimate(rgb: np.ndarray) -> Any:
+    from roadsync.calib.infer import estimate_from_image
+
+    return estimate_from_image(rgb)
+
+
+def run_frame(image: Path, calib: Path, with_network: bool) -> dict[str, Any]:
+    truth = tumtraf_truth(calib, TUMTRAF / "s110_lidar_ouster_south.json")
+    rgb = np.ascontiguousarray(cv2.imread(str(image))[..., ::-1])
+    t0 = time.perf_counter()
+    base = estimate_geometric(rgb)
+    geo_s = time.perf_counter() - t0
+    row: dict[str, Any] = {
+        "calibration": calib.name,
+        "truth": {k: round(v, 3) for k, v in truth.items()},
+        "geometric": {
+            "estimate": summary(base),
+            "error": errors(base, truth),
+            "reason": base.reason,
+            "run_s": round(geo_s, 3),
+            "vanishing_points": base.vanishing_points,
+        },
+        "equivariance": {},
+    }
+    row["geometric"]["within_targets"] = _within(row["geometric"]["error"])
+    row["geometric"]["error_over_sigma"] = {
+        k: round(row["geometric"]["error"][f"{k}_deg"] / getattr(base, f"{k}_sigma_deg"), 2)
+        for k in ("pitch", "roll")
+        if base.pitch_deg is not None
+    }
+    for name, (img, offset) in transforms(rgb).items():
+        t1 = time.perf_counter()
+        est = estimate_geometric(img)
+        entry = equivariance(name, base, est, offset, rgb.shape[1])
+        entry["run_s"] = round(time.perf_counter() - t1, 3)
+        row["equivariance"][name] = entry
+    if with_network:
+        t2 = time.perf_counter()
+        net = network_estimate(rgb)
+        row["network"] = {
+            "estimate": summary(net),
+            "error": errors(net, truth),
+            "run_s": round(time.perf_counter() - t2, 3),
+        }
+        row["network"]["within_targets"] = _within(row["network"]["error"])
+        rolls = {}
+        for name, (img, _) in transforms(rgb).items():
+            if name.startswith("rotate"):
+                rolls[name] = round(network_estimate(img).roll_deg - net.roll_deg, 3)
+        row["network"]["roll_moved_deg"] = rolls
+    return row
+
+
+def _within(err: dict[str, Any]) -> dict[str, bool | None]:
+    return {
+        "pitch_2deg": None if err["pitch_deg"] is None else abs(err["pitch_deg"]) <= 2.0,
+        "roll_2deg": None if err["roll_deg"] is None else abs(err["roll_deg"]) <= 2.0,
+        "vfov_15pct": None if err["vfov_rel"] is None else abs(err["vfov_rel"]) <= 0.15,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-network", action="store_true", help="skip the shipped network")
+    args = ap.parse_args()
+    if not TUMTRAF.is_dir():
+        print(f"skipped: {TUMTRAF} not found")
+        return
+    with_network = not args.no_network
+    if with_network:
+        import torch
+
+        torch.set_num_threads(1)
+    frames = {
+        img: run_frame(TUMTRAF / img, TUMTRAF / cal, with_network) for img, cal in FRAMES.items()
+    }
+    checks = [e.get("ok") for f in frames.values() for e in f["equivariance"].values()]
+    within = [v for f in frames.values() for v in f["geometric"]["within_targets"].values()]
+    result = {
+        "frames": frames,
+        "targets": {
+            "accuracy_met": f"{sum(v is True for v in within)} of {len(within)}",
+            "equivariance_met": f"{sum(c is True for c in checks)} of {len(checks)} "
+            f"({sum(c is None for c in checks)} undetermined)",
+        },
+        "notes": [
+            "the 1651673053 and 1651673069 frames carry drawn labels (boxes, text, LiDAR "
+            "points, tracks) from the dataset's visualisation; their lines are detected too",
+            "truth vfov from intrinsic_camera_matrix (raw lens); vfov_rel_vs_projection_K "
+            "compares with the projection's own K' (the undistorted image)",
+            "the south2 calibration file serves both south2 frames (2022-03 and 2022-05)",
+            "sigmas are 1-sigma: fit, bootstrap over segments, leave-one-direction-out; "
+            "error_over_sigma shows they miss the systematic errors (lens distortion, drawn "
+            "labels, road slope): the real errors are several sigmas",
+            "targets not met: south1 pitch (-2.06 deg); crop_top on every frame (the horizon "
+            "row moves 2.1-4.2 deg once the top quarter, with most posts, is gone); zoom_2x "
+            "leaves the focal undetermined on the two labelled frames, and there the pitch "
+            "is 18-19 deg off with a sigma under 1 deg (the centre crop has too few posts: "
+            "a wrong vertical point is taken)",
+        ],
+    }
+    print(f"wrote {write_result('calib_geometric', result)}")
+
+
+if __name__ == "__main__":
+    main()
