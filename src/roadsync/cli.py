@@ -133,6 +133,12 @@ point found; the JSON says so).
 """
 
 
+# paragraphs as one line each: the terminal wraps them
+CALIBRATE_IMAGE_HELP = "\n\n".join(
+    " ".join(par.split()) for par in CALIBRATE_IMAGE_HELP.split("\n\n")
+)
+
+
 @app.command("calibrate-image", help=CALIBRATE_IMAGE_HELP)
 def calibrate_image(
     image: str = typer.Argument(..., help="One frame of the camera (jpg, png)."),
