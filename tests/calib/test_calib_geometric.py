@@ -83,7 +83,8 @@ def test_recovers_a_known_camera(pitch: float, roll: float) -> None:
     assert est.focal_px == pytest.approx(1400.0, rel=0.03)
     assert est.vfov_deg == pytest.approx(cam.vfov_deg, rel=0.03)
     for value, sigma in ((est.pitch_deg, est.pitch_sigma_deg), (est.roll_deg, est.roll_sigma_deg)):
-        assert sigma is not None and 0.0 < sigma < 1.0 and value is not None
+        # exact segments: the model's own error (1.2 deg) and little more
+        assert sigma is not None and 1.2 <= sigma < 1.5 and value is not None
 
 
 def test_principal_point_and_known_focal() -> None:

@@ -87,6 +87,12 @@ class GeometricConfig:
     max_rel_focal_sigma: float = 0.2  # above this 1-sigma share the focal is undetermined
     n_bootstrap: int = 20  # refits on resampled segments for the sigmas (0: fit's own only)
     seed: int = 0
+    # the model's own error, in quadrature with the data's: lens distortion, a road that
+    # is not level, "vertical" edges that are not; measured on the three real TUMTraf
+    # frames (bench_calib_geometric): pitch and roll 1.3 and 1.2 deg RMS, vfov 1.5 %,
+    # while the data's sigmas alone were 0.1-0.2 deg (1-17 x too small)
+    model_sigma_deg: float = 1.2
+    model_focal_rel: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -458,7 +464,9 @@ def estimate_from_segments(
             fit = _fit_all(_with_focal(fit, f_nominal), segs, f_bounds, sin_thr)
     boot = _bootstrap(fit, segs, f_bounds, cfg.n_bootstrap, cfg.seed) if cfg.n_bootstrap else None
     spreads = (boot, _leave_one_direction_out(fit, segs, f_bounds, cfg))
-    return _estimate(base, fit, segs, scale, focal_status, reason, spread, spreads, segments_px)
+    return _estimate(
+        base, fit, segs, scale, focal_status, reason, spread, spreads, segments_px, cfg
+    )
 
 
 def _candidates(segs: Segments, cfg: GeometricConfig, sin_thr: float) -> list[VanishingPoint]:
@@ -519,16 +527,19 @@ def _sigma(own_var: float, boot: FloatArray | None, jack: FloatArray, col: int) 
 def _estimate(
     base: dict[str, Any], fit: _Fit, segs: Segments, scale: float, focal_status: str,
     reason: str, pitch_spread: float, spreads: tuple[FloatArray | None, FloatArray],
-    segments_px: FloatArray,
+    segments_px: FloatArray, cfg: GeometricConfig,
 ) -> GeometricEstimate:  # fmt: skip
     boot, jack = spreads
     f_px = fit.focal * scale
     height = base["height"]
-    pitch_sigma = math.hypot(_sigma(float(fit.cov[0, 0]), boot, jack, 0), pitch_spread)
+    model = math.radians(cfg.model_sigma_deg)
+    pitch_sigma = math.hypot(_sigma(float(fit.cov[0, 0]), boot, jack, 0), pitch_spread, model)
+    roll_sigma = math.hypot(_sigma(float(fit.cov[1, 1]), boot, jack, 1), model)
     focal: float | None = f_px if focal_status == "estimated" else None
     focal_sigma = vfov = vfov_sigma = None
     if focal is not None:
         focal_sigma = _sigma(float(fit.cov[2, 2]) * fit.focal**2, boot, jack, 2) * scale
+        focal_sigma = math.hypot(focal_sigma, cfg.model_focal_rel * f_px)
         vfov = float(vfov_from_focal(f_px, height))
         vfov_sigma = math.degrees(4.0 * height / (4.0 * f_px**2 + height**2)) * focal_sigma
     elif focal_status == "given":
@@ -540,7 +551,7 @@ def _estimate(
         vfov_deg=vfov,
         focal_px=focal,
         pitch_sigma_deg=math.degrees(pitch_sigma),
-        roll_sigma_deg=math.degrees(_sigma(float(fit.cov[1, 1]), boot, jack, 1)),
+        roll_sigma_deg=math.degrees(roll_sigma),
         vfov_sigma_deg=vfov_sigma,
         focal_sigma_px=focal_sigma,
         focal_status=focal_status,
