@@ -74,6 +74,17 @@ def run_scene(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, Any
                 cam["oracle_rmse_m"] = orc["rmse_m"]
                 cam["true_camera_on_biased_boxes_rmse_m"] = plain["rmse_m"]
                 cam["ratio_to_oracle"] = e["rmse_m"] / orc["rmse_m"]
+                # the same box by box (localize --per-box): the calibration's error with
+                # the localiser's smoothing taken out of both sides
+                box = localisation_errors(
+                    truth, o.camera, t_min=fit_s, max_dist_m=max_d, smooth=False
+                )
+                box_orc = localisation_errors(
+                    truth, oracle, t_min=fit_s, max_dist_m=max_d, unbiased_boxes=True, smooth=False
+                )
+                cam["per_box_rmse_m"] = box["rmse_m"]
+                cam["oracle_per_box_rmse_m"] = box_orc["rmse_m"]
+                cam["per_box_ratio_to_oracle"] = box["rmse_m"] / box_orc["rmse_m"]
                 cam["coverage_p90"] = _coverage(o.fit, e)
     return row
 
@@ -104,7 +115,9 @@ def main() -> None:
                         f"{preset:12s} seed {seed} {cid:10s} roadsync "
                         f"{c.get('roadsync_rmse_m', float('nan')):.3f} m "
                         f"(oracle {c.get('oracle_rmse_m', float('nan')):.3f}, x"
-                        f"{c.get('ratio_to_oracle', float('nan')):.3f})  paper "
+                        f"{c.get('ratio_to_oracle', float('nan')):.3f}; per box "
+                        f"{c.get('per_box_rmse_m', float('nan')):.3f}, x"
+                        f"{c.get('per_box_ratio_to_oracle', float('nan')):.3f})  paper "
                         f"{c.get('paper_rmse_m', float('nan')):.3f} m  "
                         f"dt {c.get('roadsync_time_offset_s', float('nan')):+.3f}/"
                         f"{c.get('true_time_offset_s', float('nan')):+.3f} s  "
