@@ -246,8 +246,9 @@ def test_issue_12_sigma_target(class_free: Scene) -> None:
 
 
 def test_causal_bands(class_free: Scene) -> None:
-    """Causal, within 60 m. Measured at 0ecae1d: RMSE 1.00-1.05 x per box (1.2-2.7 m),
-    speed 0.9-1.6 m/s RMS. Bands: under 1.15 x per box, speed < 2 m/s."""
+    """Causal, within 60 m. Measured with each track's kind from its rows so far: RMSE
+    0.59-1.00 x per box (0.7-2.7 m; without sizes 1.00-1.05 x), speed 0.9-1.8 m/s RMS.
+    Bands: under 1.15 x per box, speed < 2 m/s."""
     for c in class_free.cams:
         causal = class_free.scored(c, "causal")
         assert _rmse(causal["error_m"]) < 1.15 * _rmse(class_free.scored(c, "per_box")["error_m"])
@@ -258,8 +259,9 @@ def test_causal_bands(class_free: Scene) -> None:
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met: causal 1.1-3.7 x the smoothed RMSE (it places the "
-    "cut heavy vehicles as per box: it has no per-track size)",
+    reason="issue 12 target not met: causal 1.05-3.5 x the smoothed RMSE (a track's kind "
+    "from its rows so far: a truck seen whole only after standing cut is a car while it "
+    "stands)",
 )
 def test_issue_12_causal_target(class_free: Scene) -> None:
     """Issue 12: causal mode within 1.2 x the smoothed RMSE."""

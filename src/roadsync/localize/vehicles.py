@@ -279,9 +279,10 @@ def estimate_vehicles(
     ``"none"``: a car's); footprints again, smoothed with the noise rescaled. A box cut
     by the border near whole boxes of its track is left to the motion; one far from any
     is placed from the track's size, weighing less.
-    ``causal``: the Kalman filter instead of the smoother, headings from the past only
-    and no per-track size (a live feed has not yet seen the track's later boxes), the
-    noise not rescaled from the residuals; the directions of the lanes a standing
+    ``causal``: the Kalman filter instead of the smoother, headings from the past only,
+    a track's kind chosen again as it ages from its rows so far (``_causal_sizes``: a
+    live feed has not yet seen the track's later boxes), the noise not rescaled from the
+    residuals; the directions of the lanes a standing
     vehicle may take are still learnt from the whole call's traffic. ``smooth=False``:
     each box on its own (cut boxes bridged from their track's whole ones), the heading
     from its track's motion.
@@ -385,10 +386,17 @@ def _estimate_sorted(
     # the fit's own pixel noise sets the level)
     scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
     heading, moving = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
-    estimate = np.zeros(n, bool)
-    if not causal and sizes != "none":
-        estimate = unknown_class(tracks)
-    if estimate.any():
+    estimate = unknown_class(tracks) if sizes != "none" else np.zeros(n, bool)
+    if estimate.any() and causal:
+        size_rows, sd_rows = _causal_sizes(
+            cam, tracks, plain, heading, moving, np.column_stack([length, width, height]),
+            np.column_stack(spread), fitted=sizes == "fitted",
+        )  # fmt: skip
+        length, width, height = (
+            np.where(estimate, size_rows[:, k], x) for k, x in enumerate((length, width, height))
+        )
+        spread = tuple(np.where(estimate, sd_rows[:, k], x) for k, x in enumerate(spread))
+    elif estimate.any():
         codes, size, sd = estimate_sizes(
             cam, tracks, plain, heading, moving, fitted=sizes == "fitted"
         )
@@ -413,6 +421,44 @@ def _estimate_sorted(
         height,
         np.hypot(smoothed.sigma_m, systematic),
     )
+
+
+# a causal track's kind is chosen again at these ages (seconds since its first row),
+# each time from its rows so far; a row takes the choice of the last age it has reached
+CAUSAL_SIZE_AGES_S = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+
+
+def _causal_sizes(
+    cam: PinholeCamera,
+    tracks: pd.DataFrame,
+    boxes: FloatArray,
+    heading: FloatArray,
+    moving: NDArray[np.bool_],
+    prior: FloatArray,
+    prior_sd: FloatArray,
+    *,
+    fitted: bool,
+) -> tuple[FloatArray, FloatArray]:
+    """Each row's size (n, 3) and spread from its track's rows up to it only (a live
+    feed): ``size.track_sizes`` on the rows each track had at the ages of
+    ``CAUSAL_SIZE_AGES_S``; before the first age, ``prior``. Rows sorted by (track,
+    time)."""
+    ids = tracks["track_id"].to_numpy()
+    times = tracks["timestamp"].to_numpy(float)
+    first = np.r_[True, ids[1:] != ids[:-1]] if len(ids) else np.zeros(0, bool)
+    start = np.maximum.accumulate(np.where(first, np.arange(len(ids)), 0))
+    age = times - times[start]
+    size, sd = prior.copy(), prior_sd.copy()
+    for limit in CAUSAL_SIZE_AGES_S:
+        if not (age >= limit).any():
+            break
+        seen = age <= limit
+        codes, s, d = estimate_sizes(
+            cam, tracks, boxes, np.where(seen, heading, np.nan), moving & seen, fitted=fitted
+        )
+        later = age >= limit
+        size[later], sd[later] = s[codes[later]], d[codes[later]]
+    return size, sd
 
 
 def _calibration_rms(camera: CalibratedCamera, distance_m: FloatArray) -> FloatArray:
