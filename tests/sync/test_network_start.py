@@ -45,7 +45,10 @@ def test_network_values_are_the_start(demo_run: dict[str, Any], tmp_path: Path) 
         SceneParams(c["pitch_deg"], c["roll_deg"], c["vfov_deg"], c["height_m"], 0.0, 7), 1920, 1080
     )
     cv2.imwrite(str(tmp_path / "east.jpg"), img[..., ::-1])
-    res = sync_site(load_site(_site(demo_run, tmp_path, "east.jpg")), SyncConfig(), jobs=2)
+    # the network alone: with every source, the traffic and geometric values (with
+    # sigmas) come first and the network last (tests/sync/test_start_fusion.py)
+    cfg = SyncConfig(start_sources=("network",))
+    res = sync_site(load_site(_site(demo_run, tmp_path, "east.jpg")), cfg, jobs=2)
     out = res.outcomes["cam-east"]
     assert out.fit["start"]["source"]["pitch_deg"] == "network"
     assert out.fit["start"]["source"]["vfov_deg"] == "network"

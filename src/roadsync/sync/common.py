@@ -18,6 +18,7 @@ from roadsync.sync.config import SyncConfig
 
 __all__ = [
     "CameraOutcome",
+    "StartEstimate",
     "StartValues",
     "camera_from",
     "errors_summary",
@@ -27,8 +28,27 @@ __all__ = [
 
 
 @dataclass(frozen=True)
+class StartEstimate:
+    """Start values from one source other than the site file (``source``: "traffic",
+    "geometric", "network"), each with its standard deviation where the source gives
+    one (a value without it is a start, never a prior). ``detail``: what the source
+    reports besides (plain JSON, for ``fit.start``)."""
+
+    source: str
+    values: dict[str, float]
+    sigma: dict[str, float] = field(default_factory=dict)
+    detail: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class StartValues:
-    """Where the optimisation starts, and where each value came from."""
+    """Where the optimisation starts, and where each value came from.
+
+    ``sigma``: each value's standard deviation (the site's ``tolerance:`` for a site
+    value, the fused sources' for a fused one); ``priors``: the values that become
+    Gaussian priors of the fit although the site does not give them (fused from sources
+    with a standard deviation). ``estimates``: every source's own values, for the record.
+    """
 
     vfov_deg: float
     pitch_deg: float
@@ -36,20 +56,61 @@ class StartValues:
     roll_deg: float
     heading_deg: float | None
     source: dict[str, str]
+    sigma: dict[str, float] = field(default_factory=dict)
+    priors: frozenset[str] = frozenset()
+    estimates: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+START_NAMES = ("vfov_deg", "pitch_deg", "height_m", "roll_deg")
+# the sources fused by their standard deviations, in the order they are named
+FUSED_SOURCES = ("traffic", "geometric")
+
+
+def _fuse(name: str, estimates: tuple[StartEstimate, ...]) -> tuple[float, float, str] | None:
+    """Inverse-variance mean of the sources that give ``name`` with a finite, positive
+    standard deviation: (value, sigma, "traffic+geometric"...); None when none does."""
+    got = [
+        (e.source, e.values[name], e.sigma[name])
+        for e in estimates
+        if e.source in FUSED_SOURCES
+        and name in e.values
+        and math.isfinite(e.values[name])
+        and math.isfinite(e.sigma.get(name, math.nan))
+        and e.sigma[name] > 0
+    ]
+    if not got:
+        return None
+    w = np.array([1.0 / s**2 for _, _, s in got])
+    value = float(np.sum(w * np.array([v for _, v, _ in got])) / w.sum())
+    return value, float(1.0 / math.sqrt(w.sum())), "+".join(src for src, _, _ in got)
 
 
 def start_values(
-    entry: CameraEntry, cfg: SyncConfig, network: dict[str, float] | None = None
+    entry: CameraEntry,
+    cfg: SyncConfig,
+    network: dict[str, float] | None = None,
+    estimates: tuple[StartEstimate, ...] | list[StartEstimate] = (),
 ) -> StartValues:
-    """Initial values: the site file first, then the calibration network, then defaults."""
-    init = entry.initial
+    """Initial values, best source first: the site file (its ``tolerance:`` the
+    sigma; a site value is never overridden), then the sources with a standard
+    deviation fused by it (``estimates``: traffic, geometric), then the calibration
+    network, then defaults."""
+    init, tol = entry.initial, entry.tolerance
     src: dict[str, str] = {}
+    sig: dict[str, float] = {}
+    priors: set[str] = set()
     net = network or {}
+    ests = tuple(estimates)
 
-    def pick(name: str, site_value: float | None, default: float) -> float:
+    def pick(name: str, site_value: float | None, site_sd: float, default: float) -> float:
         if site_value is not None:
-            src[name] = "site"
+            src[name], sig[name] = "site", site_sd
             return float(site_value)
+        fused = _fuse(name, ests)
+        if fused is not None:
+            src[name], sig[name] = fused[2], fused[1]
+            priors.add(name)
+            return fused[0]
         if name in net:
             src[name] = "network"
             return float(net[name])
@@ -63,13 +124,26 @@ def start_values(
         vfov = float(vfov_from_focal(entry.intrinsics.fy, entry.height))
         src["vfov_deg"] = "intrinsics"
     else:
-        vfov = pick("vfov_deg", vfov_site, cfg.default_vfov_deg)
-    pitch = pick("pitch_deg", init.pitch_deg, cfg.default_pitch_deg)
-    height = pick("height_m", init.height_m, cfg.default_height_m)
-    roll = pick("roll_deg", init.roll_deg, 0.0)
+        vfov_sd = (vfov_site or 0.0) * tol.vfov_pct / 100.0
+        vfov = pick("vfov_deg", vfov_site, vfov_sd, cfg.default_vfov_deg)
+    pitch = pick("pitch_deg", init.pitch_deg, tol.pitch_deg, cfg.default_pitch_deg)
+    height = pick("height_m", init.height_m, tol.height_m, cfg.default_height_m)
+    roll = pick("roll_deg", init.roll_deg, tol.roll_deg, 0.0)
     if init.heading_deg is not None:
-        src["heading_deg"] = "site"
-    return StartValues(vfov, pitch, height, roll, init.heading_deg, src)
+        src["heading_deg"], sig["heading_deg"] = "site", tol.heading_deg
+    record = {
+        e.source: {
+            "values": dict(e.values),
+            "sigma": dict(e.sigma),
+            **({"detail": e.detail} if e.detail else {}),
+        }
+        for e in ests
+    }
+    if net:
+        record.setdefault("network", {"values": {k: float(v) for k, v in net.items()}})
+    return StartValues(
+        vfov, pitch, height, roll, init.heading_deg, src, sig, frozenset(priors), record
+    )
 
 
 def lens_of(entry: CameraEntry) -> dict[str, Any]:

@@ -57,6 +57,10 @@ class SyncConfig:
     default_vfov_deg: float = 40.0  # start value when nothing is known
     default_pitch_deg: float = 12.0
     default_height_m: float = 8.0
+    # where start values without an ``initial:`` value come from, besides the defaults:
+    # "traffic" (the camera's own tracks, roadsync.calib.traffic), "geometric" (one
+    # frame's line segments, needs ``image:``), "network" (the calibration network)
+    start_sources: tuple[str, ...] = ("traffic", "geometric", "network")
     robust_loss: str = "soft_l1"
     robust_scale: float = 2.0  # soft-L1 scale, in units of each box's expected noise
     detector_sigma_px: float = 2.0  # pixel noise of a detector's box edges

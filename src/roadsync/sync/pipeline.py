@@ -28,10 +28,18 @@ from roadsync.io.names import file_stem
 from roadsync.io.outputs import OutputFolder
 from roadsync.io.site import CameraEntry, Site
 from roadsync.io.tracks import CameraTracks, read_camera_track_file, read_reference_tracks
-from roadsync.sync.common import CameraOutcome
+from roadsync.sync.common import CameraOutcome, StartEstimate, camera_from
 from roadsync.sync.config import SyncConfig
 
-__all__ = ["SiteSync", "load_reference", "sync_camera", "sync_site", "write_outputs"]
+__all__ = [
+    "SiteSync",
+    "geometric_starts",
+    "load_reference",
+    "sync_camera",
+    "sync_site",
+    "traffic_start",
+    "write_outputs",
+]
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +134,111 @@ def network_starts(site: Site) -> dict[str, dict[str, float] | RoadsyncError]:
     return out
 
 
+def _geometric_start(site: Site, entry: CameraEntry) -> StartEstimate | None:
+    """Single-image geometric start values (pitch, roll, vfov with sigmas from the
+    frame's line segments: ``roadsync.calib.geometric``) of a camera with an ``image:``;
+    None when the module is not there or the image says nothing."""
+    if entry.image is None:
+        return None
+    try:  # the hook: the estimator lives in roadsync.calib.geometric (needs OpenCV)
+        from roadsync.calib.geometric import estimate_geometric
+    except ImportError as exc:
+        log.info("camera %s: no geometric start values (%s)", entry.id, exc)
+        return None
+    k = entry.intrinsics
+    path = site.path(entry.image)
+    try:
+        est = estimate_geometric(
+            path,
+            principal_point_px=(k.cx, k.cy) if k is not None else None,
+            focal_px=k.fy if k is not None else None,
+        )
+    except ImportError as exc:
+        log.info("camera %s: no geometric start values (%s)", entry.id, exc)
+        return None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot use the camera's image: {exc}", file=str(path)) from None
+    return _geometric_estimate(est)
+
+
+def _geometric_estimate(est: Any) -> StartEstimate | None:
+    """A ``GeometricEstimate`` as start values: the angles it determined, with sigmas
+    (the field of view only where it estimated the focal length itself)."""
+    if getattr(est, "status", "ok") != "ok":
+        return None
+    values, sigma = {}, {}
+    for name, sd_name in (("pitch_deg", "pitch_sigma_deg"), ("roll_deg", "roll_sigma_deg")):
+        value, sd = getattr(est, name, None), getattr(est, sd_name, None)
+        if value is not None and sd is not None:
+            values[name], sigma[name] = float(value), float(sd)
+    if getattr(est, "focal_status", "") == "estimated" and est.vfov_deg is not None:
+        if est.vfov_sigma_deg is not None:
+            values["vfov_deg"], sigma["vfov_deg"] = float(est.vfov_deg), float(est.vfov_sigma_deg)
+    if not values:
+        return None
+    return StartEstimate("geometric", values, sigma, {"focal_status": est.focal_status})
+
+
+def geometric_starts(
+    site: Site, cfg: SyncConfig | None = None
+) -> dict[str, StartEstimate | RoadsyncError]:
+    """Geometric start values of every camera with an ``image:`` (in the parent process,
+    as ``network_starts``)."""
+    cfg = cfg or SyncConfig()
+    out: dict[str, StartEstimate | RoadsyncError] = {}
+    if "geometric" not in cfg.start_sources:
+        return out
+    for entry in site.cameras:
+        try:
+            value = _geometric_start(site, entry)
+        except RoadsyncError as exc:
+            out[entry.id] = exc
+            continue
+        if value is not None:
+            out[entry.id] = value
+    return out
+
+
+def traffic_start(entry: CameraEntry, tracks: pd.DataFrame) -> StartEstimate | None:
+    """Start values from the camera's own traffic (``roadsync.calib.traffic``): pitch,
+    roll, field of view and height with bootstrap sigmas, those it determined; None
+    when it determines none. A lab calibration's K and lens are used."""
+    from roadsync.calib.traffic import estimate_from_tracks
+
+    k = entry.intrinsics
+    focal, pp, ideal = None, None, None
+    if k is not None:
+        lens = camera_from(entry, 40.0, 0.0, 10.0, 0.0, 8.0)
+        aspect = k.fx / k.fy
+
+        def ideal(uv: Any) -> Any:  # undistorted, in square pixels of focal fy
+            out = lens.ideal_pixels(uv).copy()
+            out[..., 0] = k.cx + (out[..., 0] - k.cx) / aspect
+            return out
+
+        focal, pp = k.fy, (k.cx, k.cy)
+    est = estimate_from_tracks(
+        tracks, entry.width, entry.height, focal_px=focal, principal_point=pp, ideal=ideal
+    )
+    values = est.values()
+    if k is not None:
+        values.pop("vfov_deg", None)  # the lab's, not ours
+    sigma = {n: est.sigma[n] for n in values if n in est.sigma}
+    values = {n: v for n, v in values.items() if n in sigma}
+    return StartEstimate("traffic", values, sigma, est.as_dict())
+
+
+def _traffic_or_none(entry: CameraEntry, tracks: pd.DataFrame, cfg: SyncConfig) -> list:
+    if "traffic" not in cfg.start_sources or cfg.method != "roadsync":
+        return []
+    try:
+        est = traffic_start(entry, tracks)
+    except Exception:  # a start value is a help: its failure must not fail the camera
+        log.exception("camera %s: traffic start values failed", entry.id)
+        return []
+    return [est] if est is not None else []
+
+
 def sync_camera(
     site: Site,
     entry: CameraEntry,
@@ -134,18 +247,24 @@ def sync_camera(
     detector: str | None = None,
     network: dict[str, float] | RoadsyncError | None = None,
     strict: bool = False,
+    geometric: StartEstimate | RoadsyncError | None = None,
 ) -> CameraOutcome:
     """Synchronise one camera; any roadsync error becomes a failed outcome.
 
     ``network``: start values from the calibration network (see ``network_starts``), or
-    the error that computing them raised. ``strict``: refuse any degenerate row. The
-    outcome's fit carries ``input_rows`` (rows read, degenerate rows dropped per reason).
+    the error that computing them raised; ``geometric`` the same of the single-image
+    geometric estimate (``geometric_starts``). The start values from the camera's own
+    traffic are computed here (``traffic_start``). ``strict``: refuse any degenerate
+    row. The outcome's fit carries ``input_rows`` (rows read, degenerate rows dropped
+    per reason).
     """
     t0 = time.perf_counter()
     rows: dict[str, Any] = {}
     try:
         if isinstance(network, RoadsyncError):
             raise network
+        if isinstance(geometric, RoadsyncError):
+            raise geometric
         read = load_camera_tracks(site, entry, detector, strict)
         rows = {"read": read.rows_read, "dropped": read.dropped}
         cam = read.tracks
@@ -157,7 +276,8 @@ def sync_camera(
         else:
             from roadsync.sync.roadsync_method import sync_camera_roadsync
 
-            outcome = sync_camera_roadsync(entry, cam, ref, cfg, network)
+            estimates = [*_traffic_or_none(entry, cam, cfg), *([geometric] if geometric else [])]
+            outcome = sync_camera_roadsync(entry, cam, ref, cfg, network, tuple(estimates))
         outcome.fit["input_rows"] = rows
         return outcome
     except RoadsyncError as exc:
@@ -215,20 +335,31 @@ def sync_site(
     cfg = cfg or SyncConfig()
     t0 = time.perf_counter()
     ref = load_reference(site)
-    nets = network_starts(site)
+    nets = network_starts(site) if "network" in cfg.start_sources else {}
+    geos = geometric_starts(site, cfg)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(site.cameras)))
     outcomes: dict[str, CameraOutcome] = {}
     if jobs == 1:
         for entry in site.cameras:
             outcomes[entry.id] = sync_camera(
-                site, entry, ref, cfg, detector, nets.get(entry.id), strict
+                site, entry, ref, cfg, detector, nets.get(entry.id), strict, geos.get(entry.id)
             )
             if on_done:
                 on_done(outcomes[entry.id])
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             futures = {
-                pool.submit(sync_camera, site, e, ref, cfg, detector, nets.get(e.id), strict): e.id
+                pool.submit(
+                    sync_camera,
+                    site,
+                    e,
+                    ref,
+                    cfg,
+                    detector,
+                    nets.get(e.id),
+                    strict,
+                    geos.get(e.id),
+                ): e.id
                 for e in site.cameras
             }
             for fut in as_completed(futures):

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -53,6 +54,7 @@ from roadsync.sync.association import (
 )
 from roadsync.sync.common import (
     CameraOutcome,
+    StartEstimate,
     StartValues,
     camera_from,
     errors_summary,
@@ -342,11 +344,13 @@ def _space(
         ),
         plane,
     )
+    prior = {k for k in ("vfov_deg", "pitch_deg", "height_m") if src.get(k) == "site"}
+    prior |= sv.priors  # fused from sources with a standard deviation (traffic, ...)
     mean = (
-        site.focal_px if src.get("vfov_deg") == "site" else nan,
-        site.pitch_deg if src.get("pitch_deg") == "site" else nan,
+        site.focal_px if "vfov_deg" in prior else nan,
+        site.pitch_deg if "pitch_deg" in prior else nan,
         site.roll_deg,  # a camera is mounted about level: the prior holds even unstated
-        sv.height_m if src.get("height_m") == "site" else nan,
+        sv.height_m if "height_m" in prior else nan,
         site.heading_deg if heading_from_site else nan,
         0.0,
         0.0,
@@ -358,11 +362,14 @@ def _space(
         0.0,
         0.0,
     )
+    fused = {k: sv.sigma[k] for k in sv.priors if k in sv.sigma}
     sd = (
-        site.focal_px * tol.vfov_pct / 100.0,
-        tol.pitch_deg,
-        tol.roll_deg,
-        tol.height_m,
+        _focal_sd(site.focal_px, sv.vfov_deg, fused["vfov_deg"])
+        if "vfov_deg" in fused
+        else site.focal_px * tol.vfov_pct / 100.0,
+        fused.get("pitch_deg", tol.pitch_deg),
+        fused.get("roll_deg", tol.roll_deg),
+        fused.get("height_m", tol.height_m),
         tol.heading_deg,
         tol.position_m,
         tol.position_m,
@@ -384,6 +391,12 @@ def _space(
     # differed between the sides would be a shift, which the heading makes)
     pairs = (("bias_left", "bias_right", cfg.box_bias_side_sd),)
     return FitSpace(w, h, free, lower, upper, mean, sd, pairs)
+
+
+def _focal_sd(focal_px: float, vfov_deg: float, vfov_sd_deg: float) -> float:
+    """The focal length's standard deviation (pixels) of a field of view's: |df/dv| =
+    f / sin(v)."""
+    return focal_px * math.radians(vfov_sd_deg) / math.sin(math.radians(vfov_deg))
 
 
 def _initial_heading(
@@ -830,8 +843,11 @@ def sync_camera_roadsync(
     ref: pd.DataFrame,
     cfg: SyncConfig,
     network: dict[str, float] | None = None,
+    estimates: tuple[StartEstimate, ...] = (),
 ) -> CameraOutcome:
-    """Synchronise one camera with roadsync's method."""
+    """Synchronise one camera with roadsync's method. ``estimates``: start values from
+    other sources (the camera's traffic, one image's geometry) with their standard
+    deviations, fused where the site gives no value (see ``start_values``)."""
     t_start = time.perf_counter()
     geo = TangentPlane(entry.lat, entry.lon)
     ref_local = reference_local(ref, entry.lat, entry.lon, geo)
@@ -843,7 +859,7 @@ def sync_camera_roadsync(
     heading, heading_src, est = _initial_heading(entry, ref_local, cfg)
     if heading is not None and heading_src == "site" and plane is not None:
         heading = float(headings_in_frame(heading, plane.q)) % 360.0
-    sv = start_values(entry, cfg, network)
+    sv = start_values(entry, cfg, network, estimates)
     lo, hi = cfg.bounds.time_offset_s
     t0, t1 = ref_local["timestamp"].min() + lo, ref_local["timestamp"].max() + hi
     assoc_rows = cap_standing_tracks(
@@ -978,6 +994,9 @@ def sync_camera_roadsync(
             "roll_deg": sv.roll_deg,
             "heading_deg": entry.initial.heading_deg if heading_src == "site" else heading,
             "source": sv.source,
+            "sigma": sv.sigma,
+            "priors": sorted(sv.priors),
+            "estimates": sv.estimates,
         },
         "position_offset_m": [c.east_m, c.north_m],
         "box_bias": list(fit.box_bias),
