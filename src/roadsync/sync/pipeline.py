@@ -189,6 +189,8 @@ def geometric_starts(
     if "geometric" not in cfg.start_sources:
         return out
     for entry in site.cameras:
+        if not leaves_open(entry):
+            continue
         try:
             value = _geometric_start(site, entry)
         except RoadsyncError as exc:
@@ -228,8 +230,20 @@ def traffic_start(entry: CameraEntry, tracks: pd.DataFrame) -> StartEstimate | N
     return StartEstimate("traffic", values, sigma, est.as_dict())
 
 
+def leaves_open(entry: CameraEntry) -> bool:
+    """Whether the site file leaves one of the values a start estimate gives (pitch,
+    roll, height, the field of view where no lab calibration fixes it) unset: only then
+    are the traffic and geometric estimates computed (they cost 0.3-3 s a camera and a
+    site value wins over them)."""
+    init = entry.initial
+    fov_open = entry.intrinsics is None and init.vfov_deg is None and init.focal_px is None
+    return fov_open or None in (init.pitch_deg, init.roll_deg, init.height_m)
+
+
 def _traffic_or_none(entry: CameraEntry, tracks: pd.DataFrame, cfg: SyncConfig) -> list:
     if "traffic" not in cfg.start_sources or cfg.method != "roadsync":
+        return []
+    if not leaves_open(entry):
         return []
     try:
         est = traffic_start(entry, tracks)
