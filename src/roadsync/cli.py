@@ -319,15 +319,23 @@ def simulate(
         "default", "--preset", help="one of roadsync.sim.PRESETS, e.g. default, real-tracker"
     ),
     duration: float | None = typer.Option(None, "--duration", help="Scene length in seconds."),
+    sites: int = typer.Option(4, "--sites", min=1, help="--preset city: how many sites."),
 ) -> None:
-    """Generate a scene with known ground truth and write it as a site folder."""
+    """Generate a scene with known ground truth and write it as a site folder (--preset
+    city: --sites site folders, apart on a grid, and DIR/city.yaml)."""
     from pathlib import Path
 
     from roadsync.sim import PRESETS, simulate_to
 
+    if preset == "city":  # many sites of the built-in presets, and their manifest
+        from roadsync.sim.city import simulate_city
+
+        typer.echo(str(simulate_city(out, sites, seed, duration_s=duration or 30.0)))
+        return
     if preset not in PRESETS:
         raise typer.BadParameter(
-            f"expected one of {', '.join(sorted(PRESETS))}, got {preset!r}", param_hint="--preset"
+            f"expected city or one of {', '.join(sorted(PRESETS))}, got {preset!r}",
+            param_hint="--preset",
         )
     site = simulate_to(out, preset=preset, seed=seed, duration_s=duration)
     for path in sorted(p for p in Path(site).parent.rglob("*") if p.is_file()):
@@ -373,6 +381,9 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_NONE_SYNCHRONISED, EXIT_SOME_FAILED = 0, 2, 3, 4
 
 SYNC_HELP = """Synchronise every camera of a site in parallel; write DIR/cameras.json.
 
+Given a city manifest (city.yaml: name, sites), every camera of every site runs as one
+task on Dask distributed (roadsync[city]): DIR/<site>/ per site and DIR/city.json.
+
 Each run is built apart and published in one step (DIR/current, with DIR/cameras.json,
 metrics.json, diagnostics/, report.html and report/ links into it); the run before is
 kept as DIR/previous; a second run into DIR is refused while one is running.
@@ -404,15 +415,34 @@ def sync_cmd(
         help="Allow relative paths of the site file that lead out of its folder ('..').",
     ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log the inputs' paths, ..."),
+    workers: int | None = typer.Option(
+        None, "--workers", help="City manifest: Dask worker processes (default: --jobs or cores)."
+    ),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="City manifest: a running Dask scheduler, tcp://HOST:PORT."
+    ),
+    cache: bool = typer.Option(
+        True, "--cache/--no-cache", help="City manifest: reuse per-camera results (DIR/.cache)."
+    ),
 ) -> None:
     from rich.console import Console
 
+    from roadsync.city.manifest import is_manifest
     from roadsync.errors import RoadsyncError
     from roadsync.io.outputs import OutputFolder
 
     if method not in ("roadsync", "paper"):
         raise typer.BadParameter("expected roadsync or paper", param_hint="--method")
     _logging(verbose)
+    if is_manifest(site_file):  # a city (a 'sites:' key): roadsync.city runs it on Dask
+        from roadsync.city.command import run_city
+
+        city_opts = dict(detector=detector, report=report, strict=strict, cache=cache)
+        city_opts.update(allow_outside_paths=allow_outside_paths, verbose=verbose)
+        code = run_city(site_file, out, method, workers or jobs, scheduler, **city_opts)
+        raise typer.Exit(code)
+    if workers is not None or scheduler is not None:
+        raise typer.BadParameter("--workers and --scheduler are for a city manifest (sites:)")
     folder = OutputFolder(out)
     try:
         folder.acquire()  # a second run into the same folder is refused at once
