@@ -144,3 +144,34 @@ def test_sigma_never_below_what_the_fit_measured_for_smoothed_tracks(
     np.testing.assert_array_equal(
         per_box["sigma_m"], localize_tracks(cam, _tracks(rows), smooth=False)["sigma_m"]
     )
+
+
+def test_causal_sizes_do_not_depend_on_the_later_rows_of_their_track(
+    scene: tuple[Truth, str],
+) -> None:
+    """Without a class column (each track's kind chosen again as it ages): a track's
+    first 3 s, then its later boxes grown by 30 % of their width (a bigger vehicle).
+    Its early rows, sizes included, must not change (to the rounding of the lanes'
+    directions, learnt from the whole call: 1e-3 deg of heading)."""
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    tracks = _tracks(rows).drop(columns="class").reset_index(drop=True)
+    moving = rows.groupby("track_id")["true_speed_mps"].min()
+    counts = tracks["track_id"].value_counts()
+    tid = next(t for t in counts.index if moving.get(t, 0.0) > 3.0 and counts[t] >= 60)
+    sel = np.flatnonzero((tracks["track_id"] == tid).to_numpy())
+    ts = tracks.loc[sel, "timestamp"].to_numpy()
+    later, early = sel[ts > ts.min() + 3.0], sel[ts <= ts.min() + 3.0]
+    changed = tracks.copy()
+    w = changed.loc[later, "x2"] - changed.loc[later, "x1"]
+    changed.loc[later, "x1"] -= 0.3 * w
+    changed.loc[later, "x2"] += 0.3 * w
+    a = localize_tracks(cam, tracks, causal=True)
+    b = localize_tracks(cam, changed, causal=True)
+    for c in ("east_m", "north_m", "speed_mps", "sigma_m", "length_m", "width_m", "height_m"):
+        np.testing.assert_allclose(a.loc[early, c], b.loc[early, c], rtol=0, atol=1e-4, err_msg=c)
+    np.testing.assert_allclose(a.loc[early, "heading_deg"], b.loc[early, "heading_deg"], atol=1e-3)
+    smooth_a = localize_tracks(cam, tracks)
+    smooth_b = localize_tracks(cam, changed)
+    # the smoother does look ahead: the same change moves its early rows
+    assert np.abs(smooth_a.loc[early, "east_m"] - smooth_b.loc[early, "east_m"]).max() > 1e-3

@@ -74,3 +74,17 @@ def test_sizes_option() -> None:
     assert est["none"].length_m[0] == pytest.approx(SIZE_PRIORS["car"][0])
     with pytest.raises(ValueError, match="sizes"):
         estimate_vehicles(CAM, truck, sizes="unknown")
+
+
+def test_blank_classes_are_cars() -> None:
+    """A blank class cell means "not known" (the contract): a car's prior, also when the
+    whole column is blank (pandas keeps NaN through astype(str))."""
+    from roadsync.localize.priors import size_prior
+
+    length, _, _ = size_prior(np.array(["truck", None, np.nan, "Car"], dtype=object), 4)
+    np.testing.assert_allclose(length, [9.0, 4.6, 4.6, 4.6])
+    np.testing.assert_allclose(size_prior(np.array([None, np.nan], dtype=object), 2)[0], 4.6)
+    truck = _crossing([10.0, 2.5, 3.4], seed=4).assign(**{"class": np.nan})
+    est = estimate_vehicles(CAM, truck, smooth=False)
+    np.testing.assert_allclose(est.length_m, SIZE_PRIORS["car"][0])
+    assert np.isfinite(est.position_en).all()

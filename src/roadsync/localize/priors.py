@@ -95,7 +95,8 @@ def size_prior(
         return np.full(n, car[0]), np.full(n, car[1]), np.full(n, car[2])
     # factorize (hashing) rather than np.unique (sorting object strings): the same
     # table, a fraction of the time on millions of rows; a missing class is a car
-    inv, names = pd.factorize(pd.Series(np.asarray(classes, dtype=object)).astype(str))
+    names_in = pd.Series(np.asarray(classes, dtype=object)).fillna("").astype(str)
+    inv, names = pd.factorize(names_in)
     per_name = np.array([table.get(str(name).lower(), car) for name in names], dtype=float)
     rows = per_name.reshape(-1, 3)[inv.reshape(-1)]
     return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy()

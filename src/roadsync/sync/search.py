@@ -122,10 +122,16 @@ def coarse_search(
     site file's values as they are."""
     sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m, cfg.max_range_scale)
     src = sv.source
-    pitch_c = sv.pitch_deg if src.get("pitch_deg") != "default" else None
-    vfov_c = sv.vfov_deg if src.get("vfov_deg") != "default" else None
+    # the grid narrows around what the site file (or a lab calibration) says; an
+    # estimate (traffic, geometric, network) is a start of its own and the fit's prior,
+    # never a narrower search: measured on the default scene, seed 1, without initial:
+    # values, traffic estimates 30 degrees off in vfov narrowed the grid of two cameras
+    # into a wrong basin (14 and 19 m, degraded, against 0.21-0.23 m from nothing)
+    given = {n for n, v in src.items() if v in ("site", "intrinsics")}
+    pitch_c = sv.pitch_deg if "pitch_deg" in given else None
+    vfov_c = sv.vfov_deg if "vfov_deg" in given else None
     vfov_known = src.get("vfov_deg") == "intrinsics"
-    height_c = sv.height_m if src.get("height_m") != "default" else None
+    height_c = sv.height_m if "height_m" in given else None
     # angular steps follow the field of view (a twelfth of it): 1 degree is 25 px with a
     # 40-degree lens, 140 px with an 8-degree one, 270 px with a 4-degree one
     step = float(np.clip((vfov_c or cfg.default_vfov_deg) / 12.0, 0.2, 1.5))
@@ -175,8 +181,9 @@ def coarse_search(
     h_b, p_b, v_b, hh_b = best[1]
     focal = sc.camera(h_b, p_b, v_b, hh_b, roll).fy
     chosen = [best[1]]
-    # the site's own values are always a start (second: the search's best may be
-    # clutter's), unless they put the image within a few pixels of the best
+    # the start values (the site's, else the estimates') are always a start (second:
+    # the search's best may be clutter's), unless they put the image within a few
+    # pixels of the best
     site = (heading_deg if heading_deg is not None else h_b, sv.pitch_deg, sv.vfov_deg, sv.height_m)
     site_start = 0
     if _distinct(site, best[1], focal, entry.height, min_px=2.0):
