@@ -186,8 +186,8 @@ def geometric_starts(
     as ``network_starts``)."""
     cfg = cfg or SyncConfig()
     out: dict[str, StartEstimate | RoadsyncError] = {}
-    if "geometric" not in cfg.start_sources:
-        return out
+    if "geometric" not in cfg.start_sources or cfg.method != "roadsync":
+        return out  # the paper's method has no use for them
     for entry in site.cameras:
         if not leaves_open(entry):
             continue
@@ -251,6 +251,18 @@ def _traffic_or_none(entry: CameraEntry, tracks: pd.DataFrame, cfg: SyncConfig) 
         log.exception("camera %s: traffic start values failed", entry.id)
         return []
     return [est] if est is not None else []
+
+
+_LIMITS: list[object] = []
+
+
+def one_thread_each() -> None:
+    """A pool worker's BLAS/OpenMP to one thread: the workers already share the cores
+    (measured on the default scene, 2 cores: jobs=2 took 8.6 s with each worker's BLAS on
+    every core, 2.9 s with one thread each; jobs=1 took 5.5-7.5 s)."""
+    from threadpoolctl import threadpool_limits
+
+    _LIMITS.append(threadpool_limits(limits=1))  # kept: the limit holds for the process
 
 
 def sync_camera(
@@ -361,7 +373,7 @@ def sync_site(
             if on_done:
                 on_done(outcomes[entry.id])
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=one_thread_each) as pool:
             futures = {
                 pool.submit(
                     sync_camera,
