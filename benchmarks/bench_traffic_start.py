@@ -3,7 +3,7 @@
 1. The estimate itself (``roadsync.calib.traffic.estimate_from_tracks`` on each camera's
    whole track file, no LiDAR) against the truth: pitch, roll, vfov and height errors and
    their sigmas, for every camera of the default, real-tracker and highway presets
-   (seed 0) and of the real TUMTraf s110 site (true values from its truth.json).
+   (seeds 0 and 1) and of the real TUMTraf s110 site (true values from its truth.json).
 2. roadsync's sync of the default and real-tracker presets with the ``initial:`` block
    removed, fitted on the first ``--fit-s`` seconds: from nothing (defaults, Algorithm
    1 and the coarse search: ``start_sources=()``) and from the traffic start
@@ -11,7 +11,7 @@
    truth within 60 m, the coarse search's evaluations, the starts solved, the final
    least squares' evaluations and seconds.
 
-    python benchmarks/bench_traffic_start.py [--fit-s 90] [--seed 0]
+    python benchmarks/bench_traffic_start.py [--fit-s 90] [--seeds 0 1]
 """
 
 from __future__ import annotations
@@ -126,22 +126,23 @@ def sync_compare(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--fit-s", type=float, default=90.0)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     args = ap.parse_args()
-    rows: dict[str, Any] = {"fit_s": args.fit_s, "seed": args.seed, "estimates": {}, "sync": {}}
+    rows: dict[str, Any] = {"fit_s": args.fit_s, "seeds": args.seeds, "estimates": {}, "sync": {}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        for preset in ("default", "real-tracker", "highway"):
-            site_file = simulate_to(work / f"est-{preset}", preset=preset, seed=args.seed)
-            cams = Truth(site_file.parent).meta["cameras"]
-            rows["estimates"][preset] = estimate_errors(site_file, cams)
         if REAL.is_dir():
             real_truth = json.loads((REAL / "truth" / "truth.json").read_text())["cameras"]
             rows["estimates"]["tumtraf-s110"] = estimate_errors(
                 REAL / "site" / "site.yaml", real_truth
             )
-        for preset in ("default", "real-tracker"):
-            rows["sync"][preset] = sync_compare(preset, args.seed, args.fit_s, work)
+        for seed in args.seeds:
+            for preset in ("default", "real-tracker", "highway"):
+                site_file = simulate_to(work / f"est-{preset}-{seed}", preset=preset, seed=seed)
+                cams = Truth(site_file.parent).meta["cameras"]
+                rows["estimates"][f"{preset}/{seed}"] = estimate_errors(site_file, cams)
+            for preset in ("default", "real-tracker"):
+                rows["sync"][f"{preset}/{seed}"] = sync_compare(preset, seed, args.fit_s, work)
     print(f"wrote {write_result('traffic_start', rows)}")
 
 
