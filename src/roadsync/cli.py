@@ -424,6 +424,13 @@ def sync_cmd(
     cache: bool = typer.Option(
         True, "--cache/--no-cache", help="City manifest: reuse per-camera results (DIR/.cache)."
     ),
+    start_from: str = typer.Option(
+        "geometric,network",
+        "--start-from",
+        help="Where start values the site file leaves open come from, comma-separated: "
+        "traffic (the camera's own tracks: about 1 s a camera, no gain measured on the "
+        "generated scenes), geometric (an image: frame), network; 'none' for the defaults.",
+    ),
 ) -> None:
     from rich.console import Console
 
@@ -433,11 +440,19 @@ def sync_cmd(
 
     if method not in ("roadsync", "paper"):
         raise typer.BadParameter("expected roadsync or paper", param_hint="--method")
+    sources = tuple(x.strip() for x in start_from.split(",") if x.strip() and x.strip() != "none")
+    if not set(sources) <= {"traffic", "geometric", "network"}:
+        raise typer.BadParameter(
+            f"expected traffic, geometric, network or none, got {start_from!r}",
+            param_hint="--start-from",
+        )
     _logging(verbose)
     if is_manifest(site_file):  # a city (a 'sites:' key): roadsync.city runs it on Dask
         from roadsync.city.command import run_city
 
-        city_opts = dict(detector=detector, report=report, strict=strict, cache=cache)
+        city_opts: dict[str, Any] = dict(
+            detector=detector, report=report, strict=strict, cache=cache, start_sources=sources
+        )
         city_opts.update(allow_outside_paths=allow_outside_paths, verbose=verbose)
         code = run_city(site_file, out, method, workers or jobs, scheduler, **city_opts)
         raise typer.Exit(code)
@@ -448,8 +463,9 @@ def sync_cmd(
         folder.acquire()  # a second run into the same folder is refused at once
         try:
             result, paths = _sync_into(
-                folder, site_file, method, jobs, detector, report, strict, allow_outside_paths
-            )
+                folder, site_file, method, jobs, detector, report, strict, allow_outside_paths,
+                sources,
+            )  # fmt: skip
         finally:
             folder.release()
     except RoadsyncError as exc:
@@ -497,6 +513,7 @@ def _sync_into(
     report: bool,
     strict: bool,
     allow_outside_paths: bool,
+    start_sources: tuple[str, ...] = ("geometric", "network"),
 ) -> tuple[Any, dict[str, Any]]:
     """Load, synchronise and publish one run into the (locked) output folder."""
     from pathlib import Path
@@ -511,7 +528,7 @@ def _sync_into(
         task = bar.add_task("synchronising cameras", total=len(site.cameras))
         result = sync_site(
             site,
-            SyncConfig(method=method),
+            SyncConfig(method=method, start_sources=start_sources),
             jobs=jobs,
             detector=detector,
             on_done=lambda _o: bar.advance(task),

@@ -134,10 +134,13 @@ def test_sync_without_initial_starts_from_traffic(demo_run: dict[str, Any], tmp_
     site["cameras"] = [cam]
     site["reference"][0]["tracks"] = str(src.parent / site["reference"][0]["tracks"])
     (tmp_path / "site.yaml").write_text(yaml.safe_dump(site))
-    res = sync_site(load_site(tmp_path / "site.yaml"), SyncConfig(), jobs=1)
+    traffic = SyncConfig(start_sources=("traffic", "geometric", "network"))  # opt-in
+    res = sync_site(load_site(tmp_path / "site.yaml"), traffic, jobs=1)
     out = res.outcomes["cam-north"]
     start = out.fit["start"]
     assert out.status == "ok"
+    plain = sync_site(load_site(tmp_path / "site.yaml"), SyncConfig(), jobs=1)  # the default
+    assert plain.outcomes["cam-north"].fit["start"]["source"]["pitch_deg"] == "default"
     assert start["source"]["pitch_deg"] == "traffic" and "pitch_deg" in start["priors"]
     assert start["estimates"]["traffic"]["detail"]["focal_source"] == "traffic"
     assert 0 < start["sigma"]["pitch_deg"] < 5

@@ -68,11 +68,12 @@ def run_city(
         _quiet_dask(logging.ERROR)
 
     console = Console(stderr=False, soft_wrap=True)
+    sources = opts.pop("start_sources", SyncConfig().start_sources)
     try:
         run = sync_city(
             manifest,
             out,
-            SyncConfig(method=method),
+            SyncConfig(method=method, start_sources=tuple(sources)),
             workers=workers,
             scheduler=scheduler,
             progress=True,

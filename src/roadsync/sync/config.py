@@ -58,9 +58,11 @@ class SyncConfig:
     default_pitch_deg: float = 12.0
     default_height_m: float = 8.0
     # where start values without an ``initial:`` value come from, besides the defaults:
-    # "traffic" (the camera's own tracks, roadsync.calib.traffic), "geometric" (one
+    # "traffic" (the camera's own tracks, roadsync.calib.traffic: opt-in, measured on
+    # the default and real-tracker scenes, seeds 0-1, without initial: the same fits
+    # within 2 mm and search evaluations at 2.5 x the site's time), "geometric" (one
     # frame's line segments, needs ``image:``), "network" (the calibration network)
-    start_sources: tuple[str, ...] = ("traffic", "geometric", "network")
+    start_sources: tuple[str, ...] = ("geometric", "network")
     robust_loss: str = "soft_l1"
     robust_scale: float = 2.0  # soft-L1 scale, in units of each box's expected noise
     detector_sigma_px: float = 2.0  # pixel noise of a detector's box edges
