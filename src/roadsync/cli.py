@@ -400,7 +400,9 @@ writing it): nothing changed.
 def sync_cmd(
     site_file: str = typer.Argument(..., help="The site file (site.yaml)."),
     out: str = typer.Option(..., "--out", help="Folder for cameras.json, metrics.json, ..."),
-    method: str = typer.Option("roadsync", "--method", help="roadsync (default) | paper"),
+    method: str = typer.Option(
+        "roadsync", "--method", help="roadsync (default) | paper | cst (the cascaded baseline)"
+    ),
     jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
     detector: str | None = typer.Option(
         None, "--detector", help="YOLOX ONNX model, for cameras given as video."
@@ -438,8 +440,8 @@ def sync_cmd(
     from roadsync.errors import RoadsyncError
     from roadsync.io.outputs import OutputFolder
 
-    if method not in ("roadsync", "paper"):
-        raise typer.BadParameter("expected roadsync or paper", param_hint="--method")
+    if method not in ("roadsync", "paper", "cst"):
+        raise typer.BadParameter("expected roadsync, paper or cst", param_hint="--method")
     sources = tuple(x.strip() for x in start_from.split(",") if x.strip() and x.strip() != "none")
     if not set(sources) <= {"traffic", "geometric", "network"}:
         raise typer.BadParameter(
@@ -448,6 +450,8 @@ def sync_cmd(
         )
     _logging(verbose)
     if is_manifest(site_file):  # a city (a 'sites:' key): roadsync.city runs it on Dask
+        if method == "cst":
+            raise typer.BadParameter("--method cst is for one site file", param_hint="--method")
         from roadsync.city.command import run_city
 
         city_opts: dict[str, Any] = dict(
@@ -518,15 +522,41 @@ def _sync_into(
     """Load, synchronise and publish one run into the (locked) output folder."""
     from pathlib import Path
 
-    from rich.progress import Progress
-
     from roadsync.io.site import load_site
-    from roadsync.sync import SyncConfig, sync_site, write_outputs
+    from roadsync.sync import SyncConfig, write_outputs
 
     site = load_site(site_file, allow_outside_paths=allow_outside_paths)
+    if method == "cst":  # the cascaded baseline (roadsync.sync.cst), roadsync's solver
+        from roadsync.sync.cst import sync_site_cst
+
+        cfg = SyncConfig(method="roadsync", start_sources=start_sources)
+        result = sync_site_cst(site, cfg, jobs=jobs, detector=detector, strict=strict)
+    else:
+        result = _sync_progress(site, method, jobs, detector, strict, start_sources)
+    result.extra["site_file"] = str(Path(site_file).resolve())
+    result.extra["inputs"] = {k: str(v) for k, v in site.input_paths().items()}
+    if allow_outside_paths:
+        result.extra["allow_outside_paths"] = True
+    paths = write_outputs(result, folder, report=report, site_file=site_file, progress=True)
+    return result, paths
+
+
+def _sync_progress(
+    site: Any,
+    method: str,
+    jobs: int | None,
+    detector: str | None,
+    strict: bool,
+    start_sources: tuple[str, ...],
+) -> Any:
+    """PST (roadsync's or the paper's method) with a progress bar."""
+    from rich.progress import Progress
+
+    from roadsync.sync import SyncConfig, sync_site
+
     with Progress(transient=True) as bar:
         task = bar.add_task("synchronising cameras", total=len(site.cameras))
-        result = sync_site(
+        return sync_site(
             site,
             SyncConfig(method=method, start_sources=start_sources),
             jobs=jobs,
@@ -534,12 +564,6 @@ def _sync_into(
             on_done=lambda _o: bar.advance(task),
             strict=strict,
         )
-    result.extra["site_file"] = str(Path(site_file).resolve())
-    result.extra["inputs"] = {k: str(v) for k, v in site.input_paths().items()}
-    if allow_outside_paths:
-        result.extra["allow_outside_paths"] = True
-    paths = write_outputs(result, folder, report=report, site_file=site_file, progress=True)
-    return result, paths
 
 
 def _sync_table(result: object, method: str) -> object:
