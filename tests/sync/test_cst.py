@@ -127,3 +127,18 @@ def test_cli_method_cst(scene: dict[str, Any], tmp_path: Path) -> None:
     assert json.loads((out / "metrics.json").read_text())["method"] == "cst"
     bad = CliRunner().invoke(app, ["sync", str(site_file), "--out", str(out), "--method", "x"])
     assert bad.exit_code != 0 and "cst" in bad.output
+
+
+def test_explicit_chain(scene: dict[str, Any]) -> None:
+    """A given chain: only its root against the LiDAR (PST's fit of it), then the links."""
+    site, pst = scene["site"], scene["pst"]
+    chain = list(reversed(scene["cst"].extra["cst"]["chain"]))
+    res = sync_site_cst(site, SyncConfig(), chain=chain, jobs=2)
+    assert res.extra["cst"]["chain"] == chain
+    assert [res.outcomes[c].fit["cst"]["depth"] for c in chain] == [0, 1, 2, 3]
+    a, b = pst.outcomes[chain[0]].camera, res.outcomes[chain[0]].camera
+    assert b.heading_deg == pytest.approx(a.heading_deg, abs=1e-6)
+    assert b.lat == pytest.approx(a.lat, abs=1e-9)
+    assert all(o.status != "failed" for o in res.outcomes.values())
+    with pytest.raises(ValueError, match="every camera"):
+        sync_site_cst(site, SyncConfig(), chain=chain[:2])

@@ -27,7 +27,6 @@ above it in the chain; with none left it fails.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -179,7 +178,7 @@ def sync_site_cst(
         order = list(chain)
         if sorted(order) != sorted(entries):
             raise ValueError(f"chain {order} must list every camera of the site once")
-        one = dataclasses.replace(site, cameras=[entries[order[0]]])
+        one = site.model_copy(update={"cameras": [entries[order[0]]]})
         root_out = sync_site(one, cfg, jobs=1, detector=detector, strict=strict).outcomes[order[0]]
     t_root = time.perf_counter() - t0
     nets = network_starts(site) if "network" in cfg.start_sources else {}
