@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.site import load_site
 from roadsync.sim import simulate_to
 from roadsync.sim.split import truncate_site
@@ -18,7 +19,6 @@ from roadsync.sync import SyncConfig, sync_site
 from roadsync.sync.cst import pseudo_reference, sync_child, sync_site_cst
 
 FIT_S = 40.0
-M_PER_DEG = 111_320.0
 
 
 @pytest.fixture(scope="module")
@@ -95,15 +95,18 @@ def test_child_follows_a_perturbed_parent(scene: dict[str, Any]) -> None:
     entries = {e.id: e for e in site.cameras}
     parent, child = chain[0], chain[1]
     pcam = cst.outcomes[parent].camera
-    moved = dataclasses.replace(pcam, lat=pcam.lat + 3.0 / M_PER_DEG)
+    plane = TangentPlane(pcam.lat, pcam.lon)
+    lat, lon = plane.geodetic(0.0, 3.0)
+    moved = dataclasses.replace(pcam, lat=float(lat), lon=float(lon))
     cfg = SyncConfig()
     base = sync_child(site, entries[child], entries[parent], pcam, cfg)
     pert = sync_child(site, entries[child], entries[parent], moved, cfg)
     assert base.camera is not None and pert.camera is not None
     # the unperturbed link is the one sync_site_cst made
     assert base.camera.lat == pytest.approx(cst.outcomes[child].camera.lat, abs=1e-9)
-    north = (pert.camera.lat - base.camera.lat) * M_PER_DEG
-    east = (pert.camera.lon - base.camera.lon) * M_PER_DEG * np.cos(np.radians(base.camera.lat))
+    east, north = np.asarray(
+        TangentPlane(base.camera.lat, base.camera.lon).enu(pert.camera.lat, pert.camera.lon)
+    ).ravel()[:2]
     assert north == pytest.approx(3.0, abs=0.6)
     assert abs(east) < 0.6
     assert _rmse(scene, pert.camera) > _rmse(scene, base.camera) + 1.5

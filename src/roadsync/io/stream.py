@@ -221,6 +221,9 @@ def _csv_chunks(path: Path, n: int) -> Iterator[pd.DataFrame]:
     except StopIteration:
         return
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError, UnicodeDecodeError) as exc:
+        # not a failure: pyarrow reads this file otherwise than the whole-file reader
+        # (tested: a trailing comma on every row, text in a box); the rest of it goes
+        # through pandas below, from the first row not yet yielded
         log.info("%s: read by pandas from row %d on (%s)", path, done + 1, exc)
     except OSError as exc:
         raise _read_failure(path, exc) from None
@@ -419,6 +422,8 @@ def _mot_chunks(path: Path, n: int, fps: float, start_time: float) -> Iterator[p
     except InputError:
         raise
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError, UnicodeDecodeError) as exc:
+        # not a failure: the rest of the file is read by pandas' chunked reader below,
+        # from the first row not yet yielded, with the whole-file reader's rules
         log.info("%s: read by pandas from row %d on (%s)", path, done + 1, exc)
     except OSError as exc:
         raise _read_failure(path, exc, mot=True) from None

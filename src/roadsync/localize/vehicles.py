@@ -49,85 +49,49 @@ __all__ = ["VehicleEstimate", "estimate_vehicles", "localize_tracks", "track_foo
 FloatArray = NDArray[np.float64]
 
 
+def _ideal(cam: PinholeCamera, tracks: pd.DataFrame, boxes: FloatArray) -> FloatArray:
+    """The boxes without the lens (the boxes as they are for a camera without one; the
+    tracks' ideal columns where ``with_ideal_boxes`` added them)."""
+    if not cam.dist:
+        return boxes
+    if all(c in tracks.columns for c in IDEAL_COLUMNS):
+        return tracks[list(IDEAL_COLUMNS)].to_numpy(float)
+    return ideal_boxes(cam, boxes)
+
+
 def track_footprints(
     cam: PinholeCamera,
     tracks: pd.DataFrame,
-    passes: int = 1,
     *,
-    track_sizes: bool = False,
     box_bias: tuple[float, ...] = NO_BIAS,
     lens_passes: int = 2,
 ) -> FloatArray:
-    """Footprint centres (n, 2) of tracked boxes: the heading of travel from the track
-    itself (first from the box bottoms, then from the centres), and the vehicle's size
-    from its class prior or, with ``track_sizes``, estimated per track from all its
-    whole boxes (``size.estimate_track_sizes``, from a generic vehicle's prior)
-    for the tracks without a known class (measured on generated scenes: with a known
-    class its prior places vehicles better than an estimate from boxes whose heading of
-    travel is a few degrees off; without one, the estimate halves the error)."""
+    """Footprint centres (n, 2) of tracked boxes, each box on its own: the heading of
+    travel from the track itself (from the box bottoms), the vehicle's size from its
+    class prior (``estimate_vehicles`` does the per-track sizes and the smoothing)."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     with_prior = with_size_prior(tracks)
     length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
     spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
-    if not cam.dist:
-        ideal = boxes
-    elif all(c in tracks.columns for c in IDEAL_COLUMNS):
-        ideal = tracks[list(IDEAL_COLUMNS)].to_numpy(float)
-    else:
-        ideal = ideal_boxes(cam, boxes)
+    ideal = _ideal(cam, tracks, boxes)
     points = bottom_centres(
         cam.without_distortion(),
         remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
     )
-    for _ in range(max(1, passes)):
-        heading = track_headings(ids, times, points, cam.heading_deg)
-        points = footprint_centres(
-            cam,
-            boxes,
-            heading,
-            length,
-            width,
-            height,
-            size_sd_m=spread,
-            ideal_px=ideal,
-            box_bias=box_bias,
-            lens_passes=lens_passes,
-        )
-    unknown = unknown_class(tracks) if track_sizes else np.zeros(len(tracks), bool)
-    if unknown.any():
-        heading = track_headings(ids, times, points, cam.heading_deg)
-        plain = remove_box_bias(boxes, box_bias, cam.width, cam.height)
-        codes, size, sd = estimate_sizes(cam, tracks, plain, heading, fitted=True)
-        length, width, height = (
-            np.where(unknown, size[codes, k], x) for k, x in enumerate((length, width, height))
-        )
-        spread = tuple(np.where(unknown, sd[codes, k], x) for k, x in enumerate(spread))
-        points = footprint_centres(
-            cam,
-            boxes,
-            heading,
-            length,
-            width,
-            height,
-            size_sd_m=spread,
-            ideal_px=ideal,
-            box_bias=box_bias,
-            lens_passes=lens_passes,
-        )
-        heading = track_headings(ids, times, points, cam.heading_deg)
-        points = footprint_centres(
-            cam,
-            boxes,
-            heading,
-            length,
-            width,
-            height,
-            size_sd_m=spread,
-            ideal_px=ideal,
-            box_bias=box_bias,
-            lens_passes=lens_passes,
-        )
+    heading = track_headings(ids, times, points, cam.heading_deg)
+    points = footprint_centres(
+        cam,
+        boxes,
+        heading,
+        length,
+        width,
+        height,
+        size_sd_m=spread,
+        ideal_px=ideal,
+        box_bias=box_bias,
+        lens_passes=lens_passes,
+    )
     # a box cut by the image bottom (or wider than the image) is placed through the
     # vehicle's height or size prior, metres off for a truck under a low pole: where the
     # same track has whole boxes a moment before or after, its motion places it better
@@ -330,12 +294,7 @@ def _estimate_sorted(
     with_prior = with_size_prior(tracks)
     length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
     spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
-    if not cam.dist:
-        ideal = boxes
-    elif all(c in tracks.columns for c in IDEAL_COLUMNS):
-        ideal = tracks[list(IDEAL_COLUMNS)].to_numpy(float)
-    else:
-        ideal = ideal_boxes(cam, boxes)
+    ideal = _ideal(cam, tracks, boxes)
     plain = remove_box_bias(boxes, box_bias, cam.width, cam.height) if any(box_bias) else boxes
     m = BORDER_MARGIN_PX
     weak = (boxes[:, 3] >= cam.height - 2.0 * m) | (

@@ -170,17 +170,7 @@ def camera_truth_rows(
     true_width_m, true_height_m, true_class (NaN / None for a false positive) and
     distance_m (true footprint centre to the true pole). ``unbiased_boxes`` as in
     :func:`localisation_errors`."""
-    tracks = _camera_rows(truth, cam_id)
-    true_c = truth.meta["cameras"][cam_id]
-    if unbiased_boxes:
-        tracks = _without_box_offset(tracks, true_c)
-    t_site = tracks["timestamp"].to_numpy(float) - true_c.get("clock_offset_s", 0.0)
-    keep = np.ones(len(tracks), bool)
-    if t_min is not None:
-        keep &= t_site >= t_min
-    if t_max is not None:
-        keep &= t_site <= t_max
-    out, t_site = tracks[keep].reset_index(drop=True), t_site[keep]
+    out, t_site, true_c = _window_rows(truth, cam_id, t_min, t_max, unbiased_boxes)
     vid = out["vehicle_id"].to_numpy()
     true_en = truth.vehicle_at(vid, t_site)
     out["site_t"] = t_site
@@ -246,6 +236,28 @@ def localised_rows(
     return out
 
 
+def _window_rows(
+    truth: Truth,
+    cam_id: str,
+    t_min: float | None,
+    t_max: float | None,
+    unbiased_boxes: bool,
+) -> tuple[pd.DataFrame, NDArray[np.float64], dict[str, Any]]:
+    """The camera's rows with site time in [t_min, t_max] (the detector's bias taken out
+    with ``unbiased_boxes``), their site times and the camera's truth."""
+    tracks = _camera_rows(truth, cam_id)
+    true_c = truth.meta["cameras"][cam_id]
+    if unbiased_boxes:
+        tracks = _without_box_offset(tracks, true_c)
+    t_site = tracks["timestamp"].to_numpy(float) - true_c.get("clock_offset_s", 0.0)
+    keep = np.ones(len(tracks), bool)
+    if t_min is not None:
+        keep &= t_site >= t_min
+    if t_max is not None:
+        keep &= t_site <= t_max
+    return tracks[keep].reset_index(drop=True), t_site[keep], true_c
+
+
 def localisation_errors(
     truth: Truth,
     camera: CalibratedCamera,
@@ -263,17 +275,7 @@ def localisation_errors(
     With ``unbiased_boxes`` the camera's detector bias (truth's box_offset_rel/px) is
     taken out of the boxes first: the localiser's own error, as with a perfect detector.
     """
-    tracks = _camera_rows(truth, camera.id)
-    true_c = truth.meta["cameras"][camera.id]
-    if unbiased_boxes:
-        tracks = _without_box_offset(tracks, true_c)
-    t_site = tracks["timestamp"].to_numpy(float) - true_c.get("clock_offset_s", 0.0)
-    keep = np.ones(len(tracks), bool)
-    if t_min is not None:
-        keep &= t_site >= t_min
-    if t_max is not None:
-        keep &= t_site <= t_max
-    tracks, t_site = tracks[keep].reset_index(drop=True), t_site[keep]
+    tracks, t_site, true_c = _window_rows(truth, camera.id, t_min, t_max, unbiased_boxes)
     true_en = truth.vehicle_at(tracks["vehicle_id"].to_numpy(), t_site)
     loc = localize_tracks(camera, tracks, smooth=smooth)
     est_en = truth.plane.enu(loc["lat"].to_numpy(), loc["lon"].to_numpy())

@@ -37,7 +37,7 @@ import pandas as pd
 from roadsync.errors import RoadsyncError
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry, Site
-from roadsync.io.tracks import validate_reference_tracks
+from roadsync.io.tracks import BOUNDS, REFERENCE_COLUMNS, validate_reference_tracks
 from roadsync.localize import localize_tracks
 from roadsync.sync.common import CameraOutcome, StartEstimate
 from roadsync.sync.config import SyncConfig
@@ -53,19 +53,9 @@ from roadsync.sync.pipeline import (
 __all__ = ["default_chain", "pseudo_reference", "sync_child", "sync_site_cst"]
 
 MAX_RANGE_M = 100.0
-MAX_SPEED_MPS = 120.0  # the contract's bound on a reference speed
-M_PER_DEG = 111_320.0
-REFERENCE_COLUMNS = (
-    "timestamp",
-    "track_id",
-    "lat",
-    "lon",
-    "heading_deg",
-    "speed_mps",
-    "length_m",
-    "width_m",
-    "height_m",
-)
+MAX_SPEED_MPS = BOUNDS["speed_mps"][1]  # the contract's bound on a reference speed
+# the reference format's columns a localised camera track fills
+PSEUDO_COLUMNS = (*REFERENCE_COLUMNS, "length_m", "width_m", "height_m")
 
 
 def _matched_ids(outcome: CameraOutcome) -> set[str]:
@@ -108,15 +98,13 @@ def pseudo_reference(
     contract's bounds (a track's jumps far out)."""
     tracks = load_camera_tracks(site, entry, detector).tracks
     loc = localize_tracks(camera, tracks)
-    out = pd.DataFrame({c: loc[c] for c in REFERENCE_COLUMNS if c in loc})
+    out = pd.DataFrame({c: loc[c] for c in PSEUDO_COLUMNS if c in loc})
     out["track_id"] = entry.id + ":" + tracks["track_id"].astype(str).to_numpy()
     if "class" in tracks:
         out["class"] = tracks["class"].to_numpy()
     keep = np.isfinite(out[["timestamp", "lat", "lon"]].to_numpy(float)).all(axis=1)
-    north = (out["lat"].to_numpy(float) - camera.lat) * M_PER_DEG
-    east = (out["lon"].to_numpy(float) - camera.lon) * M_PER_DEG * np.cos(np.radians(camera.lat))
-    with np.errstate(invalid="ignore"):
-        keep &= np.hypot(north, east) <= max_range_m
+    with np.errstate(invalid="ignore"):  # east_m, north_m: from the ground under the pole
+        keep &= np.hypot(loc["east_m"], loc["north_m"]).to_numpy(float) <= max_range_m
         keep &= ~(out["speed_mps"].to_numpy(float) > MAX_SPEED_MPS)
     for c in ("heading_deg", "speed_mps"):  # required by the contract: a still car is 0 m/s
         out[c] = out[c].fillna(0.0)

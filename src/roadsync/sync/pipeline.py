@@ -17,7 +17,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pandas as pd
 
@@ -40,6 +40,8 @@ __all__ = [
     "traffic_start",
     "write_outputs",
 ]
+
+T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
@@ -122,10 +124,18 @@ def _network_start(site: Site, entry: CameraEntry) -> dict[str, float] | None:
 def network_starts(site: Site) -> dict[str, dict[str, float] | RoadsyncError]:
     """Network start values of every camera that needs them, computed here, in the parent
     process: the model is loaded once and torch never runs in a forked worker."""
-    out: dict[str, dict[str, float] | RoadsyncError] = {}
-    for entry in site.cameras:
+    return _each_camera(site, site.cameras, _network_start)
+
+
+def _each_camera(
+    site: Site, entries: list[CameraEntry], start: Callable[[Site, CameraEntry], T | None]
+) -> dict[str, T | RoadsyncError]:
+    """``start`` of each camera: its value, or the input error it raised (the camera
+    then fails with it); cameras it gives nothing for are left out."""
+    out: dict[str, T | RoadsyncError] = {}
+    for entry in entries:
         try:
-            value = _network_start(site, entry)
+            value = start(site, entry)
         except RoadsyncError as exc:
             out[entry.id] = exc
             continue
@@ -185,20 +195,9 @@ def geometric_starts(
     """Geometric start values of every camera with an ``image:`` (in the parent process,
     as ``network_starts``)."""
     cfg = cfg or SyncConfig()
-    out: dict[str, StartEstimate | RoadsyncError] = {}
     if "geometric" not in cfg.start_sources or cfg.method != "roadsync":
-        return out  # the paper's method has no use for them
-    for entry in site.cameras:
-        if not leaves_open(entry):
-            continue
-        try:
-            value = _geometric_start(site, entry)
-        except RoadsyncError as exc:
-            out[entry.id] = exc
-            continue
-        if value is not None:
-            out[entry.id] = value
-    return out
+        return {}  # the paper's method has no use for them
+    return _each_camera(site, [e for e in site.cameras if leaves_open(e)], _geometric_start)
 
 
 def traffic_start(entry: CameraEntry, tracks: pd.DataFrame) -> StartEstimate | None:
