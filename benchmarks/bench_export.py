@@ -6,12 +6,17 @@ site (``shared/data/real/tumtraf-s110-1653330``) are synchronised, then exported
 format, in an ENU and a UTM map frame, read back and checked (``roadsync.export.
 roundtrip``): per format the largest |R^T R - I|, |det R - 1| and the largest difference
 in pixels between roadsync's projection of the site's points (the matched reference
-vehicles' footprints and roofs, a road grid) and the exported numbers' (OpenCV's model).
+vehicles' footprints and roofs, a road grid) and the exported numbers' (OpenCV's model,
+through ``cv2.projectPoints`` where OpenCV is installed: ``projector``). OpenLABEL in
+both pose conventions (``tumtraf``, the default, and ``standard``).
 
 Import: 42 s of the real site's labels written in the TUMTraf dataset's format (one
 OpenLABEL file per LiDAR frame, cuboids in the south LiDAR's frame: see
 tests/importers/tumtraf_frames.py; the one real label frame on disk is too little to
-synchronise), imported with the real calibration files, synchronised; each camera's status
+synchronise; the sequence comes from the derived real-geometry site, not from the
+dataset's own label files), imported with the real calibration files, synchronised from
+the truth rounded, from no start and from a wrong start (heading 20 degrees, height 1 m
+off); each camera's status
 and its difference from the dataset's calibration (ground points within 60 m: RMS, pose).
 Writes benchmarks/results/export.json.
 
@@ -37,7 +42,7 @@ from roadsync.sim import simulate_to
 from roadsync.sync import SyncConfig, sync_site, write_outputs
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "importers"))
-from tumtraf_frames import TUMTRAF, write_frames
+from tumtraf_frames import TUMTRAF, offset_start, write_frames
 
 EXT = {"openlabel": ".json", "opencv-yaml": ".yaml", "geojson": ".geojson"}
 
@@ -58,12 +63,16 @@ def _exports(folder: Path, tmp: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for frame in ("enu", "utm"):
         site = load_export_site(folder, frame)
-        for fmt in FORMATS:
-            check = export_site(site, fmt, tmp / f"{frame}-{fmt}{EXT.get(fmt, '')}")
+        for fmt, conv in [(f, "tumtraf") for f in FORMATS] + [("openlabel", "standard")]:
+            name = fmt if conv == "tumtraf" else f"{fmt}-{conv}"
+            check = export_site(
+                site, fmt, tmp / f"{frame}-{name}{EXT.get(fmt, '')}", convention=conv
+            )
             if fmt == "geojson":
                 out[f"{fmt}/{frame}"] = check
                 continue
-            out[f"{fmt}/{frame}"] = {
+            out[f"{name}/{frame}"] = {
+                "projector": check["projector"],
                 "max_RtR_minus_I": check["max_RtR_minus_I"],
                 "max_det_error": check["max_det_error"],
                 "max_reprojection_px": check["max_reprojection_px"],
@@ -95,12 +104,23 @@ def main() -> None:
             "intrinsics, rounded initial": {"intrinsics": True, "initial": "rounded"},
             "no intrinsics, rounded initial": {"intrinsics": False, "initial": "rounded"},
             "intrinsics, no initial": {"intrinsics": True, "initial": "none"},
+            "intrinsics, off start (heading +20 deg, height +1 m)": {
+                "intrinsics": True,
+                "initial": "off",
+            },
         }
         for name, opts in runs.items():
             t = time.perf_counter()
+            off = opts["initial"] == "off"
             site = import_tumtraf(
-                [str(tmp / "frames")], tmp / f"site-{len(results['import'])}", calibs, **opts
+                [str(tmp / "frames")],
+                tmp / f"site-{len(results['import'])}",
+                calibs,
+                intrinsics=bool(opts["intrinsics"]),
+                initial="none" if off else str(opts["initial"]),
             )
+            if off:
+                offset_start(site, heading_deg=20.0, height_m=1.0)
             import_s = time.perf_counter() - t
             truth = read_cameras_json(site / "truth" / "cameras.json")
             t = time.perf_counter()

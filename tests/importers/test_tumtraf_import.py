@@ -20,7 +20,7 @@ from roadsync.io import read_cameras_json
 from roadsync.io.site import load_site
 
 sys.path.insert(0, str(Path(__file__).parent))
-from tumtraf_frames import LABELS, REAL, TUMTRAF, write_frames
+from tumtraf_frames import LABELS, REAL, TUMTRAF, offset_start, write_frames
 
 pytestmark = pytest.mark.skipif(not LABELS.exists(), reason="shared/data/tumtraf is absent")
 CALIBS = [str(TUMTRAF / f"s110_camera_basler_{c}_8mm.json") for c in ("south1", "south2")]
@@ -170,14 +170,19 @@ def test_cli_bad_input_exit_2(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_imported_frames_synchronise(tmp_path: Path) -> None:
-    """42 s of the real site's labels in the dataset's format (one OpenLABEL file a frame,
-    see tumtraf_frames.py) -> import -> sync: both cameras synchronised, their ground
-    points within 0.5 m RMS of the dataset's calibration within 60 m."""
+    """30 s of the real site's labels in the dataset's format (one OpenLABEL file a frame,
+    see tumtraf_frames.py; not the dataset's own label files: one frame of those is on
+    disk) -> import -> sync from a wrong start (heading 20 degrees off, height 1 m off;
+    not the truth rounded): both cameras synchronised, their ground points within 0.5 m
+    RMS of the dataset's calibration within 60 m. (With no start at all south1 can fail:
+    Algorithm 1's heading, see benchmarks/results/export.json.)"""
     from roadsync.importers.evaluate import compare_to_truth
     from roadsync.sync import SyncConfig, sync_site
 
     write_frames(tmp_path / "frames", t_max=30.0, step=2)
-    site = import_tumtraf([str(tmp_path / "frames")], tmp_path / "site", CALIBS, initial="rounded")
+    site = import_tumtraf([str(tmp_path / "frames")], tmp_path / "site", CALIBS, initial="none")
+    assert all(c.initial.heading_deg is None for c in load_site(site / "site.yaml").cameras)
+    offset_start(site, heading_deg=20.0, height_m=1.0)
     truth = read_cameras_json(site / "truth" / "cameras.json")
     result = sync_site(load_site(site / "site.yaml"), SyncConfig(method="roadsync"), jobs=1)
     for cid, t in truth.items():

@@ -119,4 +119,32 @@ def write_frames(out: Path, t_max: float = 42.0, step: int = 1, classes: bool = 
     return files
 
 
-__all__ = ["LABELS", "PUBLISHED_ANCHORS", "REAL", "TUMTRAF", "base_boxes", "write_frames"]
+def offset_start(site_dir: Path, heading_deg: float = 20.0, height_m: float = 1.0) -> None:
+    """Give each camera of an imported site a deliberately wrong ``initial:`` (the truth's
+    heading turned by ``heading_deg``, its height off by ``height_m``, its pitch), as an
+    installer who knows the camera only roughly would."""
+    import yaml
+
+    from roadsync.io import read_cameras_json
+
+    truth = read_cameras_json(site_dir / "truth" / "cameras.json")
+    site = yaml.safe_load((site_dir / "site.yaml").read_text())
+    for c in site["cameras"]:
+        t = truth[c["id"]]
+        c["initial"] = {
+            "heading_deg": (t.heading_deg + heading_deg) % 360.0,
+            "height_m": t.height_m + height_m,
+            "pitch_deg": t.pitch_deg,
+        }
+    (site_dir / "site.yaml").write_text(yaml.safe_dump(site, sort_keys=False))
+
+
+__all__ = [
+    "LABELS",
+    "PUBLISHED_ANCHORS",
+    "REAL",
+    "TUMTRAF",
+    "base_boxes",
+    "offset_start",
+    "write_frames",
+]

@@ -41,9 +41,11 @@ def export_site(
     out: str | Path,
     tracks: str | Path | None = None,
     max_range_m: float = 200.0,
+    convention: str = "tumtraf",
 ) -> dict[str, Any]:
     """Write ``site`` as ``fmt`` to ``out``, read it back and check it
-    (:mod:`roadsync.export.roundtrip`); the check's figures."""
+    (:mod:`roadsync.export.roundtrip`); the check's figures. ``convention``: the
+    OpenLABEL poses' (``tumtraf`` or ``standard``, :mod:`roadsync.export.openlabel`)."""
     from roadsync.export import roundtrip
 
     if tracks is not None and fmt != "geojson":
@@ -56,7 +58,7 @@ def export_site(
     if fmt == "openlabel":
         from roadsync.export.openlabel import write_openlabel
 
-        write_openlabel(site, out)
+        write_openlabel(site, out, convention=convention)
     elif fmt == "ros":
         from roadsync.export.ros import write_ros
 
@@ -93,17 +95,24 @@ def run_export(
     alt_m: float,
     tracks: str | None,
     max_range_m: float,
+    convention: str = "tumtraf",
 ) -> tuple[Path, dict[str, Any]]:
     if fmt not in FORMATS:
         raise RoadsyncError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+    if convention not in ("tumtraf", "standard"):
+        raise RoadsyncError(
+            f"--openlabel-convention: expected tumtraf or standard, got {convention!r}"
+        )
     site = load_export_site(folder, frame, parse_origin(origin), alt_m)
-    return Path(out), export_site(site, fmt, out, tracks, max_range_m)
+    return Path(out), export_site(site, fmt, out, tracks, max_range_m, convention)
 
 
 EXPORT_HELP = """Write a synchronised site (DIR: a roadsync sync output, cameras.json and an
 optional sensors.json) in another tool's format, read it back and check it.
 
-Formats: openlabel (ASAM OpenLABEL 1.0 coordinate_systems and streams, one JSON file),
+Formats: openlabel (ASAM OpenLABEL 1.0 coordinate_systems and streams, one JSON file;
+--openlabel-convention tumtraf, the default, writes a camera's pose_wrt_parent as the
+dataset does, parent -> camera, standard as the camera's pose in its parent),
 ros (a folder: CameraInfo YAML per camera, tf_static.yaml), dair-v2x (a folder:
 calib/camera_intrinsic, virtuallidar_to_camera, virtuallidar_to_world), opencv-yaml
 (cv2.FileStorage YAML), geojson (positions, headings, view footprints; --tracks adds the
@@ -122,12 +131,15 @@ def export_command(
     alt_m: float = 0.0,
     tracks: str | None = None,
     max_range_m: float = 200.0,
+    convention: str = "tumtraf",
 ) -> None:
     """The body of ``roadsync export`` (registered in ``roadsync.cli``)."""
     import typer
 
     try:
-        path, check = run_export(folder, fmt, out, frame, origin, alt_m, tracks, max_range_m)
+        path, check = run_export(
+            folder, fmt, out, frame, origin, alt_m, tracks, max_range_m, convention
+        )
     except RoadsyncError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from exc

@@ -17,7 +17,14 @@ from roadsync.errors import InputError, OutputError
 from roadsync.geometry.distortion import distort
 from roadsync.io.atomic import write_error
 
-__all__ = ["ExportedCamera", "Readback", "number_list", "project_opencv", "write_folder"]
+__all__ = [
+    "ExportedCamera",
+    "Readback",
+    "number_list",
+    "project_opencv",
+    "projector",
+    "write_folder",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -50,10 +57,41 @@ class Readback:
     sensors: dict[str, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
 
 
+def projector() -> str:
+    """Which projector the read-back checks use: ``cv2.projectPoints`` where OpenCV is
+    installed (an implementation of the model independent of roadsync's), else
+    ``roadsync`` (the same model through roadsync's own distortion)."""
+    try:
+        import cv2  # noqa: F401
+    except ImportError:  # pragma: no cover - opencv is in the video and calib extras
+        return "roadsync"
+    return "cv2.projectPoints"
+
+
 def project_opencv(
     k: FloatArray, dist: FloatArray, r: FloatArray, t: FloatArray, points: FloatArray
 ) -> FloatArray:
-    """Pixels of map points through OpenCV's model (what ``cv2.projectPoints`` does)."""
+    """Pixels of map points through OpenCV's model: ``cv2.projectPoints`` where OpenCV is
+    installed (:func:`projector`), else the same model written out here."""
+    pts = np.asarray(points, dtype=float)
+    if projector() == "cv2.projectPoints" and pts.ndim == 2 and len(pts):
+        import cv2
+
+        rvec, _ = cv2.Rodrigues(np.asarray(r, dtype=float))
+        uv, _ = cv2.projectPoints(
+            pts.reshape(-1, 1, 3),
+            rvec,
+            np.asarray(t, dtype=float).reshape(3, 1),
+            np.asarray(k, dtype=float),
+            np.asarray(dist, dtype=float).reshape(-1),
+        )
+        return np.asarray(uv.reshape(-1, 2), dtype=float)
+    return _project_here(k, dist, r, t, pts)
+
+
+def _project_here(
+    k: FloatArray, dist: FloatArray, r: FloatArray, t: FloatArray, points: FloatArray
+) -> FloatArray:
     cam = np.asarray(points, dtype=float) @ np.asarray(r).T + np.asarray(t)
     xn = cam[..., :2] / cam[..., 2:3]
     if np.any(dist):

@@ -1,13 +1,22 @@
-"""DAIR-V2X (infrastructure side): the JSON calibration files its dev-kit reads.
+"""DAIR-V2X (infrastructure side): the JSON calibration files its dev-kit reads, in the
+dataset's layout.
 
-Per camera, under ``calib/``: ``camera_intrinsic/<id>.json`` (``cam_K``: K's 9 numbers
-row-major; ``cam_D``: OpenCV k1 k2 p1 p2 k3; ``width``, ``height``; ``P``: [K | 0]),
-``virtuallidar_to_camera/<id>.json`` and ``virtuallidar_to_world/<id>.json``
-(``rotation``: 3 x 3, ``translation``: 3 x 1, x_to = R x_from + t, as the dev-kit's
-``get_calibs`` reads them). roadsync has no LiDAR frame of its own: the "virtual LiDAR"
-is the site's ENU frame at the export's origin (x east, y north, z up), and the "world"
-the export's map frame (``--frame``: the same ENU frame, then ``virtuallidar_to_world``
-is the identity, or UTM).
+The dataset names its files by frame (``calib/camera_intrinsic/000000.json``, ...) and
+lists the frames in ``data_info.json``; so does the export: one frame a camera
+(``frame_id`` ``000000``, ``000001``, ... in the cameras' order), its entry in
+``data_info.json`` with ``frame_id``, ``camera_id`` (the roadsync camera's id) and the
+paths ``calib_camera_intrinsic_path``, ``calib_virtuallidar_to_camera_path``,
+``calib_virtuallidar_to_world_path`` (relative to the folder, as the dataset writes them;
+a calibration has no image, point cloud, labels or timestamps, so those keys are left
+out: add them beside your own frames). Per frame, under ``calib/``:
+``camera_intrinsic/<frame>.json`` (``cam_K``: K's 9 numbers row-major; ``cam_D``: OpenCV
+k1 k2 p1 p2 k3; ``width``, ``height``; ``P``: [K | 0]), ``virtuallidar_to_camera/<frame>.json``
+and ``virtuallidar_to_world/<frame>.json`` (``rotation``: 3 x 3, ``translation``: 3 x 1,
+x_to = R x_from + t, as the dev-kit's ``get_calibs`` reads them). roadsync has no LiDAR
+frame of its own: the "virtual LiDAR" is the site's ENU frame at the export's origin (x
+east, y north, z up), and the "world" the export's map frame (``--frame``: the same ENU
+frame, then ``virtuallidar_to_world`` is the identity, or UTM). ``roadsync import
+dair-v2x`` reads such a folder back once labels are added to its frames.
 """
 
 from __future__ import annotations
@@ -26,6 +35,8 @@ from roadsync.geometry.distortion import check_coefficients
 
 __all__ = ["read_dair_v2x", "write_dair_v2x"]
 
+_CALIB = ("camera_intrinsic", "virtuallidar_to_camera", "virtuallidar_to_world")
+
 
 def _rt(r: np.ndarray, t: np.ndarray) -> dict[str, Any]:
     return {
@@ -37,7 +48,9 @@ def _rt(r: np.ndarray, t: np.ndarray) -> dict[str, Any]:
 def write_dair_v2x(site: ExportSite, out: str | Path) -> Path:
     enu = replace(site, frame=MapFrame("enu", site.frame.lat0, site.frame.lon0, site.alt_m))
     files: dict[str, Any] = {}
-    for cid, cam in site.cameras.items():
+    info: list[dict[str, Any]] = []
+    for i, (cid, cam) in enumerate(site.cameras.items()):
+        frame = f"{i:06d}"
         pin = cam.pinhole()
         pose = enu.camera_pose(cam)
         # the virtual LiDAR (the ENU frame at the origin) in the world (the map frame),
@@ -47,7 +60,7 @@ def write_dair_v2x(site: ExportSite, out: str | Path) -> Path:
         world = site.camera_pose(cam)
         r_vw = world.R.T @ pose.R
         to_world = _rt(r_vw, world.R.T @ (pose.t - world.t))
-        files[f"camera_intrinsic/{cid}.json"] = {
+        files[f"camera_intrinsic/{frame}.json"] = {
             "header": header(site, "dair-v2x"),
             "width": int(cam.width),
             "height": int(cam.height),
@@ -55,14 +68,20 @@ def write_dair_v2x(site: ExportSite, out: str | Path) -> Path:
             "cam_D": list(check_coefficients(pin.dist)),
             "P": np.hstack([pin.K, np.zeros((3, 1))]).reshape(-1).tolist(),
         }
-        files[f"virtuallidar_to_camera/{cid}.json"] = _rt(pose.R, pose.t)
-        files[f"virtuallidar_to_world/{cid}.json"] = to_world
+        files[f"camera_intrinsic/{frame}.json"]["camera_id"] = cid
+        files[f"virtuallidar_to_camera/{frame}.json"] = _rt(pose.R, pose.t)
+        files[f"virtuallidar_to_world/{frame}.json"] = to_world
+        entry: dict[str, Any] = {"frame_id": frame, "camera_id": cid}
+        for kind in _CALIB:
+            entry[f"calib_{kind}_path"] = f"calib/{kind}/{frame}.json"
+        info.append(entry)
 
     def fill(folder: Path) -> None:
         for name, data in files.items():
             p = folder / "calib" / name
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        (folder / "data_info.json").write_text(json.dumps(info, indent=2) + "\n", "utf-8")
         (folder / "georeference.json").write_text(
             json.dumps(header(site, "dair-v2x"), indent=2) + "\n", encoding="utf-8"
         )
@@ -102,18 +121,52 @@ def read_intrinsic(path: Path) -> tuple[np.ndarray, np.ndarray, int, int]:
     return k, np.concatenate([dist, np.zeros(5)])[:5], int(w or 0), int(h or 0)
 
 
+def _frames(folder: Path) -> list[tuple[str, dict[str, Path]]]:
+    """(camera id, its three calibration files) of each camera of ``data_info.json``
+    (the first frame of a camera: the calibration is a camera's, not a frame's)."""
+    info_path = folder / "data_info.json"
+    try:
+        info = json.loads(read_text_file(str(info_path), "DAIR-V2X data_info.json"))
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            f"not valid JSON: {exc.msg}", file=str(info_path), row=exc.lineno
+        ) from None
+    if not isinstance(info, list):
+        raise InputError("expected a list of frames", file=str(info_path))
+    out: dict[str, dict[str, Path]] = {}
+    for i, entry in enumerate(info):
+        if not isinstance(entry, dict) or entry.get("calib_camera_intrinsic_path") is None:
+            continue
+        cid = str(entry.get("camera_id", entry.get("frame_id", i)))
+        if cid in out:
+            continue
+        paths: dict[str, Path] = {}
+        for kind in _CALIB:
+            v = entry.get(f"calib_{kind}_path")
+            if not isinstance(v, str) or not v:
+                raise InputError(
+                    f"expected a path, got {v!r}",
+                    file=str(info_path),
+                    row=i + 1,
+                    column=f"calib_{kind}_path",
+                )
+            paths[kind] = folder / v
+        out[cid] = paths
+    return list(out.items())
+
+
 def read_dair_v2x(folder: str | Path) -> Readback:
-    calib = Path(folder) / "calib"
+    """The cameras of a DAIR-V2X folder (``data_info.json`` and its calibration files)."""
+    d = Path(folder)
     cams: dict[str, ExportedCamera] = {}
-    for p in sorted((calib / "camera_intrinsic").glob("*.json")):
-        cid = p.stem
-        k, dist, w, h = read_intrinsic(p)
-        r_vc, t_vc = read_transform(calib / "virtuallidar_to_camera" / p.name)
-        r_vw, t_vw = read_transform(calib / "virtuallidar_to_world" / p.name)
+    for cid, paths in _frames(d):
+        k, dist, w, h = read_intrinsic(paths["camera_intrinsic"])
+        r_vc, t_vc = read_transform(paths["virtuallidar_to_camera"])
+        r_vw, t_vw = read_transform(paths["virtuallidar_to_world"])
         # world -> virtual LiDAR -> camera
         r = r_vc @ r_vw.T
         t = t_vc - r @ t_vw
         cams[cid] = ExportedCamera(cid, w, h, k, dist, r, t)
-    gp = Path(folder) / "georeference.json"
+    gp = d / "georeference.json"
     geo = _json(gp) if gp.exists() else {}
     return Readback(str(geo.get("frame", "")), dict(geo.get("georeference", {})), cams)

@@ -124,6 +124,20 @@ class MapFrame:
             "axes": "x east, y north, z up (metres)",
         }
 
+    def factors(self, lat: float, lon: float) -> dict[str, float]:
+        """UTM only: the projection's point scale factor and meridian convergence (the
+        angle from true to grid north, degrees) at a WGS84 position (pyproj's
+        ``Proj.get_factors``), what no rigid pose in the grid can hold over a view."""
+        if self.kind != "utm":
+            return {}
+        from pyproj import Proj
+
+        f = Proj(f"EPSG:{self.epsg}").get_factors(lon, lat)
+        return {
+            "point_scale_factor": float(f.meridional_scale),
+            "meridian_convergence_deg": float(f.meridian_convergence),
+        }
+
     def from_geodetic(self, lat: ArrayLike, lon: ArrayLike, alt: ArrayLike) -> FloatArray:
         """Map coordinates (..., 3) of WGS84 points."""
         if self.kind == "utm":
@@ -359,6 +373,17 @@ def load_export_site(
     )
 
 
+def georeference(site: ExportSite) -> dict[str, Any]:
+    """The map frame's georeference; for UTM also the projection's point scale factor
+    and meridian convergence at each camera and sensor (``at``)."""
+    geo = site.frame.describe()
+    if site.frame.kind == "utm":
+        at = {cid: site.frame.factors(c.lat, c.lon) for cid, c in site.cameras.items()}
+        at.update({sid: site.frame.factors(s.lat, s.lon) for sid, s in site.sensors.items()})
+        geo["at"] = at
+    return geo
+
+
 def header(site: ExportSite, fmt: str) -> dict[str, Any]:
     """What every export says about where it comes from."""
     return {
@@ -366,5 +391,5 @@ def header(site: ExportSite, fmt: str) -> dict[str, Any]:
         "format": fmt,
         "site": site.site,
         "frame": site.frame.name,
-        "georeference": site.frame.describe(),
+        "georeference": georeference(site),
     }

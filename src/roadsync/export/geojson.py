@@ -3,13 +3,14 @@ and with ``--tracks`` the localised vehicles.
 
 Per camera: a ``Point`` at its position (properties: id, status, heading, pitch, roll,
 height, focal length, fields of view) and a ``Polygon``, the ground footprint of its
-field of view: the image border (``samples`` points a side, clockwise from the top-left
-corner) cast onto the road plane; a ray that meets the road beyond ``max_range_m`` (or
-not at all: above the horizon) is cut there, along its own bearing. The polygon's
-properties keep each vertex's pixel and whether it was cut (``vertex_pixels``,
-``vertex_cut``), so that the footprint can be checked against the camera. ``--tracks``
-(a ``roadsync localize`` output: timestamp, track_id, lat, lon) adds one ``LineString`` a
-track (rows without a position skipped) with its first and last timestamps.
+field of view: the image border (``samples`` points a side) cast onto the road plane, the
+ring counter-clockwise on the ground as RFC 7946 (3.1.6) asks of an exterior ring; a ray
+that meets the road beyond ``max_range_m`` (or not at all: above the horizon) is cut
+there, along its own bearing. The polygon's properties keep each vertex's pixel and
+whether it was cut (``vertex_pixels``, ``vertex_cut``), so that the footprint can be
+checked against the camera. ``--tracks`` (a ``roadsync localize`` output: timestamp,
+track_id, lat, lon) adds one ``LineString`` a track (rows without a position skipped)
+with its first and last timestamps.
 """
 
 from __future__ import annotations
@@ -58,7 +59,15 @@ def footprint(
     far = np.stack([e, n, pin.road_z(e, n)], -1)
     pts = np.where(cut[:, None], far, ground)
     keep = np.isfinite(pts).all(axis=1)
-    return pts[keep], uv[keep], cut[keep]
+    pts, uv, cut = pts[keep], uv[keep], cut[keep]
+    if _signed_area(pts[:, 0], pts[:, 1]) < 0.0:  # the image's border runs clockwise
+        pts, uv, cut = pts[::-1], uv[::-1], cut[::-1]  # on the ground of a camera
+    return pts, uv, cut
+
+
+def _signed_area(x: np.ndarray, y: np.ndarray) -> float:
+    """The shoelace formula: > 0 for a counter-clockwise ring (x east, y north)."""
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
 def _lonlat(site: ExportSite, cam_lat: float, cam_lon: float, enu: np.ndarray) -> list[list[float]]:

@@ -52,6 +52,12 @@ def opencv_yaml_text(site: ExportSite) -> str:
     for k, v in site.frame.describe().items():
         text = _num(v) if isinstance(v, float) else _q(v) if isinstance(v, str) else str(v)
         out.append(f"   {k}: {text}\n")
+    if site.frame.kind == "utm":  # the projection's scale and convergence at each camera
+        out.append("georeference_at_cameras:\n")
+        for cid, cam in site.cameras.items():
+            f = site.frame.factors(cam.lat, cam.lon)
+            out.append(f"   -\n      id: {_q(cid)}\n")
+            out.extend(f"      {k}: {_num(v)}\n" for k, v in f.items())
     out.append("cameras:\n")
     for cid, cam in site.cameras.items():
         pin = cam.pinhole()

@@ -7,19 +7,25 @@ reference vehicles that the fit matched (``diagnostics/<camera>.json``'s ``pairs
 metrics.json's reference file): their footprint centres on the road plane and their
 roofs, in the camera's own ENU frame (as roadsync places them: the tangent plane of the
 camera's position), plus a grid of road points over the image; each is taken into the
-map frame exactly (pymap3d; pyproj for UTM) and projected both ways.
+map frame exactly (pymap3d; pyproj for UTM) and projected both ways: through the
+exported numbers with ``cv2.projectPoints`` where OpenCV is installed (an implementation
+independent of roadsync's; ``projector`` in the figures says which), and through
+roadsync's camera. A GeoJSON export's headings are checked against the direction of
+roadsync's optical axis (the rotation's third row), not against the number they were
+written from.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 import numpy as np
 import pymap3d
 
 from roadsync.errors import RoadsyncError
-from roadsync.export.common import Readback
+from roadsync.export.common import Readback, projector
 from roadsync.export.frames import ExportSite
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera
@@ -92,7 +98,7 @@ def check_readback(
     """Per camera and overall: the rotation errors, the matched points used and the
     largest reprojection difference (px) against roadsync; every exported camera must
     come back."""
-    out: dict[str, Any] = {"cameras": {}, "sensors": {}}
+    out: dict[str, Any] = {"cameras": {}, "sensors": {}, "projector": projector()}
     missing = sorted(set(site.cameras) - set(back.cameras))
     if missing:
         raise RoadsyncError(f"the export lacks cameras {missing}")
@@ -140,7 +146,10 @@ def check_geojson(site: ExportSite, back: dict[str, Any]) -> dict[str, Any]:
     for cid, cam in site.cameras.items():
         lon, lat, heading = back["cameras"][cid]
         pos = max(pos, abs(lon - cam.lon), abs(lat - cam.lat))
-        head = max(head, abs((heading - cam.heading_deg + 180.0) % 360.0 - 180.0))
+        axis = cam.pinhole().R[2]  # the optical axis in the camera's ENU frame
+        if math.hypot(axis[0], axis[1]) > 1e-6:  # not a camera looking straight down
+            bearing = math.degrees(math.atan2(axis[0], axis[1]))
+            head = max(head, abs((heading - bearing + 180.0) % 360.0 - 180.0))
         ring, uv, cut = back["footprints"][cid]
         keep = ~cut.astype(bool)
         e, n, u = pymap3d.geodetic2enu(

@@ -284,7 +284,7 @@ def _georef(
 
 def _metric(epsg: int, e0: float, n0: float, axes: tuple[float, float, float, float]) -> Georef:
     """The anchor as the metric frame it is (a LiDAR's metres are metres, not UTM grid
-    metres, which differ by the projection's scale, 1.0004 at s110): an ENU frame at the
+    metres, which differ by the projection's scale, 1.00007 at s110): an ENU frame at the
     origin's WGS84 position, its x axis turned from grid to true north by the grid
     convergence there (both through pyproj)."""
     import pymap3d
