@@ -14,8 +14,8 @@ import pytest
 from typer.testing import CliRunner
 
 from roadsync.cli import app
-from roadsync.fuse.metrics import MotConfig, mot_metrics, seen_vehicles
-from roadsync.sim.truth_eval import Truth
+from roadsync.fuse.metrics import MotConfig, in_view_vehicles, mot_metrics, seen_vehicles
+from roadsync.sim.truth_eval import Truth, oracle_camera
 
 pytestmark = pytest.mark.slow
 CAMS = ("cam-east", "cam-north", "cam-south", "cam-west")
@@ -68,10 +68,18 @@ def test_outputs_are_geoparquet_and_geojson(fused: Path) -> None:
 def test_fused_tracks_against_the_truth(scene: tuple[Path, Path], fused: Path) -> None:
     site, _ = scene
     m = json.loads(fused.with_suffix(".metrics.json").read_text())
-    # a 30 s scene (the benchmark's 180 s scenes reach IDF1 0.94-0.99, see README)
-    assert m["idf1"] >= 0.85, m
+    assert m["truth"] == "in_view" and "detected_only" in m
+    # the issue's targets, against the vehicles in a true camera's view within 60 m of it
+    assert m["idf1"] >= 0.9, m
     assert m["mota"] >= 0.9, m
-    assert 0.05 < m["rmse_m"] <= 0.6, m
+    assert 0.05 < m["rmse_m"] <= 0.6 and m["rmse_m"] <= m["rmse_wide_m"] <= 0.8, m
+    # IDF1 alone would let a few wrong merges through: no fused vehicle may hold camera
+    # tracks of two true vehicles (unless a camera's own track already does: a tracker's
+    # id switch)
+    fused_df = pq.read_table(fused).to_pandas()
+    mixed, vehicles = _mixed_vehicles(Truth(site), fused_df)
+    assert mixed == 0, (mixed, vehicles)
+    assert vehicles >= 20
     # fusion beats the same tracks unfused: every camera's track its own vehicle
     truth = Truth(site)
     cfg = MotConfig()
@@ -91,6 +99,62 @@ def test_fused_tracks_against_the_truth(scene: tuple[Path, Path], fused: Path) -
     assert b["mota"] < m["mota"] - 0.3 and b["idf1"] < m["idf1"] - 0.2
 
 
+def _mixed_vehicles(truth: Truth, fused: pd.DataFrame) -> tuple[int, int]:
+    """(fused vehicles whose camera tracks belong to two or more true vehicles, fused
+    vehicles with a camera track of a true one); a camera track that itself holds two
+    true vehicles is left out."""
+    owner: dict[str, int] = {}
+    for c in CAMS:
+        ids = truth.camera_ids(c)
+        ids = ids[ids["vehicle_id"] >= 0]
+        for tid, vids in ids.groupby("track_id")["vehicle_id"]:
+            if vids.nunique() == 1:
+                owner[f"{c}:{tid}"] = int(vids.iloc[0])
+    mixed = total = 0
+    for _, srcs in fused.groupby("global_id")["sources"]:
+        keys = {k for row in srcs for k in str(row).split(";") if k}
+        vs = {owner[k] for k in keys if k in owner}
+        total += bool(vs)
+        mixed += len(vs) > 1
+    return mixed, total
+
+
+def test_the_scored_truth_is_what_the_true_cameras_see(scene) -> None:
+    """The in-view truth: independent of the detections, in no camera's image is never
+    scored, and the vehicles detected fill most of it but not all (a miss there counts)."""
+    site, _ = scene
+    truth = Truth(site)
+    cfg = MotConfig()
+    view = in_view_vehicles(truth, cfg)
+    scored = view[view["scored"]]
+    assert len(scored) > 1000
+    # every scored position is in a true camera's image within 60 m of its pole
+    p = np.c_[scored[["east_m", "north_m"]].to_numpy(), np.zeros(len(scored))]
+    seen_by = np.zeros(len(p), bool)
+    for c in CAMS:
+        cam = oracle_camera(truth, c)
+        t = truth.meta["cameras"][c]
+        uv = cam.pinhole().with_(east_m=t["east_m"], north_m=t["north_m"]).project(p)
+        near = np.hypot(p[:, 0] - t["east_m"], p[:, 1] - t["north_m"]) <= cfg.max_dist_m
+        seen_by |= near & (uv >= 0).all(1) & (uv[:, 0] <= cam.width) & (uv[:, 1] <= cam.height)
+    assert seen_by.all()
+    # the truth itself scores perfectly; the detected vehicles alone miss the rest
+    lat, lon = truth.plane.geodetic(scored["east_m"].to_numpy(), scored["north_m"].to_numpy())
+    hyp = pd.DataFrame(
+        {"timestamp": scored["k"] * 0.1, "track": scored["vehicle_id"], "lat": lat, "lon": lon}
+    )
+    m = mot_metrics(hyp, truth, cfg, seen=view)
+    assert m["mota"] == pytest.approx(1.0) and m["idf1"] == pytest.approx(1.0)
+    det = seen_vehicles(truth, cfg)
+    det_keys = set(zip(det["k"], det["vehicle_id"], strict=True))
+    was_detected = np.array(
+        [k in det_keys for k in zip(scored["k"], scored["vehicle_id"], strict=True)]
+    )
+    assert 0.5 < was_detected.mean() < 1.0
+    m2 = mot_metrics(hyp[was_detected], truth, cfg, seen=view)
+    assert m2["num_misses"] == (~was_detected).sum() and m2["num_false_positives"] == 0
+
+
 def test_the_truth_itself_scores_perfectly_and_an_id_swap_does_not(scene) -> None:
     site, _ = scene
     truth = Truth(site)
@@ -102,7 +166,7 @@ def test_the_truth_itself_scores_perfectly_and_an_id_swap_does_not(scene) -> Non
     )
     m = mot_metrics(hyp, truth, cfg, seen=seen)
     assert m["mota"] == pytest.approx(1.0) and m["idf1"] == pytest.approx(1.0)
-    assert m["rmse_m"] < 1e-3 and m["num_switches"] == 0
+    assert m["rmse_m"] < 1e-3 and m["num_switches"] == 0 and m["rmse_wide_m"] < 1e-3
     # two vehicles swap ids half-way and every position moves 0.5 m east
     ids = hyp["track"].unique()[:2]
     late = hyp["timestamp"] > hyp["timestamp"].median()
@@ -113,6 +177,12 @@ def test_the_truth_itself_scores_perfectly_and_an_id_swap_does_not(scene) -> Non
     m2 = mot_metrics(hyp, truth, cfg, seen=seen)
     assert m2["idf1"] < 1.0 and m2["num_switches"] >= 1
     assert m2["rmse_m"] == pytest.approx(0.5, abs=0.01)
+    # 3 m off: beyond the gate (no match), within the wide one (its RMSE sees it)
+    en = truth.plane.enu(hyp["lat"], hyp["lon"]) + np.array([2.5, 0.0])
+    hyp["lat"], hyp["lon"] = truth.plane.geodetic(en[:, 0], en[:, 1])
+    m3 = mot_metrics(hyp, truth, cfg, seen=seen)
+    assert m3["num_matches"] < 0.05 * m["num_matches"]
+    assert m3["rmse_wide_m"] == pytest.approx(3.0, abs=0.3)
 
 
 def test_report_gains_the_fused_view_and_map(scene: tuple[Path, Path], fused: Path) -> None:

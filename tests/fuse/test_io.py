@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from roadsync.errors import InputError
-from roadsync.fuse.command import parse_pairs
+from roadsync.fuse.command import _write_together, parse_pairs
 from roadsync.fuse.sources import camera_rows
 from roadsync.fuse.write import read_fused, write_geojson, write_geoparquet
 from roadsync.geometry.geodesy import TangentPlane
@@ -98,6 +98,36 @@ def test_geoparquet_and_geojson_round_trip(tmp_path: Path) -> None:
     assert kinds == {1: "LineString", 2: "Point"}
     assert gj["features"][0]["geometry"]["coordinates"][0] == pytest.approx([120.0, 30.0])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.geojson", "f.parquet"]
+
+
+def test_an_empty_geoparquet_has_no_bbox(tmp_path: Path) -> None:
+    out = write_geoparquet(_fused().iloc[:0], tmp_path / "e.parquet")
+    geo = json.loads(pq.read_schema(out).metadata[b"geo"])
+    assert "bbox" not in geo["columns"]["geometry"]  # optional; [] would be invalid
+    assert len(read_fused(out)) == 0
+
+
+def test_outputs_are_moved_into_place_together_or_not_at_all(tmp_path: Path) -> None:
+    old = tmp_path / "a.parquet"
+    old.write_text("old")
+
+    def fail(p: Path) -> None:
+        p.write_text("half")
+        raise RuntimeError("the map failed")
+
+    writers = {
+        old: lambda p: write_geoparquet(_fused(), p),
+        tmp_path / "a.geojson": lambda p: write_geojson(_fused(), p),
+        tmp_path / "a.html": fail,
+    }
+    with pytest.raises(RuntimeError, match="the map failed"):
+        _write_together(writers)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.parquet"]  # no temporaries
+    assert old.read_text() == "old"
+    del writers[tmp_path / "a.html"]
+    _write_together(writers)
+    assert len(read_fused(old)) == 3 and (tmp_path / "a.geojson").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.geojson", "a.parquet"]
 
 
 def test_read_fused_refuses_other_files(tmp_path: Path) -> None:

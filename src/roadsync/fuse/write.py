@@ -42,17 +42,13 @@ def _table(fused: pd.DataFrame) -> pa.Table:
     wkb = shapely.to_wkb(shapely.points(np.stack([lon, lat], -1)), output_dimension=2)
     table = pa.Table.from_pandas(fused, preserve_index=False)
     table = table.append_column("geometry", pa.array(list(wkb), type=pa.binary()))
-    bbox = [float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max())]
+    column: dict[str, Any] = {"encoding": "WKB", "geometry_types": ["Point"]}
+    if len(fused):  # optional in GeoParquet 1.1; an empty file has none
+        column["bbox"] = [float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max())]
     geo = {
         "version": GEO_VERSION,
         "primary_column": "geometry",
-        "columns": {
-            "geometry": {
-                "encoding": "WKB",
-                "geometry_types": ["Point"],
-                "bbox": bbox if len(fused) else [],
-            }
-        },
+        "columns": {"geometry": column},
         "creator": {"library": "roadsync", "version": __version__},
     }
     meta = dict(table.schema.metadata or {})
