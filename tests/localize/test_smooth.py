@@ -160,3 +160,33 @@ def test_rows_without_position_stay_out() -> None:
     r = smooth_tracks(np.zeros(50), t, meas, 0.3)
     assert np.isnan(r.position_en[10]).all() and r.segment[10] == -1
     assert np.isfinite(r.position_en[np.arange(50) != 10]).all()
+
+
+def test_a_track_of_horizon_boxes_does_not_break_the_smoother() -> None:
+    # seen on a fitted camera: a fragment of 4 boxes at the horizon placed 1e3-1e6 km
+    # away with 1-sigma up to 4e9 m made the banded system singular (LinAlgError)
+    t, truth, meas = _track(60)
+    far_t = np.array([2.0, 2.1, 2.3, 2.5])
+    far_p = np.array([[-1.03e6, -1.12e5], [-2.03e4, -2.2e3], [-7.2e3, -7.9e2], [-1.7e4, -1.8e3]])
+    far_s = np.array([3.9e9, 1.5e6, 1.9e5, 1.0e6])
+    ids = np.r_[np.zeros(60), np.ones(4)]
+    r = smooth_tracks(
+        ids, np.r_[t, far_t], np.vstack([meas, far_p]), np.r_[np.full(60, 0.3), far_s]
+    )
+    assert np.isnan(r.position_en[60:]).all()
+    err = np.hypot(*(r.position_en[:60] - truth).T)
+    assert np.sqrt(np.mean(err**2)) < 0.3  # the real track smoothed as before
+
+
+def test_an_unfactorable_system_falls_back_to_the_filter(monkeypatch: pytest.MonkeyPatch) -> None:
+    import roadsync.localize.smooth as sm
+
+    t, _, meas = _track(80)
+    causal = smooth_tracks(np.zeros(80), t, meas, 0.3, causal=True)
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise np.linalg.LinAlgError("3-th leading minor not positive definite")
+
+    monkeypatch.setattr(sm, "cholesky_banded", refuse)
+    r = smooth_tracks(np.zeros(80), t, meas, 0.3)
+    np.testing.assert_allclose(r.position_en, causal.position_en)

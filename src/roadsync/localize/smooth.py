@@ -32,6 +32,7 @@ by which the noise given was off.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -46,9 +47,15 @@ __all__ = ["Smoothed", "noise_scale", "smooth_tracks"]
 
 FloatArray = NDArray[np.float64]
 
+log = logging.getLogger(__name__)
+
 JERK = 1.4  # m / s^2.5: the white jerk of an urban vehicle (see the module)
 ORDER = 3  # the smoothed derivative: 3, jerk (the constant-acceleration model)
 MAX_SEGMENT_ROWS = 4096  # longer segments are smoothed in pieces (bounded loops)
+# a row whose 1-sigma is beyond this (a box at the horizon placed kilometres away) tells
+# nothing of a vehicle's path; its weight (1/sigma^2, ~1e-20) would leave the banded
+# system numerically singular where a whole segment is made of such rows: not smoothed
+MAX_NOISE_M = 1000.0
 _CHI2_1_MEDIAN = 0.454936  # the median of a chi-square of one degree of freedom
 
 
@@ -281,6 +288,7 @@ def smooth_tracks(
         & np.isfinite(s_all)
         & np.isfinite(lat_all)
         & np.isfinite(ax_all)
+        & (s_all <= MAX_NOISE_M)
     )
     if not ok.any():
         return Smoothed(out_p, out_v, out_sd, out_vsd, out_ax, out_z, out_seg)
@@ -293,8 +301,14 @@ def smooth_tracks(
     lat = np.clip(lat_all[r], 1e-3, None)
     u = _along(ax_all[r])
     seg = _segments(codes[order], t, p, s, max_gap_s, max_speed_mps)
-    run = _filter if causal else _smooth
-    sp, v, sd, v_sd, z2 = run(t, p, s, lat, u, seg, jerk * jerk)
+    if causal:
+        sp, v, sd, v_sd, z2 = _filter(t, p, s, lat, u, seg, jerk * jerk)
+    else:
+        try:
+            sp, v, sd, v_sd, z2 = _smooth(t, p, s, lat, u, seg, jerk * jerk)
+        except np.linalg.LinAlgError as exc:  # ill-conditioned: the filter does not factor
+            log.warning("track smoother: %s; the Kalman filter's estimates instead", exc)
+            sp, v, sd, v_sd, z2 = _filter(t, p, s, lat, u, seg, jerk * jerk)
     out_p[r], out_v[r], out_sd[r], out_vsd[r], out_z[r] = sp, v, sd, v_sd, z2
     out_seg[r] = seg
     out_ax[r] = u
