@@ -1,0 +1,283 @@
+"""The pose fit: trajectory association iterated with a robust least-squares fit.
+
+Round by round (``SensorConfig.rounds``) the sensor's rows are placed with the current
+pose, associated with the reference tracks over whole trajectories
+(:func:`roadsync.sync.association.associate_trajectories`, gated; a radar's range rate,
+where reported, adds the mismatch of the reference vehicle's own range rate to the
+cost), and the pose (east, north, heading, clock offset) is solved with
+``scipy.optimize.least_squares`` and a robust loss on every matched row, its residual
+split along and across the line of sight and divided by the expected noise there. Then
+matches whose median residual is far beyond the noise are dropped and the pose is solved
+once more. The covariance is the cluster-robust (sandwich) one with one cluster per
+sensor track, so that the many rows of one vehicle do not count as independent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from roadsync.sensors.config import SensorConfig
+from roadsync.sensors.data import SensorData, apparent
+from roadsync.sensors.model import SensorPose, enu_from_sensor
+from roadsync.sync.association import (
+    Association,
+    ReferenceTable,
+    _bucket_grid,
+    associate_trajectories,
+    bucket_values,
+)
+
+__all__ = ["PoseFit", "RefGrid", "RefLookup", "associate", "fit_pose", "residuals"]
+
+FloatArray = NDArray[np.float64]
+_X_SCALE = np.array([1.0, 1.0, 0.01, 0.05])  # m, m, rad, s
+_REF_COLUMNS = ("east_m", "north_m", "fwd_e", "fwd_n", "length_m", "width_m")
+
+
+@dataclass
+class PoseFit:
+    """A solved pose with what it rests on."""
+
+    pose: SensorPose
+    pairs: dict[str, str]  # sensor track -> reference track
+    rows: NDArray[np.int64]  # rows of the sensor data in the solve
+    whitened: FloatArray  # (rows, 2) residuals along/across in units of the noise
+    cov: FloatArray  # 4x4: east m, north m, heading rad, offset s
+    cost: float  # robust cost per row of the final solve
+    start_cost: float  # the same at the round's start pose
+    rounds: list[dict[str, Any]] = field(default_factory=list)
+    at_bound: list[str] = field(default_factory=list)
+
+
+def _ground(data: SensorData, pose: SensorPose) -> pd.DataFrame:
+    en = enu_from_sensor(data.xy, pose)
+    return pd.DataFrame(
+        {
+            "timestamp": data.t_s - pose.time_offset_s,
+            "track_id": data.track_id,
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+        }
+    )
+
+
+class RefGrid:
+    """The reference in the (time bucket x slot) layout of the association, laid out
+    once per sensor: only the positions change with the pose (where the sensor would
+    see each vehicle, :func:`apparent`), the slots, ids and velocities do not."""
+
+    def __init__(self, ref_local: pd.DataFrame) -> None:
+        self.ref_local = ref_local
+        self.grid = _bucket_grid(ref_local)
+        rows = ref_local.assign(_row=np.arange(len(ref_local), dtype=float))
+        cell = bucket_values(rows, "_row")
+        self.filled = np.isfinite(cell)
+        self.row = cell[self.filled].astype(np.int64)
+        self.ve, self.vn = bucket_values(ref_local, "ve_mps"), bucket_values(ref_local, "vn_mps")
+
+    def positions(self, kind: str, pose: SensorPose, cfg: SensorConfig) -> tuple[FloatArray, ...]:
+        """(east, north) grids of the reference's vehicles as seen from ``pose``."""
+        en = apparent(self.ref_local, kind, (pose.east_m, pose.north_m), cfg)
+        pe, pn = np.full(self.filled.shape, np.nan), np.full(self.filled.shape, np.nan)
+        pe[self.filled], pn[self.filled] = en[self.row, 0], en[self.row, 1]
+        return pe, pn
+
+
+def associate(
+    data: SensorData, ref: RefGrid, pose: SensorPose, gate_m: float, cfg: SensorConfig
+) -> Association:
+    """Sensor tracks matched with reference tracks for ``pose`` (gate in metres), the
+    reference's vehicles where this sensor would see them (:meth:`RefGrid.positions`)."""
+    ground = _ground(data, pose)
+    pe, pn = ref.positions(data.kind, pose, cfg)
+    t0, step, _, _, pid, rids, first, last = ref.grid
+    pair_distance = None
+    if data.has_radial:
+        ve, vn = ref.ve, ref.vn
+        e, n = ground["east_m"].to_numpy(), ground["north_m"].to_numpy()
+        w = cfg.radial_speed_weight_s
+
+        def pair_distance(rows: NDArray, buckets: NDArray) -> NDArray:
+            de, dn = pe[buckets] - pose.east_m, pn[buckets] - pose.north_m
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rate = (ve[buckets] * de + vn[buckets] * dn) / np.hypot(de, dn)
+            miss = np.nan_to_num(data.radial_mps[rows, None] - rate, nan=0.0)
+            d = np.hypot(pe[buckets] - e[rows, None], pn[buckets] - n[rows, None])
+            return np.hypot(d, w * miss)
+
+    return associate_trajectories(
+        ground,
+        ref.ref_local,
+        gate_m=gate_m,
+        min_common=cfg.min_common,
+        grid=(t0, step, pe, pn, pid, rids, first, last),
+        pair_distance=pair_distance,
+        strict_min_common=True,
+    )
+
+
+def _matched_rows(data: SensorData, pairs: dict[str, str]) -> NDArray[np.int64]:
+    return np.flatnonzero(pd.Series(data.track_id).isin(list(pairs)).to_numpy())
+
+
+class RefLookup:
+    """The reference's footprint of fixed tracks ``ref_ids[k]`` at times that change
+    with the clock offset only: the track codes resolved once (the solver asks for the
+    same rows hundreds of times), linear interpolation in numpy as
+    :meth:`ReferenceTable.at` does, NaN where absent or across gaps over ``max_gap_s``."""
+
+    def __init__(self, table: ReferenceTable, ref_ids: NDArray, max_gap_s: float) -> None:
+        self.q = table.index.get_indexer(np.asarray(ref_ids).astype(str))
+        self.base = np.where(self.q >= 0, self.q, 0) * table.span - table.t_lo
+        self.table, self.max_gap_s = table, max_gap_s
+        self.columns = {c: table.values[c] for c in _REF_COLUMNS}
+        self._last: tuple[FloatArray, dict[str, FloatArray]] | None = None
+
+    def at(self, times: FloatArray) -> dict[str, FloatArray]:
+        # the solver's finite differences move east, north and heading at one time
+        # offset: the same times as the call before, answered from it
+        if self._last is not None and np.array_equal(self._last[0], times):
+            return self._last[1]
+        out = self._interpolate(times)
+        self._last = (times, out)
+        return out
+
+    def _interpolate(self, times: FloatArray) -> dict[str, FloatArray]:
+        tb, q = self.table, self.q
+        codes, t, n = tb.codes, tb.t, len(tb.key)
+        k = np.clip(np.searchsorted(tb.key, self.base + times, side="right"), 1, max(1, n - 1))
+        a = k - 1
+        same = (codes[a] == q) & (codes[k] == q) & (q >= 0)
+        span = t[k] - t[a]
+        exact = (codes[a] == q) & (np.abs(t[a] - times) < 1e-9)
+        ok = (same & (t[a] <= times) & (times <= t[k]) & (span <= self.max_gap_s + 1e-9)) | exact
+        w = np.clip(np.where(same, (times - t[a]) / np.where(span > 0, span, 1.0), 0.0), 0, 1)
+        return {c: np.where(ok, v[a] + w * (v[k] - v[a]), np.nan) for c, v in self.columns.items()}
+
+
+def residuals(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
+    """(rows, 2) residuals along and across the line of sight, in units of each row's
+    expected noise, of the packed pose ``x`` (against where the sensor would see the
+    reference's vehicle, :func:`apparent`); rows whose reference is not there at the
+    shifted time get a residual of the search radius (not NaN: the loss caps it)."""
+    en = enu_from_sensor(data.xy, x)
+    at = ref.at(data.t_s - x[3])
+    d = en - apparent(at, data.kind, (float(x[0]), float(x[1])), cfg)
+    los = en - x[:2]
+    u = los / np.maximum(np.hypot(los[:, :1], los[:, 1:]), 1e-6)
+    along = (d[:, 0] * u[:, 0] + d[:, 1] * u[:, 1]) / data.sigma_along_m
+    across = (d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0]) / data.sigma_across_m
+    out = np.stack([along, across], axis=-1)
+    return np.where(np.isfinite(out), out, cfg.search_radius_m)
+
+
+def _cost(z: FloatArray, loss: str, scale: float) -> float:
+    s = (z / scale) ** 2
+    rho = 2.0 * (np.sqrt(1.0 + s) - 1.0) if loss == "soft_l1" else np.log1p(s)
+    return float(scale**2 * np.sum(rho) / max(len(z), 1))
+
+
+def _sandwich(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
+    """Cluster-robust covariance (one cluster per sensor track) of the soft-L1 solution."""
+    z = residuals(x, data, ref, cfg).ravel()
+    step = np.array([1e-3, 1e-3, 1e-5, 1e-4])
+    jac = np.empty((len(z), 4))
+    for k in range(4):
+        dx = np.zeros(4)
+        dx[k] = step[k]
+        up = residuals(x + dx, data, ref, cfg).ravel()
+        down = residuals(x - dx, data, ref, cfg).ravel()
+        jac[:, k] = (up - down) / (2 * step[k])
+    w = 1.0 / np.sqrt(1.0 + (z / cfg.robust_scale) ** 2)
+    a = jac.T @ (w[:, None] * jac)
+    codes = np.repeat(pd.factorize(data.track_id)[0], 2)
+    g = np.zeros((codes.max() + 1, 4))
+    np.add.at(g, codes, (w * z)[:, None] * jac)
+    k = len(g)
+    try:
+        inv = np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        return np.full((4, 4), np.inf)
+    return np.asarray(inv @ (g.T @ g) @ inv) * (k / max(k - 4, 1))
+
+
+def _solve(
+    data: SensorData, pairs: dict[str, str], table: ReferenceTable, start: SensorPose,
+    loss: str, cfg: SensorConfig,
+) -> tuple[SensorPose, NDArray[np.int64], float, float, list[str]]:  # fmt: skip
+    """(pose, rows, cost, start cost, parameters at a bound) of one robust solve."""
+    rows = _matched_rows(data, pairs)
+    sub = data.subset(rows)
+    lookup = RefLookup(table, np.array([pairs[t] for t in sub.track_id]), cfg.max_time_gap_s)
+    x0 = start.pack()
+    lo, hi = cfg.time_offset_s
+    x0[3] = float(np.clip(x0[3], lo + 1e-6, hi - 1e-6))
+    r = cfg.search_radius_m * 2
+    bounds = ([x0[0] - r, x0[1] - r, -np.inf, lo], [x0[0] + r, x0[1] + r, np.inf, hi])
+
+    def fun(x: FloatArray) -> FloatArray:
+        return residuals(x, sub, lookup, cfg).ravel()
+
+    start_cost = _cost(fun(x0), loss, cfg.robust_scale)
+    res = least_squares(
+        fun, x0, loss=loss, f_scale=cfg.robust_scale, x_scale=_X_SCALE, bounds=bounds,
+        method="trf", max_nfev=200,
+    )  # fmt: skip
+    at = [n for n, v, a, b in zip(("east", "north", "heading", "time_offset"), res.x,
+                                  *bounds, strict=True) if min(v - a, b - v) < 1e-4]  # fmt: skip
+    cost = _cost(res.fun, loss, cfg.robust_scale)
+    return SensorPose.unpack(res.x), rows, cost, start_cost, at
+
+
+def _drop_outliers(
+    data: SensorData, pairs: dict[str, str], rows: NDArray, z: FloatArray, cfg: SensorConfig
+) -> dict[str, str]:
+    norm = pd.Series(np.hypot(z[:, 0], z[:, 1]) / np.sqrt(2.0))
+    med = norm.groupby(data.track_id[rows]).median()
+    bad = set(med.index[med > cfg.outlier_track_sigma])
+    return {s: r for s, r in pairs.items() if s not in bad}
+
+
+def fit_pose(
+    data: SensorData,
+    grid: RefGrid,
+    table: ReferenceTable,
+    start: SensorPose,
+    cfg: SensorConfig,
+) -> PoseFit | None:
+    """The iterated fit from ``start``; None when no round matches enough vehicles."""
+    pose, pairs = start, {}
+    log: list[dict[str, Any]] = []
+    at: list[str] = []
+    rows, cost, start_cost = np.zeros(0, np.int64), np.inf, np.inf
+    for gate, loss in cfg.rounds:
+        assoc = associate(data, grid, pose, gate, cfg)
+        n_ref = len(set(assoc.pairs.values()))
+        log.append({"gate_m": gate, "loss": loss, "matched_vehicles": n_ref})
+        if n_ref < cfg.min_matched_vehicles:
+            break
+        pairs = assoc.pairs
+        pose, rows, cost, start_cost, at = _solve(data, pairs, table, pose, loss, cfg)
+    if not pairs:
+        return None
+    lookup = RefLookup(table, _refs(data, rows, pairs), cfg.max_time_gap_s)
+    z = residuals(pose.pack(), data.subset(rows), lookup, cfg)
+    kept = _drop_outliers(data, pairs, rows, z, cfg)
+    if kept != pairs and len(set(kept.values())) >= cfg.min_matched_vehicles:
+        pairs = kept
+        pose, rows, cost, start_cost, at = _solve(data, pairs, table, pose, "soft_l1", cfg)
+    sub = data.subset(rows)
+    lookup = RefLookup(table, _refs(data, rows, pairs), cfg.max_time_gap_s)
+    z = residuals(pose.pack(), sub, lookup, cfg)
+    cov = _sandwich(pose.pack(), sub, lookup, cfg)
+    return PoseFit(pose, pairs, rows, z, cov, cost, start_cost, log, at)
+
+
+def _refs(data: SensorData, rows: NDArray, pairs: dict[str, str]) -> NDArray:
+    return np.array([pairs[t] for t in data.track_id[rows]])
