@@ -1,0 +1,174 @@
+"""Cameras synchronised against probe vehicles' GNSS (``kind: gnss``) instead of a LiDAR.
+
+For each setting (passes, fix rate, noise per axis) and seed: simulate the ``gnss-probes``
+preset (the default intersection and its four cameras, the LiDAR replaced by probe
+passes: see roadsync.sim.probes), synchronise every camera against the probes over the
+whole scene (180 s: the probes are the only reference there is), and compare every
+localised detection within 60 m of the camera with the truth (as bench_accuracy.py:
+``localisation_errors``). Per camera: RMSE, the predicted 90 % bound at 60 m, the
+share of the detections within the predicted bound at their distance (``coverage``),
+the status, the matched passes and the association's precision. Writes
+benchmarks/results/gnss.json.
+
+    python benchmarks/bench_gnss.py [--seeds 0 1 2] [--grid-seeds 0 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from _common import write_result
+from roadsync.demo import _pairs
+from roadsync.io.site import load_site
+from roadsync.sim import simulate, write_site
+from roadsync.sim.presets import gnss_probes
+from roadsync.sim.truth_eval import (
+    Truth,
+    association_precision,
+    localisation_errors,
+    oracle_camera,
+)
+from roadsync.sync import SyncConfig, sync_site
+
+BASE = {"passes": 5, "rate_hz": 1.0, "sigma_m": 2.0}  # the issue's acceptance setting
+GRID = [
+    {"passes": 3},
+    {"passes": 10},
+    {"rate_hz": 10.0},
+    {"sigma_m": 1.0},
+    {"sigma_m": 3.0},
+]
+MAX_DIST_M = 60.0
+
+
+def _coverage(fit: dict[str, Any], e: dict[str, Any]) -> tuple[float, int]:
+    """Share (and number) of the errors within the predicted 90 % bound at their
+    distance (bench_accuracy.py's measure)."""
+    unc = fit.get("uncertainty") or {}
+    if not unc.get("distance_m") or e["n"] == 0:
+        return float("nan"), 0
+    bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
+    return float(np.mean(e["errors_m"] <= bound)), int(np.sum(e["errors_m"] <= bound))
+
+
+def run(setting: dict[str, float], seed: int, work: Path) -> dict[str, Any]:
+    kw = {**BASE, **setting}
+    folder = work / f"probes-{seed}-{kw['passes']}-{kw['rate_hz']:g}-{kw['sigma_m']:g}"
+    site = write_site(
+        simulate(gnss_probes(seed, int(kw["passes"]), kw["rate_hz"], kw["sigma_m"])), folder
+    )
+    truth = Truth(folder)
+    t0 = time.perf_counter()
+    res = sync_site(load_site(site), SyncConfig(), jobs=2)
+    row: dict[str, Any] = {**kw, "seed": seed, "seconds": time.perf_counter() - t0, "cameras": {}}
+    for cid, o in res.outcomes.items():
+        cam: dict[str, Any] = {"status": o.status, "reasons": o.fit.get("reasons")}
+        row["cameras"][cid] = cam
+        # for scale: the true camera, and the true camera on the site file's pole position
+        oracle = oracle_camera(truth, cid)
+        true_c = truth.meta["cameras"][cid]
+        on_pole = replace(oracle, lat=true_c["reported_lat"], lon=true_c["reported_lon"])
+        cam["oracle_rmse_m"] = localisation_errors(truth, oracle, max_dist_m=MAX_DIST_M)["rmse_m"]
+        cam["true_angles_on_site_pole_rmse_m"] = localisation_errors(
+            truth, on_pole, max_dist_m=MAX_DIST_M
+        )["rmse_m"]
+        if o.camera is None:
+            cam["reasons"] = [o.fit.get("reason")]
+            continue
+        try:
+            e = localisation_errors(truth, o.camera, max_dist_m=MAX_DIST_M)
+        except np.linalg.LinAlgError as exc:
+            # the localiser's track smoother fails on some cameras (a banded Cholesky that
+            # is not positive definite; not this benchmark's subject): box by box instead
+            cam["smoother_error"] = f"{type(exc).__name__}: {exc}"
+            e = localisation_errors(truth, o.camera, max_dist_m=MAX_DIST_M, smooth=False)
+        unc = o.fit["uncertainty"]
+        cover, inside = _coverage(o.fit, e)
+        assoc = association_precision(truth, cid, _pairs(o.diagnostics))
+        cam.update(
+            rmse_m=e["rmse_m"],
+            p90_m=e["p90_m"],
+            n_eval=e["n"],
+            within_bound=inside,
+            predicted_p90_at_60_m=dict(zip(unc["distance_m"], unc["p90_m"], strict=True)).get(60.0),
+            coverage_p90=cover,
+            matched_passes=o.fit.get("matched_tracks"),
+            association_correct=assoc["correct"],
+            association_pairs=assoc["pairs"],
+            time_offset_s=o.camera.time_offset_s,
+        )
+    return row
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over every camera of the rows: median and share <= 1.5 m of the RMSE, pooled
+    coverage (detections within their bound / all), statuses; and the same over the
+    cameras whose status is ok."""
+    cams = [c for r in rows for c in r["cameras"].values()]
+    fitted = [c for c in cams if "rmse_m" in c]
+    ok = [c for c in fitted if c["status"] == "ok"]
+
+    def stats(cs: list[dict[str, Any]]) -> dict[str, Any]:
+        if not cs:
+            return {"cameras": 0}
+        rmse = np.array([c["rmse_m"] for c in cs])
+        n = sum(c["n_eval"] for c in cs)
+        return {
+            "cameras": len(cs),
+            "rmse_median_m": float(np.median(rmse)),
+            "rmse_max_m": float(np.max(rmse)),
+            "share_rmse_le_1_5_m": float(np.mean(rmse <= 1.5)),
+            "coverage_pooled": sum(c["within_bound"] for c in cs) / n if n else float("nan"),
+            "coverage_median": float(np.median([c["coverage_p90"] for c in cs])),
+            "share_cameras_coverage_ge_0_8": float(np.mean([c["coverage_p90"] >= 0.8 for c in cs])),
+        }
+
+    statuses: dict[str, int] = {}
+    for c in cams:
+        statuses[c["status"]] = statuses.get(c["status"], 0) + 1
+    return {"all": stats(fitted), "ok": stats(ok), "statuses": statuses}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--grid-seeds", type=int, nargs="+", default=[0, 1])
+    args = ap.parse_args()
+    settings: list[tuple[dict[str, float], list[int]]] = [({}, args.seeds)]
+    settings += [(g, args.grid_seeds) for g in GRID]
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for setting, seeds in settings:
+            rows = []
+            for seed in seeds:
+                row = run(setting, seed, Path(tmp))
+                rows.append(row)
+                for cid, c in row["cameras"].items():
+                    print(
+                        f"{row['passes']:2d} passes {row['rate_hz']:4g} Hz {row['sigma_m']:g} m "
+                        f"seed {seed} {cid:10s} {c['status']:8s} "
+                        f"rmse {c.get('rmse_m', float('nan')):5.2f} m  bound@60 "
+                        f"{c.get('predicted_p90_at_60_m') or float('nan'):5.2f} m  cover "
+                        f"{c.get('coverage_p90', float('nan')):.2f}  passes "
+                        f"{c.get('matched_passes')}  assoc {c.get('association_correct')}/"
+                        f"{c.get('association_pairs')}",
+                        flush=True,
+                    )
+            s = summary(rows)
+            print("  summary", s, flush=True)
+            out.append({"setting": {**BASE, **setting}, "summary": s, "runs": rows})
+    path = write_result(
+        "gnss", {"max_dist_m": MAX_DIST_M, "fit_window": "whole scene", "settings": out}
+    )
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,465 @@
+"""What kind of reference a site has, and what the camera fit makes of it.
+
+The site file's reference entries say ``kind: lidar`` (the default: dense, 10 Hz,
+decimetres), ``gnss`` (probe vehicles reporting their own fixes: few vehicles, 1-10
+Hz, metres of noise, most of it a slow bias) or ``radar``. A LiDAR reference is used as
+it is, with :class:`~roadsync.sync.config.SyncConfig` as given. For any other kind,
+:func:`for_reference` derives from the reference's own properties, its declared noise
+``sigma_m`` (per axis, metres; the kind's default when the site does not say) and its
+rate measured on the tracks:
+
+* the tracks on the 0.1 s grid that the look-ups and time buckets of the method are
+  built for (linear between fixes, never across a gap longer than 2.5 fix periods; a
+  sparse reference is otherwise all gaps);
+* below ``LOW_SPEED_MPS`` a receiver's Doppler heading is mostly noise: such fixes keep
+  the heading of the nearest fix at speed of the same track;
+* the box weights' reference noise: the fix-to-fix part of the noise, measured on the
+  tracks (:func:`white_noise_m`), seen as often as the fit samples a fix (fixes
+  ``1 / rate`` apart sampled every ``fit_step_s``: sqrt(samples per fix) times it, so
+  that a fix counts once however often it is interpolated);
+* the error as a slow bias (``reference_bias_sigma_m = sigma_m``, time constant
+  ``bias_tau_s``): :func:`reference_nuisance` gives each matched pass an unknown 2D
+  offset per piece (``tau / SEGMENTS_PER_TAU`` long) with a Gauss-Markov prior
+  (sigma, correlation exp(-dt / tau)) and, where the reference reports no size, each
+  probe an unknown size (the class prior's spread); :func:`fit_with_nuisance` solves
+  them with the camera, :func:`nuisance_covariance` marginalises them out of its
+  covariance, so that the calibration's uncertainty shrinks with the passes, not the
+  fixes (the roadsync method calls both, and drops a pass whose offset is beyond the
+  noise's 99 % radius as a wrong match);
+* the association gate widened by the reference's 3 sigma, the coarse search likewise;
+  (in roadsync_method and association) a probe is matched only when no other camera
+  track seen at the same time fits it nearly as well, with no fragments, and every
+  start is solved;
+* the status counts passes: fewer than 2 matched vehicles fail (one pass's bias cannot
+  be told from the camera's pose), fewer than 3 are degraded (a pass that disagrees
+  with the others shows only among three).
+
+A site whose references mix kinds is taken as its first kind other than ``lidar``, with
+the largest noise of its entries.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from roadsync.geometry.camera import PinholeCamera
+from roadsync.geometry.geodesy import TangentPlane
+from roadsync.io.site import Site
+from roadsync.sync.config import SyncConfig
+from roadsync.sync.lsq_fit import (
+    EDGE_WEIGHTS,
+    NO_BIAS,
+    BoxData,
+    FitSpace,
+    LsqFit,
+    _boxes_and_jacobian,
+    _split_loss,
+    box_residuals,
+    fit_camera,
+)
+
+__all__ = [
+    "DEFAULT_SIGMA_M",
+    "DEFAULT_TAU_S",
+    "GRID_S",
+    "LOW_SPEED_MPS",
+    "Nuisance",
+    "ReferenceProfile",
+    "fit_with_nuisance",
+    "for_reference",
+    "nuisance_covariance",
+    "reference_nuisance",
+    "reference_profile",
+    "resample_reference",
+]
+
+# per-axis position noise (m) of each kind when the site does not give ``sigma_m``: a
+# LiDAR's is SyncConfig.reference_sigma_m; a phone-grade or fleet GNSS receiver's 1-3 m;
+# a georeferenced radar's half a metre
+DEFAULT_SIGMA_M = {"lidar": 0.15, "gnss": 2.0, "radar": 0.5}
+GRID_S = 0.1  # the method's look-ups interpolate over at most 0.5 s
+MAX_GAP_PERIODS = 2.5  # interpolate across a missed fix or two, not across a dropout
+LOW_SPEED_MPS = 1.5
+# time constant (s) of a kind's slowly varying error when the site does not give
+# ``bias_tau_s``: a GNSS receiver's (multipath, atmosphere) drifts over tens of seconds
+DEFAULT_TAU_S = {"lidar": 1.0, "gnss": 30.0, "radar": 10.0}
+SEGMENTS_PER_TAU = 6  # the bias held piecewise constant over tau / 6 (2 fixes at least)
+
+
+@dataclass(frozen=True)
+class ReferenceProfile:
+    """The site's reference as the fit sees it: kind (``lidar`` when every entry is a
+    LiDAR, else the first other kind), fix rate (Hz, median over tracks), declared
+    noise (m per axis, the largest of the entries) and number of tracks."""
+
+    kind: str
+    rate_hz: float
+    sigma_m: float
+    tracks: int
+    tau_s: float = 30.0
+
+    @property
+    def dense(self) -> bool:
+        return self.kind == "lidar"
+
+
+def reference_profile(site: Site, ref: pd.DataFrame) -> ReferenceProfile:
+    """The reference's profile from the site's entries and the tracks' own times."""
+    kinds = [r.kind for r in site.reference]
+    kind = next((k for k in kinds if k != "lidar"), "lidar")
+    sigma = max(r.sigma_m or DEFAULT_SIGMA_M[r.kind] for r in site.reference)
+    tau = max(r.bias_tau_s or DEFAULT_TAU_S[r.kind] for r in site.reference)
+    n = int(ref["track_id"].nunique())
+    return ReferenceProfile(kind, fix_rate_hz(ref), float(sigma), n, float(tau))
+
+
+def fix_rate_hz(ref: pd.DataFrame) -> float:
+    """Median rate of the fixes within tracks (Hz); NaN with no two fixes in a track."""
+    df = ref.sort_values(["track_id", "timestamp"], kind="stable")
+    dt = np.diff(df["timestamp"].to_numpy(float))
+    same = df["track_id"].to_numpy()[1:] == df["track_id"].to_numpy()[:-1]
+    dt = dt[same & (dt > 1e-6)]
+    return float(1.0 / np.median(dt)) if len(dt) else float("nan")
+
+
+def white_noise_m(ref: pd.DataFrame, sigma_m: float) -> float:
+    """The fix-to-fix part of the reference's position noise (m per axis), measured on
+    its tracks: the robust spread (MAD) of second differences of evenly spaced fixes,
+    / sqrt(6) (a vehicle's own acceleration adds to it: an upper bound), at most
+    ``sigma_m``; ``sigma_m`` without three evenly spaced fixes."""
+    if ref.empty:
+        return sigma_m
+    df = ref.sort_values(["track_id", "timestamp"], kind="stable")
+    plane = TangentPlane(float(df["lat"].iloc[0]), float(df["lon"].iloc[0]))
+    en = plane.enu(df["lat"].to_numpy(float), df["lon"].to_numpy(float))
+    t = df["timestamp"].to_numpy(float)
+    tid = df["track_id"].to_numpy()
+    a, b, c = slice(None, -2), slice(1, -1), slice(2, None)
+    even = (tid[a] == tid[b]) & (tid[b] == tid[c])
+    dt1, dt2 = t[b] - t[a], t[c] - t[b]
+    even &= (dt1 > 1e-6) & (np.abs(dt2 - dt1) < 1e-3 * np.maximum(dt1, 1e-3))
+    if even.sum() < 10:
+        return sigma_m
+    d2 = (en[c] - 2.0 * en[b] + en[a])[even]
+    mad = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return float(min(sigma_m, np.sqrt(np.mean(mad**2)) / math.sqrt(6.0)))
+
+
+def _hold_heading(heading: NDArray, speed: NDArray) -> NDArray:
+    """Headings of fixes below LOW_SPEED_MPS replaced by the nearest fix's at speed."""
+    fast = speed >= LOW_SPEED_MPS
+    if fast.all() or not fast.any():
+        return heading
+    idx = np.flatnonzero(fast)
+    k = np.clip(np.searchsorted(idx, np.arange(len(heading))), 1, len(idx) - 1)
+    lo, hi = idx[np.maximum(k - 1, 0)], idx[np.minimum(k, len(idx) - 1)]
+    pos = np.arange(len(heading))
+    nearest = np.where(np.abs(pos - lo) <= np.abs(hi - pos), lo, hi)
+    if len(idx) == 1:
+        nearest = np.full(len(heading), idx[0])
+    return np.where(fast, heading, heading[nearest])
+
+
+def resample_reference(ref: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
+    """Each track on the site-wide GRID_S grid inside its span, linear between fixes
+    (headings on the circle, held from the nearest fix at speed below LOW_SPEED_MPS),
+    none between fixes more than MAX_GAP_PERIODS / ``rate_hz`` apart; other numeric
+    columns likewise, text columns from the fix before."""
+    max_gap = MAX_GAP_PERIODS / rate_hz if np.isfinite(rate_hz) and rate_hz > 0 else 1.0
+    numeric = [
+        c
+        for c in ref.columns
+        if c not in ("timestamp", "track_id") and pd.api.types.is_numeric_dtype(ref[c])
+    ]
+    text = [c for c in ref.columns if c not in ("timestamp", "track_id", *numeric)]
+    out = []
+    for tid, g in ref.sort_values(["track_id", "timestamp"], kind="stable").groupby(
+        "track_id", sort=False
+    ):
+        t = g["timestamp"].to_numpy(float)
+        if len(t) < 2:
+            out.append(g)
+            continue
+        grid = np.arange(math.ceil(t[0] / GRID_S - 1e-6), math.floor(t[-1] / GRID_S + 1e-6) + 1)
+        grid = grid * GRID_S
+        k = np.clip(np.searchsorted(t, grid, side="right"), 1, len(t) - 1)
+        ok = (t[k] - t[k - 1] <= max_gap + 1e-9) | (np.abs(grid - t[k - 1]) < 1e-6)
+        grid, k = grid[ok], k[ok]
+        res = {"timestamp": grid, "track_id": np.full(len(grid), tid, dtype=object)}
+        heading = None
+        if "heading_deg" in g.columns and "speed_mps" in g.columns:
+            heading = _hold_heading(
+                g["heading_deg"].to_numpy(float), g["speed_mps"].to_numpy(float)
+            )
+        for c in numeric:
+            v = g[c].to_numpy(float)
+            if c == "heading_deg":
+                v = np.degrees(np.unwrap(np.radians(heading if heading is not None else v)))
+                res[c] = np.interp(grid, t, v) % 360.0
+            else:
+                res[c] = np.interp(grid, t, v)
+        for c in text:
+            res[c] = g[c].to_numpy()[k - 1]
+        out.append(pd.DataFrame(res, columns=list(ref.columns)))
+    df = pd.concat(out, ignore_index=True)
+    df["track_id"] = df["track_id"].astype(ref["track_id"].dtype)
+    return df.sort_values(["timestamp", "track_id"], kind="stable").reset_index(drop=True)
+
+
+def for_reference(
+    site: Site, ref: pd.DataFrame, cfg: SyncConfig
+) -> tuple[pd.DataFrame, SyncConfig, ReferenceProfile | None]:
+    """The reference tracks and the configuration for the site's kind of reference (see
+    the module); a LiDAR reference and its configuration as they are (profile None)."""
+    if all(r.kind == "lidar" for r in site.reference) or ref.empty:
+        return ref, cfg, None
+    prof = reference_profile(site, ref)
+    rate = prof.rate_hz if np.isfinite(prof.rate_hz) else 1.0
+    tracks = resample_reference(ref, rate)
+    per_fix = max(1.0, (1.0 / rate) / cfg.fit_step_s)
+    sigma = prof.sigma_m
+    white = white_noise_m(ref, sigma)
+    out = cfg.with_(
+        reference_kind=prof.kind,
+        reference_sigma_m=max(cfg.reference_sigma_m, white * math.sqrt(per_fix)),
+        reference_bias_sigma_m=sigma,
+        reference_bias_segment_s=max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate),
+        reference_bias_tau_s=prof.tau_s,
+        gate_m=math.hypot(cfg.gate_m, 3.0 * sigma),
+        search_tau_m=math.hypot(cfg.search_tau_m, 3.0 * sigma),
+        min_matched_tracks=min(cfg.min_matched_tracks, 2),
+        min_ok_tracks=min(cfg.min_ok_tracks, 3),
+    )
+    return tracks, out, prof
+
+
+@dataclass(frozen=True)
+class Nuisance:
+    """Unknowns of the reference shared by groups of boxes: ``offset`` (its position
+    error, 2D, per ``offset_group``, prior ``offset_sigma_m`` per axis) and, where the
+    reference reports no size, ``size`` (length, width, height per ``size_group``, prior
+    ``size_sigma_m`` about the class prior)."""
+
+    offset_group: NDArray
+    offset_sigma_m: float
+    size_group: NDArray | None = None
+    size_sigma_m: tuple[float, float, float] = (0.45, 0.12, 0.12)
+    # the offsets' prior as a square-root information matrix (2 k x 2 k, east and north
+    # of each group interleaved, groups in sorted order); None: independent, sigma each
+    offset_sqrt_info: NDArray | None = None
+
+    def layout(self) -> tuple[NDArray, int, NDArray | None, int]:
+        _, g_off = np.unique(np.asarray(self.offset_group).astype(str), return_inverse=True)
+        n_off = int(g_off.max()) + 1 if len(g_off) else 0
+        if self.size_group is None:
+            return g_off, n_off, None, 0
+        _, g_size = np.unique(np.asarray(self.size_group).astype(str), return_inverse=True)
+        return g_off, n_off, g_size, int(g_size.max()) + 1 if len(g_size) else 0
+
+    def prior_sqrt_info(self) -> NDArray:
+        """(k, k) square-root information of the nuisance values' Gaussian prior."""
+        _, n_off, _, n_size = self.layout()
+        off = (
+            self.offset_sqrt_info
+            if self.offset_sqrt_info is not None
+            else np.eye(2 * n_off) / self.offset_sigma_m
+        )
+        out = np.zeros((2 * n_off + 3 * n_size,) * 2)
+        out[: 2 * n_off, : 2 * n_off] = off
+        k = np.arange(2 * n_off, len(out))
+        out[k, k] = 1.0 / np.tile(self.size_sigma_m, n_size)
+        return out
+
+    def apply(self, data: BoxData, x: NDArray) -> BoxData:
+        """The data with the reference moved (and sized) by the nuisance values ``x``."""
+        g_off, n_off, g_size, _ = self.layout()
+        centre = data.centre_en + x[: 2 * n_off].reshape(-1, 2)[g_off]
+        size = data.size_m
+        if g_size is not None:
+            size = np.maximum(size + x[2 * n_off :].reshape(-1, 3)[g_size], 0.3)
+        return replace(data, centre_en=centre, size_m=size)
+
+    def columns(
+        self,
+        cam: PinholeCamera,
+        dt: float,
+        data: BoxData,
+        bias: tuple[float, ...],
+        w: NDArray,
+    ) -> NDArray:
+        """(n, 4, k) weighted derivatives of the box residuals by the nuisance values
+        (forward differences), at ``data`` as it is."""
+        g_off, n_off, g_size, n_size = self.layout()
+        rows = np.arange(len(data))
+        base = box_residuals(cam, dt, data, bias)
+        out = np.zeros((len(data), 4, 2 * n_off + 3 * n_size))
+        step = 0.05
+        for axis in range(2):
+            shift = np.zeros(2)
+            shift[axis] = step
+            moved = replace(data, centre_en=data.centre_en + shift)
+            d = np.nan_to_num((box_residuals(cam, dt, moved, bias) - base) / step)
+            out[rows, :, 2 * g_off + axis] = d * w
+        if g_size is not None:
+            for axis in range(3):
+                grow = np.zeros(3)
+                grow[axis] = step
+                moved = replace(data, size_m=data.size_m + grow)
+                d = np.nan_to_num((box_residuals(cam, dt, moved, bias) - base) / step)
+                out[rows, :, 2 * n_off + 3 * g_size + axis] = d * w
+        return out
+
+
+def _weighted_jacobian(
+    cam: PinholeCamera, dt: float, data: BoxData, bias: tuple[float, ...], space: FitSpace
+) -> NDArray:
+    """(n, 4, free) derivatives of the weighted box residuals by the free parameters."""
+    w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
+    centre = data.centre_en - data.velocity_en * dt
+    _, j = _boxes_and_jacobian(
+        cam, centre, data.heading_deg, data.size_m, data.velocity_en, data.ground_z_m, bias
+    )
+    assert j is not None
+    free = np.array(space.free)
+    return np.nan_to_num(j[:, :, free] * w[:, :, None], nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def nuisance_covariance(fit: LsqFit, data: BoxData, space: FitSpace, nuisance: Nuisance) -> NDArray:
+    """The fit's covariance over its free parameters with the reference's nuisance
+    values (:class:`Nuisance`) marginalised: the posterior of the Gauss-Newton
+    information of the box edges augmented with their columns and priors. The data's
+    scale is the fit's robust scale, never below the declared noise (1: offsets that
+    absorb part of the residuals leave a scale below the noise they stand for)."""
+    cam, dt, bias = fit.camera, fit.time_offset_s, fit.box_bias
+    w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
+    mask = data.edge_ok
+    j_t = _weighted_jacobian(cam, dt, data, bias, space)[mask]
+    j_n = nuisance.columns(cam, dt, data, bias, w)[mask]
+    rw = (box_residuals(cam, dt, data, bias) * w)[mask]
+    rw = rw[np.isfinite(rw)]
+    s = 1.4826 * float(np.median(np.abs(rw - np.median(rw)))) if len(rw) else 1.0
+    s = max(s, 1.0) if np.isfinite(s) else 1.0
+    j_all = np.hstack([j_t, j_n])
+    n_t = j_t.shape[1]
+    info = j_all.T @ j_all / (s * s)
+    prior = space.prior_jacobian(n_t)
+    info[:n_t, :n_t] += prior.T @ prior
+    root = nuisance.prior_sqrt_info()
+    info[n_t:, n_t:] += root.T @ root
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return np.full((n_t, n_t), np.inf)
+    return np.asarray(cov[:n_t, :n_t])
+
+
+def fit_with_nuisance(
+    data: BoxData,
+    nuisance: Nuisance,
+    start: PinholeCamera,
+    start_offset_s: float,
+    space: FitSpace,
+    *,
+    loss: str = "soft_l1",
+    f_scale: float = 2.0,
+    max_nfev: int = 200,
+    start_bias: tuple[float, ...] = NO_BIAS,
+) -> tuple[LsqFit, BoxData]:
+    """``fit_camera`` with the reference's nuisance values (:class:`Nuisance`: an offset
+    per pass or piece of it, a size per vehicle) solved jointly, each with its prior:
+    the MAP of the camera given a reference whose error is common to a pass. Returns
+    the camera's fit at the joint solution with the nuisance values held, and the data
+    with the reference moved and sized by them (``reference_shift_en`` set)."""
+    root = nuisance.prior_sqrt_info()
+    n_b = len(root)
+    lo, hi = space.bounds()
+    x_cam = np.clip(space.pack(start, start_offset_s, start_bias), lo + 1e-9, hi - 1e-9)
+    n_t = len(x_cam)
+    w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
+    mask = data.edge_ok
+    n_data = int(mask.sum())
+    prior_t = space.prior_jacobian(n_t)
+    prior_jac = np.hstack([prior_t, np.zeros((len(prior_t), n_b))])
+    nuis_jac = np.hstack([np.zeros((n_b, n_t)), root])
+
+    def fun(x: NDArray) -> NDArray:
+        cam, dt = space.unpack(x[:n_t], start, start_offset_s)
+        d = nuisance.apply(data, x[n_t:])
+        r = box_residuals(cam, dt, d, space.unpack_bias(x[:n_t], start_bias)) * w
+        return np.concatenate(
+            [np.nan_to_num(r[mask], nan=50.0), space.prior_residuals(x[:n_t]), root @ x[n_t:]]
+        )
+
+    def jac(x: NDArray) -> NDArray:
+        cam, dt = space.unpack(x[:n_t], start, start_offset_s)
+        d = nuisance.apply(data, x[n_t:])
+        bias = space.unpack_bias(x[:n_t], start_bias)
+        j_t = _weighted_jacobian(cam, dt, d, bias, space)[mask]
+        j_n = nuisance.columns(cam, dt, d, bias, w)[mask]
+        return np.vstack([np.hstack([j_t, j_n]), prior_jac, nuis_jac])
+
+    sol = least_squares(
+        fun,
+        np.concatenate([x_cam, np.zeros(n_b)]),
+        jac=jac,
+        bounds=(
+            np.concatenate([lo, np.full(n_b, -np.inf)]),
+            np.concatenate([hi, np.full(n_b, np.inf)]),
+        ),
+        loss=_split_loss(loss, n_data),
+        f_scale=f_scale,
+        x_scale="jac",
+        max_nfev=max_nfev,
+        method="trf",
+        tr_solver="lsmr",  # hundreds of columns: an SVD of the whole Jacobian per step is slow
+    )
+    shifted = nuisance.apply(data, sol.x[n_t:])
+    shifted = replace(shifted, reference_shift_en=shifted.centre_en - data.centre_en)
+    cam, dt = space.unpack(sol.x[:n_t], start, start_offset_s)
+    # the camera's fit at the joint solution, the nuisance values held (converges at once)
+    fit = fit_camera(
+        shifted,
+        cam,
+        dt,
+        space,
+        loss=loss,
+        f_scale=f_scale,
+        max_nfev=3,
+        start_bias=space.unpack_bias(sol.x[:n_t], start_bias),
+    )
+    return replace(fit, nfev=fit.nfev + int(sol.nfev)), shifted
+
+
+def reference_nuisance(
+    data: BoxData, pairs: dict[str, str], cfg: SyncConfig, segments: bool, sized: bool
+) -> Nuisance:
+    """The nuisance of a reference whose error is common to a pass: an offset per matched
+    reference vehicle (``segments``: per ``cfg.reference_bias_segment_s`` piece of its
+    pass), a size per vehicle unless the reference reports sizes (``sized``)."""
+    vehicle = pd.Series(data.track).map(pairs).fillna("").astype(str).to_numpy()
+    size_group = None if sized else vehicle
+    seg, sigma = cfg.reference_bias_segment_s, cfg.reference_bias_sigma_m
+    if not segments or not np.isfinite(seg) or data.time_s is None:
+        return Nuisance(vehicle, sigma, size_group)
+    t = np.asarray(data.time_s, float)
+    first = pd.Series(t).groupby(vehicle).transform("min").to_numpy()
+    piece = np.floor((t - first) / seg).astype(int)
+    group = np.array([f"{r}#{k:06d}" for r, k in zip(vehicle, piece, strict=True)])
+    names = np.unique(group)
+    # a Gauss-Markov prior over each pass's pieces: cov = sigma^2 exp(-|dt| / tau)
+    owner = np.array([n.rsplit("#", 1)[0] for n in names])
+    mid = np.array([float(n.rsplit("#", 1)[1]) for n in names]) * seg
+    root = np.zeros((2 * len(names),) * 2)
+    for r in np.unique(owner):
+        k = np.flatnonzero(owner == r)
+        cov = sigma**2 * np.exp(-np.abs(mid[k, None] - mid[None, k]) / cfg.reference_bias_tau_s)
+        w = np.linalg.inv(np.linalg.cholesky(cov + 1e-9 * sigma**2 * np.eye(len(k))))
+        for axis in range(2):
+            root[np.ix_(2 * k + axis, 2 * k + axis)] = w
+    return Nuisance(group, sigma, size_group, offset_sqrt_info=root)
