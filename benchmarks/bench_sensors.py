@@ -98,7 +98,7 @@ def _seed(seed: int, duration: float, folder: Path, src: str | None) -> list[dic
         read_s = time.perf_counter() - t0
         common = {"seed": seed, "sensor": entry.id, "kind": entry.kind, "read_seconds": read_s}
         runs = [("model", w, _fit(site, entry, ref, truth, w)) for w in WRONG_DEG]
-        runs.append(("centre", 0.0, _fit(site, entry, ref, truth, 0.0, reflection_model=False)))
+        runs.append(("centre", 0.0, _fit(site, entry, ref, truth, 0.0, reports="centre")))
         if entry.id in base:
             runs.append(("baseline", 0.0, base[entry.id]))
         for variant, wrong, r in runs:
@@ -108,6 +108,54 @@ def _seed(seed: int, duration: float, folder: Path, src: str | None) -> list[dic
                                             "status", "seconds")},
                   {k: round(v, 4) for k, v in r.items() if k in ("position_m", "heading_deg",
                                                                   "time_offset_s")})  # fmt: skip
+    return rows
+
+
+def _arms(seed: int, duration: float, folder: Path) -> list[dict[str, Any]]:
+    """The review's realities on radar-1: a centre-reporting radar (reports=auto), the
+    installer 30 m off, the clock 2.5 s off, the range biased by 0.5 m."""
+    from dataclasses import replace
+
+    import pandas as pd
+
+    from roadsync.sim.generate import simulate
+    from roadsync.sim.presets import preset
+    from roadsync.sim.write import write_site
+
+    cfg = replace(preset("radar", seed), duration_s=duration)
+    r1 = next(s for s in cfg.sensors if s.id == "radar-1")
+    sensors = (r1, replace(r1, id="radar-centre", reflection="centre", first_track_id=50001))
+    write_site(simulate(replace(cfg, sensors=sensors)), folder / f"arms{seed}")
+    site = load_site(folder / f"arms{seed}" / "site.yaml")
+    truth = json.loads((site.root / "truth" / "truth.json").read_text())["sensors"]
+    ref = load_reference(site)
+    e = next(x for x in site.sensors if x.id == "radar-1")
+    raw = pd.read_csv(site.path(e.tracks), dtype={"track_id": str})
+    rows = []
+
+    def arm(name: str, entry: Any, tracks: Any = None, **upd: Any) -> None:
+        s = site
+        if tracks is not None:
+            tracks.to_csv(folder / f"{name}.csv", index=False)
+            s = site.model_copy(update={"root": folder})
+            upd["tracks"] = f"{name}.csv"
+        t0 = time.perf_counter()
+        out = sync_sensor(s, entry.model_copy(update=upd), ref)
+        err = truth_errors({entry.id: out}, truth)[entry.id]
+        if name == "clock+2.5s" and out.entry is not None:
+            err["time_offset_s"] = abs(
+                out.entry["time_offset_s"] - truth[entry.id]["time_offset_s"] - 2.5
+            )
+        rows.append({"seed": seed, "arm": name, **err, "sigma": out.fit.get("sigma"),
+                     "reports": out.fit.get("reports"), "reasons": out.fit.get("reasons"),
+                     "seconds": time.perf_counter() - t0})  # fmt: skip
+        print(rows[-1])
+
+    arm("as-is", e)
+    arm("centre-reporting (auto)", next(x for x in site.sensors if x.id == "radar-centre"))
+    arm("installer 30 m off", e, lat=e.lat + 30.0 / 111_000)
+    arm("clock+2.5s", e, raw.assign(timestamp=raw["timestamp"] + 2.5))
+    arm("range+0.5m", e, raw.assign(range_m=raw["range_m"] + 0.5))
     return rows
 
 
@@ -154,6 +202,7 @@ def main() -> None:
     ap.add_argument("--baseline-src", default=None,
                     help="a copy of the old code's src folder (the 'before')")  # fmt: skip
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--name", default="sensors", help="results/<name>.json")
     args = ap.parse_args()
     if args.worker:
         _worker(args.worker)
@@ -161,13 +210,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rows = [r for s in args.seeds
                 for r in _seed(s, args.duration, Path(tmp), args.baseline_src)]  # fmt: skip
+        arms = [r for s in args.seeds for r in _arms(s, min(args.duration, 60.0), Path(tmp))]
     summary = _summary(rows)
+    summary["arms"] = [{k: r.get(k) for k in ("seed", "arm", "status", "reports", "position_m",
+                        "heading_deg", "time_offset_s")} | {"sigma_position_m":
+                        (r.get("sigma") or {}).get("position_m")} for r in arms]  # fmt: skip
     print(json.dumps(summary, indent=1, default=float))
-    write_result("sensors", {"preset": "radar", "duration_s": args.duration,
+    write_result(args.name, {"preset": "radar", "duration_s": args.duration,
                              "baseline": "the code before the bias model and the speed-up "
                              "(a copy of its src folder, run in a subprocess on the same "
                              "scenes)" if args.baseline_src else None,
-                             "summary": summary, "runs": rows})  # fmt: skip
+                             "summary": summary, "runs": rows, "arms": arms})  # fmt: skip
 
 
 if __name__ == "__main__":

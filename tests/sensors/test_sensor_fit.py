@@ -71,10 +71,11 @@ def test_bias_model_beats_the_centre(scene: dict[str, Any]) -> None:
     site: Site = scene["site"]
     entry = next(e for e in site.sensors if e.id == "radar-1")
     errs = {}
-    for on in (True, False):
-        out = sync_sensor(site, entry, scene["ref"], SensorConfig(reflection_model=on))
-        errs[on] = truth_errors({"radar-1": out}, scene["truth"])["radar-1"]["position_m"]
-    assert errs[True] < 0.3 and errs[False] > 2 * errs[True], errs
+    for mode in ("surface", "centre"):
+        out = sync_sensor(site, entry, scene["ref"], SensorConfig(reports=mode))
+        assert out.fit["reports"] == mode
+        errs[mode] = truth_errors({"radar-1": out}, scene["truth"])["radar-1"]["position_m"]
+    assert errs["surface"] < 0.3 and errs["centre"] > 2 * errs["surface"], errs
 
 
 def test_no_overlap_in_time_is_failed(scene: dict[str, Any], tmp_path: Path) -> None:

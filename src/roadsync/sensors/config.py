@@ -24,8 +24,14 @@ class SensorConfig:
     # --- where on a vehicle a sensor measures it (the reference gives the footprint
     # centre): a radar the box point nearest to it, a LiDAR the centre of what it sees;
     # the footprint from the reference's length_m, width_m, heading_deg, a typical car
-    # where absent. False: the sensor's point is taken for the footprint centre
+    # where absent. False: the sensor's point is taken for the footprint centre. Set per
+    # sensor by ``reports`` (the site entry's ``reports`` where None): "surface" (this
+    # model), "centre" (none) or "auto" (both fitted, the one with the lower robust
+    # sigma kept)
     reflection_model: bool = True
+    reports: str | None = None
+    auto_close_ratio: float = 1.15  # auto: robust sigmas within this ratio are "close"
+    auto_differ_sigma: float = 3.0  # ... and poses this many 1-sigma apart: degraded
     typical_length_m: float = 4.5
     typical_width_m: float = 1.8
     lidar_full_view: float = 0.5  # a face seen at |cos| below this shows part of its depth
@@ -35,6 +41,13 @@ class SensorConfig:
     search_radius_m: float = 25.0  # how far the installer's position may be off
     search_bin_m: float = 1.0
     search_offsets_s: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    # then, at the best headings only, every clock offset within ``time_offset_s`` on
+    # this step (roadside clocks are often seconds off)
+    search_clock_step_s: float = 0.5
+    # a best fit that explains fewer than this share of the reference's vehicles in the
+    # sensor's view is searched again over ``wide_search_radius_m`` (the installer's
+    # position farther off than ``search_radius_m``)
+    wide_search_radius_m: float = 100.0
     search_rows: int = 1200  # sensor rows the search scores (spread over time)
     search_candidates: int = 3  # distinct heading peaks refined by the full fit
     search_min_share: float = 0.25  # a peak with fewer of the best's votes is no start
@@ -45,7 +58,7 @@ class SensorConfig:
     robust_scale: float = 2.0  # soft-L1 scale, in units of each row's expected noise
     min_common: int = 5  # samples a sensor track must share with its reference track
     max_time_gap_s: float = 0.5  # interpolate the reference across gaps up to this
-    time_offset_s: tuple[float, float] = (-2.0, 2.0)  # bounds of the clock offset
+    time_offset_s: tuple[float, float] = (-5.0, 5.0)  # bounds of the clock offset
     outlier_track_sigma: float = 4.0  # a match whose median residual exceeds this: dropped
     # --- status
     min_matched_vehicles: int = 5  # fewer: failed
@@ -57,3 +70,11 @@ class SensorConfig:
     max_sigma_heading_deg: float = 0.3
     max_sigma_time_s: float = 0.02
     ambiguous_ratio: float = 0.8  # a second pose this close in matched rows: degraded
+    # matched vehicles below this share of the reference's vehicles that pass through
+    # the sensor's view (its rows' range and bearing span) at the fitted pose: degraded
+    # (a wrong pose explains a few vehicles by chance; the right one most of them)
+    min_view_share: float = 0.5
+    max_replaced_share: float = 0.05  # rows with no reference at the solution: degraded
+    # systematic 1-sigma floor added to the position's (an unmodelled range bias or
+    # scale, the reflection model's approximation: the data cannot tell these apart)
+    systematic_position_m: float = 0.05

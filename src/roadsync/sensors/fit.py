@@ -33,7 +33,15 @@ from roadsync.sync.association import (
     bucket_values,
 )
 
-__all__ = ["PoseFit", "RefGrid", "RefLookup", "associate", "fit_pose", "residuals"]
+__all__ = [
+    "PoseFit",
+    "RefGrid",
+    "RefLookup",
+    "associate",
+    "fit_pose",
+    "raw_residuals",
+    "residuals",
+]
 
 FloatArray = NDArray[np.float64]
 _X_SCALE = np.array([1.0, 1.0, 0.01, 0.05])  # m, m, rad, s
@@ -53,6 +61,7 @@ class PoseFit:
     start_cost: float  # the same at the round's start pose
     rounds: list[dict[str, Any]] = field(default_factory=list)
     at_bound: list[str] = field(default_factory=list)
+    replaced: int = 0  # rows of the solve with no reference at the solution's time
 
 
 def _ground(data: SensorData, pose: SensorPose) -> pd.DataFrame:
@@ -161,11 +170,11 @@ class RefLookup:
         return {c: np.where(ok, v[a] + w * (v[k] - v[a]), np.nan) for c, v in self.columns.items()}
 
 
-def residuals(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
+def raw_residuals(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
     """(rows, 2) residuals along and across the line of sight, in units of each row's
     expected noise, of the packed pose ``x`` (against where the sensor would see the
-    reference's vehicle, :func:`apparent`); rows whose reference is not there at the
-    shifted time get a residual of the search radius (not NaN: the loss caps it)."""
+    reference's vehicle, :func:`apparent`); NaN where the reference is not there at the
+    shifted time."""
     en = enu_from_sensor(data.xy, x)
     at = ref.at(data.t_s - x[3])
     d = en - apparent(at, data.kind, (float(x[0]), float(x[1])), cfg)
@@ -173,7 +182,13 @@ def residuals(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig
     u = los / np.maximum(np.hypot(los[:, :1], los[:, 1:]), 1e-6)
     along = (d[:, 0] * u[:, 0] + d[:, 1] * u[:, 1]) / data.sigma_along_m
     across = (d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0]) / data.sigma_across_m
-    out = np.stack([along, across], axis=-1)
+    return np.stack([along, across], axis=-1)
+
+
+def residuals(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
+    """:func:`raw_residuals` with the rows whose reference is not there at the shifted
+    time replaced by the search radius (not NaN: the loss caps it)."""
+    out = raw_residuals(x, data, ref, cfg)
     return np.where(np.isfinite(out), out, cfg.search_radius_m)
 
 
@@ -183,28 +198,45 @@ def _cost(z: FloatArray, loss: str, scale: float) -> float:
     return float(scale**2 * np.sum(rho) / max(len(z), 1))
 
 
-def _sandwich(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
-    """Cluster-robust covariance (one cluster per sensor track) of the soft-L1 solution."""
-    z = residuals(x, data, ref, cfg).ravel()
-    step = np.array([1e-3, 1e-3, 1e-5, 1e-4])
-    jac = np.empty((len(z), 4))
+def _sandwich(
+    x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig,
+    step: FloatArray | None = None,
+) -> FloatArray:  # fmt: skip
+    """Cluster-robust covariance (one cluster per sensor track) of the soft-L1 solution,
+    the Jacobian by central differences (``step``). Rows whose reference is missing at
+    ``x`` or at either side of any step are left out: their replaced residual is a
+    constant that jumps where the shifted time crosses a gap of the reference, a
+    derivative of the step's size and no information."""
+    step = np.array([1e-3, 1e-3, 1e-5, 1e-4]) if step is None else np.asarray(step, float)
+    z = raw_residuals(x, data, ref, cfg)
+    gone = ~np.isfinite(z).all(axis=1)
+    jac = np.empty((len(z), 2, 4))
     for k in range(4):
         dx = np.zeros(4)
         dx[k] = step[k]
-        up = residuals(x + dx, data, ref, cfg).ravel()
-        down = residuals(x - dx, data, ref, cfg).ravel()
-        jac[:, k] = (up - down) / (2 * step[k])
-    w = 1.0 / np.sqrt(1.0 + (z / cfg.robust_scale) ** 2)
-    a = jac.T @ (w[:, None] * jac)
-    codes = np.repeat(pd.factorize(data.track_id)[0], 2)
+        up = raw_residuals(x + dx, data, ref, cfg)
+        down = raw_residuals(x - dx, data, ref, cfg)
+        gone |= ~(np.isfinite(up).all(axis=1) & np.isfinite(down).all(axis=1))
+        jac[:, :, k] = (up - down) / (2 * step[k])
+    keep = ~gone
+    if keep.sum() < 4:
+        return np.full((4, 4), np.inf)
+    zk, jk = z[keep].ravel(), jac[keep].reshape(-1, 4)
+    w = 1.0 / np.sqrt(1.0 + (zk / cfg.robust_scale) ** 2)
+    a = jk.T @ (w[:, None] * jk)
+    codes = np.repeat(pd.factorize(data.track_id[keep])[0], 2)
     g = np.zeros((codes.max() + 1, 4))
-    np.add.at(g, codes, (w * z)[:, None] * jac)
-    k = len(g)
+    np.add.at(g, codes, (w * zk)[:, None] * jk)
+    n = len(g)
     try:
         inv = np.linalg.inv(a)
     except np.linalg.LinAlgError:
         return np.full((4, 4), np.inf)
-    return np.asarray(inv @ (g.T @ g) @ inv) * (k / max(k - 4, 1))
+    cov = np.asarray(inv @ (g.T @ g) @ inv) * (n / max(n - 4, 1))
+    floor = cfg.systematic_position_m**2 / 2.0  # per axis: the position's floor in quadrature
+    cov[0, 0] += floor
+    cov[1, 1] += floor
+    return cov
 
 
 def _solve(
@@ -274,9 +306,11 @@ def fit_pose(
         pose, rows, cost, start_cost, at = _solve(data, pairs, table, pose, "soft_l1", cfg)
     sub = data.subset(rows)
     lookup = RefLookup(table, _refs(data, rows, pairs), cfg.max_time_gap_s)
-    z = residuals(pose.pack(), sub, lookup, cfg)
+    raw = raw_residuals(pose.pack(), sub, lookup, cfg)
+    replaced = int((~np.isfinite(raw).all(axis=1)).sum())
+    z = np.where(np.isfinite(raw), raw, cfg.search_radius_m)
     cov = _sandwich(pose.pack(), sub, lookup, cfg)
-    return PoseFit(pose, pairs, rows, z, cov, cost, start_cost, log, at)
+    return PoseFit(pose, pairs, rows, z, cov, cost, start_cost, log, at, replaced)
 
 
 def _refs(data: SensorData, rows: NDArray, pairs: dict[str, str]) -> NDArray:

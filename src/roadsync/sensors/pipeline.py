@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +27,18 @@ from roadsync.io.site import SensorEntry, Site
 from roadsync.sensors.config import SensorConfig
 from roadsync.sensors.data import SensorData, reference_enu, sensor_data, thinned
 from roadsync.sensors.fit import PoseFit, RefGrid, fit_pose
-from roadsync.sensors.model import SensorPose, rotation_enu_to_sensor
+from roadsync.sensors.model import SensorPose, rotation_enu_to_sensor, sensor_from_enu
 from roadsync.sensors.search import coarse_search
 from roadsync.sync.association import ReferenceTable
 
-__all__ = ["SensorOutcome", "assess", "sync_sensor", "sync_sensors", "write_sensors_json"]
+__all__ = [
+    "SensorOutcome",
+    "assess",
+    "sync_sensor",
+    "sync_sensors",
+    "vehicles_in_view",
+    "write_sensors_json",
+]
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +63,9 @@ def _check_overlap(entry: SensorEntry, data: SensorData, ref: pd.DataFrame, cfg:
     lo, hi = cfg.time_offset_s
     t_ref = ref["timestamp"].to_numpy(float)
     c0, c1, r0, r1 = data.t_s.min(), data.t_s.max(), t_ref.min(), t_ref.max()
-    if c1 - hi < r0 or c0 - lo > r1:
+    # site time = sensor time - offset: some offset in [lo, hi] overlaps the reference
+    # as long as c1 - lo >= r0 and c0 - hi <= r1
+    if c1 - lo < r0 or c0 - hi > r1:
         refs = ", ".join(str(r.tracks) for r in site.reference)
         raise InputError(
             f"no overlap in time with the reference tracks ({refs}: {r0:.3f} to {r1:.3f} s; "
@@ -132,10 +141,18 @@ def _sigmas(cov: np.ndarray) -> dict[str, float | None]:
 
 
 def assess(
-    fit: PoseFit, rival: PoseFit | None, data: SensorData, cfg: SensorConfig
+    fit: PoseFit,
+    rival: PoseFit | None,
+    data: SensorData,
+    cfg: SensorConfig,
+    *,
+    in_view: int | None = None,
+    notes: tuple[str, ...] = (),
 ) -> tuple[str, list[str], dict[str, Any]]:
     """(status, reasons, figures) of a fit: ``failed`` where the data contradict it,
-    ``degraded`` where they cannot vouch for it, else ``ok``."""
+    ``degraded`` where they cannot vouch for it (and for each of ``notes``), else
+    ``ok``. ``in_view``: the reference's vehicles that pass through the sensor's view at
+    the fitted pose (:func:`vehicles_in_view`)."""
     refs = pd.Series(fit.pairs).reindex(data.track_id[fit.rows]).to_numpy()
     per_vehicle = pd.Series(refs).value_counts()
     vehicles = int((per_vehicle >= cfg.min_rows_per_vehicle).sum())
@@ -160,8 +177,31 @@ def assess(
         degraded.append(f"residuals {robust:.1f} x the expected noise")
     if fit.cost > fit.start_cost + 1e-9:
         failed.append("the fit ended with a higher cost than it started with")
-    if fit.at_bound:
+    if "time_offset" in fit.at_bound:
+        lo, hi = cfg.time_offset_s
+        failed.append(
+            f"clock offset {fit.pose.time_offset_s:.3f} s at the bound of the fit "
+            f"({lo:g} to {hi:g} s): the true offset is probably beyond it"
+        )
+    if set(fit.at_bound) - {"time_offset"}:
         degraded.append(f"at the bound of its search: {', '.join(fit.at_bound)}")
+    shift = math.hypot(fit.pose.east_m, fit.pose.north_m)
+    if shift > cfg.search_radius_m:
+        degraded.append(
+            f"fitted position {shift:.1f} m from the site file's, beyond the search "
+            f"radius of {cfg.search_radius_m:g} m"
+        )
+    if len(fit.rows) and fit.replaced > cfg.max_replaced_share * len(fit.rows):
+        degraded.append(
+            f"{fit.replaced} of {len(fit.rows)} rows have no reference at the fitted clock offset"
+        )
+    figures["reference_vehicles_in_view"] = in_view
+    if in_view is not None and vehicles < cfg.min_view_share * in_view:
+        degraded.append(
+            f"{vehicles} matched vehicles of {in_view} of the reference's passing through "
+            "the sensor's view at the fitted pose (a wrong pose explains a few by chance)"
+        )
+    degraded += list(notes)
     limits = (("position_m", cfg.max_sigma_position_m, "m"),
               ("heading_deg", cfg.max_sigma_heading_deg, "deg"),
               ("time_offset_s", cfg.max_sigma_time_s, "s"))  # fmt: skip
@@ -208,27 +248,182 @@ def _pose_record(pose: SensorPose, plane: TangentPlane) -> dict[str, float]:
             "time_offset_s": pose.time_offset_s}  # fmt: skip
 
 
+def vehicles_in_view(
+    fit: PoseFit, data: SensorData, ref_local: pd.DataFrame, cfg: SensorConfig
+) -> int:
+    """The reference's vehicles that spend at least ``min_common`` fit samples (at
+    ``fit_rate_hz``) inside the sensor's view at the fitted pose while it records: the
+    view taken from its own rows (their 99th-percentile range, their 1st to 99th
+    percentile bearing), the reference's box centres seen from the pose."""
+    if len(data.t_s) == 0 or ref_local.empty:
+        return 0
+    bearing = np.degrees(np.arctan2(data.xy[:, 1], data.xy[:, 0]))
+    b_lo, b_hi = np.quantile(bearing, [0.01, 0.99])
+    r_hi = float(np.quantile(data.range_m, 0.99))
+    off = fit.pose.time_offset_s
+    t = ref_local["timestamp"].to_numpy(float)
+    during = (t >= data.t_s.min() - off) & (t <= data.t_s.max() - off)
+    ref = ref_local[during]
+    xy = sensor_from_enu(ref[["east_m", "north_m"]].to_numpy(float), fit.pose)
+    b = np.degrees(np.arctan2(xy[:, 1], xy[:, 0]))
+    inside = (np.hypot(xy[:, 0], xy[:, 1]) <= r_hi) & (b >= b_lo) & (b <= b_hi)
+    seen = ref[inside]
+    if seen.empty:
+        return 0
+    slots = np.floor(seen["timestamp"].to_numpy(float) * cfg.fit_rate_hz)
+    per = pd.DataFrame({"k": seen["track_id"].to_numpy(), "s": slots}).drop_duplicates()
+    return int((per["k"].value_counts() >= cfg.min_common).sum())
+
+
+@dataclass
+class _Attempt:
+    """One way of fitting a sensor (a reflection mode, a search radius) and its result."""
+
+    cfg: SensorConfig
+    data: SensorData
+    best: PoseFit | None
+    source: str
+    rival: PoseFit | None
+    search: list[dict[str, Any]]
+    in_view: int | None = None
+    notes: list[str] = field(default_factory=list)  # reasons to degrade
+    info: list[str] = field(default_factory=list)  # worth saying, not against the fit
+
+    @property
+    def robust(self) -> float:
+        if self.best is None or not len(self.best.whitened):
+            return math.inf
+        return float(1.4826 * np.median(np.abs(self.best.whitened)))
+
+
+def _attempt(entry: SensorEntry, data: SensorData, ref_local: pd.DataFrame, table: ReferenceTable,
+             grid: RefGrid, cfg: SensorConfig) -> _Attempt:  # fmt: skip
+    starts, search = _candidates(entry, data, ref_local, cfg)
+    best, source, rival = _best_fit(starts, data, grid, table, cfg)
+    out = _Attempt(cfg, data, best, source, rival, search)
+    if best is not None:
+        out.in_view = vehicles_in_view(best, data, ref_local, cfg)
+    return out
+
+
+def _explains_few(a: _Attempt) -> bool:
+    if a.best is None:
+        return True
+    matched = len(set(a.best.pairs.values()))
+    return a.in_view is not None and matched < a.cfg.min_view_share * a.in_view
+
+
+def _radial_flipped(a: _Attempt, table: ReferenceTable) -> bool:
+    """Whether the sensor's range rates, negated, match the reference vehicles' own
+    range rates (at the fitted pose, on the matched rows) clearly better than as given
+    (the contract: positive = moving away)."""
+    fit, data = a.best, a.data
+    if fit is None or not data.has_radial:
+        return False
+    sub = data.subset(fit.rows)
+    refs = pd.Series(fit.pairs).reindex(sub.track_id).to_numpy().astype(str)
+    at = table.at(refs, sub.t_s - fit.pose.time_offset_s, a.cfg.max_time_gap_s,
+                  ("east_m", "north_m", "ve_mps", "vn_mps"))  # fmt: skip
+    de = at["east_m"].to_numpy() - fit.pose.east_m
+    dn = at["north_m"].to_numpy() - fit.pose.north_m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = (at["ve_mps"].to_numpy() * de + at["vn_mps"].to_numpy() * dn) / np.hypot(de, dn)
+    ok = np.isfinite(rate) & np.isfinite(sub.radial_mps) & (np.abs(rate) > 1.0)
+    if ok.sum() < 20:
+        return False
+    as_given = float(np.median(np.abs(sub.radial_mps[ok] - rate[ok])))
+    flipped = float(np.median(np.abs(-sub.radial_mps[ok] - rate[ok])))
+    return flipped < 0.5 * as_given
+
+
+def _fit_mode(entry: SensorEntry, data: SensorData, ref_local: pd.DataFrame, table: ReferenceTable,
+              grid: RefGrid, cfg: SensorConfig) -> _Attempt:  # fmt: skip
+    """One reflection mode: the search and fit; a wider search where the fit explains
+    few of the reference's vehicles in view; the range rate checked for its sign."""
+    a = _attempt(entry, data, ref_local, table, grid, cfg)
+    if _explains_few(a) and cfg.wide_search_radius_m > cfg.search_radius_m:
+        wide = replace(cfg, search_radius_m=cfg.wide_search_radius_m)
+        b = _attempt(entry, data, ref_local, table, grid, wide)
+        b.search = a.search + b.search
+        if b.best is not None and (a.best is None or _inliers(b.best) > _inliers(a.best)):
+            b.info.append(
+                f"found by a second search within {wide.search_radius_m:g} m (the first, "
+                f"within {cfg.search_radius_m:g} m, explained few of the vehicles in view)"
+            )
+            a = b
+    if _radial_flipped(a, table):
+        blind = replace(data, radial_mps=np.full(len(data.t_s), np.nan))
+        b = _fit_mode(entry, blind, ref_local, table, grid, cfg)
+        b.notes.append(
+            "radial_speed_mps has the opposite sign of the contract's (positive = moving "
+            "away): the column was ignored"
+        )
+        return b
+    return a
+
+
+def _modes(entry: SensorEntry, cfg: SensorConfig) -> list[str]:
+    mode = cfg.reports or entry.reports
+    return ["surface", "centre"] if mode == "auto" else [mode]
+
+
+def _choose(attempts: dict[str, _Attempt]) -> tuple[str, _Attempt]:
+    """The reflection mode whose fit has the lowest robust sigma; with ``auto``, a note
+    where the other fits about as well at a clearly different pose."""
+    mode, a = min(attempts.items(), key=lambda kv: kv[1].robust)
+    other = next((o for m, o in attempts.items() if m != mode and o.best is not None), None)
+    if a.best is None or other is None or other.best is None:
+        return mode, a
+    cfg = a.cfg
+    sig = _sigmas(a.best.cov)
+    d = math.hypot(a.best.pose.east_m - other.best.pose.east_m,
+                   a.best.pose.north_m - other.best.pose.north_m)  # fmt: skip
+    dh = abs(float(wrap_deg(a.best.pose.heading_deg - other.best.pose.heading_deg)))
+    sp, sh = sig["position_m"] or math.inf, sig["heading_deg"] or math.inf
+    differ = d > cfg.auto_differ_sigma * sp or dh > cfg.auto_differ_sigma * sh
+    if other.robust <= cfg.auto_close_ratio * a.robust and differ:
+        a.notes.append(
+            f"reports: 'surface' and 'centre' fit about equally (robust sigma "
+            f"{attempts['surface'].robust:.2f} and {attempts['centre'].robust:.2f}) but "
+            f"their poses differ by {d:.2f} m and {dh:.2f} deg: set 'reports' in the site file"
+        )
+    return mode, a
+
+
 def _run(site: Site, entry: SensorEntry, ref: pd.DataFrame, cfg: SensorConfig, t0: float,
          tracks: pd.DataFrame) -> SensorOutcome:  # fmt: skip
+    if ref.empty:
+        refs = ", ".join(str(r.tracks) for r in site.reference)
+        raise InputError(f"the reference tracks ({refs}) have no rows: nothing to fit against",
+                         file=str(site.path(entry.tracks)))  # fmt: skip
     data = thinned(sensor_data(tracks, entry.kind, cfg), cfg.fit_rate_hz)
     _check_overlap(entry, data, ref, cfg, site)
     plane = TangentPlane(entry.lat, entry.lon)
     ref_local = reference_enu(ref, plane, cfg)
     table = ReferenceTable(ref_local)
-    starts, search = _candidates(entry, data, ref_local, cfg)
-    best, source, rival = _best_fit(starts, data, RefGrid(ref_local), table, cfg)
+    grid = RefGrid(ref_local)
+    attempts = {
+        m: _fit_mode(entry, data, ref_local, table, grid,
+                     replace(cfg, reflection_model=m == "surface"))
+        for m in _modes(entry, cfg)
+    }  # fmt: skip
+    mode, att = _choose(attempts)
+    best, source, rival, search = att.best, att.source, att.rival, att.search
     start = {"lat": entry.lat, "lon": entry.lon, "heading_deg": entry.heading_deg}
     if best is None:
         reason = (
             f"fewer than {cfg.min_matched_vehicles} of the reference's vehicles match this "
             f"sensor's tracks from any start (the installer's and {len(search)} of the "
-            f"heading search within {cfg.search_radius_m:g} m): it sees nothing the "
+            f"heading search within {att.cfg.search_radius_m:g} m): it sees nothing the "
             "reference sees, or it is farther from its site-file position"
         )
         return _failed(entry, reason, t0, start=start, search=search)
-    status, reasons, figures = assess(best, rival, data, cfg)
+    status, reasons, figures = assess(best, rival, att.data, att.cfg, in_view=att.in_view,
+                                      notes=tuple(att.notes))  # fmt: skip
     fit = {"status": status, "reasons": reasons, **figures, "start": start,
            "start_source": source, "search": search, "rounds": best.rounds,
+           "notes": att.info, "reports": mode,
+           "robust_sigma_by_reports": {m: a.robust for m, a in attempts.items()},
            "after": _pose_record(best.pose, plane),
            "shift_m": math.hypot(best.pose.east_m, best.pose.north_m),
            "seconds": time.perf_counter() - t0}  # fmt: skip

@@ -96,7 +96,33 @@ def coarse_search(
             i, j = np.unravel_index(int(np.argmax(hist[k])), hist.shape[1:])
             pose_of[k] = (i * size - radius + size / 2, j * size - radius + size / 2, offset)
             best[k] = peak[k]
+    # the clock: every offset within the bounds, at the best headings only
+    ks = [int(np.argmin(np.abs(headings - math.radians(p.pose.heading_deg))))
+          for p in _peaks(best, pose_of, headings, start_en, cfg)]  # fmt: skip
+    for offset in _clock_offsets(cfg):
+        b = np.rint((data.t_s[rows] - offset - t0) / step).astype(np.int64)
+        inside = (b >= 0) & (b < pe.shape[0])
+        if not ks or not inside.any():
+            continue
+        hist = _votes(data.xy[rows][inside], pe[b[inside]], pn[b[inside]], headings[ks], cfg)
+        for slot, kk in enumerate(ks):
+            if hist[slot].max() > best[kk]:
+                i, j = np.unravel_index(int(np.argmax(hist[slot])), hist.shape[1:])
+                pose_of[kk] = (i * size - radius + size / 2, j * size - radius + size / 2, offset)
+                best[kk] = float(hist[slot].max())
     return _peaks(best, pose_of, headings, start_en, cfg)
+
+
+def _clock_offsets(cfg: SensorConfig) -> list[float]:
+    """The offsets of the clock search within ``cfg.time_offset_s`` (on
+    ``search_clock_step_s``) that the heading search did not already try."""
+    lo, hi = cfg.time_offset_s
+    step = cfg.search_clock_step_s
+    if step <= 0:
+        return []
+    grid = np.arange(math.ceil(lo / step), math.floor(hi / step) + 1) * step
+    done = np.asarray(cfg.search_offsets_s, dtype=float)
+    return [float(v) for v in grid if not np.isclose(done, v).any()]
 
 
 def _peaks(
