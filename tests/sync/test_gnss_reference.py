@@ -21,6 +21,7 @@ from roadsync.sync.reference_kind import (
     fix_rate_hz,
     for_reference,
     resample_reference,
+    sample_noise_m,
     white_noise_m,
 )
 
@@ -91,6 +92,28 @@ def test_the_configuration_scales_with_the_reference(tmp_path: Path) -> None:
     assert gnss.min_matched_tracks == 2 and gnss.min_ok_tracks == 3
 
 
+def test_each_independent_error_counted_once_however_often_sampled() -> None:
+    cfg = SyncConfig()
+    seg, tau = 5.0, 30.0
+    # no bias left within a piece: the white part alone, sqrt(samples per fix) times
+    assert sample_noise_m(0.9, 0.0, 1.0, seg, tau, cfg) == pytest.approx(
+        0.9 * np.sqrt(1.0 / cfg.fit_step_s)
+    )
+    assert sample_noise_m(0.9, 0.0, 10.0, seg, tau, cfg) == pytest.approx(0.9)
+
+    def info_per_piece(rate: float, step: float) -> float:
+        c = cfg.with_(fit_step_s=step)
+        return (seg / step) / sample_noise_m(0.9, 2.0, rate, seg, tau, c) ** 2
+
+    # the information a piece of a pass carries does not grow with the sampling ...
+    drift_var = 2.0**2 * seg / (3.0 * tau)
+    for rate in (1.0, 10.0):
+        assert info_per_piece(rate, 0.05) <= 1.0 / drift_var
+        assert info_per_piece(rate, 0.05) == pytest.approx(info_per_piece(rate, 0.25), rel=0.25)
+    # ... and ten times the fixes of one slow bias are far less than ten times the data
+    assert info_per_piece(10.0, 0.25) < 2.0 * info_per_piece(1.0, 0.25)
+
+
 @pytest.fixture(scope="module")
 def probe_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """10 probe passes at 1 Hz, 1 m per axis, one camera (heading from the installer)."""
@@ -121,3 +144,19 @@ def test_one_pass_cannot_vouch_for_a_camera(tmp_path: Path) -> None:
     site = load_site(write_site(simulate(config), tmp_path))
     out = sync_camera(site, site.cameras[0], load_reference(site), SyncConfig())
     assert out.status == "failed"  # one pass's bias cannot be told from the camera's pose
+
+
+@pytest.mark.slow
+def test_exact_probes_give_the_camera_a_lidar_would(tmp_path: Path) -> None:
+    """Probes with (almost) no error fit the camera as well as their dense-path fit: the
+    nuisance the sparse path adds (offsets, sizes) must not make it worse. Solving each
+    probe's size with the camera took 1.99 m here (sizes held at the prior: 0.45 m;
+    the same fixes as a LiDAR: 0.50 m; the true camera: 0.25 m)."""
+    config = gnss_probes(0, passes=5, rate_hz=10.0, sigma_m=0.05)
+    config = replace(config, cameras=tuple(c for c in config.cameras if c.id == "cam-west"))
+    site = load_site(write_site(simulate(config), tmp_path))
+    out = sync_camera(site, site.cameras[0], load_reference(site), SyncConfig())
+    assert out.camera is not None and out.status != "failed"
+    e = localisation_errors(Truth(tmp_path), out.camera, max_dist_m=60.0)
+    assert e["n"] > 1000
+    assert e["rmse_m"] < 1.0

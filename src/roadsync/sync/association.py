@@ -292,6 +292,7 @@ def associate_trajectories(
     max_range_scale: float = np.inf,
     pair_distance: Callable[[NDArray, NDArray], NDArray] | None = None,
     strict_min_common: bool = False,
+    distinct_ratio: float | None = None,
 ) -> Association:
     """Roadsync's association over whole trajectories, vectorised.
 
@@ -308,6 +309,11 @@ def associate_trajectories(
     footprint the box would have if it were that reference vehicle, with its size).
     ``strict_min_common``: a pair needs ``min_common`` common samples even when the camera
     track is shorter (by default a short track needs all its samples in common).
+    ``distinct_ratio``: for a reference of a few vehicles among unreported traffic (probe
+    vehicles), whose neighbours have no reference track to be matched to: a pair is
+    kept only when every other camera track seen at the same time costs at least this
+    many times as much against its reference track (else the probe is ambiguous), and
+    no fragments are added.
     """
     cam = cam_ground if cam_ids is None else cam_ground[cam_ground["track_id"].isin(cam_ids)]
     ref = ref_local if ref_ids is None else ref_local[ref_local["track_id"].isin(ref_ids)]
@@ -363,11 +369,39 @@ def associate_trajectories(
         for k, cid in enumerate(cids)
         if np.isfinite(cost[k]).any()
     }
-    _match_fragments(assoc, cost, gate_m, cids, rids, spans)
+    if distinct_ratio is None:
+        _match_fragments(assoc, cost, gate_m, cids, rids, spans)
+    else:  # few reference vehicles: a fragment near one whose own track is hidden is
+        # too often its unreported neighbour; tracks are matched on their own merit only
+        _drop_ambiguous(assoc, cost, cids, rids, spans, distinct_ratio)
     index = {c: k for k, c in enumerate(cids)}
     rindex = {r: k for k, r in enumerate(rids)}
     assoc.support = {c: float(common[index[c], rindex[r]]) for c, r in assoc.pairs.items()}
     return assoc
+
+
+def _drop_ambiguous(
+    assoc: Association,
+    cost: NDArray,
+    cam_ids: list[str],
+    ref_ids: list[str],
+    spans: dict[str, tuple[float, float]],
+    ratio: float,
+) -> None:
+    """Drop pairs (camera track c, reference track r) for which another camera track,
+    seen while c is (overlapping c in time), lies within ``ratio`` times c's cost of r:
+    a neighbour that the reference does not report could be the vehicle as well."""
+    cam_index = {c: k for k, c in enumerate(cam_ids)}
+    ref_index = {r: k for k, r in enumerate(ref_ids)}
+    lo = np.array([spans.get(c, (np.inf, -np.inf))[0] for c in cam_ids])
+    hi = np.array([spans.get(c, (np.inf, -np.inf))[1] for c in cam_ids])
+    for c, r in list(assoc.pairs.items()):
+        k, j = cam_index[c], ref_index[r]
+        others = (lo <= hi[k]) & (lo[k] <= hi) & np.isfinite(cost[:, j])
+        others[k] = False
+        if others.any() and float(cost[others, j].min()) < ratio * cost[k, j]:
+            del assoc.pairs[c]
+            assoc.costs.pop(c, None)
 
 
 def _match_fragments(

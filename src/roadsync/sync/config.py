@@ -120,6 +120,13 @@ class SyncConfig:
     max_box_bias: float = 0.3
     min_tracks_for_box_bias: int = 8
     max_rounds: int = 5  # association <-> fit rounds at most
+    # --- the reference's kind (roadsync.sync.reference_kind sets these for a site whose
+    # reference is not a LiDAR: probe vehicles' GNSS, a radar)
+    reference_kind: str = "lidar"
+    reference_bias_sigma_m: float = 0.0  # per axis, common to a matched vehicle's pass
+    reference_bias_segment_s: float = float("inf")  # pieces of a pass this long, ...
+    reference_bias_tau_s: float = float("inf")  # ... their offsets correlated so
+    search_tau_m: float = 8.0  # the coarse search's truncation distance
     stable_fraction: float = 0.05  # the matching is stable when fewer pairs change
     bounds: Bounds = field(default_factory=Bounds)
 

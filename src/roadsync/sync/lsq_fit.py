@@ -231,6 +231,10 @@ class BoxData:
     track: NDArray  # (n,) camera track id
     sigma_px: FloatArray  # (n,) expected pixel noise of each box (detector and reference)
     ground_z_m: FloatArray | None = None
+    time_s: FloatArray | None = None  # (n,) site time of each box (the camera's clock)
+    # (n, 2) how far the reference was moved (its solved offset per pass, see
+    # roadsync.sync.reference_kind.fit_with_pass_offsets); None: as reported
+    reference_shift_en: FloatArray | None = None
 
     def __len__(self) -> int:
         return len(self.boxes_px)

@@ -72,6 +72,7 @@ def position_error_model(
     residual_m: NDArray | None = None,
     terms: dict[str, Any] | None = None,
     smoothed_residual_m: NDArray | None = None,
+    reference_sigma_m: float = 0.0,
 ) -> dict[str, list[Any]]:
     """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M. ``terms``:
     ``error_terms(fit)``, when the caller builds several models of one fit.
@@ -79,11 +80,15 @@ def position_error_model(
     localiser's default), whose RMS per distance is recorded as ``smoothed_rms_m``
     (null where fewer than 30 rows measure it): the part of the error that smoothing
     does not remove (the calibration's, a vehicle's size and model), which the
-    localiser's ``sigma_m`` does not go below."""
+    localiser's ``sigma_m`` does not go below. ``reference_sigma_m``: the reference's own
+    position noise per axis (a probe's GNSS), taken out of the measured errors (in
+    quadrature, down to the modelled box error at most), which measure it too."""
     t = error_terms(fit) if terms is None else terms
     emp_rms, emp_p90 = (np.full(len(DISTANCES_M), np.nan),) * 2
     if ref_dist_m is not None and residual_m is not None:
         emp_rms, emp_p90 = _empirical(np.asarray(ref_dist_m), np.asarray(residual_m))
+    if reference_sigma_m > 0:
+        emp_rms, emp_p90 = _without_reference(emp_rms, emp_p90, t, reference_sigma_m)
     box_rms = np.where(np.isfinite(emp_rms), emp_rms, t["model_rms"])
     box_p90 = np.where(np.isfinite(emp_p90), emp_p90, t["model_p90"])
     rms = np.sqrt(box_rms**2 + t["cal_rms"] ** 2)
@@ -101,6 +106,22 @@ def position_error_model(
         smooth_rms, _ = _empirical(np.asarray(ref_dist_m), np.asarray(smoothed_residual_m))
         out["smoothed_rms_m"] = [float(x) if np.isfinite(x) else None for x in smooth_rms[ok]]
     return out
+
+
+P90_PER_SIGMA = float(np.sqrt(2.0 * np.log(10.0)))  # 90 % radius of a 2D N(0, I)
+
+
+def _without_reference(
+    emp_rms: NDArray, emp_p90: NDArray, terms: dict[str, Any], sigma_m: float
+) -> tuple[NDArray, NDArray]:
+    """Measured box errors with a reference noise of ``sigma_m`` per axis taken out in
+    quadrature, not below the modelled box error."""
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(np.clip(emp_rms**2 - 2.0 * sigma_m**2, 0.0, None))
+        p90 = np.sqrt(np.clip(emp_p90**2 - (P90_PER_SIGMA * sigma_m) ** 2, 0.0, None))
+    rms = np.where(np.isfinite(emp_rms), np.maximum(rms, terms["model_rms"]), np.nan)
+    p90 = np.where(np.isfinite(emp_p90), np.maximum(p90, terms["model_p90"]), np.nan)
+    return rms, p90
 
 
 def error_terms(fit: LsqFit) -> dict[str, Any]:
@@ -180,15 +201,21 @@ def robust_px(fit: LsqFit) -> float:
 
 
 def residual_coverage(
-    error_model: dict[str, list[float]], ref_dist_m: NDArray, residual_m: NDArray
+    error_model: dict[str, list[float]],
+    ref_dist_m: NDArray,
+    residual_m: NDArray,
+    reference_sigma_m: float = 0.0,
 ) -> float:
     """Share of the matched rows whose position residual (fitted camera against the
-    reference) lies within the predicted 90 % bound at their distance; NaN if none."""
+    reference) lies within the predicted 90 % bound at their distance (widened by the
+    reference's own noise, ``reference_sigma_m`` per axis); NaN if none."""
     d, r = np.asarray(ref_dist_m, float), np.asarray(residual_m, float)
     ok = np.isfinite(d) & np.isfinite(r)
     if not ok.any() or not error_model["distance_m"]:
         return float("nan")
     bound = np.interp(d[ok], error_model["distance_m"], error_model["p90_m"])
+    if reference_sigma_m > 0:
+        bound = np.hypot(bound, P90_PER_SIGMA * reference_sigma_m)
     return float(np.mean(r[ok] <= bound))
 
 
@@ -234,7 +261,9 @@ def assess(
         )
     coverage = float("nan")
     if ref_dist_m is not None and residual_m is not None:
-        coverage = residual_coverage(error_model, ref_dist_m, residual_m)
+        coverage = residual_coverage(
+            error_model, ref_dist_m, residual_m, cfg.reference_bias_sigma_m
+        )
         within = f"only {100 * coverage:.0f} % of the matched positions within the predicted"
         if coverage < cfg.failed_residual_coverage:
             failed.append(f"{within} 90 % error: the fit does not describe its data")

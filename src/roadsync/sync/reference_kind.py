@@ -16,16 +16,20 @@ rate measured on the tracks:
 * the box weights' reference noise: the fix-to-fix part of the noise, measured on the
   tracks (:func:`white_noise_m`), seen as often as the fit samples a fix (fixes
   ``1 / rate`` apart sampled every ``fit_step_s``: sqrt(samples per fix) times it, so
-  that a fix counts once however often it is interpolated);
+  that a fix counts once however often it is interpolated), and the part of the slow
+  bias that the offsets below do not take up, counted once per piece
+  (:func:`sample_noise_m`);
 * the error as a slow bias (``reference_bias_sigma_m = sigma_m``, time constant
   ``bias_tau_s``): :func:`reference_nuisance` gives each matched pass an unknown 2D
   offset per piece (``tau / SEGMENTS_PER_TAU`` long) with a Gauss-Markov prior
-  (sigma, correlation exp(-dt / tau)) and, where the reference reports no size, each
-  probe an unknown size (the class prior's spread); :func:`fit_with_nuisance` solves
-  them with the camera, :func:`nuisance_covariance` marginalises them out of its
-  covariance, so that the calibration's uncertainty shrinks with the passes, not the
-  fixes (the roadsync method calls both, and drops a pass whose offset is beyond the
-  noise's 99 % radius as a wrong match);
+  (sigma, correlation exp(-dt / tau)); :func:`fit_with_nuisance` solves them with the
+  camera, :func:`nuisance_covariance` marginalises them out of its covariance, with,
+  where the reference reports no size, each probe's unknown size (the class prior's
+  spread; the roadsync method holds the sizes at the class prior in the solve: a few
+  vehicles' sizes solved with the camera take up its focal length and distance), so
+  that the calibration's uncertainty shrinks with the passes, not the fixes (the
+  roadsync method calls both, and drops a pass whose offset is beyond the noise's 99 %
+  radius as a wrong match);
 * the association gate widened by the reference's 3 sigma, the coarse search likewise;
   (in roadsync_method and association) a probe is matched only when no other camera
   track seen at the same time fits it nearly as well, with no fragments, and every
@@ -54,6 +58,7 @@ from roadsync.io.site import Site
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.lsq_fit import (
     EDGE_WEIGHTS,
+    NAMES,
     NO_BIAS,
     BoxData,
     FitSpace,
@@ -74,9 +79,11 @@ __all__ = [
     "fit_with_nuisance",
     "for_reference",
     "nuisance_covariance",
+    "parameters_at_bounds",
     "reference_nuisance",
     "reference_profile",
     "resample_reference",
+    "sample_noise_m",
 ]
 
 # per-axis position noise (m) of each kind when the site does not give ``sigma_m``: a
@@ -212,6 +219,28 @@ def resample_reference(ref: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
     return df.sort_values(["timestamp", "track_id"], kind="stable").reset_index(drop=True)
 
 
+def sample_noise_m(
+    white_m: float, sigma_m: float, rate_hz: float, segment_s: float, tau_s: float, cfg: SyncConfig
+) -> float:
+    """The reference noise (m per axis) that one box of the fit stands for, so that the
+    fit counts each independent error once, however often it is sampled:
+
+    * the white part (``white_m``), independent from fix to fix: a fix 1 / rate apart is
+      sampled every ``fit_step_s`` (sqrt(samples per fix) times it);
+    * the part of the slow bias that the piecewise-constant offsets do not take up: a
+      Gauss-Markov bias (``sigma_m``, ``tau_s``) strays from its piece's mean by
+      ``sigma^2 segment / (3 tau)`` in variance (``segment << tau``), the same for every
+      box of the piece (sqrt(samples per piece) times it).
+
+    Without the second part a 10 Hz reference counted its fixes as ten times the
+    information of a 1 Hz one, while its error is the same slow bias: the boxes then
+    outweighed the pose's priors and the solved offsets took up a wrong camera."""
+    per_fix = max(1.0, (1.0 / rate_hz) / cfg.fit_step_s)
+    per_piece = max(1.0, segment_s / cfg.fit_step_s)
+    drift_var = sigma_m**2 * min(1.0, segment_s / (3.0 * tau_s))
+    return math.sqrt(white_m**2 * per_fix + drift_var * per_piece)
+
+
 def for_reference(
     site: Site, ref: pd.DataFrame, cfg: SyncConfig
 ) -> tuple[pd.DataFrame, SyncConfig, ReferenceProfile | None]:
@@ -222,14 +251,16 @@ def for_reference(
     prof = reference_profile(site, ref)
     rate = prof.rate_hz if np.isfinite(prof.rate_hz) else 1.0
     tracks = resample_reference(ref, rate)
-    per_fix = max(1.0, (1.0 / rate) / cfg.fit_step_s)
     sigma = prof.sigma_m
-    white = white_noise_m(ref, sigma)
+    segment = max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate)
     out = cfg.with_(
         reference_kind=prof.kind,
-        reference_sigma_m=max(cfg.reference_sigma_m, white * math.sqrt(per_fix)),
+        reference_sigma_m=max(
+            cfg.reference_sigma_m,
+            sample_noise_m(white_noise_m(ref, sigma), sigma, rate, segment, prof.tau_s, cfg),
+        ),
         reference_bias_sigma_m=sigma,
-        reference_bias_segment_s=max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate),
+        reference_bias_segment_s=segment,
         reference_bias_tau_s=prof.tau_s,
         gate_m=math.hypot(cfg.gate_m, 3.0 * sigma),
         search_tau_m=math.hypot(cfg.search_tau_m, 3.0 * sigma),
@@ -463,3 +494,18 @@ def reference_nuisance(
         for axis in range(2):
             root[np.ix_(2 * k + axis, 2 * k + axis)] = w
     return Nuisance(group, sigma, size_group, offset_sqrt_info=root)
+
+
+def parameters_at_bounds(fit: LsqFit) -> int:
+    """How many of the fit's bounded parameters ended at a bound (within 0.1 % of the
+    range, as the status counts them): the solve wanted to go beyond what the site allows
+    there, so its minimum is not one of the model's."""
+    values = dict(
+        zip(NAMES, FitSpace.pack_all(fit.camera, fit.time_offset_s, fit.box_bias), strict=True)
+    )
+    n = 0
+    for name, (lo, hi) in fit.bounds.items():
+        v = float(values.get(name, np.nan))
+        if np.isfinite(v) and (v - lo < 1e-3 * (hi - lo) or hi - v < 1e-3 * (hi - lo)):
+            n += 1
+    return n

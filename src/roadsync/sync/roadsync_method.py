@@ -81,6 +81,12 @@ from roadsync.sync.quality import (
     robust_px,
     robust_sigma,
 )
+from roadsync.sync.reference_kind import (
+    fit_with_nuisance,
+    nuisance_covariance,
+    parameters_at_bounds,
+    reference_nuisance,
+)
 from roadsync.sync.sampling import (
     _cap,
     cap_standing_tracks,
@@ -169,8 +175,13 @@ def _box_data(
     ground = ref.get("ground_z_m")
     if ground is not None:
         ground = np.where(np.isfinite(ground), ground, 0.0)
-    return BoxData(boxes, centre, vel, ref["heading_deg"], size, edge_ok, ids, sigma, ground)
+    return BoxData(
+        boxes, centre, vel, ref["heading_deg"], size, edge_ok, ids, sigma, ground, t_site[ok]
+    )
 
+
+AMBIGUOUS_RATIO = 1.5  # as the association's fragments: a second choice this close
+OFFSET_99 = math.sqrt(2.0 * math.log(100.0))  # 99 % radius of a 2D N(0, I)
 
 REFERENCE_STATE = (
     "east_m",
@@ -434,6 +445,7 @@ class _Context:
     table: ReferenceTable | None = None
     standing: pd.Index | None = None  # camera tracks that stand (one box repeated)
     early_rows: pd.DataFrame | None = None  # thinner rows for the rough first fits
+    sized: bool = True  # the reference reports vehicle sizes (length_m, width_m, height_m)
 
     def __post_init__(self) -> None:
         rows = self.assoc_rows
@@ -448,6 +460,10 @@ class _Context:
         self.standing = standing_tracks(self.fit_rows)
         self.early_rows = cap_standing_tracks(
             sample_in_time(rows, self.cfg.early_fit_step_s), self.cfg.early_fit_max_per_track
+        )
+        self.sized = all(
+            c in self.ref_local.columns and self.ref_local[c].notna().any()
+            for c in ("length_m", "width_m", "height_m")
         )
         self.ref_heading = bucket_values(self.ref_local, "heading_deg")
         self.ref_size = tuple(
@@ -551,6 +567,9 @@ def _associate(
         pair_distance=pair_distance,
         # the first stage takes tracks seen long enough only, however short they are
         strict_min_common=overlap_s >= cfg.first_stage_overlap_s,
+        # a few probe vehicles among traffic that no reference reports: a probe whose
+        # unreported neighbour fits about as well is not matched
+        distinct_ratio=None if cfg.reference_kind == "lidar" else AMBIGUOUS_RATIO,
     )
 
 
@@ -589,6 +608,21 @@ def _fit(
     data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
+    if ctx.cfg.reference_bias_sigma_m > 0:  # a reference whose error is common to a pass
+        # the probes' sizes held at the class prior (solved with the camera, a few
+        # vehicles' sizes take up its focal length and distance: worse even on exact
+        # fixes); their spread is marginalised in the covariance (sync_camera_roadsync)
+        return fit_with_nuisance(
+            data,
+            reference_nuisance(data, pairs, ctx.cfg, segments=True, sized=True),
+            cam,
+            off,
+            space,
+            loss=loss,
+            f_scale=ctx.cfg.robust_scale,
+            max_nfev=nfev,
+            start_bias=bias,
+        )
     fit = fit_camera(
         data,
         cam,
@@ -765,7 +799,14 @@ def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
     per_box = np.nanmedian(r, axis=1)
     per_track = pd.Series(per_box).groupby(data.track).median()
     limit = max(cfg.outlier_track_sigma, 3.0 * float(per_track.median()))
-    return {str(t) for t in per_track.index[per_track.to_numpy() > limit]}
+    bad = {str(t) for t in per_track.index[per_track.to_numpy() > limit]}
+    if data.reference_shift_en is not None and cfg.reference_bias_sigma_m > 0:
+        # a pass whose solved offset is improbable under the reference's noise (a 2D
+        # normal's 99 % radius): the camera track is another vehicle than the probe
+        shift = pd.Series(np.hypot(*data.reference_shift_en.T)).groupby(data.track).median()
+        far = shift.to_numpy() > OFFSET_99 * cfg.reference_bias_sigma_m
+        bad |= {str(t) for t in shift.index[far]}
+    return bad
 
 
 def _solve_from(
@@ -777,7 +818,7 @@ def _solve_from(
     more traffic than the good result found: a good start is never left for a worse
     camera, and costs one association to check when it is not needed."""
     cfg = ctx.cfg
-    best: tuple[tuple[float, float], _Solved] | None = None
+    best: tuple[tuple[float, ...], _Solved] | None = None
     errors: list[str] = []
     order = list(range(len(starts)))
     site_score = None
@@ -798,10 +839,17 @@ def _solve_from(
         robust = robust_sigma(out.fit)
         n_tracks = matched_vehicles(out.data, out.pairs, cfg)
         enough = n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * out.first_pairs)
-        key = (out.consensus if enough else out.consensus - 1e9, -robust)
+        key: tuple[float, ...] = (out.consensus if enough else out.consensus - 1e9, -robust)
+        # a reference of a few vehicles: a start that fits them well may still be wrong
+        # (its neighbours unreported); every start is solved, the most explaining kept:
+        # a solution inside the site's bounds first (a clock offset at its bound is the
+        # follower of each probe matched in its place)
+        sparse = cfg.reference_kind != "lidar"
+        if sparse:
+            key = (float(enough), -float(parameters_at_bounds(out.fit)), *key)
         if best is None or key > best[0]:
             best = (key, out)
-        if robust <= cfg.good_robust_sigma and enough:
+        if robust <= cfg.good_robust_sigma and enough and not sparse:
             if site_score is None or site_index in tried or best[1].consensus >= site_score:
                 break
             assert site_index is not None  # site_score is set only with it
@@ -872,7 +920,9 @@ def sync_camera_roadsync(
         ),
         entry.height,
     )
-    starts, search_summary = coarse_search(entry, search, ref_local, sv, heading, cfg)
+    starts, search_summary = coarse_search(
+        entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m
+    )
     dist = ref_local["distance_m"].to_numpy(float)
     space = _space(entry, cfg, starts[0].heading_deg, sv, heading_src == "site", plane)
     ctx = _Context(
@@ -888,6 +938,11 @@ def sync_camera_roadsync(
     )
     solved, tried = _solve_from(ctx, starts, search_summary.get("site_start"))
     fit, pairs, data = solved.fit, solved.pairs, solved.data
+    if cfg.reference_bias_sigma_m > 0:  # a reference whose error is common to a pass
+        # the calibration's uncertainty with the reference's slow bias (pieces of each
+        # pass, correlated in time) and each probe's unknown size marginalised
+        nuisance = reference_nuisance(data, pairs, cfg, segments=True, sized=ctx.sized)
+        fit = replace(fit, covariance=nuisance_covariance(fit, data, solved.space, nuisance))
     search_summary["starts_tried"] = tried
     # before/after against the matched reference positions (footprint centres)
     # (on the matched tracks' rows every fit_step_s: the figures do not need every frame)
@@ -925,7 +980,13 @@ def sync_camera_roadsync(
         fit.camera, rows, box_bias=fit.box_bias, pixel_sigma_px=robust_px(fit)
     ).position_en
     model = position_error_model(
-        fit, data, ref_dist_m, residual_m, terms, np.hypot(*(smoothed_en - ref_en).T)
+        fit,
+        data,
+        ref_dist_m,
+        residual_m,
+        terms,
+        np.hypot(*(smoothed_en - ref_en).T),
+        reference_sigma_m=cfg.reference_bias_sigma_m,
     )
     # the calibration's own error, for the status: the matched boxes localised as the
     # reference vehicles they are (their size and heading), so that a class prior that
@@ -947,7 +1008,12 @@ def sync_camera_roadsync(
         box_bias=fit.box_bias,
     )
     calibration_model = position_error_model(
-        fit, data, ref_dist_m, np.hypot(*(as_matched - ref_en).T), terms
+        fit,
+        data,
+        ref_dist_m,
+        np.hypot(*(as_matched - ref_en).T),
+        terms,
+        reference_sigma_m=cfg.reference_bias_sigma_m,
     )
     fit_cost = objective(
         data,
