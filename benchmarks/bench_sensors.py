@@ -113,18 +113,22 @@ def _seed(seed: int, duration: float, folder: Path, src: str | None) -> list[dic
 
 def _arms(seed: int, duration: float, folder: Path) -> list[dict[str, Any]]:
     """The review's realities on radar-1: a centre-reporting radar (reports=auto), the
-    installer 30 m off, the clock 2.5 s off, the range biased by 0.5 m."""
+    installer 30 m off, the clock 2.5 s off, the range 0.5 m long, 1 % long, both (the
+    simulator's option), and 0.5 m long with the range terms off."""
     from dataclasses import replace
 
     import pandas as pd
 
+    from roadsync.sensors import SensorConfig
     from roadsync.sim.generate import simulate
     from roadsync.sim.presets import preset
     from roadsync.sim.write import write_site
 
     cfg = replace(preset("radar", seed), duration_s=duration)
     r1 = next(s for s in cfg.sensors if s.id == "radar-1")
-    sensors = (r1, replace(r1, id="radar-centre", reflection="centre", first_track_id=50001))
+    sensors = (r1, replace(r1, id="radar-centre", reflection="centre", first_track_id=50001),
+               replace(r1, id="radar-biased", range_bias_m=0.5, range_scale=1.01,
+                       first_track_id=60001))  # fmt: skip
     write_site(simulate(replace(cfg, sensors=sensors)), folder / f"arms{seed}")
     site = load_site(folder / f"arms{seed}" / "site.yaml")
     truth = json.loads((site.root / "truth" / "truth.json").read_text())["sensors"]
@@ -133,20 +137,21 @@ def _arms(seed: int, duration: float, folder: Path) -> list[dict[str, Any]]:
     raw = pd.read_csv(site.path(e.tracks), dtype={"track_id": str})
     rows = []
 
-    def arm(name: str, entry: Any, tracks: Any = None, **upd: Any) -> None:
+    def arm(name: str, entry: Any, tracks: Any = None, cfg: Any = None, **upd: Any) -> None:
         s = site
         if tracks is not None:
             tracks.to_csv(folder / f"{name}.csv", index=False)
             s = site.model_copy(update={"root": folder})
             upd["tracks"] = f"{name}.csv"
         t0 = time.perf_counter()
-        out = sync_sensor(s, entry.model_copy(update=upd), ref)
+        out = sync_sensor(s, entry.model_copy(update=upd), ref, cfg)
         err = truth_errors({entry.id: out}, truth)[entry.id]
         if name == "clock+2.5s" and out.entry is not None:
             err["time_offset_s"] = abs(
                 out.entry["time_offset_s"] - truth[entry.id]["time_offset_s"] - 2.5
             )
         rows.append({"seed": seed, "arm": name, **err, "sigma": out.fit.get("sigma"),
+                     "range_bias": out.fit.get("range_bias"),
                      "reports": out.fit.get("reports"), "reasons": out.fit.get("reasons"),
                      "seconds": time.perf_counter() - t0})  # fmt: skip
         print(rows[-1])
@@ -156,6 +161,10 @@ def _arms(seed: int, duration: float, folder: Path) -> list[dict[str, Any]]:
     arm("installer 30 m off", e, lat=e.lat + 30.0 / 111_000)
     arm("clock+2.5s", e, raw.assign(timestamp=raw["timestamp"] + 2.5))
     arm("range+0.5m", e, raw.assign(range_m=raw["range_m"] + 0.5))
+    arm("range x1.01", e, raw.assign(range_m=raw["range_m"] * 1.01))
+    arm("sim range x1.01 +0.5m", next(x for x in site.sensors if x.id == "radar-biased"))
+    no_terms = SensorConfig(range_terms=False)
+    arm("range+0.5m, terms off", e, raw.assign(range_m=raw["range_m"] + 0.5), cfg=no_terms)
     return rows
 
 
@@ -214,7 +223,8 @@ def main() -> None:
     summary = _summary(rows)
     summary["arms"] = [{k: r.get(k) for k in ("seed", "arm", "status", "reports", "position_m",
                         "heading_deg", "time_offset_s")} | {"sigma_position_m":
-                        (r.get("sigma") or {}).get("position_m")} for r in arms]  # fmt: skip
+                        (r.get("sigma") or {}).get("position_m"),
+                        "range_bias": r.get("range_bias")} for r in arms]  # fmt: skip
     print(json.dumps(summary, indent=1, default=float))
     write_result(args.name, {"preset": "radar", "duration_s": args.duration,
                              "baseline": "the code before the bias model and the speed-up "

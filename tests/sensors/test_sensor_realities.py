@@ -17,6 +17,7 @@ import pandas as pd
 import pytest
 
 from roadsync.errors import InputError
+from roadsync.geometry.geodesy import enu_from_geodetic
 from roadsync.io.site import Site, load_site
 from roadsync.sensors import SensorConfig, SensorOutcome, sync_sensor
 from roadsync.sensors.command import truth_errors
@@ -63,6 +64,12 @@ def _run(scene: dict[str, Any], sid: str, tracks: pd.DataFrame | None = None,
     return out, truth_errors({sid: out}, scene["truth"])[sid]
 
 
+@pytest.fixture(scope="module")
+def as_is(scene: dict[str, Any]) -> tuple[SensorOutcome, dict[str, Any]]:
+    """radar-1 as the site file gives it, its reflections modelled (shared)."""
+    return _run(scene, "radar-1", cfg=SensorConfig(reports="surface"))
+
+
 def _raw(scene: dict[str, Any], sid: str) -> pd.DataFrame:
     return pd.read_csv(scene["site"].root / f"{sid}.csv", dtype={"track_id": str})
 
@@ -72,10 +79,14 @@ def test_centre_reporting_radar_found_by_auto(scene: dict[str, Any]) -> None:
     assert out.fit["reports"] == "centre", out.fit["robust_sigma_by_reports"]
     assert out.status == "ok", out.fit["reasons"]
     assert err["position_m"] < 0.3 and err["heading_deg"] < 0.3, err
-    # forced to the wrong model: the residuals show it, and the error is large
-    wrong, werr = _run(scene, "radar-centre", reports="surface")
-    assert werr["position_m"] > 1.0
-    assert wrong.fit["robust_sigma"] > 1.5 * out.fit["robust_sigma"]
+    # the wrong model (auto fitted both): the residuals show it, and its pose is out of
+    # the bands (less so than without the range terms, which absorb part of the bias)
+    wrong = out.fit["after_by_reports"]["surface"]
+    t = scene["truth"]["radar-centre"]
+    d = enu_from_geodetic(wrong["lat"], wrong["lon"], t["lat"], t["lon"])
+    assert math.hypot(d[0], d[1]) > 0.3
+    sigmas = out.fit["robust_sigma_by_reports"]
+    assert sigmas["surface"] > 1.5 * sigmas["centre"]
 
 
 def test_installer_40_m_off_found_by_the_wide_search(scene: dict[str, Any]) -> None:
@@ -96,7 +107,7 @@ def test_installer_40_m_off_found_by_the_wide_search(scene: dict[str, Any]) -> N
 def test_clock_seconds_off_and_beyond_the_bound(scene: dict[str, Any], tmp_path: Path) -> None:
     t = _raw(scene, "radar-1")
     t["timestamp"] += 2.5
-    out, err = _run(scene, "radar-1", t, tmp_path)
+    out, err = _run(scene, "radar-1", t, tmp_path, cfg=SensorConfig(reports="surface"))
     assert out.status == "ok" and err["position_m"] < 0.3, out.fit["reasons"]
     truth = scene["truth"]["radar-1"]["time_offset_s"] + 2.5
     assert abs(out.fit["after"]["time_offset_s"] - truth) < 0.02
@@ -106,7 +117,9 @@ def test_clock_seconds_off_and_beyond_the_bound(scene: dict[str, Any], tmp_path:
     assert "at the bound of the fit (-2 to 2 s)" in out.fit["reason"]
 
 
-def test_flipped_radial_speed_detected_and_ignored(scene: dict[str, Any], tmp_path: Path) -> None:
+def test_flipped_radial_speed_detected_and_ignored(
+    scene: dict[str, Any], as_is: tuple[SensorOutcome, dict[str, Any]], tmp_path: Path
+) -> None:
     t = _raw(scene, "radar-1")
     t["radial_speed_mps"] *= -1.0
     out, err = _run(scene, "radar-1", t, tmp_path, cfg=SensorConfig(reports="surface"))
@@ -116,7 +129,7 @@ def test_flipped_radial_speed_detected_and_ignored(scene: dict[str, Any], tmp_pa
         err["position_m"] < 0.3
         and out.fit["matched_vehicles"] >= 0.8 * (out.fit["reference_vehicles_in_view"])
     )
-    good, _ = _run(scene, "radar-1", cfg=SensorConfig(reports="surface"))
+    good = as_is[0]
     assert good.status == "ok" and not any("opposite sign" in r for r in good.fit["reasons"])
 
 
@@ -127,14 +140,14 @@ def test_empty_reference_says_so(scene: dict[str, Any]) -> None:
     assert "internal error" not in out.fit["reason"]
 
 
-def test_covariance_does_not_depend_on_the_difference_step(scene: dict[str, Any]) -> None:
-    """A row whose shifted time lies within the finite-difference step of its
-    reference track's end has a replaced residual on one side only: it must be left
-    out, not make the clock's 1-sigma a function of the step."""
+@pytest.fixture(scope="module")
+def internals(scene: dict[str, Any]) -> dict[str, Any]:
+    """radar-1's fit through the pipeline's parts (search and fit, reflections
+    modelled, range terms on), with what it was computed from."""
     from roadsync.geometry.geodesy import TangentPlane
     from roadsync.io.sensor_tracks import read_sensor_tracks
     from roadsync.sensors.data import reference_enu, sensor_data, thinned
-    from roadsync.sensors.fit import RefGrid, RefLookup, _refs, _sandwich
+    from roadsync.sensors.fit import RefGrid
     from roadsync.sensors.pipeline import _attempt
     from roadsync.sync.association import ReferenceTable
 
@@ -144,9 +157,21 @@ def test_covariance_does_not_depend_on_the_difference_step(scene: dict[str, Any]
     data = thinned(sensor_data(read_sensor_tracks(site.path(e.tracks), "radar"), "radar", cfg),
                    cfg.fit_rate_hz)  # fmt: skip
     ref_local = reference_enu(scene["ref"], TangentPlane(e.lat, e.lon), cfg)
-    table = ReferenceTable(ref_local)
-    fit = _attempt(e, data, ref_local, table, RefGrid(ref_local), cfg).best
+    table, grid = ReferenceTable(ref_local), RefGrid(ref_local)
+    fit = _attempt(e, data, ref_local, table, grid, cfg).best
     assert fit is not None
+    return {"entry": e, "cfg": cfg, "data": data, "ref_local": ref_local, "table": table,
+            "grid": grid, "fit": fit}  # fmt: skip
+
+
+def test_covariance_does_not_depend_on_the_difference_step(internals: dict[str, Any]) -> None:
+    """A row whose shifted time lies within the finite-difference step of its
+    reference track's end has a replaced residual on one side only: it must be left
+    out, not make the clock's 1-sigma a function of the step."""
+    from roadsync.sensors.fit import RefLookup, _refs, _sandwich
+
+    cfg, data, fit = internals["cfg"], internals["data"], internals["fit"]
+    table, ref_local = internals["table"], internals["ref_local"]
     sub = data.subset(fit.rows)
     refs = _refs(data, fit.rows, fit.pairs)
     lookup = RefLookup(table, refs, cfg.max_time_gap_s)
@@ -193,3 +218,49 @@ def test_overlap_checks_at_their_bounds(scene: dict[str, Any]) -> None:
     _check_overlap(site.sensors[0], data(-12.0), ref, cfg, site)  # offset -5: -7 to 1 s
     with pytest.raises(InputError, match="no overlap in time"):
         _check_overlap(site.sensors[0], data(-14.0), ref, cfg, site)
+
+
+def test_range_bias_recovered_and_an_unbiased_radar_not_made_worse(
+    scene: dict[str, Any], as_is: tuple[SensorOutcome, dict[str, Any]],
+    internals: dict[str, Any], tmp_path: Path,
+) -> None:  # fmt: skip
+    """Ranges read 0.5 m long and 1 % long: the offset and scale estimated within their
+    3-sigma, the pose within its bands; the radar as simulated (no bias): terms
+    consistent with 0 and its pose no worse than the fit without them."""
+    t = _raw(scene, "radar-1")
+    t["range_m"] = 1.01 * t["range_m"] + 0.5
+    out, err = _run(scene, "radar-1", t, tmp_path, cfg=SensorConfig(reports="surface"))
+    rb = out.fit["range_bias"]
+    assert out.status == "ok", out.fit["reasons"]
+    assert rb["offset_determined"] and rb["scale_determined"], rb
+    assert abs(rb["offset_m"] - 0.5) < 3 * rb["offset_sigma_m"], rb
+    assert abs(rb["scale"] - 0.01) < 3 * rb["scale_sigma"], rb
+    assert err["position_m"] < 0.3 and err["heading_deg"] < 0.3, err
+    good, gerr = as_is
+    rb = good.fit["range_bias"]
+    assert abs(rb["offset_m"]) < 3 * rb["offset_sigma_m"], rb
+    assert abs(rb["scale"]) * 100.0 < 0.2, rb  # under 0.2 m at 100 m
+    assert gerr["position_m"] < 0.3 and good.entry is not None
+    assert good.entry["range_offset_m"] == rb["offset_m"]
+    # the same matches and start without the terms: the terms do not make it worse
+    from roadsync.sensors.fit import fit_pose, with_range_terms
+
+    fit, e, t = internals["fit"], internals["entry"], scene["truth"]["radar-1"]
+    plain = fit_pose(internals["data"], internals["grid"], internals["table"], fit.pose,
+                     internals["cfg"])  # fmt: skip
+    assert plain is not None and not plain.range_bias and fit.range_bias
+    te, tn, _ = enu_from_geodetic(t["lat"], t["lon"], e.lat, e.lon)
+    err = {k: math.hypot(f.pose.east_m - te, f.pose.north_m - tn)
+           for k, f in (("terms", fit), ("plain", plain))}  # fmt: skip
+    sigma = math.sqrt(fit.cov[0, 0] + fit.cov[1, 1])
+    assert err["terms"] <= err["plain"] + sigma, (err, sigma)
+    # and started at the truth, it never ends worse than the truth's cost
+    truth_start = replace(fit.pose, east_m=float(te), north_m=float(tn),
+                          heading_deg=t["heading_deg"],
+                          time_offset_s=t["time_offset_s"])  # fmt: skip
+    at_truth = fit_pose(internals["data"], internals["grid"], internals["table"], truth_start,
+                        internals["cfg"])  # fmt: skip
+    assert at_truth is not None
+    refit = with_range_terms(at_truth, internals["data"], internals["table"], internals["cfg"])
+    assert refit.cost <= refit.start_cost + 1e-9
+    assert math.hypot(refit.pose.east_m - te, refit.pose.north_m - tn) < 0.3

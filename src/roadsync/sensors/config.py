@@ -75,6 +75,15 @@ class SensorConfig:
     # (a wrong pose explains a few vehicles by chance; the right one most of them)
     min_view_share: float = 0.5
     max_replaced_share: float = 0.05  # rows with no reference at the solution: degraded
-    # systematic 1-sigma floor added to the position's (an unmodelled range bias or
-    # scale, the reflection model's approximation: the data cannot tell these apart)
+    # systematic 1-sigma floor added to the position's (the reflection model's
+    # approximation: the data cannot tell it apart from the position)
     systematic_position_m: float = 0.05
+    # --- a radar's range bias: reported range = (1 + scale) x true range + offset. Both
+    # estimated in the last solve, each with a zero-mean prior (a radar's spec sheet);
+    # a term whose 1-sigma stays above ``range_determined_ratio`` x its prior's is not
+    # determined by the geometry: held at 0, its prior still widening the position's
+    # 1-sigma through the covariance (the systematic term it could be)
+    range_terms: bool = True
+    range_offset_prior_m: float = 1.0
+    range_scale_prior: float = 0.02
+    range_determined_ratio: float = 0.5

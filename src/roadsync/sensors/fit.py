@@ -44,7 +44,8 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-_X_SCALE = np.array([1.0, 1.0, 0.01, 0.05])  # m, m, rad, s
+_X_SCALE = np.array([1.0, 1.0, 0.01, 0.05, 0.1, 0.001])  # m, m, rad, s, m, 1
+_RANGE_TERMS = ("range_offset", "range_scale")
 _REF_COLUMNS = ("east_m", "north_m", "fwd_e", "fwd_n", "length_m", "width_m")
 
 
@@ -62,6 +63,8 @@ class PoseFit:
     rounds: list[dict[str, Any]] = field(default_factory=list)
     at_bound: list[str] = field(default_factory=list)
     replaced: int = 0  # rows of the solve with no reference at the solution's time
+    # a radar's range terms (:func:`range_terms`): value, 1-sigma, determined by the data
+    range_bias: dict[str, Any] = field(default_factory=dict)
 
 
 def _ground(data: SensorData, pose: SensorPose) -> pd.DataFrame:
@@ -170,12 +173,22 @@ class RefLookup:
         return {c: np.where(ok, v[a] + w * (v[k] - v[a]), np.nan) for c, v in self.columns.items()}
 
 
+def corrected_xy(data: SensorData, x: FloatArray) -> FloatArray:
+    """The sensor-frame points with a radar's range terms of ``x`` (``x[4]`` offset m,
+    ``x[5]`` scale - 1, where present) taken out: true range = (range - offset) /
+    (1 + scale), the bearing unchanged."""
+    if len(x) <= 4 or (x[4] == 0.0 and x[5] == 0.0):
+        return data.xy
+    r = np.maximum(data.range_m, 1e-6)
+    return data.xy * (((r - x[4]) / (1.0 + x[5])) / r)[:, None]
+
+
 def raw_residuals(x: FloatArray, data: SensorData, ref: RefLookup, cfg: SensorConfig) -> FloatArray:
     """(rows, 2) residuals along and across the line of sight, in units of each row's
-    expected noise, of the packed pose ``x`` (against where the sensor would see the
-    reference's vehicle, :func:`apparent`); NaN where the reference is not there at the
-    shifted time."""
-    en = enu_from_sensor(data.xy, x)
+    expected noise, of the packed pose ``x`` (and a radar's range terms, ``x[4:6]``,
+    where given; against where the sensor would see the reference's vehicle,
+    :func:`apparent`); NaN where the reference is not there at the shifted time."""
+    en = enu_from_sensor(corrected_xy(data, x), x)
     at = ref.at(data.t_s - x[3])
     d = en - apparent(at, data.kind, (float(x[0]), float(x[1])), cfg)
     los = en - x[:2]
@@ -207,32 +220,38 @@ def _sandwich(
     ``x`` or at either side of any step are left out: their replaced residual is a
     constant that jumps where the shifted time crosses a gap of the reference, a
     derivative of the step's size and no information."""
-    step = np.array([1e-3, 1e-3, 1e-5, 1e-4]) if step is None else np.asarray(step, float)
+    p = len(x)
+    default = np.array([1e-3, 1e-3, 1e-5, 1e-4, 1e-3, 1e-5])[:p]
+    step = default if step is None else np.asarray(step, float)
     z = raw_residuals(x, data, ref, cfg)
     gone = ~np.isfinite(z).all(axis=1)
-    jac = np.empty((len(z), 2, 4))
-    for k in range(4):
-        dx = np.zeros(4)
+    jac = np.empty((len(z), 2, p))
+    for k in range(p):
+        dx = np.zeros(p)
         dx[k] = step[k]
         up = raw_residuals(x + dx, data, ref, cfg)
         down = raw_residuals(x - dx, data, ref, cfg)
         gone |= ~(np.isfinite(up).all(axis=1) & np.isfinite(down).all(axis=1))
         jac[:, :, k] = (up - down) / (2 * step[k])
     keep = ~gone
-    if keep.sum() < 4:
-        return np.full((4, 4), np.inf)
-    zk, jk = z[keep].ravel(), jac[keep].reshape(-1, 4)
+    if keep.sum() < p:
+        return np.full((p, p), np.inf)
+    zk, jk = z[keep].ravel(), jac[keep].reshape(-1, p)
     w = 1.0 / np.sqrt(1.0 + (zk / cfg.robust_scale) ** 2)
     a = jk.T @ (w[:, None] * jk)
     codes = np.repeat(pd.factorize(data.track_id[keep])[0], 2)
-    g = np.zeros((codes.max() + 1, 4))
+    g = np.zeros((codes.max() + 1, p))
     np.add.at(g, codes, (w * zk)[:, None] * jk)
     n = len(g)
+    meat = (g.T @ g) * (n / max(n - 4, 1))
+    prior = np.zeros(p)
+    prior[4:] = 1.0 / np.array([cfg.range_offset_prior_m, cfg.range_scale_prior])[: p - 4] ** 2
+    a, meat = a + np.diag(prior), meat + np.diag(prior)  # the range terms' priors
     try:
         inv = np.linalg.inv(a)
     except np.linalg.LinAlgError:
-        return np.full((4, 4), np.inf)
-    cov = np.asarray(inv @ (g.T @ g) @ inv) * (n / max(n - 4, 1))
+        return np.full((p, p), np.inf)
+    cov = np.asarray(inv @ meat @ inv)
     floor = cfg.systematic_position_m**2 / 2.0  # per axis: the position's floor in quadrature
     cov[0, 0] += floor
     cov[1, 1] += floor
@@ -241,30 +260,41 @@ def _sandwich(
 
 def _solve(
     data: SensorData, pairs: dict[str, str], table: ReferenceTable, start: SensorPose,
-    loss: str, cfg: SensorConfig,
-) -> tuple[SensorPose, NDArray[np.int64], float, float, list[str]]:  # fmt: skip
-    """(pose, rows, cost, start cost, parameters at a bound) of one robust solve."""
+    loss: str, cfg: SensorConfig, free_range: tuple[bool, bool] | None = None,
+) -> tuple[SensorPose, NDArray[np.int64], float, float, list[str], FloatArray]:  # fmt: skip
+    """(pose, rows, cost, start cost, parameters at a bound, solution vector) of one
+    robust solve; ``free_range``: which of a radar's range terms (offset, scale) are
+    solved too, each with its prior as one more residual (None: neither, a 4-vector)."""
     rows = _matched_rows(data, pairs)
     sub = data.subset(rows)
     lookup = RefLookup(table, np.array([pairs[t] for t in sub.track_id]), cfg.max_time_gap_s)
-    x0 = start.pack()
     lo, hi = cfg.time_offset_s
-    x0[3] = float(np.clip(x0[3], lo + 1e-6, hi - 1e-6))
     r = cfg.search_radius_m * 2
-    bounds = ([x0[0] - r, x0[1] - r, -np.inf, lo], [x0[0] + r, x0[1] + r, np.inf, hi])
+    full = np.r_[start.pack(), 0.0, 0.0] if free_range is not None else start.pack()
+    full[3] = float(np.clip(full[3], lo + 1e-6, hi - 1e-6))
+    free = np.array([True] * 4 + list(free_range or ()), dtype=bool)
+    lo_b = np.array([full[0] - r, full[1] - r, -np.inf, lo, -5.0, -0.2])[: len(full)]
+    hi_b = np.array([full[0] + r, full[1] + r, np.inf, hi, 5.0, 0.2])[: len(full)]
+    prior = np.array([cfg.range_offset_prior_m, cfg.range_scale_prior])[free[4:]]
 
-    def fun(x: FloatArray) -> FloatArray:
-        return residuals(x, sub, lookup, cfg).ravel()
+    def fun(xf: FloatArray) -> FloatArray:
+        x = full.copy()
+        x[free] = xf
+        return np.r_[residuals(x, sub, lookup, cfg).ravel(), xf[4:] / prior]
 
+    x0 = full[free]
     start_cost = _cost(fun(x0), loss, cfg.robust_scale)
     res = least_squares(
-        fun, x0, loss=loss, f_scale=cfg.robust_scale, x_scale=_X_SCALE, bounds=bounds,
-        method="trf", max_nfev=200,
+        fun, x0, loss=loss, f_scale=cfg.robust_scale, x_scale=_X_SCALE[: len(full)][free],
+        bounds=(lo_b[free], hi_b[free]), method="trf", max_nfev=200,
     )  # fmt: skip
-    at = [n for n, v, a, b in zip(("east", "north", "heading", "time_offset"), res.x,
-                                  *bounds, strict=True) if min(v - a, b - v) < 1e-4]  # fmt: skip
+    names = np.array(("east", "north", "heading", "time_offset", *_RANGE_TERMS)[: len(full)])
+    at = [str(n) for n, v, a, b in zip(names[free], res.x, lo_b[free], hi_b[free], strict=True)
+          if min(v - a, b - v) < 1e-4]  # fmt: skip
     cost = _cost(res.fun, loss, cfg.robust_scale)
-    return SensorPose.unpack(res.x), rows, cost, start_cost, at
+    x = full.copy()
+    x[free] = res.x
+    return SensorPose.unpack(x[:4]), rows, cost, start_cost, at, x
 
 
 def _drop_outliers(
@@ -295,7 +325,7 @@ def fit_pose(
         if n_ref < cfg.min_matched_vehicles:
             break
         pairs = assoc.pairs
-        pose, rows, cost, start_cost, at = _solve(data, pairs, table, pose, loss, cfg)
+        pose, rows, cost, start_cost, at, _ = _solve(data, pairs, table, pose, loss, cfg)
     if not pairs:
         return None
     lookup = RefLookup(table, _refs(data, rows, pairs), cfg.max_time_gap_s)
@@ -303,14 +333,73 @@ def fit_pose(
     kept = _drop_outliers(data, pairs, rows, z, cfg)
     if kept != pairs and len(set(kept.values())) >= cfg.min_matched_vehicles:
         pairs = kept
-        pose, rows, cost, start_cost, at = _solve(data, pairs, table, pose, "soft_l1", cfg)
+        pose, rows, cost, start_cost, at, _ = _solve(data, pairs, table, pose, "soft_l1", cfg)
+    return _finish(data, pairs, rows, table, pose.pack(), cfg, (cost, start_cost, log, at))
+
+
+def _finish(
+    data: SensorData, pairs: dict[str, str], rows: NDArray[np.int64], table: ReferenceTable,
+    x: FloatArray, cfg: SensorConfig, solved: tuple[float, float, list[dict[str, Any]], list[str]],
+    bias: dict[str, Any] | None = None,
+) -> PoseFit:  # fmt: skip
+    """The fit at the packed solution ``x`` (with a radar's range terms where it has 6
+    entries): whitened residuals and covariance."""
     sub = data.subset(rows)
     lookup = RefLookup(table, _refs(data, rows, pairs), cfg.max_time_gap_s)
-    raw = raw_residuals(pose.pack(), sub, lookup, cfg)
+    raw = raw_residuals(x, sub, lookup, cfg)
     replaced = int((~np.isfinite(raw).all(axis=1)).sum())
     z = np.where(np.isfinite(raw), raw, cfg.search_radius_m)
-    cov = _sandwich(pose.pack(), sub, lookup, cfg)
-    return PoseFit(pose, pairs, rows, z, cov, cost, start_cost, log, at, replaced)
+    cov = _sandwich(x, sub, lookup, cfg)
+    bias = dict(bias or {})
+    if len(x) > 4:
+        s = np.sqrt(np.maximum(np.diag(cov)[4:], 0.0))
+        bias |= {"offset_sigma_m": float(s[0]), "scale_sigma": float(s[1])}
+    cost, start_cost, log, at = solved
+    pose = SensorPose.unpack(x[:4])
+    return PoseFit(pose, pairs, rows, z, cov[:4, :4], cost, start_cost, log, at, replaced, bias)
+
+
+def with_range_terms(fit: PoseFit, data: SensorData, table: ReferenceTable,
+                     cfg: SensorConfig) -> PoseFit:  # fmt: skip
+    """A radar's fit with its range terms (:func:`range_terms`) solved from its pose and
+    matches (the chosen fit only: the starts are ranked without them); other sensors, or
+    with ``cfg.range_terms`` off, the fit as it is."""
+    if data.kind != "radar" or not cfg.range_terms:
+        return fit
+    x, bias, cost, start_cost, at = range_terms(data, fit.pairs, table, fit.pose, cfg,
+                                                (fit.cost, fit.at_bound))  # fmt: skip
+    return _finish(data, fit.pairs, fit.rows, table, x, cfg, (cost, start_cost, fit.rounds, at),
+                   bias)  # fmt: skip
+
+
+def range_terms(
+    data: SensorData, pairs: dict[str, str], table: ReferenceTable, pose: SensorPose,
+    cfg: SensorConfig, before: tuple[float, list[str]],
+) -> tuple[FloatArray, dict[str, Any], float, float, list[str]]:  # fmt: skip
+    """A radar's range offset and scale solved with the pose (each with its prior); a
+    term whose 1-sigma stays above ``range_determined_ratio`` x its prior's is held at 0
+    and the rest solved again. Returns (6-vector, record, cost, start cost, at bound)."""
+    free = (True, True)
+    rows = _matched_rows(data, pairs)
+    lookup = RefLookup(table, _refs(data, rows, pairs), cfg.max_time_gap_s)
+    prior = np.array([cfg.range_offset_prior_m, cfg.range_scale_prior])
+    x, cost, start_cost, at = np.r_[pose.pack(), 0.0, 0.0], before[0], before[0], before[1]
+    for _ in range(3):
+        if not any(free):
+            x, cost, start_cost, at = np.r_[pose.pack(), 0.0, 0.0], before[0], before[0], before[1]
+            break
+        _, _, cost, start_cost, at, x = _solve(data, pairs, table, pose, "soft_l1", cfg, free)
+        cov = _sandwich(x, data.subset(rows), lookup, cfg)
+        sig = np.sqrt(np.maximum(np.diag(cov)[4:], 0.0))
+        determined = tuple(bool(f and s < cfg.range_determined_ratio * q)
+                           for f, s, q in zip(free, sig, prior, strict=True))  # fmt: skip
+        if determined == free:
+            break
+        free = (determined[0], determined[1])
+    x[4:] = np.where(free, x[4:], 0.0)
+    record = {"offset_m": float(x[4]), "offset_determined": free[0],
+              "scale": float(x[5]), "scale_determined": free[1]}  # fmt: skip
+    return x, record, cost, start_cost, at
 
 
 def _refs(data: SensorData, rows: NDArray, pairs: dict[str, str]) -> NDArray:

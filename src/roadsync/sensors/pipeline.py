@@ -26,7 +26,7 @@ from roadsync.io.sensor_tracks import read_sensor_tracks
 from roadsync.io.site import SensorEntry, Site
 from roadsync.sensors.config import SensorConfig
 from roadsync.sensors.data import SensorData, reference_enu, sensor_data, thinned
-from roadsync.sensors.fit import PoseFit, RefGrid, fit_pose
+from roadsync.sensors.fit import PoseFit, RefGrid, fit_pose, with_range_terms
 from roadsync.sensors.model import SensorPose, rotation_enu_to_sensor, sensor_from_enu
 from roadsync.sensors.search import coarse_search
 from roadsync.sync.association import ReferenceTable
@@ -232,6 +232,15 @@ def _entry(site_entry: SensorEntry, fit: PoseFit, plane: TangentPlane) -> dict[s
         "time_offset_s": fit.pose.time_offset_s,
         "R_enu_to_sensor": rotation_enu_to_sensor(fit.pose.heading_deg).tolist(),
         "t_enu_to_sensor": [0.0, 0.0, 0.0],
+        # roadsync extension (radars): true range = (range_m - offset) / scale
+        **(
+            {
+                "range_offset_m": fit.range_bias["offset_m"],
+                "range_scale": 1.0 + fit.range_bias["scale"],
+            }
+            if fit.range_bias
+            else {}
+        ),
     }
 
 
@@ -300,6 +309,8 @@ def _attempt(entry: SensorEntry, data: SensorData, ref_local: pd.DataFrame, tabl
              grid: RefGrid, cfg: SensorConfig) -> _Attempt:  # fmt: skip
     starts, search = _candidates(entry, data, ref_local, cfg)
     best, source, rival = _best_fit(starts, data, grid, table, cfg)
+    if best is not None:
+        best = with_range_terms(best, data, table, cfg)
     out = _Attempt(cfg, data, best, source, rival, search)
     if best is not None:
         out.in_view = vehicles_in_view(best, data, ref_local, cfg)
@@ -424,7 +435,9 @@ def _run(site: Site, entry: SensorEntry, ref: pd.DataFrame, cfg: SensorConfig, t
            "start_source": source, "search": search, "rounds": best.rounds,
            "notes": att.info, "reports": mode,
            "robust_sigma_by_reports": {m: a.robust for m, a in attempts.items()},
-           "after": _pose_record(best.pose, plane),
+           "after": _pose_record(best.pose, plane), "range_bias": best.range_bias or None,
+           "after_by_reports": {m: _pose_record(a.best.pose, plane)
+                                for m, a in attempts.items() if a.best is not None},
            "shift_m": math.hypot(best.pose.east_m, best.pose.north_m),
            "seconds": time.perf_counter() - t0}  # fmt: skip
     if status == "failed":

@@ -92,6 +92,9 @@ class SensorSpec:
     reflection: Literal["surface", "centre"] = "surface"
     surface_jitter_m: float = 0.5
     lidar_full_view: float = 0.5  # a face seen at |cos| below this shows part of its extent
+    # radar only: reported range = range_scale x true range + range_bias_m (+ noise)
+    range_bias_m: float = 0.0
+    range_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("radar", "lidar"):
@@ -296,7 +299,8 @@ def _noisy(df: pd.DataFrame, spec: SensorSpec, rng: np.random.Generator) -> pd.D
     x, y = df["x_true"].to_numpy(float), df["y_true"].to_numpy(float)
     if spec.kind == "radar":
         az_sig = spec.azimuth_sigma_deg + spec.azimuth_sigma_per_100m * r / 100.0
-        out["range_m"] = np.maximum(r + rng.normal(0.0, 1.0, n) * sig, 0.1)
+        biased = spec.range_scale * r + spec.range_bias_m
+        out["range_m"] = np.maximum(biased + rng.normal(0.0, 1.0, n) * sig, 0.1)
         out["azimuth_deg"] = df["azimuth_deg"].to_numpy() + rng.normal(0.0, 1.0, n) * az_sig
         if spec.report_radial_speed:
             u = np.stack([x, y], -1) / np.maximum(r, 1e-6)[:, None]
@@ -385,6 +389,11 @@ def sensor_truth(spec: SensorSpec, origin: tuple[float, float]) -> dict[str, Any
         "reported_heading_deg": spec.reported_heading(),
         "range_m": spec.range_m,
         "fov_deg": spec.fov_deg,
+        **(
+            {"range_bias_m": spec.range_bias_m, "range_scale": spec.range_scale}
+            if spec.kind == "radar"
+            else {}
+        ),
     }
 
 
