@@ -1,0 +1,186 @@
+"""The sequential test: CUSUM on the matched vehicles' normalised residuals.
+
+Each matched vehicle gives one sample per component of its residual against the
+reference (the mean, over its rows, of the residual along and across the camera's line
+of sight, each divided by the fit's predicted error of that row: see
+:mod:`roadsync.monitor.resync`). A pan or roll shows across the line of sight, a tilt
+or a zoom along it, each with one sign for the whole image. The first ``learn``
+vehicles after a calibration (``Baseline``) give each component's in-control centre and
+spread (those of the samples clipped at +-``clip`` MADs about their median: a wrong match
+counts, but at most that much); later samples are standardised with them and clipped
+at +-``clip`` (a wrong match moves the sum by at most that much).
+
+Two one-sided CUSUMs per component (up and down), S = max(0, S + z - k), alarm at
+S > h. The threshold comes from the stated false-alarm rate, not from a scene: the
+in-control average run length of each one-sided CUSUM is computed for the standardised
+learning samples' own distribution (:func:`cusum_threshold_empirical`, the Markov chain
+of Brook and Evans: the residuals' tails are heavier than a normal distribution's, and
+Siegmund's approximation for N(0, 1) samples, ARL0(h, k) = (exp(2 k b) - 1 - 2 k b) /
+(2 k^2), b = h + 1.166, :func:`cusum_threshold`, then claims too few false alarms:
+measured in benchmarks/bench_monitor.py); with ``m`` one-sided tests on a camera, each
+is given ARL0 = m x the camera's (the union's alarm rate is at most the sum of theirs)
+and the CUSUM alarms at the largest of their thresholds. The camera's ARL0 in vehicles
+is the stated time between false alarms times the matched vehicles per hour measured
+while learning. The change time is
+the maximum-likelihood change point of the alarming CUSUM: the time after which the sum
+of (z - k) over the samples is largest (:func:`change_point`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+__all__ = [
+    "Baseline",
+    "Cusum",
+    "change_point",
+    "cusum_arl0",
+    "cusum_threshold",
+    "cusum_threshold_empirical",
+]
+
+SIEGMUND_B = 1.166  # the overshoot correction of Siegmund's approximation
+
+
+def _log_arl0(h: float, k: float) -> float:
+    b = 2.0 * k * (h + SIEGMUND_B)
+    return b + math.log1p(-(1.0 + b) * math.exp(-b)) - math.log(2.0 * k * k)
+
+
+def cusum_arl0(h: float, k: float) -> float:
+    """In-control average run length of a one-sided CUSUM with threshold ``h`` and
+    reference value ``k`` on N(0, 1) samples (Siegmund's approximation)."""
+    if k <= 0:
+        raise ValueError(f"k: expected > 0, got {k}")
+    return math.exp(_log_arl0(h, k))
+
+
+def cusum_threshold(arl0: float, k: float) -> float:
+    """The threshold ``h`` whose in-control run length is ``arl0`` samples."""
+    if not arl0 > 1:
+        raise ValueError(f"arl0: expected > 1 sample, got {arl0}")
+    if k <= 0:
+        raise ValueError(f"k: expected > 0, got {k}")
+    target = math.log(arl0)
+    if _log_arl0(0.0, k) >= target:
+        return 0.0
+    return float(brentq(lambda h: _log_arl0(h, k) - target, 0.0, 1e4))
+
+
+def _log_arl0_empirical(h: float, k: float, z: np.ndarray, cells: int) -> float:
+    """log ARL0 of a one-sided CUSUM on i.i.d. samples distributed as ``z`` (the
+    Markov chain of Brook and Evans: S on ``cells`` cells of [0, h], 0 its own state)."""
+    w = h / (cells - 0.5)  # states S = j w, each the centre of its cell
+    s = np.arange(cells) * w
+    nxt = np.maximum(0.0, s[:, None] + (np.asarray(z, dtype=float) - k)[None, :])
+    cell = np.minimum(np.rint(nxt / w).astype(np.int64), cells - 1)
+    inside = nxt <= h
+    rows = np.broadcast_to(np.arange(cells)[:, None], cell.shape)
+    flat = (rows * cells + cell)[inside]
+    p = np.bincount(flat, minlength=cells * cells).reshape(cells, cells) / z.shape[0]
+    arl = np.linalg.solve(np.eye(cells) - p, np.ones(cells))
+    return float(np.log(max(arl[0], 1.0)))
+
+
+def cusum_threshold_empirical(z: np.ndarray, k: float, arl0: float, cells: int = 150) -> float:
+    """The threshold ``h`` whose in-control run length is ``arl0`` samples (at least:
+    the run length jumps where h passes a point mass) when the standardised samples are
+    distributed as ``z`` (their empirical distribution, i.i.d.;
+    heavier tails than a normal distribution's give a higher threshold than
+    :func:`cusum_threshold`)."""
+    z = np.asarray(z, dtype=float)
+    if z.ndim != 1 or len(z) < 10:
+        raise ValueError(f"z: expected at least 10 samples, got shape {z.shape}")
+    if not arl0 > 1:
+        raise ValueError(f"arl0: expected > 1 sample, got {arl0}")
+    target = math.log(arl0)
+    if (z - k).max() <= 0:
+        return 0.0  # the sum never grows: any threshold holds
+    lo, hi = 1e-3, 1.0
+    while _log_arl0_empirical(hi, k, z, cells) < target and hi < 1e4:
+        hi *= 2.0
+    # the run length jumps where h passes a point mass of z - k (clipped samples): the
+    # root may lie in a jump; a step above it keeps the run length at least arl0
+    root = brentq(lambda h: _log_arl0_empirical(h, k, z, cells) - target, lo, hi, xtol=1e-3)
+    return float(root) + 2e-3
+
+
+@dataclass
+class Baseline:
+    """Each component's in-control centre and spread, from the first ``learn`` samples."""
+
+    learn: int
+    clip: float = 3.0
+    samples: list[np.ndarray] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    centre: np.ndarray | None = None
+    spread: np.ndarray | None = None
+
+    @property
+    def ready(self) -> bool:
+        return self.centre is not None
+
+    def add(self, x: np.ndarray, t: float) -> None:
+        self.samples.append(np.asarray(x, dtype=float))
+        self.times.append(float(t))
+        if len(self.samples) >= self.learn:
+            a = np.stack(self.samples)
+            centre = np.median(a, axis=0)
+            mad = np.maximum(1.4826 * np.median(np.abs(a - centre), axis=0), 1e-6)
+            # the clipped samples' own mean and spread: heavy tails (a cut box, a wrong
+            # match) widen it, so that the clipped, standardised samples have mean 0 and
+            # variance 1, as the threshold assumes
+            centre_, spread = centre, mad
+            for _ in range(10):  # the fixed point of clip-then-standardise
+                z = np.clip((a - centre_) / spread, -self.clip, self.clip)
+                centre_ = centre_ + spread * z.mean(axis=0)
+                spread = spread * np.maximum(z.std(axis=0), 1e-3)
+            self.centre, self.spread = centre_, spread
+
+    def rate_per_hour(self) -> float:
+        """Samples per hour while learning."""
+        span = max(self.times) - min(self.times) if len(self.times) > 1 else 0.0
+        return (len(self.times) - 1) / span * 3600.0 if span > 0 else math.nan
+
+    def standardise(self, x: np.ndarray, clip: float) -> np.ndarray:
+        assert self.centre is not None and self.spread is not None
+        return np.clip((np.asarray(x, dtype=float) - self.centre) / self.spread, -clip, clip)
+
+
+@dataclass
+class Cusum:
+    """Two one-sided CUSUMs per component, on standardised samples; ``names`` label the
+    components (``along``, ``across``)."""
+
+    names: tuple[str, ...]
+    k: float
+    h: float
+    s: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.s = np.zeros((len(self.names), 2))  # [component, up/down]
+
+    def push(self, z: np.ndarray) -> tuple[str, int] | None:
+        """Add one standardised sample; the (component, sign) that crossed h, if any."""
+        z = np.asarray(z, dtype=float)
+        self.s = np.maximum(0.0, self.s + np.stack([z, -z], axis=1) - self.k)
+        i, j = np.unravel_index(int(np.argmax(self.s)), self.s.shape)
+        if self.s[i, j] > self.h:
+            return self.names[int(i)], 1 if j == 0 else -1
+        return None
+
+    def reset(self) -> None:
+        self.s[:] = 0.0
+
+
+def change_point(times: np.ndarray, z: np.ndarray, k: float) -> float:
+    """The time after which the sum of (z - k) is largest (z signed so that the change
+    is upwards): the CUSUM's maximum-likelihood change point; ``times`` sorted."""
+    if len(times) == 0:
+        return math.nan
+    tail = np.cumsum((np.asarray(z, dtype=float) - k)[::-1])[::-1]  # sum from i to the end
+    return float(np.asarray(times, dtype=float)[int(np.argmax(tail))])

@@ -1,0 +1,109 @@
+"""`roadsync monitor` end to end on a generated scene with a camera that is turned."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from roadsync.cli import app
+from roadsync.io.cameras_json import calibrations_of, read_cameras_file
+from roadsync.io.site import load_site
+from roadsync.sim import preset, simulate, write_site
+from roadsync.sim.bump import CameraBump
+from roadsync.sync import SyncConfig, sync_site, write_outputs
+
+CHANGE_S = 150.0
+LIVE_S = 360.0
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Two cameras calibrated on 150 s of traffic; then 360 s of other traffic in which
+    cam-north is panned by 0.3 deg at 150 s and cam-east left alone."""
+    root = tmp_path_factory.mktemp("monitor")
+    base = preset("default", 0)
+    base = replace(base, cameras=base.cameras[:2], duration_s=150.0)
+    site = write_site(simulate(base), root / "calib")
+    out = write_outputs(sync_site(load_site(site), SyncConfig(), jobs=1), root / "calib-out")
+    moved = replace(
+        base, seed=1, duration_s=LIVE_S, bumps=(CameraBump("cam-north", CHANGE_S, pan_deg=0.3),)
+    )
+    live = write_site(simulate(moved), root / "live")
+    return {"root": root, "cameras": out["cameras"], "site": live}
+
+
+@pytest.mark.slow
+def test_a_turned_camera_is_found_and_resynchronised(scene: dict[str, Path]) -> None:
+    out = scene["root"] / "mon"
+    res = CliRunner().invoke(
+        app,
+        ["monitor", str(scene["site"]), "--cameras", str(scene["cameras"]), "--out", str(out),
+         "--refit-s", "120", "--window-s", "240", "--learn", "100"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    alerts = [json.loads(x) for x in (out / "alerts.jsonl").read_text().splitlines()]
+    assert {a["camera"] for a in alerts} == {"cam-north"}  # no false alarm on cam-east
+    found, done = alerts[0], alerts[-1]
+    assert found["status"] == "detected" and found["statistic"].startswith("across")
+    assert 0.0 <= found["time"] - CHANGE_S < 60.0
+    assert abs(found["change_time"] - CHANGE_S) < 30.0
+    assert done["status"] == "resynchronised"
+    assert done["changed"]["what"] == "pan"
+    assert done["changed"]["pan_deg"] == pytest.approx(0.3, abs=0.15)
+    cams = read_cameras_file(out / "cameras.json")
+    timeline = calibrations_of(cams, "cam-north", str(out / "cameras.json"))
+    assert len(timeline) == 2
+    assert timeline[0].valid_to == timeline[1].valid_from == pytest.approx(found["change_time"])
+    assert calibrations_of(cams, "cam-east")[0].valid_from is None  # untouched
+    summary = json.loads((out / "monitor.json").read_text())
+    assert summary["cameras"]["cam-east"]["state"] == "watching"
+    assert summary["cameras"]["cam-east"]["false_alarms_per_year_claimed"] == 1.0
+    residuals = pd.read_csv(out / "residuals.csv")
+    assert set(residuals["camera"]) == {"cam-north", "cam-east"}
+    # the window, not the history: at most the window's 240 s of rows (plus one read)
+    ref_rows = len(pd.read_csv(scene["site"].parent / "lidar-1.csv"))
+    assert summary["max_rows_held"] < 240.0 / LIVE_S * ref_rows + 20_000 < ref_rows
+
+
+@pytest.mark.slow
+def test_localize_across_the_change_uses_each_calibration(scene: dict[str, Path]) -> None:
+    out = scene["root"] / "mon"
+    if not (out / "cameras.json").exists():
+        pytest.skip("needs the monitor run above")
+    cams = read_cameras_file(out / "cameras.json")
+    _, new = calibrations_of(cams, "cam-north")
+    truth_dir = scene["site"].parent
+    tracks = pd.read_csv(truth_dir / "cam-north.csv")
+    ids = pd.read_csv(truth_dir / "truth" / "cam-north_ids.csv")
+    vehicles = pd.read_parquet(truth_dir / "truth" / "vehicles.parquet")
+    pos = scene["root"] / "pos.csv"
+    res = CliRunner().invoke(
+        app,
+        ["localize", "--cameras", str(out / "cameras.json"), "--camera", "cam-north",
+         "--tracks", str(truth_dir / "cam-north.csv"), "--out", str(pos)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    got = pd.read_csv(pos, dtype={"flag": str})
+    assert len(got) == len(tracks)
+    truth = ids.assign(timestamp=ids["timestamp"].round(2)).merge(
+        vehicles.assign(timestamp=vehicles["timestamp"].round(2))[
+            ["timestamp", "vehicle_id", "lat", "lon"]
+        ],
+        how="left",
+    )
+    err = np.hypot(
+        (got["lat"] - truth["lat"]) * 111_320.0,
+        (got["lon"] - truth["lon"]) * 111_320.0 * np.cos(np.radians(truth["lat"])),
+    )
+    moving = (ids["kind"] == "moving").to_numpy()
+    t = got["timestamp"].to_numpy()
+    before = moving & (t < CHANGE_S - 5) & (t > 20)
+    after = moving & (t > new.valid_from + 120.0)  # type: ignore[operator]
+    rmse = [float(np.sqrt(np.nanmean(err[m] ** 2))) for m in (before, after)]
+    assert rmse[1] < 1.5 * rmse[0] + 0.2, rmse
