@@ -88,3 +88,12 @@ def test_bad_input_exits_2_and_changes_nothing(scene: Path, tmp_path: Path) -> N
     target.write_text("x")
     res = _sync(small_site(scene, tmp_path / "good", ("cam-south",)), target)
     assert res.exit_code == 2 and "afile" in flat(output(res)) and target.read_text() == "x"
+
+
+def test_an_error_message_is_printed_as_text_not_markup(tmp_path: Path) -> None:
+    # a path or a message with brackets ("roadsync[city]", a column "[x1]") must come out
+    # whole: rich would take "[city]" for a style and drop it
+    site = tmp_path / "site[city].yaml"
+    site.write_text("reference: []\n")
+    res = CliRunner().invoke(app, ["sync", str(site), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2 and "site[city].yaml" in flat(output(res))

@@ -320,6 +320,12 @@ def simulate(
     ),
     duration: float | None = typer.Option(None, "--duration", help="Scene length in seconds."),
     sites: int = typer.Option(4, "--sites", min=1, help="--preset city: how many sites."),
+    traffic: str = typer.Option(
+        "builtin",
+        "--traffic",
+        help="--preset city: builtin (the presets' sites) or sumo (SUMO's traffic on a grid "
+        "of signalised junctions, 2-8 cameras a site; needs roadsync[city]).",
+    ),
 ) -> None:
     """Generate a scene with known ground truth and write it as a site folder (--preset
     city: --sites site folders, apart on a grid, and DIR/city.yaml)."""
@@ -327,6 +333,20 @@ def simulate(
 
     from roadsync.sim import PRESETS, simulate_to
 
+    if traffic not in ("builtin", "sumo") or (traffic == "sumo" and preset != "city"):
+        raise typer.BadParameter(
+            f"expected builtin, or sumo with --preset city; got {traffic!r}",
+            param_hint="--traffic",
+        )
+    if traffic == "sumo":  # roadsync.sim.sumo: SUMO imported there, only now
+        from roadsync.sim.sumo import SumoMissingError, simulate_sumo_city
+
+        try:
+            typer.echo(str(simulate_sumo_city(out, sites, seed, duration_s=duration or 60.0)))
+        except (SumoMissingError, RuntimeError, ValueError) as exc:
+            typer.echo(f"error: {exc}", err=True)  # plain: rich would take [city] for markup
+            raise typer.Exit(2) from exc
+        return
     if preset == "city":  # many sites of the built-in presets, and their manifest
         from roadsync.sim.city import simulate_city
 
@@ -357,9 +377,13 @@ def _need_calib_extra(modules: tuple[str, ...] = ("torch", "torchvision", "cv2")
 
 def _fail(exc: Exception) -> None:
     from rich.console import Console
+    from rich.markup import escape
 
-    # soft_wrap: a long path is printed whole (not folded or cut with an ellipsis)
-    Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {exc}", highlight=False)
+    # soft_wrap: a long path is printed whole (not folded or cut with an ellipsis); the
+    # message escaped: "roadsync[city]" or a column "[x1]" is text, not rich markup
+    Console(stderr=True, soft_wrap=True).print(
+        f"[bold red]error:[/] {escape(str(exc))}", highlight=False
+    )
     raise typer.Exit(2)
 
 
@@ -392,7 +416,8 @@ Exit codes: 0 every camera synchronised (ok or degraded); 4 some cameras failed 
 others published; a failed camera's earlier calibration kept under cameras.json's
 'history'); 3 no camera synchronised (the previous outputs kept, this run in
 DIR/rejected); 2 bad input, an unusable output folder (a full disk, another run
-writing it): nothing changed.
+writing it): nothing changed. A site's radars and LiDARs (sensors:, written to
+sensors.json) count as cameras do here.
 """
 
 
@@ -478,24 +503,32 @@ def sync_cmd(
         _fail(_os_error(exc, out))
     console = Console()
     console.print(_sync_table(result, method))
-    synced = [o for o in result.outcomes.values() if o.status != "failed"]
+    if result.sensors:  # radars and LiDARs of sensors: (roadsync.sensors)
+        from roadsync.sensors.command import sensors_table
+
+        console.print(sensors_table(result.sensors))
+    everyone = [*result.outcomes.values(), *result.sensors.values()]
+    synced = [o for o in everyone if o.status != "failed"]
+    what = "camera or sensor" if result.sensors else "camera"
     if not synced:
         kept = "the previous outputs are kept" if "rejected" in paths else "nothing earlier"
         console.print(
-            f"[bold red]no camera was synchronised[/]: {kept}; this run's outputs are in "
+            f"[bold red]no {what} was synchronised[/]: {kept}; this run's outputs are in "
             f"{paths['run']}",
             highlight=False,
         )
         raise typer.Exit(EXIT_NONE_SYNCHRONISED)
     console.print(
         f"wrote {paths['cameras']} and {paths['metrics']}"
+        + (f", {paths['sensors']}" if "sensors" in paths else "")
         + (f", report {paths['report']}" if "report" in paths else "")
         + f" (run {paths['run'].name})"
     )
-    if len(synced) < len(result.outcomes):
+    if len(synced) < len(everyone):
+        where = "cameras.json" + (" or sensors.json" if result.sensors else "")
         console.print(
-            f"{len(result.outcomes) - len(synced)} of {len(result.outcomes)} cameras failed "
-            "(see 'failed' in cameras.json)"
+            f"{len(everyone) - len(synced)} of {len(everyone)} {what.replace(' or ', 's or ')}s "
+            f"failed (see 'failed' in {where})"
         )
         raise typer.Exit(EXIT_SOME_FAILED)
 
@@ -669,8 +702,9 @@ def localize(
     from pathlib import Path
 
     from roadsync.errors import InputError, OutputError, RoadsyncError
-    from roadsync.io.cameras_json import read_cameras_file
+    from roadsync.io.cameras_json import calibrations_of, read_cameras_file
     from roadsync.io.stream import LOOKAHEAD_S, localize_stream
+    from roadsync.localize.timeline import timeline_localizer
 
     try:
         if Path(out).is_dir():
@@ -701,6 +735,7 @@ def localize(
             chunk_rows=chunk_rows,
             context_s=context_s,
             lookahead_s=ahead,
+            localizer=timeline_localizer(calibrations_of(cams, camera, cameras)),
             **options,
         )
     except RoadsyncError as exc:
@@ -767,10 +802,21 @@ def demo(
     jobs: int | None = typer.Option(None, "--jobs", help="Worker processes (default: cores)."),
     paper: bool = typer.Option(True, "--paper/--no-paper", help="Also run the paper's method."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write report.html files."),
+    sensors: bool = typer.Option(
+        False, "--sensors", help="The 'radar' preset: radars and a LiDAR, errors against truth."
+    ),
 ) -> None:
     """Simulate the default intersection, synchronise it, print the result table."""
     from rich.console import Console
 
+    if sensors:  # roadsync.sensors: radars and LiDARs that are not georeferenced
+        from roadsync.sensors.command import run_sensor_demo, sensors_table
+
+        with Console().status("simulating and synchronising the 'radar' preset ..."):
+            result, errors = run_sensor_demo(out, seed=seed, report=report)
+        Console().print(sensors_table(result.sensors, errors))
+        typer.echo(f"outputs in {out}/roadsync (sensors.json); the scene in {out}/site")
+        return
     from roadsync.demo import run_demo
 
     console = Console()
@@ -795,13 +841,16 @@ def report(
     site: str | None = typer.Option(
         None, "--site", help="The site file, for trajectories; default: metrics.json's site_file."
     ),
+    fused: str | None = typer.Option(
+        None, "--fused", help="Fused tracks (roadsync fuse): a bird's-eye view and a map page."
+    ),
 ) -> None:
     """Rebuild DIR/report.html (and its PNGs in DIR/report/) from the outputs of a sync."""
     from roadsync.errors import RoadsyncError
     from roadsync.report import build_report
 
     try:
-        page = build_report(out_dir, site)
+        page = build_report(out_dir, site, fused=fused)
     except RoadsyncError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from exc
@@ -809,3 +858,157 @@ def report(
         typer.echo(f"error: {_os_error(exc, out_dir)}", err=True)
         raise typer.Exit(code=2) from exc
     typer.echo(f"report written to {page}")
+
+
+# --- export (roadsync.export) ---------------------------------------------------------
+from roadsync.export.command import EXPORT_HELP as _EXPORT_HELP  # noqa: E402
+
+
+@app.command("export", help=_EXPORT_HELP)
+def export(
+    folder: str = typer.Argument(..., help="A roadsync sync output folder (cameras.json)."),
+    fmt: str = typer.Option(
+        ..., "--format", help="openlabel | ros | dair-v2x | opencv-yaml | geojson."
+    ),
+    out: str = typer.Option(..., "--out", help="Output file (folder for ros and dair-v2x)."),
+    frame: str = typer.Option("enu", "--frame", help="Map frame: enu (WGS84-anchored) or utm."),
+    origin: str | None = typer.Option(
+        None, "--origin", help="LAT,LON of the ENU frame (default: the cameras' mean)."
+    ),
+    alt_m: float = typer.Option(
+        0.0, "--alt-m", help="Ellipsoidal height of the road (the cameras' anchors)."
+    ),
+    tracks: str | None = typer.Option(
+        None, "--tracks", help="geojson: a roadsync localize output to add as vehicles."
+    ),
+    max_range_m: float = typer.Option(
+        200.0, "--max-range", help="geojson: footprints cut at this distance (m)."
+    ),
+    convention: str = typer.Option(
+        "tumtraf",
+        "--openlabel-convention",
+        help="openlabel: tumtraf (camera poses parent -> camera, as TUMTraf) or standard.",
+    ),
+) -> None:
+    from roadsync.export.command import export_command
+
+    export_command(folder, fmt, out, frame, origin, alt_m, tracks, max_range_m, convention)
+
+
+_FUSE_TRACKS = typer.Option(
+    ..., "--tracks", help="CAMERA=FILE: its camera tracks (boxes) or localised tracks."
+)
+_FUSE_REFERENCE = typer.Option(
+    [], "--reference", help="ID=FILE: reference tracks to fuse as well (e.g. a LiDAR's)."
+)
+
+
+@app.command("fuse")
+def fuse_cmd(
+    out_dir: str = typer.Argument(..., help="Folder that roadsync sync wrote (cameras.json)."),
+    tracks: list[str] = _FUSE_TRACKS,
+    out: str = typer.Option(..., "--out", help="Fused tracks, GeoParquet (.parquet)."),
+    reference: list[str] = _FUSE_REFERENCE,
+    geojson: str | None = typer.Option(None, "--geojson", help="Default: --out as .geojson."),
+    map_page: str | None = typer.Option(None, "--map", help="Map page; default --out as .html."),
+    evaluate: str | None = typer.Option(
+        None, "--evaluate", help="A roadsync simulate folder: MOTA, IDF1, RMSE against its truth."
+    ),
+    step_s: float = typer.Option(0.1, "--step-s", min=0.01, help="Time step of the fused tracks."),
+) -> None:
+    """Fuse every camera's localised vehicles into one set of tracks with global ids."""
+    from roadsync.errors import RoadsyncError
+    from roadsync.fuse.command import print_summary, run_fuse
+
+    try:
+        summary = run_fuse(
+            out_dir,
+            tracks,
+            reference,
+            out,
+            geojson=geojson,
+            map_page=map_page,
+            evaluate=evaluate,
+            step_s=step_s,
+        )
+    except RoadsyncError as exc:
+        _fail(exc)
+    except OSError as exc:
+        _fail(_os_error(exc, out))
+    typer.echo(print_summary(summary))
+
+
+@app.command()
+def monitor(
+    site_file: str = typer.Argument(..., help="site.yaml naming the growing track files."),
+    cameras: str = typer.Option(..., "--cameras", help="cameras.json to watch."),
+    out: str = typer.Option(..., "--out", help="Folder: cameras.json, alerts.jsonl, ..."),
+    follow: bool = typer.Option(False, "--follow", help="Keep reading as the files grow."),
+    false_alarm_days: float = typer.Option(
+        365.0, "--false-alarm-days", min=0.01, help="Mean days between false alarms, per camera."
+    ),
+    refit_s: float = typer.Option(180.0, "--refit-s", min=30.0, help="Seconds of re-fit data."),
+    window_s: float = typer.Option(
+        600.0, "--window-s", min=60.0, help="Seconds of rows kept (more than --refit-s)."
+    ),
+    learn: int = typer.Option(
+        200, "--learn", min=30, help="Vehicles that learn a calibration's in-control residuals."
+    ),
+) -> None:
+    """Watch calibrated cameras against the reference; detect a moved or re-zoomed camera
+    (CUSUM on its residuals) and re-synchronise it (roadsync.monitor)."""
+    from roadsync.errors import InputError, RoadsyncError
+    from roadsync.monitor.command import MonitorConfig, print_summary, run_monitor
+
+    try:
+        if window_s <= refit_s:
+            raise InputError(f"--window-s ({window_s:g}) must exceed --refit-s ({refit_s:g})")
+        cfg = MonitorConfig(
+            false_alarm_days=false_alarm_days, refit_s=refit_s, window_s=window_s, learn=learn
+        )
+        summary = run_monitor(site_file, cameras, out, cfg, follow=follow)
+    except RoadsyncError as exc:
+        _fail(exc)
+    except OSError as exc:
+        _fail(_os_error(exc, out))
+    except KeyboardInterrupt:
+        raise typer.Exit(130) from None
+    typer.echo(print_summary(summary, out))
+
+
+# --- import (roadsync.importers) ------------------------------------------------------
+from roadsync.importers.command import IMPORT_HELP as _IMPORT_HELP  # noqa: E402
+
+
+@app.command("import", help=_IMPORT_HELP)
+def import_(
+    dataset: str = typer.Argument(..., help="tumtraf | dair-v2x."),
+    inputs: list[str] = typer.Argument(  # noqa: B008
+        ..., help="Label files/folders (tumtraf), a folder (dair-v2x)."
+    ),
+    out: str = typer.Option(..., "--out", help="The site folder to write."),
+    calib: list[str] | None = typer.Option(  # noqa: B008
+        None, "--calib", help="tumtraf: a camera calibration JSON (repeat)."
+    ),
+    lidar: str | None = typer.Option(None, "--lidar", help="tumtraf: the labels' LiDAR frame."),
+    anchor: str | None = typer.Option(None, "--anchor", help="tumtraf: the frame to georeference."),
+    origin: str | None = typer.Option(
+        None, "--origin", help="LAT,LON[,HEADING] of the anchor frame."
+    ),
+    boxes: str = typer.Option("auto", "--boxes", help="auto | labels (2D) | projected (3D)."),
+    intrinsics: bool = typer.Option(
+        True, "--intrinsics/--no-intrinsics", help="Write the dataset's K into site.yaml."
+    ),
+    initial: str = typer.Option(
+        "none", "--initial", help="none | rounded (the truth rounded, as an installer knows it)."
+    ),
+    all_classes: bool = typer.Option(
+        False, "--all-classes", help="Keep pedestrians, cyclists, ... too."
+    ),
+    camera_id: str = typer.Option("cam-1", "--camera-id", help="dair-v2x: the camera's id."),
+    name: str | None = typer.Option(None, "--name", help="The site's name."),
+) -> None:
+    from roadsync.importers.command import import_command
+
+    opts = (lidar, anchor, origin, boxes, intrinsics, initial, all_classes, camera_id, name)
+    import_command(dataset, inputs, out, calib, *opts)

@@ -165,3 +165,17 @@ def test_core_does_not_import_sumo(tmp_path: Path) -> None:
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and "clean" in res.stdout, res.stdout + res.stderr
+
+
+@needs_sumo
+def test_sumo_writes_nothing_outside_its_work_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # randomTrips --validate writes routes.rou.xml into the working folder
+    from roadsync.sim.sumo import SumoCity, run_sumo
+
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    run_sumo(SumoCity(cols=2, rows=1, duration_s=5.0, warmup_s=5.0), Path("work"))
+    assert list(cwd.iterdir()) == [cwd / "work"]

@@ -5,6 +5,12 @@ positives, a real lens, a tilted road, a detector's box bias, sparse traffic): t
 site file's pole position and ``initial:`` values are set to the truth; the fitted
 camera must localise the camera's own detections at least as well as the true camera
 does (a fit may do better where it absorbs the detector's bias, never worse).
+
+Against a reference that is itself metres off (probe vehicles' GNSS, ``kind: gnss``: 2 m
+of noise, most of it a slow bias that a pass does not average away) the truth is not
+the fit's optimum, and the fit may not end as close as the true camera: measured from
+the truth on seeds 2 and 3, 0.9-2.75 m RMS within 60 m against 0.23-0.37 m. There the
+fit must say so: never ``ok``, and its error within its own predicted 90 % bound.
 """
 
 from __future__ import annotations
@@ -44,12 +50,20 @@ def _at_truth(site_file: Path) -> Path:
 def test_never_worse_than_a_true_start(preset: str, tmp_path: Path) -> None:
     site_file = _at_truth(simulate_to(tmp_path, preset=preset, seed=2, duration_s=90.0))
     truth = Truth(site_file.parent)
-    res = sync_site(load_site(site_file), SyncConfig(), jobs=2)
+    site = load_site(site_file)
+    noisy_reference = any(r.kind == "gnss" for r in site.reference)
+    res = sync_site(site, SyncConfig(), jobs=2)
     max_d = RANGE_M.get(preset, 60.0)
     for cid, o in res.outcomes.items():
         assert o.camera is not None and o.status != "failed", (cid, o.fit.get("reasons"))
         start = localisation_errors(truth, oracle_camera(truth, cid), max_dist_m=max_d)
         fitted = localisation_errors(truth, o.camera, max_dist_m=max_d)
+        if noisy_reference:
+            unc = o.fit["uncertainty"]
+            bound = dict(zip(unc["distance_m"], unc["p90_m"], strict=True))[60.0]
+            assert o.status != "ok" or fitted["rmse_m"] <= 1.05 * start["rmse_m"] + 0.02
+            assert fitted["p90_m"] <= bound, (cid, fitted, bound)
+            continue
         assert fitted["rmse_m"] <= 1.05 * start["rmse_m"] + 0.02, (cid, fitted, start)
         # and where the detector's bias makes the true camera a poor start, the fit must
         # reach what the true camera does on unbiased boxes (a fit that stays put fails)

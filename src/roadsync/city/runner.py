@@ -1,11 +1,13 @@
-"""A whole city in one run: one Dask task per camera, outputs per site, ``city.json``.
+"""A whole city in one run: one Dask task per camera and per radar or LiDAR of a site's
+``sensors:``, outputs per site, ``city.json``.
 
 ``sync_city`` reads the manifest and every site file (a bad one becomes that site's
 failure), takes from the result cache every camera whose inputs and settings are
 unchanged, and submits the others to Dask distributed: a ``LocalCluster`` of worker
 processes (one per core by default) or an existing scheduler. Each site's reference
-tracks are read once, by one task, and handed to its camera tasks. As soon as a site's
-last camera is in, the site is published with ``roadsync.sync.write_outputs`` into
+tracks are read once, by one task, and handed to its camera and sensor tasks (sensors
+are not cached: each run synchronises them). As soon as a site's last camera and
+sensor are in, the site is published with ``roadsync.sync.write_outputs`` into
 ``DIR/<site>/``, exactly as a single-site run writes it; ``DIR/city.json`` closes the run.
 Dask is imported here only, inside the function that opens the cluster.
 """
@@ -25,7 +27,12 @@ from typing import Any
 from roadsync.city.cache import ResultCache, camera_key
 from roadsync.city.manifest import City, SiteLoad, load_city, load_sites
 from roadsync.city.summary import write_city_json
-from roadsync.city.tasks import load_site_reference, peak_rss_mb, sync_one_camera
+from roadsync.city.tasks import (
+    load_site_reference,
+    peak_rss_mb,
+    sync_one_camera,
+    sync_one_sensor,
+)
 from roadsync.errors import RoadsyncError
 from roadsync.sync.common import CameraOutcome
 from roadsync.sync.config import SyncConfig
@@ -45,6 +52,8 @@ class SiteRun:
     load: SiteLoad
     outcomes: dict[str, CameraOutcome] = field(default_factory=dict)
     cached: set[str] = field(default_factory=set)
+    # radars and LiDARs of ``sensors:`` (id -> roadsync.sensors.SensorOutcome)
+    sensor_outcomes: dict[str, Any] = field(default_factory=dict)
     result: SiteSync | None = None
     paths: dict[str, Path] | None = None
     error: str | None = None  # why the site as a whole has no outputs
@@ -68,6 +77,11 @@ class CityRun:
     @property
     def cameras(self) -> int:
         return sum(len(s.load.site.cameras) for s in self.sites if s.load.site is not None)
+
+    @property
+    def sensors(self) -> int:
+        """Radars and LiDARs (``sensors:``) of the sites that could be read."""
+        return sum(len(s.load.site.sensors) for s in self.sites if s.load.site is not None)
 
 
 @contextmanager
@@ -147,11 +161,16 @@ class _Run:
                 srun.cached.add(entry.id)
                 self.run.cached += 1
                 on_done(srun.load.key, hit, True)
+            pending += len(site.sensors)  # never cached
         return pending
 
     def site_done(self, srun: SiteRun) -> bool:
         site = srun.load.site
-        return site is not None and len(srun.outcomes) == len(site.cameras)
+        return (
+            site is not None
+            and len(srun.outcomes) == len(site.cameras)
+            and len(srun.sensor_outcomes) == len(site.sensors)
+        )
 
     def publish(self, srun: SiteRun) -> None:
         """Write a finished site's outputs into DIR/<site>/ (write_outputs)."""
@@ -159,13 +178,16 @@ class _Run:
         assert site is not None
         ordered = {e.id: srun.outcomes[e.id] for e in site.cameras}
         seconds = sum(float(o.fit.get("seconds") or 0.0) for o in ordered.values())
-        result = SiteSync(site.name, self.cfg.method, ordered, seconds, self.run.workers)
+        sensors = {e.id: srun.sensor_outcomes[e.id] for e in site.sensors}
+        seconds += sum(float(o.fit.get("seconds") or 0.0) for o in sensors.values())
+        result = SiteSync(site.name, self.cfg.method, ordered, seconds, self.run.workers,
+                          sensors=sensors)  # fmt: skip
         result.extra["site_file"] = str(srun.load.file)
         result.extra["inputs"] = {k: str(v) for k, v in site.input_paths().items()}
         result.extra["city"] = {
             "name": self.run.city.name,
             "manifest": str(self.run.city.path),
-            "seconds": "the sum of the cameras' own seconds (one Dask task each)",
+            "seconds": "the sum of the cameras' and sensors' own seconds (one Dask task each)",
             "cached": sorted(srun.cached),
         }
         if self.opts["allow_outside_paths"]:
@@ -184,10 +206,11 @@ class _Run:
             srun.error = f"outputs not written: {exc.strerror or exc} ({exc.filename})"
 
 
-def _submit(client: Any, state: _Run) -> dict[Any, tuple[SiteRun, str]]:
-    """One task per site reading its reference tracks (only for sites with cameras left),
-    one task per camera left; returns each camera future's site and camera id."""
-    futures: dict[Any, tuple[SiteRun, str]] = {}
+def _submit(client: Any, state: _Run) -> dict[Any, tuple[SiteRun, str, str]]:
+    """One task per site reading its reference tracks (only for sites with cameras or
+    sensors left), one task per camera left and per radar or LiDAR; returns each
+    future's site, camera or sensor id, and kind ("camera", "radar", "lidar")."""
+    futures: dict[Any, tuple[SiteRun, str, str]] = {}
     opts = state.opts
     for srun in state.run.sites:
         site = srun.load.site
@@ -210,8 +233,30 @@ def _submit(client: Any, state: _Run) -> dict[Any, tuple[SiteRun, str]]:
                 opts["strict"],
                 key=f"camera-{key}",
             )
-            futures[fut] = (srun, entry.id)
+            futures[fut] = (srun, entry.id, "camera")
+        for sensor in site.sensors:
+            fut = client.submit(
+                sync_one_sensor, site, sensor, ref,
+                key=f"sensor-{srun.load.index}-{sensor.id}-{uuid.uuid4().hex}",
+            )  # fmt: skip
+            futures[fut] = (srun, sensor.id, sensor.kind)
     return futures
+
+
+def _sensor_outcome_of(fut: Any, entry_id: str, kind: str) -> tuple[Any, str | None]:
+    """A finished sensor future's outcome (``SensorOutcome``) and, as for a camera, why
+    it is not a result of the sensor's inputs where it is not."""
+    from roadsync.sensors import SensorOutcome
+
+    try:
+        return fut.result(), None
+    except RoadsyncError as exc:  # raised by the site's reference task
+        reason = f"reference tracks: {exc}"
+    except Exception as exc:  # KilledWorker, ...
+        log.warning("sensor %s: task failed (%s: %s)", entry_id, type(exc).__name__, exc)
+        reason = f"task failed ({type(exc).__name__}: {exc})"
+    fit = {"status": "failed", "reason": reason, "reasons": [reason]}
+    return SensorOutcome(entry_id, kind, None, fit), reason
 
 
 def _outcome_of(fut: Any, entry_id: str, method: str) -> tuple[CameraOutcome, str | None]:
@@ -228,14 +273,26 @@ def _outcome_of(fut: Any, entry_id: str, method: str) -> tuple[CameraOutcome, st
     return _failed(entry_id, reason, method), reason
 
 
-def _run_cluster(state: _Run, on_done: OnDone, pending: int) -> None:
+def _run_cluster(
+    state: _Run, on_done: OnDone, pending: int, on_sensor: Callable[[str], None]
+) -> None:
     from distributed import as_completed
 
     with open_client(state.opts["workers"], state.opts["scheduler"]) as client:
         state.run.workers = len(client.scheduler_info()["workers"])
         futures = _submit(client, state)
         for fut in as_completed(list(futures)):
-            srun, entry_id = futures.pop(fut)
+            srun, entry_id, kind = futures.pop(fut)
+            if kind != "camera":
+                sensor, trouble = _sensor_outcome_of(fut, entry_id, kind)
+                fut.release()
+                if trouble is not None and trouble.startswith("reference tracks"):
+                    srun.error = trouble
+                srun.sensor_outcomes[entry_id] = sensor
+                on_sensor(srun.load.key)
+                if state.site_done(srun) and srun.error is None:
+                    state.publish(srun)
+                continue
             outcome, trouble = _outcome_of(fut, entry_id, state.cfg.method)
             fut.release()
             if trouble is not None and trouble.startswith("reference tracks"):
@@ -294,8 +351,8 @@ def sync_city(
         strict=strict,
         allow_outside_paths=allow_outside_paths,
     )
-    with _progress(progress, run.cameras) as bar:
-        task = bar.add_task("synchronising the city's cameras", total=run.cameras)
+    with _progress(progress, run.cameras + run.sensors) as bar:
+        task = bar.add_task("synchronising the city's cameras", total=run.cameras + run.sensors)
 
         def done(site_key: str, outcome: CameraOutcome, cached: bool) -> None:
             bar.advance(task)
@@ -307,7 +364,7 @@ def sync_city(
             if state.site_done(srun):
                 state.publish(srun)
         if pending:
-            _run_cluster(state, done, pending)
+            _run_cluster(state, done, pending, lambda _site: bar.advance(task))
     run.seconds = time.perf_counter() - t0
     run.paths["city"] = write_city_json(run)
     return run

@@ -2,9 +2,10 @@
 
 Per site: its file, status (``ok``: every camera synchronised; ``partial``: some failed;
 ``failed``: none, or the site could not be read or written, with the ``reason``), its
-output folder and per sensor (cameras and reference sensors) the status, the key figures
-of the fit, the reason of a failure, whether the result came from the cache and the
-camera's diagnostics file.
+output folder and per sensor (cameras, radars and LiDARs of ``sensors:``, and reference
+sensors) the status, the key figures of the fit, the reason of a failure, whether the
+result came from the cache and the camera's diagnostics file. A site's status counts its
+cameras, radars and LiDARs alike.
 """
 
 from __future__ import annotations
@@ -47,6 +48,25 @@ def _camera(outcome: CameraOutcome, cached: bool, output: Path | None) -> dict[s
     }
 
 
+def _sensor(outcome: Any) -> dict[str, Any]:
+    """A radar's or LiDAR's entry (``roadsync.sensors.SensorOutcome``)."""
+    fit = outcome.fit
+    after = fit.get("after") or {}
+    sigma = fit.get("sigma") or {}
+    return {
+        "kind": outcome.kind,
+        "status": outcome.status,
+        "reason": _reason(fit),
+        "matched_vehicles": fit.get("matched_vehicles"),
+        "heading_deg": after.get("heading_deg"),
+        "time_offset_s": after.get("time_offset_s"),
+        "shift_m": fit.get("shift_m"),
+        "sigma_position_m": sigma.get("position_m"),
+        "seconds": fit.get("seconds"),
+        "cached": False,
+    }
+
+
 def _site(srun: SiteRun, out: Path) -> dict[str, Any]:
     site, paths = srun.load.site, srun.paths or {}
     sensors: dict[str, Any] = {}
@@ -69,15 +89,24 @@ def _site(srun: SiteRun, out: Path) -> dict[str, Any]:
                 continue
             output = paths.get(f"diagnostics/{entry.id}")
             sensors[entry.id] = _camera(outcome, entry.id in srun.cached, output)
+        for sensor in site.sensors:
+            done = srun.sensor_outcomes.get(sensor.id)
+            sensors[sensor.id] = (
+                _sensor(done) if done is not None
+                else {"kind": sensor.kind, "status": "failed",
+                      "reason": "not synchronised in this run"}
+            )  # fmt: skip
     cams = [v["status"] for v in sensors.values() if v["kind"] == "camera"]
     counts = {s: cams.count(s) for s in STATUSES}
-    if srun.error or site is None or not cams or counts["failed"] == len(cams):
+    others = [v["status"] for v in sensors.values() if v["kind"] in ("radar", "lidar")]
+    units = cams + others
+    if srun.error or site is None or not units or units.count("failed") == len(units):
         status = "failed"
     else:
-        status = "partial" if counts["failed"] else "ok"
+        status = "partial" if "failed" in units else "ok"
     reason = srun.load.error or srun.error
     if reason is None and status == "failed":
-        reason = "no camera was synchronised"
+        reason = "no camera or sensor was synchronised" if others else "no camera was synchronised"
     return {
         "name": site.name if site is not None else None,
         "site_file": str(srun.load.file),
@@ -85,6 +114,7 @@ def _site(srun: SiteRun, out: Path) -> dict[str, Any]:
         "reason": reason,
         "output": str(out / srun.load.key) if paths else None,
         "cameras": counts,
+        "radars_lidars": {s: others.count(s) for s in STATUSES},
         "sensors": sensors,
     }
 

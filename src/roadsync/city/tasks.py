@@ -1,4 +1,5 @@
-"""What a Dask worker runs: a site's reference tracks, and one camera's synchronisation.
+"""What a Dask worker runs: a site's reference tracks, one camera's synchronisation, and
+one radar's or LiDAR's (``sync_one_sensor``, as ``sync_site`` runs it).
 
 ``sync_one_camera`` wraps ``roadsync.sync.pipeline.sync_camera`` (the per-camera unit that
 ``sync_site`` runs in its process pool) with the start values that ``sync_site`` computes
@@ -19,12 +20,12 @@ from typing import Any
 import pandas as pd
 
 from roadsync.errors import RoadsyncError
-from roadsync.io.site import CameraEntry, Site
+from roadsync.io.site import CameraEntry, SensorEntry, Site
 from roadsync.sync import pipeline
 from roadsync.sync.common import CameraOutcome
 from roadsync.sync.config import SyncConfig
 
-__all__ = ["load_site_reference", "peak_rss_mb", "sync_one_camera"]
+__all__ = ["load_site_reference", "peak_rss_mb", "sync_one_camera", "sync_one_sensor"]
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +73,14 @@ def sync_one_camera(
         fit = {"status": "failed", "reason": f"{kind}{exc}", "method": cfg.method}
         return CameraOutcome(entry.id, None, {**fit, "seconds": time.perf_counter() - t0})
     return pipeline.sync_camera(site, entry, ref, cfg, detector=detector, strict=strict, **kwargs)
+
+
+def sync_one_sensor(site: Site, entry: SensorEntry, ref: pd.DataFrame) -> Any:
+    """Synchronise one radar or LiDAR of ``site`` (``sensors:``) against ``ref``
+    (``roadsync.sensors.sync_sensor``: never raises for the sensor's own trouble)."""
+    from roadsync.sensors import sync_sensor
+
+    return sync_sensor(site, entry, ref)
 
 
 def peak_rss_mb() -> float:

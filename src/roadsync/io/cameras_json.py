@@ -24,6 +24,7 @@ from roadsync.io.atomic import atomic_write
 __all__ = [
     "CalibratedCamera",
     "CamerasFile",
+    "calibrations_of",
     "read_cameras_file",
     "read_cameras_json",
     "write_cameras_json",
@@ -59,6 +60,10 @@ class CalibratedCamera:
     # the detector's systematic box offset (left, top, right, bottom edge moved out by
     # this share of the box's width or height), taken out before localising
     box_bias: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    # the span of site time this calibration is valid for (None: unbounded), for a camera
+    # that was moved or re-zoomed (the contract's ``valid_from``/``valid_to``)
+    valid_from: float | None = None
+    valid_to: float | None = None
 
     @property
     def fx(self) -> float:
@@ -121,6 +126,9 @@ class CalibratedCamera:
             "box_bias": list(self.box_bias),
             "fit": self.fit,
         }
+        for key in ("valid_from", "valid_to"):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
         return out
 
     @classmethod
@@ -196,6 +204,8 @@ class CalibratedCamera:
             road_slope_e=slope[0],
             road_slope_n=slope[1],
             box_bias=(bias[0], bias[1], bias[2], bias[3]),
+            valid_from=None if d.get("valid_from") is None else float(d["valid_from"]),
+            valid_to=None if d.get("valid_to") is None else float(d["valid_to"]),
         )
 
 
@@ -236,6 +246,8 @@ _NUMBERS = (
     ("cx", -1e6, 1e6, False, False),
     ("cy", -1e6, 1e6, False, False),
     ("time_offset_s", -1e6, 1e6, False, False),
+    ("valid_from", -1e10, 1e10, False, False),  # site clock: scenario seconds or UNIX time
+    ("valid_to", -1e10, 1e10, False, False),
 )
 
 
@@ -250,7 +262,7 @@ def _check_numbers(cam_id: str, d: dict[str, Any], file: str) -> None:
     """Every number of a camera's entry a finite number in its range, or an InputError
     naming the camera and the key."""
     for key, lo, hi, lo_open, hi_open in _NUMBERS:
-        if key not in d:
+        if key not in d or (key.startswith("valid_") and d[key] is None):
             continue
         v = d[key]
         ok = isinstance(v, int | float) and not isinstance(v, bool) and _finite(v)
@@ -357,6 +369,32 @@ def _objects(data: dict[str, Any], key: str, file: str, kind: type = dict) -> di
             f"expected an object of camera id -> {kind.__name__}", file=file, column=key
         )
     return dict(v)
+
+
+def calibrations_of(
+    cams: CamerasFile, camera_id: str, file: str = "<cameras.json>"
+) -> list[CalibratedCamera]:
+    """A camera's calibrations in time, by ``valid_from`` (None first), the current one
+    (``cameras``) last: the entries of ``history`` that a later calibration replaced at a
+    known time (``valid_to`` set, as ``roadsync monitor`` writes them). An entry that
+    ``sync`` kept because the camera failed a later run (``from_run``, open
+    ``valid_to``) is a record, not part of the timeline."""
+    out = []
+    for k, h in enumerate(cams.history.get(camera_id, [])):
+        if "from_run" in h or h.get("valid_to") is None:
+            continue
+        try:
+            out.append(CalibratedCamera.from_dict(camera_id, h, file))
+        except InputError as exc:
+            raise InputError(
+                f"history of {camera_id!r}, entry {k + 1}, {exc.column}: {exc.reason}",
+                file=file,
+                column="history",
+            ) from None
+    out.sort(key=lambda c: -math.inf if c.valid_from is None else c.valid_from)
+    if camera_id in cams.cameras:
+        out.append(cams.cameras[camera_id])
+    return out
 
 
 def read_cameras_json(path: str | Path) -> dict[str, CalibratedCamera]:

@@ -19,7 +19,7 @@ import logging
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -34,6 +34,7 @@ __all__ = [
     "InitialValues",
     "Intrinsics",
     "ReferenceEntry",
+    "SensorEntry",
     "Site",
     "Tolerance",
     "load_site",
@@ -43,7 +44,11 @@ log = logging.getLogger(__name__)
 
 MAX_SITE_BYTES = 1_000_000  # a site file of a hundred cameras is 30 kB
 MAX_SITE_NODES = 100_000  # values, aliases written out; a hundred cameras are ~5,000
-PATH_KEYS = {"reference": ("tracks",), "cameras": ("tracks", "video", "image")}
+PATH_KEYS = {
+    "reference": ("tracks",),
+    "cameras": ("tracks", "video", "image"),
+    "sensors": ("tracks",),
+}
 _T_LO, _T_HI = -366 * 86400.0, 4_102_444_800.0  # as the track files' timestamps
 
 
@@ -109,10 +114,19 @@ class Intrinsics(_Strict):
 
 
 class ReferenceEntry(_Strict):
-    """A sensor that already reports in the global frame (a georeferenced LiDAR...)."""
+    """A sensor that already reports in the global frame: ``kind`` ``lidar`` (a
+    georeferenced LiDAR, the default), ``gnss`` (probe vehicles reporting their own GNSS
+    fixes: few vehicles, 1-10 Hz, metres of noise) or ``radar`` (a georeferenced radar).
+    ``sigma_m`` (an extension of the contract, optional): the per-axis standard
+    deviation of its position error in metres, slow bias included, and ``bias_tau_s``
+    the time constant of that bias in seconds (defaults by kind:
+    :data:`roadsync.sync.reference_kind.DEFAULT_SIGMA_M`, ``DEFAULT_TAU_S``)."""
 
     id: str
     tracks: str
+    kind: Literal["lidar", "gnss", "radar"] = "lidar"
+    sigma_m: float | None = Field(default=None, gt=0, le=100)
+    bias_tau_s: float | None = Field(default=None, gt=0, le=86400)
 
 
 class CameraEntry(_Strict):
@@ -147,19 +161,54 @@ class CameraEntry(_Strict):
         return self
 
 
+class SensorEntry(_Strict):
+    """A radar, or a LiDAR that is not georeferenced (the contract's ``sensors:``): its
+    rough position and heading (boresight or x axis; absent = searched) from the
+    installer, and its track file (:mod:`roadsync.io.sensor_tracks`)."""
+
+    id: str
+    kind: Literal["radar", "lidar"]
+    lat: float = Field(ge=-90, le=90)
+    lon: float = Field(ge=-180, le=180)
+    heading_deg: float | None = None
+    tracks: str
+    # roadsync extension: the point on a vehicle the sensor reports: "surface" (a radar's
+    # nearest face, a LiDAR tracker's centre of the visible outline), "centre" (the
+    # footprint centre, as many trackers output) or "auto" (both fitted, the better kept)
+    reports: Literal["surface", "centre", "auto"] = "auto"
+
+    @field_validator("heading_deg")
+    @classmethod
+    def _wrap_heading(cls, v: float | None) -> float | None:
+        if v is not None and not math.isfinite(v):
+            raise ValueError("expected a finite heading in degrees")
+        return None if v is None else float(v) % 360.0
+
+
 class Site(_Strict):
-    """A whole site file; ``root`` is the folder that relative paths start from."""
+    """A whole site file; ``root`` is the folder that relative paths start from. A site
+    has at least one camera or one sensor."""
 
     name: str = "site"
     reference: list[ReferenceEntry] = Field(min_length=1)
-    cameras: list[CameraEntry] = Field(min_length=1)
+    cameras: list[CameraEntry] = Field(default_factory=list)
+    sensors: list[SensorEntry] = Field(default_factory=list)
     root: Path = Path(".")
+
+    @model_validator(mode="after")
+    def _something_to_sync(self) -> Site:
+        if not self.cameras and not self.sensors:
+            raise ValueError("a site needs at least one camera ('cameras:') or sensor ('sensors:')")
+        return self
 
     def duplicate_id(self) -> tuple[str, int, str] | None:
         """(section, index, id) of the first id that an earlier entry of the same section
-        already has (camera ids name outputs; reference ids prefix track ids)."""
-        for section in ("reference", "cameras"):
-            seen: set[str] = set()
+        already has (camera ids name outputs; reference ids prefix track ids); cameras and
+        sensors share one set of ids (both name what a run publishes)."""
+        seen: set[str] = set()
+        for section in ("reference", "cameras", "sensors"):
+            if section != "sensors":
+                seen = set()
             for k, entry in enumerate(getattr(self, section)):
                 if entry.id in seen:
                     return section, k, entry.id
@@ -320,7 +369,9 @@ def load_site(path: str | Path, *, allow_outside_paths: bool = False) -> Site:
         section, k, ident = dup
         loc = (section, k, "id")
         raise InputError(
-            f"id {ident!r} appears twice in '{section}'",
+            f"id {ident!r} appears twice in '{section}'"
+            if section != "sensors" or ident not in {c.id for c in site.cameras}
+            else f"id {ident!r} of a sensor is already a camera's (ids name the outputs)",
             file=str(p),
             row=_line_of(node, loc),
             column=_loc_str(loc),

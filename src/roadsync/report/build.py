@@ -105,7 +105,11 @@ def _camera_jobs(
 
 
 def build_report(
-    out_dir: str | Path, site_path: str | Path | None = None, *, progress: bool = True
+    out_dir: str | Path,
+    site_path: str | Path | None = None,
+    *,
+    progress: bool = True,
+    fused: str | Path | None = None,
 ) -> Path:
     """Write ``out_dir/report.html`` and the PNGs it shows in ``out_dir/report/``.
 
@@ -115,25 +119,43 @@ def build_report(
     what the outputs alone allow. Returns the path of report.html. On an output folder
     of ``roadsync sync`` (runs published through ``DIR/current``) the report is drawn into
     a new run, published in one step like any run (:mod:`roadsync.io.outputs`); a write
-    error (a full disk) fails the whole report.
+    error (a full disk) fails the whole report. ``fused``: the GeoParquet of ``roadsync
+    fuse``, drawn as a bird's-eye view of all vehicles and as a map page
+    (``report/map.html``, extra ``[fuse]``).
     """
     from roadsync.io.outputs import OutputFolder, is_managed
 
     if is_managed(out_dir):
         with OutputFolder(out_dir) as folder:
             folder.rebuild(
-                lambda stage: _build(stage, site_path, progress),
+                lambda stage: _build(stage, site_path, progress, fused),
                 keep=lambda name: name not in ("report.html", "report"),
             )
         return Path(out_dir) / "report.html"
-    return _build(Path(out_dir), site_path, progress)
+    return _build(Path(out_dir), site_path, progress, fused)
 
 
 # errors of a write (not of a figure's data): they fail the report, never a figure alone
 _WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO, errno.EROFS)
 
 
-def _build(out: Path, site_path: str | Path | None, progress: bool) -> Path:
+def _fused(view: SiteView, fused: str | Path, fig_dir: Path) -> dict[str, str]:
+    """The fused tracks' bird's-eye figure and map page (relative paths by kind)."""
+    from roadsync.fuse.map import write_map
+    from roadsync.fuse.sources import site_plane
+    from roadsync.fuse.write import read_fused
+    from roadsync.report import figures as F
+
+    df = read_fused(fused)
+    F.fused_birdseye(view, df, fig_dir / "fused.png")
+    cams = {c.id: c.calibrated for c in view.cameras if c.calibrated is not None}
+    write_map(fig_dir / "map.html", df, cams, site_plane(cams), f"{view.name}: fused tracks")
+    return {"birdseye": "report/fused.png", "map": "report/map.html"}
+
+
+def _build(
+    out: Path, site_path: str | Path | None, progress: bool, fused: str | Path | None = None
+) -> Path:
     fig_dir = out / "report"
     from roadsync.report.data import _read_json
 
@@ -171,8 +193,9 @@ def _build(out: Path, site_path: str | Path | None, progress: bool) -> Path:
                     _not_drawn(view, cam.id, kind, exc)
                     continue
                 figs[cam.id][kind] = f"report/{name}"
+        fused_figs = _fused(view, fused, fig_dir) if fused is not None else None
         page = out / "report.html"
         tmp = page.with_suffix(".html.tmp")
-        tmp.write_text(render_html(view, site_fig, figs), encoding="utf-8")
+        tmp.write_text(render_html(view, site_fig, figs, fused_figs), encoding="utf-8")
         tmp.replace(page)
     return page

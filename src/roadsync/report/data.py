@@ -268,6 +268,8 @@ def _site_plane(site: Site | None, cameras: dict[str, Any]) -> TangentPlane:
     else:
         lat = [c["lat"] for c in cameras.values()]
         lon = [c["lon"] for c in cameras.values()]
+    if not lat and site is not None and site.sensors:  # a site of radars/LiDARs only
+        lat, lon = [e.lat for e in site.sensors], [e.lon for e in site.sensors]
     if not lat:
         raise InputError("no camera position to anchor the site frame", file="cameras.json")
     return TangentPlane(float(np.mean(lat)), float(np.mean(lon)))

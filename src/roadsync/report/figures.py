@@ -27,6 +27,7 @@ __all__ = [
     "camera_birdseye",
     "camera_frame",
     "error_distance",
+    "fused_birdseye",
     "heading_estimate",
     "site_overview",
 ]
@@ -261,6 +262,41 @@ def camera_birdseye(view: SiteView, cam: CameraView, path: Path) -> Path:
         handles=handles, loc="lower center", ncol=4, frameon=False, bbox_to_anchor=(0.5, -0.04)
     )
     fig.suptitle(f"{cam.id}: bird's-eye view{outside}")
+    return _save(fig, path)
+
+
+FUSED_VIEW_M = 80.0  # the fused tracks' figure shows this far around the cameras
+
+
+def fused_birdseye(view: SiteView, fused: pd.DataFrame, path: Path) -> Path:
+    """The fused vehicle tracks (``roadsync fuse``: global_id, timestamp, lat, lon), one
+    colour per vehicle, with the cameras and their fields of view."""
+    en = view.site_en(fused["lat"].to_numpy(float), fused["lon"].to_numpy(float))
+    df = pd.DataFrame(
+        {
+            "track_id": fused["global_id"].to_numpy(),
+            "timestamp": fused["timestamp"].to_numpy(float),
+            "east_m": en[:, 0],
+            "north_m": en[:, 1],
+        }
+    )
+    cams = [c for c in view.cameras if c.calibrated is not None]
+    poles = [view.site_en(c.calibrated.lat, c.calibrated.lon)[None] for c in cams if c.calibrated]
+    pts = _en(df)
+    if poles:  # the view: where the cameras see (tracks go on far beyond, thinly seen)
+        near = np.min([np.hypot(*(pts - p[0]).T) for p in poles], axis=0) <= FUSED_VIEW_M
+        pts = pts[near] if near.any() else pts
+    limits = _limits([pts], poles, pad_m=10.0, pct=0.5)
+    fig, axes = _layout(limits, 1, width=10.0)
+    ax = axes[0]
+    colours = [to_rgba(f"C{i}") for i in range(10)]
+    for n, (_, g) in enumerate(df.groupby("track_id", sort=True)):
+        _tracks(ax, g, color=colours[n % 10], lw=0.9, alpha=0.9, zorder=3)
+    for cam in cams:
+        _draw_camera(ax, view, cam, cam.calibrated)
+    _map_axes(ax, view, limits)
+    ax.set_title(f"{df['track_id'].nunique()} vehicles (one colour each)")
+    fig.suptitle(f"{view.name}: fused vehicle tracks, all cameras")
     return _save(fig, path)
 
 

@@ -12,6 +12,8 @@ import numpy as np
 
 from roadsync import __version__
 from roadsync.report.data import CameraView, SiteView
+from roadsync.report.monitor import monitor_section
+from roadsync.report.sensors import sensors_section
 
 __all__ = ["parameter_rows", "render_html"]
 
@@ -216,8 +218,14 @@ def _summary(view: SiteView) -> str:
     return f'<div class="summary">{html}</div>'
 
 
-def render_html(view: SiteView, site_fig: str | None, figs: dict[str, dict[str, str]]) -> str:
-    """The page; ``figs`` maps camera id -> {figure kind: relative PNG path}."""
+def render_html(
+    view: SiteView,
+    site_fig: str | None,
+    figs: dict[str, dict[str, str]],
+    fused: dict[str, str] | None = None,
+) -> str:
+    """The page; ``figs`` maps camera id -> {figure kind: relative PNG path}; ``fused``
+    the fused tracks' figure (``birdseye``) and map page (``map``)."""
     lat0, lon0 = view.plane.lat0_deg, view.plane.lon0_deg
     now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
@@ -231,6 +239,8 @@ def render_html(view: SiteView, site_fig: str | None, figs: dict[str, dict[str, 
         + (f"; site file: {escape(str(view.site_file))}" if view.site_file else "")
         + ".</p>",
         _summary(view),
+        sensors_section(view.out_dir, view),  # radars and LiDARs (sensors.json), if any
+        monitor_section(view.out_dir),  # roadsync monitor's outputs (DIR/monitor/), if any
     ]
     if view.notes:
         parts.append(
@@ -241,6 +251,14 @@ def render_html(view: SiteView, site_fig: str | None, figs: dict[str, dict[str, 
             f"<figure>{_img(site_fig, 'site overview')}<figcaption>The whole site, "
             "before and after: LiDAR trajectories (grey) and each camera's localised "
             "trajectories, positions, headings and fields of view.</figcaption></figure>"
+        )
+    if fused:
+        parts.append(
+            f"<h2>Fused tracks</h2><figure>{_img(fused['birdseye'], 'fused tracks')}"
+            "<figcaption>Every camera's vehicles associated on the ground into one track "
+            "per vehicle (roadsync fuse), one colour per vehicle. "
+            f'<a href="{escape(fused["map"])}">Map page</a> (base map online, a plain grid '
+            "offline).</figcaption></figure>"
         )
     parts += [
         "<h2>Cameras</h2>",

@@ -12,6 +12,7 @@ import pandas as pd
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.geometry.geodesy import geodetic_from_enu
 from roadsync.sim.background import far_road_vehicles, parked_vehicles
+from roadsync.sim.probes import observe_probes
 from roadsync.sim.scenario import ScenarioConfig
 from roadsync.sim.sensors import observe_camera, observe_lidar
 from roadsync.sim.traffic import highway_routes, intersection_routes, simulate_traffic
@@ -41,6 +42,9 @@ class Scenario:
     camera_tracks: dict[str, pd.DataFrame]
     camera_ids: dict[str, pd.DataFrame]
     elapsed_s: float = 0.0
+    # with probes as the reference (config.probes): lidar_tracks / lidar_ids are theirs,
+    # and this their truth row by row (roadsync.sim.probes.observe_probes)
+    probe_truth: pd.DataFrame | None = None
 
     def camera(self, camera_id: str) -> PinholeCamera:
         """The true camera of ``camera_id`` in the site ENU frame, over the site's road."""
@@ -81,9 +85,15 @@ def simulate(config: ScenarioConfig) -> Scenario:
     )
     vehicles.insert(4, "lat", geo[:, 0])
     vehicles.insert(5, "lon", geo[:, 1])
-    lidar, lidar_ids = observe_lidar(
-        vehicles, config.lidar, config, np.random.default_rng([config.seed, 2])
-    )
+    probe_truth = None
+    if config.probes is None:
+        lidar, lidar_ids = observe_lidar(
+            vehicles, config.lidar, config, np.random.default_rng([config.seed, 2])
+        )
+    else:  # probe vehicles' GNSS as the reference (roadsync.sim.probes)
+        lidar, lidar_ids, probe_truth = observe_probes(
+            vehicles, config.probes, config, np.random.default_rng([config.seed, 12])
+        )
     tracks, ids = {}, {}
     for i, spec in enumerate(config.cameras):
         tracks[spec.id], ids[spec.id] = observe_camera(
@@ -99,4 +109,4 @@ def simulate(config: ScenarioConfig) -> Scenario:
         {k: len(v) for k, v in tracks.items()},
         elapsed,
     )
-    return Scenario(config, vehicles, lidar, lidar_ids, tracks, ids, elapsed)
+    return Scenario(config, vehicles, lidar, lidar_ids, tracks, ids, elapsed, probe_truth)

@@ -16,6 +16,17 @@ Clean scenes (the simulator's tracker is ideal but for pixel noise and rare id s
   so that the queues reach under the cameras and heavy vehicles stand cut by the image's
   bottom edge; the cameras' files have no ``class`` column (as MOTChallenge tracks).
 
+A sparse, noisy reference:
+
+* :func:`gnss_probes`: the default intersection with probe vehicles' GNSS instead of the
+  LiDAR (5 passes, 1 Hz, 2 m per axis with a slow bias; see :mod:`roadsync.sim.probes`).
+
+Other sensors (issue 15):
+
+* :func:`radar_intersection` (``radar``): the default intersection with two radars (one
+  without a heading in its site entry), a LiDAR that is not georeferenced and a radar
+  that sees nothing the reference sees (:mod:`roadsync.sim.radar`).
+
 Scenes as real trackers and real cameras make them:
 
 * :func:`real_tracker`: the intersection (turned 15 deg, 1920x1200 cameras) with parked
@@ -41,6 +52,7 @@ from typing import NamedTuple
 import numpy as np
 
 from roadsync.geometry.camera import focal_from_vfov
+from roadsync.sim.probes import ProbeSpec
 from roadsync.sim.scenario import (
     CameraSpec,
     FarRoad,
@@ -62,9 +74,11 @@ __all__ = [
     "class_free_intersection",
     "clock_offset_intersection",
     "default_intersection",
+    "gnss_probes",
     "highway",
     "long_focus_highway",
     "preset",
+    "radar_intersection",
     "real_tracker",
     "rotated_intersection",
     "scaled_distortion",
@@ -468,12 +482,34 @@ def sparse_long_focus(seed: int = 0) -> ScenarioConfig:
     )  # fmt: skip
 
 
+def gnss_probes(
+    seed: int = 0, passes: int = 5, rate_hz: float = 1.0, sigma_m: float = 2.0
+) -> ScenarioConfig:
+    """The default intersection with its LiDAR replaced by probe vehicles reporting their
+    own GNSS (roadsync.sim.probes): ``passes`` vehicles of the traffic, ``rate_hz``,
+    ``sigma_m`` per axis (80 % of the variance a bias with a 60 s time constant), heading
+    and speed from the receiver, one pass with an 8 s dropout near the centre."""
+    config = _intersection(seed, "intersection-gnss-probes")
+    return replace(config, probes=ProbeSpec(passes=passes, rate_hz=rate_hz, sigma_m=sigma_m))
+
+
+def radar_intersection(seed: int = 0) -> ScenarioConfig:
+    """The default intersection with two radars, a LiDAR that is not georeferenced and a
+    radar that sees nothing the reference sees (roadsync.sim.radar)."""
+    from roadsync.sim.radar import intersection_sensors
+
+    config = _intersection(seed, "intersection-radar")
+    return replace(config, sensors=intersection_sensors(seed))
+
+
 PRESETS: dict[str, Callable[[int], ScenarioConfig]] = {
     "class-free": class_free_intersection,
     "clock-offset": clock_offset_intersection,
     "default": default_intersection,
+    "gnss-probes": gnss_probes,
     "highway": highway,
     "long-focus": long_focus_highway,
+    "radar": radar_intersection,
     "real-tracker": real_tracker,
     "rotated": rotated_intersection,
     "sparse-long-focus": sparse_long_focus,

@@ -24,7 +24,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from roadsync.geometry.camera import PinholeCamera, vfov_from_focal
+from roadsync.sim.bump import CameraBump
 from roadsync.sim.lens import check_lens
+from roadsync.sim.probes import ProbeSpec
+from roadsync.sim.radar import SensorSpec
 
 __all__ = [
     "CameraSpec",
@@ -386,6 +389,11 @@ class ScenarioConfig:
     parking: ParkingSpec = field(default_factory=ParkingSpec)
     far_roads: tuple[FarRoad, ...] = ()
     tracker: TrackerSpec = field(default_factory=TrackerSpec)
+    # probe vehicles' GNSS as the reference instead of the LiDAR (roadsync.sim.probes)
+    probes: ProbeSpec | None = None
+    bumps: tuple[CameraBump, ...] = ()  # cameras moved or zoomed mid-scene (sim.bump)
+    # radars and LiDARs that are not georeferenced (roadsync.sim.radar)
+    sensors: tuple[SensorSpec, ...] = ()
 
     def __post_init__(self) -> None:
         if self.layout not in ("intersection", "highway"):
@@ -418,6 +426,9 @@ class ScenarioConfig:
             raise ValueError(f"cameras: expected unique ids, got {ids}")
         for spec in self.cameras:  # the road plane must leave every pole above the road
             self.true_camera(spec.id)
+        unknown = {b.camera_id for b in self.bumps} - set(ids)
+        if unknown:
+            raise ValueError(f"bumps: no camera {sorted(unknown)} (cameras: {ids})")
 
     @property
     def tilted(self) -> bool:

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.geometry.geodesy import geodetic_from_enu
+from roadsync.sim.bump import camera_segments
 from roadsync.sim.lens import project_through_lens
 from roadsync.sim.scenario import CameraSpec, LidarSpec, ScenarioConfig, TrackerSpec
 from roadsync.sim.tracker import (
@@ -330,6 +331,27 @@ def _visible(
     return rows[ok].reset_index(drop=True), clipped[ok], detected[ok], depth[ok]
 
 
+def _visible_bumped(
+    truth: pd.DataFrame, cam: PinholeCamera, spec: CameraSpec, config: ScenarioConfig
+) -> tuple[pd.DataFrame, FloatArray, FloatArray, FloatArray]:
+    """``_visible``, each span of time with the camera as its bumps left it
+    (:mod:`roadsync.sim.bump`); rows in the order of ``truth``."""
+    if not any(b.camera_id == spec.id for b in config.bumps) or truth.empty:
+        return _visible(truth, cam, spec, config)
+    t = truth["timestamp"].to_numpy(float)
+    parts = []
+    for t0, t1, seg in camera_segments(spec, config.bumps, float(t.min()), float(t.max())):
+        rows = truth[(t >= t0) & (t < t1)]
+        if len(rows):
+            parts.append(
+                _visible(rows, seg.camera(config.road_slope_e, config.road_slope_n), seg, config)
+            )
+    return (
+        pd.concat([p[0] for p in parts], ignore_index=True),
+        *(np.concatenate([p[k] for p in parts]) for k in (1, 2, 3)),  # type: ignore[return-value]
+    )
+
+
 def _keys(vehicle_id: IntArray, fragment: IntArray) -> IntArray:
     """One integer per (vehicle, fragment), in the order of the vehicle ids."""
     if not fragment.any():
@@ -347,7 +369,7 @@ def observe_camera(
     cam = spec.camera(config.road_slope_e, config.road_slope_n)
     tracker = config.tracker
     tracker_rng, fp_rng, bad_rng = rng.spawn(3)  # leaves rng's own draws as they were
-    rows, boxes, detected, depth = _visible(
+    rows, boxes, detected, depth = _visible_bumped(
         truth.sort_values(["timestamp", "vehicle_id"]), cam, spec, config
     )
     t = rows["timestamp"].to_numpy()

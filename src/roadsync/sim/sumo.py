@@ -144,9 +144,11 @@ def _vtypes(
     return "\n".join(lines), sizes
 
 
-def _run(cmd: list[str], home: Path, what: str) -> None:
+def _run(cmd: list[str], home: Path, what: str, cwd: Path) -> None:
+    """Run one of SUMO's programs in ``cwd`` (randomTrips writes its by-products, such as
+    ``routes.rou.xml``, into the working folder: never the user's)."""
     env = {**os.environ, "SUMO_HOME": str(home)}
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, cwd=cwd)
     if res.returncode != 0:
         tail = (res.stderr or res.stdout).strip()[-2000:]
         raise RuntimeError(f"SUMO {what} failed (exit {res.returncode}): {tail}")
@@ -171,6 +173,7 @@ def run_sumo(city: SumoCity, work: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     (timestamp from 0, vehicle_id, the footprint centre x/y, heading_deg, speed_mps,
     length_m, width_m, height_m, class)."""
     home = sumo_home()
+    work = Path(work).resolve()  # the programs run inside it: absolute paths
     work.mkdir(parents=True, exist_ok=True)
     net, trips, types, fcd = (work / n for n in ("net.xml", "trips.xml", "types.xml", "fcd.csv"))
     cols, rows = city.cols, city.rows
@@ -187,6 +190,7 @@ def run_sumo(city: SumoCity, work: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         ],
         home,
         "netgenerate",
+        work,
     )  # fmt: skip
     text, sizes = _vtypes(city.classes)
     types.write_text(text, encoding="utf-8")
@@ -203,6 +207,7 @@ def run_sumo(city: SumoCity, work: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         ],
         home,
         "randomTrips",
+        work,
     )  # fmt: skip
     _run(
         [
@@ -214,6 +219,7 @@ def run_sumo(city: SumoCity, work: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         ],
         home,
         "sumo",
+        work,
     )  # fmt: skip
     raw = pd.read_csv(fcd, sep=";", dtype={"vehicle_id": str, "vehicle_type": str})
     raw = raw.dropna(subset=["vehicle_id"])

@@ -13,6 +13,9 @@ Layout of ``out_dir``::
                               order (vehicle_id -1: a false positive; kind: moving, parked,
                               far, false_positive, degenerate)
     truth/lidar_ids.csv       track_id, vehicle_id
+    truth/probes.csv          with probe vehicles as the reference (``probes-1.csv``, kind
+                              gnss, instead of the LiDAR): their true positions, bias and
+                              error fix by fix (roadsync.sim.probes.observe_probes)
 
 Every file is written to a temporary name and renamed into place.
 """
@@ -34,6 +37,7 @@ import yaml
 
 from roadsync import __version__
 from roadsync.geometry.geodesy import geodetic_from_enu
+from roadsync.sim.bump import bumps_truth
 from roadsync.sim.generate import Scenario, simulate
 from roadsync.sim.presets import preset as preset_config
 from roadsync.sim.scenario import CameraSpec, ScenarioConfig
@@ -117,9 +121,18 @@ def _site(config: ScenarioConfig) -> dict[str, Any]:
         if spec.lab_calibrated:
             cameras[-1]["intrinsics"] = _intrinsics(spec)
     lidar = config.lidar
+    reference: dict[str, Any] = {"id": lidar.id, "tracks": f"{lidar.id}.csv"}
+    if config.probes is not None:
+        probes = config.probes  # the receivers' declared accuracy, as an installer gives it
+        reference = {
+            "id": probes.id,
+            "tracks": f"{probes.id}.csv",
+            "kind": "gnss",
+            "sigma_m": probes.sigma_m,
+        }
     return {
         "name": config.name,
-        "reference": [{"id": lidar.id, "tracks": f"{lidar.id}.csv"}],
+        "reference": [reference],
         "cameras": cameras,
     }
 
@@ -189,7 +202,7 @@ def _truth(scenario: Scenario) -> dict[str, Any]:
     config = scenario.config
     lidar = config.lidar
     lat, lon = _latlon(config, lidar.east_m, lidar.north_m)
-    settings = {k: v for k, v in asdict(config).items() if k not in ("cameras", "lidar")}
+    settings = {k: v for k, v in asdict(config).items() if k not in ("cameras", "lidar", "probes")}
     return {
         "roadsync": __version__,
         "scene": config.name,
@@ -207,7 +220,9 @@ def _truth(scenario: Scenario) -> dict[str, Any]:
         },
         "vehicles": _vehicle_counts(scenario),
         "cameras": {s.id: _camera_truth(config, s) for s in config.cameras},
-        "lidars": {lidar.id: {**asdict(lidar), "lat": lat, "lon": lon}},
+        **({"bumps": bumps_truth(config)} if config.bumps else {}),
+        "lidars": {} if config.probes else {lidar.id: {**asdict(lidar), "lat": lat, "lon": lon}},
+        "probes": asdict(config.probes) if config.probes else None,
         "config": settings,
     }
 
@@ -231,7 +246,10 @@ def write_site(scenario: Scenario, out_dir: str | os.PathLike[str]) -> Path:
     out = Path(out_dir)
     (out / "truth").mkdir(parents=True, exist_ok=True)
     config = scenario.config
-    _write_csv(scenario.lidar_tracks, out / f"{config.lidar.id}.csv")
+    ref_id = config.lidar.id if config.probes is None else config.probes.id
+    _write_csv(scenario.lidar_tracks, out / f"{ref_id}.csv")
+    if scenario.probe_truth is not None:
+        _write_csv(scenario.probe_truth, out / "truth" / "probes.csv")
     _write_csv(scenario.lidar_ids, out / "truth" / "lidar_ids.csv")
     for spec in config.cameras:
         _write_csv(scenario.camera_tracks[spec.id], out / f"{spec.id}.csv")
@@ -240,9 +258,14 @@ def write_site(scenario: Scenario, out_dir: str | os.PathLike[str]) -> Path:
         out / "truth" / "vehicles.parquet",
         lambda tmp: scenario.vehicles.to_parquet(tmp, index=False),
     )
-    _write_text(json.dumps(_truth(scenario), indent=2) + "\n", out / "truth" / "truth.json")
+    truth, site_doc = _truth(scenario), _site(config)
+    if config.sensors:  # radars and LiDARs that are not georeferenced (roadsync.sim.radar)
+        from roadsync.sim.radar import write_sensors
+
+        site_doc["sensors"], truth["sensors"] = write_sensors(scenario, out, _write_csv)
+    _write_text(json.dumps(truth, indent=2) + "\n", out / "truth" / "truth.json")
     site = out / "site.yaml"
-    _write_text(yaml.safe_dump(_site(config), sort_keys=False), site)
+    _write_text(yaml.safe_dump(site_doc, sort_keys=False), site)
     return site
 
 

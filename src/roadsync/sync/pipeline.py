@@ -56,6 +56,13 @@ class SiteSync:
     seconds: float
     jobs: int
     extra: dict[str, Any] = field(default_factory=dict)
+    # radars and LiDARs of ``sensors:`` (id -> roadsync.sensors.SensorOutcome)
+    sensors: dict[str, Any] = field(default_factory=dict)
+
+    def any_usable(self) -> bool:
+        """Whether some camera or sensor was synchronised (``ok`` or ``degraded``)."""
+        outcomes = [*self.outcomes.values(), *self.sensors.values()]
+        return any(o.status != "failed" for o in outcomes)
 
 
 def load_reference(site: Site) -> pd.DataFrame:
@@ -294,6 +301,11 @@ def sync_camera(
         rows = {"read": read.rows_read, "dropped": read.dropped}
         cam = read.tracks
         _check_time_overlap(site, entry, cam, ref, cfg)
+        # a reference other than a LiDAR (probe GNSS, radar): its tracks on the method's
+        # time grid and the configuration scaled to its rate and noise
+        from roadsync.sync.reference_kind import for_reference
+
+        ref, cfg, _ = for_reference(site, ref, cfg)
         if cfg.method == "paper":
             from roadsync.sync.paper_method import sync_camera_paper
 
@@ -335,7 +347,9 @@ def _check_time_overlap(
     t_ref = ref["timestamp"].to_numpy(float)
     lo, hi = cfg.bounds.time_offset_s
     c0, c1, r0, r1 = t_cam.min(), t_cam.max(), t_ref.min(), t_ref.max()
-    if c1 - hi < r0 or c0 - lo > r1:
+    # site time = camera time - offset: some offset in [lo, hi] overlaps the reference
+    # as long as c1 - lo >= r0 and c0 - hi <= r1
+    if c1 - lo < r0 or c0 - hi > r1:
         source = entry.tracks or entry.video or entry.id
         refs = ", ".join(str(r.tracks) for r in site.reference)
         raise InputError(
@@ -393,7 +407,12 @@ def sync_site(
                 if on_done:
                     on_done(out)
     ordered = {e.id: outcomes[e.id] for e in site.cameras}
-    return SiteSync(site.name, cfg.method, ordered, time.perf_counter() - t0, jobs)
+    sensors: dict[str, Any] = {}
+    if site.sensors:  # radars and LiDARs that are not georeferenced (roadsync.sensors)
+        from roadsync.sensors import sync_sensors
+
+        sensors = sync_sensors(site, ref)
+    return SiteSync(site.name, cfg.method, ordered, time.perf_counter() - t0, jobs, sensors=sensors)
 
 
 def metrics_of(result: SiteSync) -> dict[str, Any]:
@@ -428,7 +447,24 @@ def metrics_of(result: SiteSync) -> dict[str, Any]:
         "jobs": result.jobs,
         "cameras": cams,
         "summary": {s: statuses.count(s) for s in ("ok", "degraded", "failed")},
+        **_sensor_metrics(result),
         **result.extra,
+    }
+
+
+def _sensor_metrics(result: SiteSync) -> dict[str, Any]:
+    """metrics.json's ``sensors`` (per sensor its fit's figures) and their summary."""
+    if not result.sensors:
+        return {}
+    keys = ("status", "reason", "reasons", "matched_vehicles", "rows", "robust_sigma",
+            "sigma", "shift_m", "seconds", "input_rows")  # fmt: skip
+    statuses = [o.status for o in result.sensors.values()]
+    return {
+        "sensors": {
+            sid: {"kind": o.kind, **{k: o.fit[k] for k in keys if k in o.fit}}
+            for sid, o in result.sensors.items()
+        },
+        "sensor_summary": {s: statuses.count(s) for s in ("ok", "degraded", "failed")},
     }
 
 
@@ -504,6 +540,11 @@ def _write_run(
     names["metrics"] = Path("metrics.json")
     write_cameras_json(stage / "cameras.json", result.site, usable, failed, history)  # type: ignore[arg-type]
     names["cameras"] = Path("cameras.json")
+    if result.sensors:  # the contract's sensors.json, in the same run
+        from roadsync.sensors import write_sensors_json
+
+        write_sensors_json(stage / "sensors.json", result.site, result.sensors)
+        names["sensors"] = Path("sensors.json")
     return names
 
 
@@ -562,7 +603,7 @@ def write_outputs(
             raise
         any_usable = any(
             o.camera is not None and o.status != "failed" for o in result.outcomes.values()
-        )
+        ) or any(o.status != "failed" for o in result.sensors.values())
         run = folder.publish(stage, make_current=any_usable or previous is None)
     finally:
         if not held:
