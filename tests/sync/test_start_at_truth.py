@@ -45,8 +45,14 @@ def _at_truth(site_file: Path) -> Path:
     return site_file
 
 
+# `radar` is the default intersection's cameras with radars and a LiDAR beside them: its
+# cameras are the `default` case again, its sensors' start at the truth is tested in
+# tests/sensors (never worse with the range terms than without, from the true pose)
+CAMERA_PRESETS = sorted(set(PRESETS) - {"radar"})
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("preset", CAMERA_PRESETS)
 def test_never_worse_than_a_true_start(preset: str, tmp_path: Path) -> None:
     site_file = _at_truth(simulate_to(tmp_path, preset=preset, seed=2, duration_s=90.0))
     truth = Truth(site_file.parent)
