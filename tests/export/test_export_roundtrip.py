@@ -321,12 +321,11 @@ def test_openlabel_conventions_round_trip(sync_dir: Path, tmp_path: Path, conven
     assert check_readback(site, read_openlabel(out, other))["max_reprojection_px"] > 10.0
 
 
+@pytest.mark.skipif(not TUMTRAF_LABELS.exists(), reason="shared/data/tumtraf is absent")
 def test_read_openlabel_projects_the_real_tumtraf_cuboids() -> None:
     """The real TUMTraf label file, read by read_openlabel: its cuboids (LiDAR frame)
     land where the dataset's own projection matrices put them (K @ pose_wrt_parent, and
     for south1 the calibration file's projection_matrix_into_..., the same numbers)."""
-    if not TUMTRAF_LABELS.exists():
-        pytest.skip("no TUMTraf data")
     back = read_openlabel(TUMTRAF_LABELS)
     ol = json.loads(TUMTRAF_LABELS.read_text())["openlabel"]
     css = ol["coordinate_systems"]

@@ -38,15 +38,25 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"root": root, "cameras": out["cameras"], "site": live}
 
 
-@pytest.mark.slow
-def test_a_turned_camera_is_found_and_resynchronised(scene: dict[str, Path]) -> None:
+@pytest.fixture(scope="module")
+def monitored(scene: dict[str, Path]) -> tuple[Path, str, int]:
+    """``roadsync monitor`` run once over the live scene: (its out folder, its output,
+    exit code), for every test of it (none depends on another's having run)."""
     out = scene["root"] / "mon"
     res = CliRunner().invoke(
         app,
         ["monitor", str(scene["site"]), "--cameras", str(scene["cameras"]), "--out", str(out),
          "--refit-s", "120", "--window-s", "240", "--learn", "100"],
     )  # fmt: skip
-    assert res.exit_code == 0, res.output
+    return out, res.output, res.exit_code
+
+
+@pytest.mark.slow
+def test_a_turned_camera_is_found_and_resynchronised(
+    scene: dict[str, Path], monitored: tuple[Path, str, int]
+) -> None:
+    out, output, code = monitored
+    assert code == 0, output
     alerts = [json.loads(x) for x in (out / "alerts.jsonl").read_text().splitlines()]
     assert {a["camera"] for a in alerts} == {"cam-north"}  # no false alarm on cam-east
     found, done = alerts[0], alerts[-1]
@@ -72,10 +82,11 @@ def test_a_turned_camera_is_found_and_resynchronised(scene: dict[str, Path]) -> 
 
 
 @pytest.mark.slow
-def test_localize_across_the_change_uses_each_calibration(scene: dict[str, Path]) -> None:
-    out = scene["root"] / "mon"
-    if not (out / "cameras.json").exists():
-        pytest.skip("needs the monitor run above")
+def test_localize_across_the_change_uses_each_calibration(
+    scene: dict[str, Path], monitored: tuple[Path, str, int]
+) -> None:
+    out, output, code = monitored
+    assert code == 0, output
     cams = read_cameras_file(out / "cameras.json")
     _, new = calibrations_of(cams, "cam-north")
     truth_dir = scene["site"].parent

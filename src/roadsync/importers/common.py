@@ -29,6 +29,7 @@ from roadsync.errors import InputError, RoadsyncError
 from roadsync.export.common import write_folder
 from roadsync.geometry.camera import angles_from_rotation
 from roadsync.io.cameras_json import CalibratedCamera, write_cameras_json
+from roadsync.io.tracks import REFERENCE_COLUMNS, REFERENCE_OPTIONAL
 
 __all__ = [
     "CameraTruth",
@@ -160,6 +161,14 @@ class Labels:
 
     rows: pd.DataFrame
 
+    COLUMNS = ("timestamp", "track_id", "x", "y", "z", "qx", "qy", "qz", "qw",
+               "length_m", "width_m", "height_m", "class")  # fmt: skip
+
+    @classmethod
+    def from_records(cls, records: list[Any]) -> Labels:
+        """Labels from rows (dicts or tuples) of :attr:`COLUMNS`."""
+        return cls(pd.DataFrame(records, columns=list(cls.COLUMNS)))
+
 
 def cuboid_corners(rows: pd.DataFrame) -> FloatArray:
     """The 8 corners (n, 8, 3) of each labelled box, in the labels' frame."""
@@ -180,21 +189,8 @@ def reference_rows(labels: Labels, to_frame: FloatArray, georef: Georef) -> pd.D
     size, class. ``to_frame``: 4 x 4 from the labels' frame into the georeferenced one."""
     r = labels.rows.reset_index(drop=True)
     if r.empty:
-        return pd.DataFrame(
-            columns=[
-                "timestamp",
-                "track_id",
-                "lat",
-                "lon",
-                "heading_deg",
-                "speed_mps",
-                "length_m",
-                "width_m",
-                "height_m",
-                "class",
-                "alt_m",
-            ]
-        )
+        # the contract's reference columns (io.tracks), with every optional one written
+        return pd.DataFrame(columns=[*REFERENCE_COLUMNS, *REFERENCE_OPTIONAL[:3], "class", "alt_m"])
     rot = Rotation.from_quat(r[["qx", "qy", "qz", "qw"]].to_numpy(float)).as_matrix()
     up = rot[:, :, 2]
     centre = r[["x", "y", "z"]].to_numpy(float) - 0.5 * r["height_m"].to_numpy(float)[:, None] * up

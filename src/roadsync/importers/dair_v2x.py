@@ -229,26 +229,7 @@ def import_dair_v2x(
     k, dist, w, h, r, tr, v2w, kfile = calib
     if not (w and h):
         raise InputError("expected the image's width and height", file=str(kfile), column="width")
-    labels = Labels(
-        pd.DataFrame(
-            rows,
-            columns=[
-                "timestamp",
-                "track_id",
-                "x",
-                "y",
-                "z",
-                "qx",
-                "qy",
-                "qz",
-                "qw",
-                "length_m",
-                "width_m",
-                "height_m",
-                "class",
-            ],
-        )
-    )
+    labels = Labels.from_records(rows)
     if labels.rows.empty:
         raise InputError("the labels hold no vehicle", file=file)
     to_world = np.eye(4)

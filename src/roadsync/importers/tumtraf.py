@@ -206,26 +206,7 @@ def read_tumtraf_labels(
                             "class": cls,
                         }
                     )
-    labels = Labels(
-        pd.DataFrame(
-            rows,
-            columns=[
-                "timestamp",
-                "track_id",
-                "x",
-                "y",
-                "z",
-                "qx",
-                "qy",
-                "qz",
-                "qw",
-                "length_m",
-                "width_m",
-                "height_m",
-                "class",
-            ],
-        )
-    )
+    labels = Labels.from_records(rows)
     two_d = {
         c: pd.DataFrame(v).sort_values(["timestamp", "track_id"]).reset_index(drop=True)
         for c, v in boxes.items()
