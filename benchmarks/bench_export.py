@@ -76,6 +76,8 @@ def _exports(folder: Path, tmp: Path) -> dict[str, Any]:
                 "max_RtR_minus_I": check["max_RtR_minus_I"],
                 "max_det_error": check["max_det_error"],
                 "max_reprojection_px": check["max_reprojection_px"],
+                "max_reprojection_road_px": check["max_reprojection_road_px"],
+                "max_reprojection_above_road_px": check["max_reprojection_above_road_px"],
                 "points": sum(c["points"] for c in check["cameras"].values()),
                 "cameras": len(check["cameras"]),
             }

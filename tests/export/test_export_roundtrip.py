@@ -144,6 +144,42 @@ def test_round_trip(sync_dir: Path, tmp_path: Path, fmt: str, frame: str) -> Non
         assert sensor["max_pose_difference"] < 1e-9
 
 
+EARTH_RADIUS_M = 6.371e6
+
+
+def test_utm_road_points_are_exact_but_for_the_earths_curvature(
+    sync_dir: Path, tmp_path: Path
+) -> None:
+    """UTM draws the road k times its size and keeps heights; the export scales each
+    camera's height above the road by k too, so that a point on the road projects as
+    roadsync projects it but for the earth's curvature under the view (the road falls
+    d^2 / 2R below the tangent plane: an angle of at most d / 2R at distance d). Without
+    that scaling a road point 10 m away would be 0.08 px off here (k = 1.00007)."""
+    site = load_export_site(sync_dir, "utm")
+    out = tmp_path / "utm.json"
+    export_site(site, "openlabel", out)
+    back = read_export("openlabel", out)
+    for cid, cam in site.cameras.items():
+        pin = cam.pinhole()
+        pts = site_points(site, cam)
+        road = np.abs(pts[:, 2] - pin.road_z(pts[:, 0], pts[:, 1])) < 1e-9
+        assert road.sum() > 50
+        pts = pts[road]
+        err = np.hypot(
+            *(
+                back.cameras[cid].project(site.local_to_map(cam.lat, cam.lon, pts))
+                - pin.project(pts)
+            ).T
+        )
+        d = np.hypot(*(pts[:, :2] - pin.centre_enu[:2]).T)
+        bound = 2.0 * cam.focal_px * d / (2.0 * EARTH_RADIUS_M) + 1e-6
+        assert (err <= bound).all(), (cid, float((err / bound).max()))
+        k = site.frame.factors(cam.lat, cam.lon)["point_scale_factor"]
+        anchor = site.local_to_map(cam.lat, cam.lon, np.zeros(3))
+        centre = site.camera_pose(cam).centre
+        assert centre[2] - anchor[2] == pytest.approx(k * pin.centre_enu[2], abs=1e-6)
+
+
 def test_matched_points_are_the_reference_vehicles(sync_dir: Path) -> None:
     site = load_export_site(sync_dir)
     pts = matched_points(site, site.cameras["cam-a"])

@@ -8,10 +8,12 @@
   cameras' positions) and ``alt_m``; the camera's own ENU frame goes into it exactly
   (pymap3d through ECEF: a rigid transform, no approximation);
 - ``utm``: the UTM zone of the origin's longitude (pyproj, EPSG:326zz / 327zz, heights
-  ellipsoidal). UTM is a conformal map projection, not a rigid frame: the camera's centre
-  goes through pyproj exactly and its rotation turns by the grid convergence at the
-  camera; what is left is the projection's scale (0.9996-1.0010) and the earth's
-  curvature over the view, reported by the round trip (``roundtrip.py``), not hidden.
+  ellipsoidal). UTM is a conformal map projection, not a rigid frame: the camera's
+  position goes through pyproj exactly, its height above its anchor is scaled by the
+  grid's point scale factor k (as the grid scales the road) and its rotation turns by
+  the grid convergence at the camera; road points then project as in the camera's own
+  frame but for the earth's curvature over the view, points above the road keep
+  (k - 1) x their height: reported by the round trip (``roundtrip.py``), not hidden.
 
 Every camera's anchor is at ``alt_m`` (the contract's cameras.json has no altitude: the
 road surface under the camera is the datum; give the site's ellipsoidal road height with
@@ -254,6 +256,19 @@ class ExportSite:
     def _pose(self, r_enu: FloatArray, centre_enu: FloatArray, lat: float, lon: float) -> Pose:
         q = self.frame.rotation_from_local(lat, lon, self.alt_m)
         centre = self.frame.from_local(centre_enu, lat, lon, self.alt_m)
+        if self.frame.kind == "utm":
+            # the grid draws the road k times its size (the point scale factor) and keeps
+            # heights: seen from a pose in the grid, the road would look k times wider
+            # than the pole is tall. The sensor's height above its anchor (the road) is
+            # scaled by k too, so that about the road the grid is the ENU frame scaled
+            # (which no projection sees): road points project as roadsync projects them
+            # (what is left is the earth's curvature and the change of k and of the
+            # convergence over the view); the height is off by (k - 1) x the height,
+            # millimetres (``georeference`` gives k at each sensor)
+            k = self.frame.factors(lat, lon)["point_scale_factor"]
+            anchor = self.frame.from_local(np.zeros(3), lat, lon, self.alt_m)
+            centre = centre.copy()
+            centre[2] = anchor[2] + k * (centre[2] - anchor[2])
         r = r_enu @ q.T
         r = _orthonormal(r)
         return Pose(R=r, t=-r @ centre)

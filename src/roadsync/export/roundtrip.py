@@ -105,14 +105,20 @@ def check_readback(
     for cid, cam in site.cameras.items():
         ex = back.cameras[cid]
         pts = points[cid] if points and cid in points else site_points(site, cam)
-        mine = cam.pinhole().project(pts)
+        pin = cam.pinhole()
+        mine = pin.project(pts)
         theirs = ex.project(site.local_to_map(cam.lat, cam.lon, pts))
         ortho, det = rotation_errors(ex.R)
+        diff = np.abs(theirs - mine).max(axis=1) if len(pts) else np.zeros(0)
+        road = np.abs(pts[:, 2] - pin.road_z(pts[:, 0], pts[:, 1])) < 1e-6
         out["cameras"][cid] = {
             "points": len(pts),
             "max_RtR_minus_I": ortho,
             "det_error": det,
-            "max_reprojection_px": float(np.abs(theirs - mine).max()) if len(pts) else None,
+            "max_reprojection_px": float(diff.max()) if len(pts) else None,
+            # on the road (footprints, the grid) and above it (roofs): UTM keeps heights
+            "max_reprojection_road_px": float(diff[road].max()) if road.any() else None,
+            "max_reprojection_above_road_px": float(diff[~road].max()) if (~road).any() else None,
             "size_ok": (ex.width, ex.height) == (cam.width, cam.height),
         }
     for sid, s in site.sensors.items():
@@ -136,6 +142,9 @@ def check_readback(
     out["max_RtR_minus_I"] = max(c["max_RtR_minus_I"] for c in cams)
     out["max_det_error"] = max(c["det_error"] for c in cams)
     out["max_reprojection_px"] = max(reproj) if reproj else None
+    for key in ("max_reprojection_road_px", "max_reprojection_above_road_px"):
+        part = [c[key] for c in out["cameras"].values() if c[key] is not None]
+        out[key] = max(part) if part else None
     return out
 
 
