@@ -22,12 +22,17 @@ each method's estimate and error, and the equivariance figures:
   (pitch and roll stay).
 
 Targets (issue 13): pitch and roll within 2 deg of truth, vfov within 15 %; roll moves
-by the rotation within 1.5 deg; focal ratio 2 within 15 % where determined.
+by the rotation within 1.5 deg; focal ratio 2 within 15 % where determined. An estimate
+refused as contested (``refused``: the fitted camera explains under half the line
+support) counts as neither met nor wrong; ``zoom_2x`` also gives the pitch's move over
+both sigmas. ``geometric_undistorted`` is a diagnostic (the frame undistorted with the
+dataset's own lens first), not the method.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -101,6 +106,9 @@ def summary(est: Any) -> dict[str, Any]:
         "vfov_sigma_deg",
         "focal_sigma_px",
         "focal_status",
+        "status",
+        "explained_share",
+        "vertical_disagreement_deg",
     )
     out = {k: getattr(est, k, None) for k in keys}
     return {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}
@@ -127,6 +135,8 @@ def equivariance(
     out: dict[str, Any] = {"estimate": summary(est)}
     if base.pitch_deg is None or est.pitch_deg is None:
         out["note"] = "no estimate"
+        out["reason"] = getattr(est, "reason", "")
+        out["refused"] = getattr(est, "status", "") == "failed"
         return out
     if name.startswith("rotate"):
         expected = -float(name.split("_")[1])  # cv2 + = counter-clockwise = roll down
@@ -150,6 +160,10 @@ def equivariance(
             out["ok"] = abs(out["moved_deg_at_focal"]) <= 1.0
     else:
         out["pitch_moved_deg"] = round(est.pitch_deg - base.pitch_deg, 3)
+        # the zoom keeps the pitch: its move against both sigmas (a wrong pitch with a
+        # small sigma shows here even where the focal is undetermined)
+        both = math.hypot(base.pitch_sigma_deg, est.pitch_sigma_deg)
+        out["pitch_moved_over_sigma"] = round(out["pitch_moved_deg"] / both, 2)
         if base.focal_px is None or est.focal_px is None:
             out.update(note="focal undetermined", ok=None)
         else:
@@ -192,6 +206,7 @@ def run_frame(image: Path, calib: Path, with_network: bool) -> dict[str, Any]:
         for k in ("pitch", "roll")
         if base.pitch_deg is not None
     }
+    row["geometric_undistorted"] = undistorted(rgb, calib, truth)
     for name, (img, offset) in transforms(rgb).items():
         t1 = time.perf_counter()
         est = estimate_geometric(img)
@@ -213,6 +228,17 @@ def run_frame(image: Path, calib: Path, with_network: bool) -> dict[str, Any]:
                 rolls[name] = round(network_estimate(img).roll_deg - net.roll_deg, 3)
         row["network"]["roll_moved_deg"] = rolls
     return row
+
+
+def undistorted(rgb: np.ndarray, calib: Path, truth: dict[str, float]) -> dict[str, Any]:
+    """A diagnostic, not the method: the frame undistorted with the dataset's own lens
+    (``dist_coefficients``, ``intrinsic_camera_matrix``; principal point from K), to see
+    how much of the error the pinhole model's missing lens explains."""
+    cam = json.loads(calib.read_text(encoding="utf-8"))
+    k = np.asarray(cam["intrinsic_camera_matrix"], float)
+    und = cv2.undistort(rgb, k, np.asarray(cam["dist_coefficients"], float))
+    est = estimate_geometric(und, principal_point_px=(float(k[0, 2]), float(k[1, 2])))
+    return {"estimate": summary(est), "error": errors(est, truth)}
 
 
 def _within(err: dict[str, Any]) -> dict[str, bool | None]:
@@ -245,7 +271,14 @@ def main() -> None:
         "targets": {
             "accuracy_met": f"{sum(v is True for v in within)} of {len(within)}",
             "equivariance_met": f"{sum(c is True for c in checks)} of {len(checks)} "
-            f"({sum(c is None for c in checks)} undetermined)",
+            f"({sum(c is None for c in checks)} undetermined or refused, "
+            f"{sum(c is False for c in checks)} wrong)",
+            "refused": [
+                f"{name[:24]} {t}"
+                for name, f in frames.items()
+                for t, e in f["equivariance"].items()
+                if e.get("refused")
+            ],
         },
         "notes": [
             "the 1651673053 and 1651673069 frames carry drawn labels (boxes, text, LiDAR "
@@ -256,11 +289,24 @@ def main() -> None:
             "sigmas are 1-sigma: fit, bootstrap over segments, leave-one-direction-out; "
             "error_over_sigma shows they miss the systematic errors (lens distortion, drawn "
             "labels, road slope): the real errors are several sigmas",
-            "targets not met: south1 pitch (-2.06 deg); crop_top on every frame (the horizon "
-            "row moves 2.1-4.2 deg once the top quarter, with most posts, is gone); zoom_2x "
-            "leaves the focal undetermined on the two labelled frames, and there the pitch "
-            "is 18-19 deg off with a sigma under 1 deg (the centre crop has too few posts: "
-            "a wrong vertical point is taken)",
+            "hypotheses: the strongest (vertical, horizontal) pairs are fitted in turn and "
+            "the first whose fitted vertical stays within 3 deg of its posts' own vertical "
+            "point is kept (crop_top on south2: the first fit had bent the vertical 14 deg "
+            "away from the posts, to a horizon tilted by two wrong horizontal points)",
+            "refused (status failed, reason 'contested'): the fitted camera explains under "
+            "half the line support of all vanishing points; on the labelled frames' zoom_2x "
+            "the drawn overlays (2D boxes, label stems: exactly image-vertical and "
+            "-horizontal lines) make a level-camera hypothesis while the road's own lines "
+            "disagree; on their crop_top the best camera leaves most line families unexplained "
+            "(south1: its posts' vertical point is not among the candidates once the top is "
+            "cut); explained_share gives each margin (the base frames 0.66-0.86)",
+            "pitch and roll sigmas include, in quadrature, the angle between the fitted "
+            "vertical and the posts' own vertical point (vertical_disagreement_deg)",
+            "target not met: south1 pitch (-2.06 deg); there the fitted vertical is 0.2 deg "
+            "from the posts' own point and the focal within 1 %, so the posts and the horizon "
+            "agree on the low pitch; the lens is part of the cause: undistorted with the "
+            "dataset's own lens (geometric_undistorted, a diagnostic: the method assumes no "
+            "lens) its pitch error is about half, while south2's grows",
         ],
     }
     print(f"wrote {write_result('calib_geometric', result)}")

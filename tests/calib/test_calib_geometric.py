@@ -217,34 +217,83 @@ def test_cutting_the_bottom_keeps_the_horizon_row(real, name: str) -> None:  # t
     assert abs(math.degrees(math.atan(moved / base.focal_px))) <= 1.0
 
 
-@needs_tumtraf
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 13 target not met: without the top quarter (most posts) the horizon moves "
-    "2.1 deg on the south2 frame (2.5 and 4.2 deg on the others, bench_calib_geometric)",
-)
-def test_cutting_the_top_keeps_the_horizon_row(real) -> None:  # type: ignore[no-untyped-def]
-    rgb, base, _ = real["south2"]
+def _crop_top(rgb: np.ndarray) -> tuple[np.ndarray, int]:
     q = rgb.shape[0] // 4
-    est = estimate_geometric(np.ascontiguousarray(rgb[q:]))
-    moved = _centre_horizon_row(est) + q - _centre_horizon_row(base)
+    return np.ascontiguousarray(rgb[q:]), q
+
+
+def _zoom(rgb: np.ndarray) -> np.ndarray:
+    h, w = rgb.shape[:2]
+    crop = rgb[h // 4 : h // 4 + h // 2, w // 4 : w // 4 + w // 2]
+    return np.ascontiguousarray(cv2.resize(crop, (w, h), interpolation=cv2.INTER_CUBIC))
+
+
+@pytest.fixture(scope="module")
+def cut_and_zoomed(real):  # type: ignore[no-untyped-def]
+    """Each real frame without its top quarter, and its centre half zoomed 2x."""
+    return {
+        name: (estimate_geometric(_crop_top(rgb)[0]), estimate_geometric(_zoom(rgb)))
+        for name, (rgb, _, _) in real.items()
+    }
+
+
+def _refused(est: GeometricEstimate) -> bool:
+    return est.status == "failed" and est.pitch_deg is None and "contested" in est.reason
+
+
+@needs_tumtraf
+@pytest.mark.parametrize("name", list(FRAMES))
+def test_cutting_the_top_keeps_the_horizon_row_or_refuses(real, cut_and_zoomed, name: str) -> None:  # type: ignore[no-untyped-def]
+    """Without the top quarter (most posts) the horizon row, in the original's pixels,
+    stays within 1 deg, or the estimate is refused as contested; never a moved horizon.
+    south2 answers (its first hypothesis bent the vertical 14 deg off its posts and is
+    passed over); the two labelled frames are refused (bench_calib_geometric)."""
+    rgb, base, _ = real[name]
+    est = cut_and_zoomed[name][0]
+    if name == "south2":
+        assert est.status == "ok"
+    if _refused(est):
+        assert est.explained_share is not None and est.explained_share < 0.5
+        return
+    moved = _centre_horizon_row(est) + _crop_top(rgb)[1] - _centre_horizon_row(base)
     assert abs(math.degrees(math.atan(moved / base.focal_px))) <= 1.0
 
 
 @needs_tumtraf
-def test_zoom_doubles_the_focal(real) -> None:  # type: ignore[no-untyped-def]
-    """The centre half upscaled 2x: focal 2x within 15 % where determined (south2; the
-    other two frames' centre crops leave it undetermined, checked to say so)."""
-    for name in FRAMES:
-        rgb, base, _ = real[name]
-        h, w = rgb.shape[:2]
-        crop = rgb[h // 4 : h // 4 + h // 2, w // 4 : w // 4 + w // 2]
-        est = estimate_geometric(cv2.resize(crop, (w, h), interpolation=cv2.INTER_CUBIC))
-        if name == "south2":
-            assert est.focal_px is not None and base.focal_px is not None
-            assert est.focal_px / base.focal_px == pytest.approx(2.0, rel=0.15)
-        elif est.focal_px is None:
-            assert est.focal_status == "undetermined" and est.reason
+@pytest.mark.parametrize("name", list(FRAMES))
+def test_zoom_doubles_the_focal_or_refuses(real, cut_and_zoomed, name: str) -> None:  # type: ignore[no-untyped-def]
+    """The centre half upscaled 2x: the focal doubles within 15 % (south2), or the
+    estimate is refused as contested (the labelled frames: their drawn boxes and label
+    stems make a level camera); an undetermined focal must keep the pitch within 2 sigma."""
+    _, base, _ = real[name]
+    est = cut_and_zoomed[name][1]
+    if name == "south2":
+        assert est.focal_status == "estimated"
+    if _refused(est):
+        return
+    assert est.pitch_deg is not None and est.pitch_sigma_deg is not None
+    both = math.hypot(base.pitch_sigma_deg, est.pitch_sigma_deg)
+    assert abs(est.pitch_deg - base.pitch_deg) <= 2.0 * both
+    if est.focal_status == "estimated":
+        assert est.focal_px is not None and base.focal_px is not None
+        assert est.focal_px / base.focal_px == pytest.approx(2.0, rel=0.15)
+
+
+def test_overlay_lines_are_refused_not_taken_for_a_level_camera() -> None:
+    """A pitched camera's ground lines (three directions, no posts) and, drawn over them,
+    exactly image-vertical and -horizontal lines (boxes and label stems): the drawn lines
+    alone make a level camera that the ground lines contradict; the answer is a refusal,
+    not pitch 0 with a small sigma (what the estimator gave before: 0.0 +- 1.2 deg)."""
+    cam = _camera(20.0, 3.0)
+    ground = _segments(cam, (35.0, 60.0, 160.0))  # the posts left out: only shallow lines
+    ground = ground[np.abs(ground[:, 3] - ground[:, 1]) < 0.5 * np.abs(ground[:, 2] - ground[:, 0])]
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(100, 1800, 70), rng.uniform(100, 1000, 70)
+    stems = np.stack([x, y, x, y + rng.uniform(60, 160, 70)], axis=1)
+    x, y = rng.uniform(100, 1700, 30), rng.uniform(100, 1100, 30)
+    edges = np.stack([x, y, x + rng.uniform(60, 160, 30), y], axis=1)
+    est = estimate_from_segments(np.concatenate([ground, stems, edges]), 1920, 1200)
+    assert _refused(est), (est.status, est.pitch_deg, est.pitch_sigma_deg, est.reason)
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -10,13 +10,25 @@ No training and no network. The steps:
    gantries: on the horizon) chosen as the pair, and further points, that one pinhole
    camera explains: with the principal point p at the image centre (or given), square
    pixels and no lens distortion, a horizontal vanishing point h and the vertical one z
-   satisfy (z - p) . (h - p) = -f^2;
+   satisfy (z - p) . (h - p) = -f^2; the strongest such hypotheses are fitted (step 4)
+   in turn and the first whose fitted vertical stays within ``horizon_within_deg`` of the
+   vertical point its posts give alone is kept (many horizontal segments can otherwise
+   outweigh a few posts and bend the vertical to a horizon tilted by wrong points);
 4. one least-squares fit of (pitch, roll, focal length, one heading per horizontal
    direction) to every segment that agrees with a vanishing point of the model (the
    residual is the sine of the angle between the segment and the line from its midpoint
    to its vanishing point, weighted by the square root of its length, soft-L1 loss);
 5. sigmas: the larger of the fit's own (its Jacobian and residual scatter) and a
-   bootstrap over the segments (refits on resampled segments).
+   bootstrap over the segments (refits on resampled segments), with the spread of
+   leaving out one direction, the model's own error and the angle between the fitted and
+   the posts' own vertical in quadrature.
+
+**Refusal.** Where the fitted camera explains less than ``min_explained_share`` of the
+line support of all vanishing points found (each weighed by its direction's angle to the
+horizontal or the vertical), most line families disagree with it: drawn overlays (boxes
+and labels, exactly image-aligned) make a level camera of their own, or too few posts
+are left. Then the estimate is refused (``status`` ``failed``, ``reason`` "contested")
+rather than given with a sigma that only measures its own segments.
 
 Conventions are roadsync's (:class:`roadsync.geometry.camera.PinholeCamera`): pitch
 positive looking down, roll positive when the image appears rotated clockwise, both
@@ -36,7 +48,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +96,10 @@ class GeometricConfig:
     vfov_range_deg: tuple[float, float] = (10.0, 130.0)  # plausible fields of view
     nominal_vfov_deg: float = 50.0  # pitch is computed at this field of view when f is unknown
     horizon_within_deg: float = 3.0  # a further point is horizontal within this elevation
+    hypotheses_fitted: int = 4  # the strongest (vertical, horizontal) hypotheses fitted
+    # below this share of all line support explained by the fitted camera the estimate is
+    # refused as contested (fewer than half the line families agree with it)
+    min_explained_share: float = 0.5
     max_rel_focal_sigma: float = 0.2  # above this 1-sigma share the focal is undetermined
     n_bootstrap: int = 20  # refits on resampled segments for the sigmas (0: fit's own only)
     seed: int = 0
@@ -118,6 +134,11 @@ class GeometricEstimate:
     focal_used_px: float | None = None  # the focal behind pitch (the nominal one if unknown)
     vanishing_points: list[dict[str, Any]] = field(default_factory=list)
     n_segments: int = 0
+    # the share of all vanishing points' line support that the fitted camera explains
+    # (each point weighed by its direction's angle to its horizon or vertical)
+    explained_share: float | None = None
+    # degrees between the fitted vertical and the one the posts alone give
+    vertical_disagreement_deg: float | None = None
     segments_px: FloatArray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
     labels: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp), repr=False)
 
@@ -306,55 +327,90 @@ def _elevation(vp: FloatArray, vert: _Vertical, f: float) -> float:
     return math.asin(min(1.0, cos))
 
 
+@dataclass(frozen=True)
+class _Choice:
+    vert: _Vertical
+    horiz: list[int]
+    focal: float  # start focal (scaled units)
+    score: float
+
+
+def _weight(elevation: float, limit: float) -> float:
+    """A point's share of its support in a fitted camera's score: 1 on its horizon (or at
+    its vertical), falling to 0 at ``limit`` (a truncated quadratic, as MSAC's)."""
+    return max(0.0, 1.0 - (elevation / limit) ** 2)
+
+
 def _choose(
-    vps: list[VanishingPoint], cfg: GeometricConfig, f_bounds: tuple[float, float], f0: float
-) -> tuple[_Vertical, list[int], float] | None:
-    """The vertical point, the horizontal ones and a start focal that explain the most
-    segment length together: every (vertical, horizontal) pair that a plausible focal
-    fits is a hypothesis; it gathers the support of every point whose direction is
-    within ``horizon_within_deg`` of horizontal for it."""
+    vps: list[VanishingPoint],
+    cfg: GeometricConfig,
+    f_bounds: tuple[float, float],
+    f0: float,
+    n_best: int = 4,
+) -> list[_Choice]:
+    """The ``n_best`` strongest hypotheses: a vertical point, the horizontal ones and a
+    start focal that explain the most segment length together. Every (vertical,
+    horizontal) pair that a plausible focal fits is a hypothesis; it gathers the support of
+    every point whose direction is within ``horizon_within_deg`` of horizontal for it."""
     tol = 0.02
     limit = math.radians(cfg.horizon_within_deg)
-    best: tuple[float, _Vertical, list[int], float] | None = None
+    found: dict[tuple[int, frozenset[int]], _Choice] = {}
+
+    def consider(vert: _Vertical, j: int, f_start: float, own: float) -> None:
+        horiz = [j] + [
+            k
+            for k in range(len(vps))
+            if k not in (vert.index, j) and _elevation(vps[k].point, vert, f_start) < limit
+        ]
+        score = own + sum(vps[k].support_px for k in horiz)
+        key = (vert.index, frozenset(horiz))
+        if key not in found or score > found[key].score:
+            found[key] = _Choice(vert, horiz, f_start, score)
+
     for i, vp in enumerate(vps):
         vert = _as_vertical(vp, i, cfg)
         if vert is None:
             continue
         for j, other in enumerate(vps):
             f = None if j == i else _pair_focal(vert, other.point, f_bounds, tol)
-            if f is None:
-                continue
-            f_start = f0 if math.isnan(f) else f
-            horiz = [j] + [
-                k
-                for k in range(len(vps))
-                if k not in (i, j) and _elevation(vps[k].point, vert, f_start) < limit
-            ]
-            score = vp.support_px + sum(vps[k].support_px for k in horiz)
-            if best is None or score > best[0]:
-                best = (score, vert, horiz, f_start)
-    return None if best is None else best[1:]
+            if f is not None:
+                consider(vert, j, f0 if math.isnan(f) else f, vp.support_px)
+    return sorted(found.values(), key=lambda c: -c.score)[:n_best]
 
 
-def _start_fit(
-    vps: list[VanishingPoint], choice: tuple[_Vertical, list[int], float], fixed: float | None
-) -> _Fit:
-    vert, horiz, f = choice
-    f = fixed if fixed is not None else f
-    pitch, roll = _angles_from_vertical(vps[vert.index].point, vert, f)
+def _fit_score(fit: _Fit, vps: list[VanishingPoint], cfg: GeometricConfig) -> float:
+    """The support of the candidate points that the fitted camera explains: each point
+    weighed (:func:`_weight`) by its direction's angle to the horizontal plane or to the
+    vertical, whichever is nearer."""
+    limit = math.radians(cfg.horizon_within_deg)
+    z = _model_vps(fit.params, fit.n_h, fit.focal_n)[0]
+    vert = _Vertical(-1, z, z[:2], 0.0)
+    score = 0.0
+    for vp in vps:
+        elevation = _elevation(vp.point, vert, fit.focal)
+        w = max(_weight(elevation, limit), _weight(0.5 * math.pi - elevation, limit))
+        score += vp.support_px * w
+    return score
+
+
+def _start_fit(vps: list[VanishingPoint], choice: _Choice, fixed: float | None) -> _Fit:
+    vert, horiz = choice.vert, choice.horiz
+    f = fixed if fixed is not None else choice.focal
+    pitch, roll = _angles_from_vertical(vert.point, vert, f)
     headings = [_heading(vps[k].point, pitch, roll, f) for k in horiz]
     labels = np.full(len(vps[0].inliers), -1, dtype=np.intp)
     for label, k in enumerate([vert.index, *horiz]):
         labels[vps[k].inliers] = label
     head = [pitch, roll] if fixed is not None else [pitch, roll, math.log(f)]
     params = np.array(head + headings, dtype=float)
-    return _Fit(params, len(horiz), fixed, labels, np.zeros((len(params), len(params))))
+    cov = np.zeros((len(params), len(params)))
+    return _Fit(params, len(horiz), fixed, labels, cov)
 
 
 def _with_focal(fit: _Fit, focal_n: float) -> _Fit:
     """The same fit with the focal held at ``focal_n``."""
     params = fit.params if fit.focal_n is not None else np.delete(fit.params, 2)
-    return _Fit(params.copy(), fit.n_h, focal_n, fit.labels, fit.cov)
+    return replace(fit, params=params.copy(), focal_n=focal_n)
 
 
 def _fit_all(fit: _Fit, segs: Segments, f_bounds: tuple[float, float], sin_thr: float) -> _Fit:
@@ -366,6 +422,39 @@ def _fit_all(fit: _Fit, segs: Segments, f_bounds: tuple[float, float], sin_thr: 
             return fit
         fit.labels = labels
     return _solve(fit, segs, f_bounds)
+
+
+def _first_consistent(
+    vps: list[VanishingPoint], choices: list[_Choice], segs: Segments,
+    f_bounds: tuple[float, float], sin_thr: float, fixed: float | None, cfg: GeometricConfig,
+) -> tuple[_Fit, float]:  # fmt: skip
+    """The fit of the strongest hypothesis whose fitted vertical stays within
+    ``horizon_within_deg`` of the vertical point its posts give alone (the first one, with
+    its disagreement, where none does). The joint fit weighs every segment alike, so a few
+    posts among many horizontal segments can be overruled: a horizon tilted by wrong
+    horizontal points then drags the vertical point away from the posts (the fit is
+    consistent with itself but no longer with them); that hypothesis is passed over."""
+    first: tuple[_Fit, float] | None = None
+    for choice in choices:
+        fit = _fit_all(_start_fit(vps, choice, fixed), segs, f_bounds, sin_thr)
+        off = _vertical_disagreement(fit, vps[choice.vert.index])
+        if off <= cfg.horizon_within_deg:
+            return fit, off
+        first = first or (fit, off)
+    assert first is not None
+    return first
+
+
+def _vertical_disagreement(fit: _Fit, vertical: VanishingPoint) -> float:
+    """Degrees between the fitted camera's vertical and the vertical point its posts give
+    alone (the chosen candidate): a joint fit that many horizontal segments have bent away
+    from the posts shows here."""
+    f = fit.focal
+    z = _model_vps(fit.params, fit.n_h, fit.focal_n)[0]
+    a = np.array([z[0], z[1], f * z[2]])
+    b = np.array([vertical.point[0], vertical.point[1], f * vertical.point[2]])
+    cos = abs(float(a @ b)) / float(np.linalg.norm(a) * np.linalg.norm(b))
+    return math.degrees(math.acos(min(1.0, cos)))
 
 
 def _focal_determined(
@@ -397,7 +486,7 @@ def _leave_one_direction_out(
     out = []
     for k in range(1, fit.n_h + 1) if fit.n_h >= 2 else ():
         labels = np.where(fit.labels == k, -1, fit.labels)
-        res = _solve(_Fit(fit.params.copy(), fit.n_h, fit.focal_n, labels, fit.cov), segs, f_bounds)
+        res = _solve(replace(fit, params=fit.params.copy(), labels=labels), segs, f_bounds)
         if fit.focal_n is None and _focal_determined(res, f_bounds, cfg, drop=k):
             continue  # the rest is degenerate (e.g. only a point at infinity is left)
         out.append([res.params[0], res.params[1], res.focal])
@@ -413,7 +502,7 @@ def _bootstrap(
     out = []
     for _ in range(n):
         idx = rng.choice(used, size=len(used), replace=True)
-        sub = _Fit(fit.params.copy(), fit.n_h, fit.focal_n, fit.labels[idx], fit.cov)
+        sub = replace(fit, params=fit.params.copy(), labels=fit.labels[idx])
         res = _solve(sub, segs.subset(idx), f_bounds)
         out.append([res.params[0], res.params[1], res.focal])
     return np.array(out).reshape(-1, 3)
@@ -448,12 +537,26 @@ def estimate_from_segments(
     fixed = None if focal_px is None else focal_px / scale
     sin_thr = math.sin(math.radians(cfg.inlier_deg))
     vps = _candidates(segs, cfg, sin_thr)
-    choice = _choose(vps, cfg, f_bounds, fixed if fixed is not None else f_nominal)
+    choices = _choose(
+        vps, cfg, f_bounds, fixed if fixed is not None else f_nominal, cfg.hypotheses_fitted
+    )
     base = {"width": int(width), "height": int(height), "principal_point_px": pp}
-    if choice is None:
+    if not choices:
         why = f"{len(vps)} vanishing points among {len(segs)} segments"
         return _failed(base, len(segs), f"no vertical vanishing point that explains ({why})")
-    fit = _fit_all(_start_fit(vps, choice, fixed), segs, f_bounds, sin_thr)
+    # the strongest hypotheses fitted in turn until one agrees with its own posts; then
+    # how much of all the line support that camera explains
+    fit, disagreement = _first_consistent(vps, choices, segs, f_bounds, sin_thr, fixed, cfg)
+    share = _fit_score(fit, vps, cfg) / sum(v.support_px for v in vps)
+    base.update(explained_share=share, vertical_disagreement_deg=disagreement)
+    if share < cfg.min_explained_share:
+        return _failed(
+            base, len(segs),
+            f"contested: the best camera explains {100 * share:.0f} % of the line support "
+            f"(under {100 * cfg.min_explained_share:.0f} %); the strongest line families "
+            f"agree with neither its vertical nor its horizon (drawn overlays, a view "
+            f"without posts)",
+        )  # fmt: skip
     focal_status, reason, spread = ("given" if fixed is not None else "estimated"), "", 0.0
     if fixed is None:
         reason = _focal_determined(fit, f_bounds, cfg)
@@ -508,6 +611,8 @@ def _failed(base: dict[str, Any], n_segments: int, reason: str) -> GeometricEsti
         status="failed",
         reason=reason,
         n_segments=n_segments,
+        explained_share=base.get("explained_share"),
+        vertical_disagreement_deg=base.get("vertical_disagreement_deg"),
     )
 
 
@@ -532,7 +637,10 @@ def _estimate(
     boot, jack = spreads
     f_px = fit.focal * scale
     height = base["height"]
-    model = math.radians(cfg.model_sigma_deg)
+    # the model's own error and, where the fit's vertical and the posts' own differ, that
+    model = math.hypot(
+        math.radians(cfg.model_sigma_deg), math.radians(base.get("vertical_disagreement_deg", 0.0))
+    )
     pitch_sigma = math.hypot(_sigma(float(fit.cov[0, 0]), boot, jack, 0), pitch_spread, model)
     roll_sigma = math.hypot(_sigma(float(fit.cov[1, 1]), boot, jack, 1), model)
     focal: float | None = f_px if focal_status == "estimated" else None
