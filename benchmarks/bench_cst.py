@@ -3,12 +3,19 @@
 For each generated intersection (4 cameras): simulate, fit on the first ``--fit-s``
 seconds with both methods (the same solver; CST calibrates each non-root camera to its
 parent's pseudo-LiDAR), localise the later detections and score them against the truth
-within ``--max-dist`` metres of the camera. Per camera: both RMSEs and CST's chain depth
-(0 = root, registered to the LiDAR as PST); tabulated by depth; each method's wall time
-in the same run (CST's split into its PST pass, used to pick the chain and the root, and
-the sequential chain). Writes benchmarks/results/cst.json.
+within ``--max-dist`` metres of the camera. CST twice: as ``sync_site_cst`` grows it (a
+tree, each camera joined to the chained camera it shares the most with) and as a path
+(the same order, each camera calibrated to the one before it: the deepest cascade). Per
+camera: the RMSEs and each CST's chain depth (0 = root, registered to the LiDAR as PST);
+tabulated by depth; each method's wall time in the same run (CST's split into its root's
+fit, or with ``--order pst`` the PST pass that picks the chain and the root, and the
+sequential chain). ``--order``: CST's chain order (``footprint``, the default: from the
+site file and the LiDAR's positions only; ``pst``: from a PST pass). Writes
+benchmarks/results/cst.json (``--order pst``: cst-pst-order.json). For a whole city:
+bench_cst_city.py.
 
     python benchmarks/bench_cst.py [--seeds 0 1] [--presets default rotated] [--fit-s 90]
+                                   [--order footprint|pst]
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ from roadsync.sync.cst import sync_site_cst
 
 
 def run_scene(
-    preset: str, seed: int, fit_s: float, max_d: float, jobs: int, work: Path
+    preset: str, seed: int, fit_s: float, max_d: float, jobs: int, work: Path, order: str
 ) -> dict[str, Any]:
     full = simulate_to(work / f"{preset}-{seed}", preset=preset, seed=seed)
     truth = Truth(full.parent)
@@ -40,8 +47,11 @@ def run_scene(
     pst = sync_site(site, SyncConfig(), jobs=jobs)
     pst_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cst = sync_site_cst(site, SyncConfig(), jobs=jobs)
+    cst = sync_site_cst(site, SyncConfig(), order=order, jobs=jobs)
     cst_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    path = sync_site_cst(site, SyncConfig(), chain=cst.extra["cst"]["chain"], jobs=jobs)
+    path_s = time.perf_counter() - t0
     row: dict[str, Any] = {
         "preset": preset,
         "seed": seed,
@@ -49,14 +59,18 @@ def run_scene(
         "cst_seconds": cst_s,
         "cst_root_pass_seconds": cst.extra["cst"]["root_seconds"],
         "cst_chain_seconds": cst.extra["cst"]["chain_seconds"],
+        "path_seconds": path_s,
         "chain": cst.extra["cst"]["chain"],
         "cameras": {},
     }
     for cid in pst.outcomes:
         cam: dict[str, Any] = {}
-        for name, res in (("pst", pst), ("cst", cst)):
+        for name, res in (("pst", pst), ("cst", cst), ("path", path)):
             o = res.outcomes[cid]
             cam[f"{name}_status"] = o.status
+            if name != "pst":
+                cam[f"{name}_depth"] = o.fit["cst"]["depth"]
+                cam[f"{name}_parent"] = o.fit["cst"]["parent"]
             if o.camera is None:
                 cam[f"{name}_rmse_m"] = float("nan")
                 cam[f"{name}_reason"] = o.fit.get("reason")
@@ -64,29 +78,28 @@ def run_scene(
             e = localisation_errors(truth, o.camera, t_min=fit_s, max_dist_m=max_d)
             cam[f"{name}_rmse_m"] = e["rmse_m"]
             cam[f"{name}_n"] = e["n"]
-        cam["depth"] = cst.outcomes[cid].fit["cst"]["depth"]
-        cam["parent"] = cst.outcomes[cid].fit["cst"]["parent"]
         row["cameras"][cid] = cam
     return row
 
 
-def by_depth(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per chain depth: cameras, mean RMSE of each method, mean CST/PST ratio, failures."""
+def by_depth(rows: list[dict[str, Any]], m: str = "cst") -> dict[str, dict[str, Any]]:
+    """Per depth of ``m`` (``cst`` or ``path``): cameras, mean RMSE of PST and of ``m``
+    (as ``cst_*``), mean CST/PST ratio, failures."""
     table: dict[str, dict[str, Any]] = {}
     cams = [c for r in rows for c in r["cameras"].values()]
-    for d in sorted({c["depth"] for c in cams}):
-        at = [c for c in cams if c["depth"] == d]
-        both = [c for c in at if np.isfinite(c["pst_rmse_m"]) and np.isfinite(c["cst_rmse_m"])]
-        table[str(d)] = {
+    depths = {c[f"{m}_depth"] for c in cams}  # None: left out of the chain
+    for d in sorted(depths, key=lambda x: np.inf if x is None else x):
+        at = [c for c in cams if c[f"{m}_depth"] == d]
+        both = [c for c in at if np.isfinite(c["pst_rmse_m"]) and np.isfinite(c[f"{m}_rmse_m"])]
+        ratio = [c[f"{m}_rmse_m"] / c["pst_rmse_m"] for c in both]
+        table["unchained" if d is None else str(d)] = {
             "cameras": len(at),
-            "cst_failed": sum(c["cst_status"] == "failed" for c in at),
+            "cst_failed": sum(c[f"{m}_status"] == "failed" for c in at),
             "pst_rmse_m_mean": float(np.mean([c["pst_rmse_m"] for c in both])) if both else None,
-            "cst_rmse_m_mean": float(np.mean([c["cst_rmse_m"] for c in both])) if both else None,
-            "cst_over_pst_mean": (
-                float(np.mean([c["cst_rmse_m"] / c["pst_rmse_m"] for c in both])) if both else None
-            ),
+            "cst_rmse_m_mean": (float(np.mean([c[f"{m}_rmse_m"] for c in both])) if both else None),
+            "cst_over_pst_mean": float(np.mean(ratio)) if both else None,
             "cst_worse_share": (
-                float(np.mean([c["cst_rmse_m"] > c["pst_rmse_m"] for c in both])) if both else None
+                float(np.mean([c[f"{m}_rmse_m"] > c["pst_rmse_m"] for c in both])) if both else None
             ),
         }
     return table
@@ -99,40 +112,50 @@ def main() -> None:
     ap.add_argument("--fit-s", type=float, default=90.0)
     ap.add_argument("--max-dist", type=float, default=60.0)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--order", choices=("footprint", "pst"), default="footprint")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for preset in args.presets:
             for seed in args.seeds:
-                row = run_scene(preset, seed, args.fit_s, args.max_dist, args.jobs, Path(tmp))
+                row = run_scene(
+                    preset, seed, args.fit_s, args.max_dist, args.jobs, Path(tmp), args.order
+                )
                 rows.append(row)
                 print(
                     f"{preset} seed {seed}: PST {row['pst_seconds']:.1f} s, CST "
-                    f"{row['cst_seconds']:.1f} s (chain {row['cst_chain_seconds']:.1f} s)",
+                    f"{row['cst_seconds']:.1f} s (chain {row['cst_chain_seconds']:.1f} s), "
+                    f"CST path {row['path_seconds']:.1f} s",
                     flush=True,
                 )
                 for cid, c in row["cameras"].items():
                     print(
-                        f"  {cid:10s} depth {c['depth']} PST {c['pst_rmse_m']:.3f} m  CST "
-                        f"{c['cst_rmse_m']:.3f} m ({c['cst_status']})",
+                        f"  {cid:10s} PST {c['pst_rmse_m']:.3f} m  CST depth {c['cst_depth']} "
+                        f"{c['cst_rmse_m']:.3f} m ({c['cst_status']}), path depth "
+                        f"{c['path_depth']} {c['path_rmse_m']:.3f} m ({c['path_status']})",
                         flush=True,
                     )
-    table = by_depth(rows)
+    table, path_table = by_depth(rows), by_depth(rows, "path")
     for d, t in table.items():
         print(f"depth {d}: {t}")
+    for d, t in path_table.items():
+        print(f"path depth {d}: {t}")
     times = {
         "pst_seconds_total": sum(r["pst_seconds"] for r in rows),
         "cst_seconds_total": sum(r["cst_seconds"] for r in rows),
         "cst_chain_seconds_total": sum(r["cst_chain_seconds"] for r in rows),
+        "path_seconds_total": sum(r["path_seconds"] for r in rows),
     }
     print(times)
     out = write_result(
-        "cst",
+        "cst" if args.order == "footprint" else "cst-pst-order",
         {
+            "order": args.order,
             "fit_window_s": args.fit_s,
             "max_dist_m": args.max_dist,
             "jobs": args.jobs,
             "by_depth": table,
+            "path_by_depth": path_table,
             "times": times,
             "scenes": rows,
         },
