@@ -187,22 +187,25 @@ def _motion_errors(s: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 def test_speed_and_heading_of_moving_vehicles(class_free: Scene) -> None:
     """Moving vehicles (true speed > 1 m/s) within 60 m, smoothed. Measured: speed
-    0.21-0.40 m/s RMS, heading 2.9-5.6 deg RMS with a median error of 0.3-0.7 deg (the
-    RMS from slow vehicles). Bands: speed < 0.5 m/s (issue 12's target), heading RMS
-    < 8 deg, median < 1 deg."""
+    0.21-0.40 m/s RMS, heading 2.4-3.5 deg RMS with a median error of 0.3-0.7 deg, 0-2
+    rows in 10,000 turned the wrong way (before the way of travel came from the path
+    over metres and a fragment's own velocity: 5.6 deg on cam-north, 8 rows in 10,000
+    turned, `motion.travel_directions`). Bands: speed < 0.5 m/s (issue 12's target),
+    heading RMS < 5 deg, median < 1 deg, at most 1 row in 2,000 turned by over 90 deg."""
     for c in class_free.cams:
         d_speed, d_head = _motion_errors(class_free.scored(c, "smoothed"))
         assert len(d_speed) > 1000, c
         assert np.isfinite(d_speed).all() and np.isfinite(d_head).all(), c
         assert _rmse(d_speed) < 0.5, c
-        assert _rmse(d_head) < 8.0, c
+        assert _rmse(d_head) < 5.0, c
         assert np.median(np.abs(d_head)) < 1.0, c
+        assert np.mean(np.abs(d_head) > 90.0) <= 5e-4, c
 
 
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue 12 target not met: heading 3.3-5.6 deg RMS on three cameras",
+    reason="issue 12 target not met: heading 3.3-3.5 deg RMS on two cameras",
 )
 def test_issue_12_heading_target(class_free: Scene) -> None:
     """Issue 12: heading RMSE <= 3 deg for moving vehicles within 60 m."""

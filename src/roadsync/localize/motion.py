@@ -15,11 +15,13 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "bridge_weak_rows",
     "fill_forward",
+    "lane_directions",
     "lane_headings",
     "near_reliable",
     "segments",
     "sort_by_track",
     "track_headings",
+    "travel_directions",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -60,12 +62,20 @@ def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float)
 
 
 def _flow_headings(
-    points: FloatArray, heading_deg: FloatArray, query: FloatArray, cell_m: float
+    points: FloatArray,
+    heading_deg: FloatArray,
+    query: FloatArray,
+    cell_m: float,
+    *,
+    signed: bool = False,
+    min_agreement: float = 0.0,
 ) -> FloatArray:
     """Mean axis (degrees, sign-free) of the ``heading_deg`` rows at ``points`` in the 3 x 3
     grid cells of ``cell_m`` around each ``query`` point; NaN where there are none. The
     grid is anchored on the points themselves, so a shift of the frame (the camera's pole
-    offset, another origin) changes nothing."""
+    offset, another origin) changes nothing. ``signed``: the mean direction instead (of
+    the unit vectors, not of the axes), NaN where the mean vector is shorter than
+    ``min_agreement`` (1: every row goes the same way; 0: as many each way)."""
     ok = np.isfinite(points).all(axis=1) & np.isfinite(heading_deg)
     out = np.full(len(query), np.nan)
     if not ok.any():
@@ -76,12 +86,13 @@ def _flow_headings(
     cells = np.floor(points[ok] / cell_m).astype(np.int64)
     key = cells[:, 0] * 1_000_003 + cells[:, 1]
     uniq, inv = np.unique(key, return_inverse=True)
-    two = np.radians(2.0 * heading_deg[ok])
+    two = np.radians((1.0 if signed else 2.0) * heading_deg[ok])
     c_sum = np.bincount(inv, np.cos(two), len(uniq))
     s_sum = np.bincount(inv, np.sin(two), len(uniq))
+    n_sum = np.bincount(inv, minlength=len(uniq)).astype(float)
     q_ok: NDArray[np.bool_] = np.asarray(np.isfinite(query).all(axis=1))
     qc = np.floor(np.where(q_ok[:, None], query, 0.0) / cell_m).astype(np.int64)
-    c_tot, s_tot = np.zeros(len(query)), np.zeros(len(query))
+    c_tot, s_tot, n_tot = np.zeros(len(query)), np.zeros(len(query)), np.zeros(len(query))
     for de in (-1, 0, 1):
         for dn in (-1, 0, 1):
             k = (qc[:, 0] + de) * 1_000_003 + (qc[:, 1] + dn)
@@ -89,8 +100,12 @@ def _flow_headings(
             hit = uniq[i] == k
             c_tot[hit] += c_sum[i[hit]]
             s_tot[hit] += s_sum[i[hit]]
-    some = q_ok & (np.hypot(c_tot, s_tot) > 1e-9)
-    out[some] = 0.5 * np.degrees(np.arctan2(s_tot[some], c_tot[some]))
+            n_tot[hit] += n_sum[i[hit]]
+    length = np.hypot(c_tot, s_tot)
+    some = q_ok & (length > 1e-9)
+    if signed:
+        some &= length >= min_agreement * n_tot
+    out[some] = (1.0 if signed else 0.5) * np.degrees(np.arctan2(s_tot[some], c_tot[some]))
     return out
 
 
@@ -100,6 +115,24 @@ def lane_headings(
     """The axis of travel (degrees, sign-free) of the rows with a ``heading_deg`` around
     each query point (within about ``cell_m``): the lane's; NaN where none is near."""
     return _flow_headings(points_en, heading_deg, query_en, cell_m)
+
+
+def lane_directions(
+    points_en: FloatArray,
+    heading_deg: FloatArray,
+    query_en: FloatArray,
+    cell_m: float = 4.0,
+    min_agreement: float = 0.8,
+) -> FloatArray:
+    """The direction (degrees, signed) the traffic goes around each query point: the mean
+    direction of the rows with a ``heading_deg`` within about ``cell_m``, where they go
+    (nearly) one way (their mean unit vector at least ``min_agreement`` long: 0.8 is
+    nine rows in ten one way and one the other, or a Gaussian spread of 38 degrees);
+    NaN where none is near or the traffic there goes several ways (a two-way road, an
+    intersection)."""
+    return _flow_headings(
+        points_en, heading_deg, query_en, cell_m, signed=True, min_agreement=min_agreement
+    )
 
 
 def sort_by_track(codes: NDArray, times: FloatArray) -> NDArray:
@@ -196,6 +229,33 @@ def near_reliable(
         near |= has_next & (st[nxt] - st <= within_s)
     out = np.empty(len(st), bool)
     out[order] = near
+    return out
+
+
+def travel_directions(
+    track_ids: ArrayLike,
+    times: ArrayLike,
+    points_en: FloatArray,
+    *,
+    half_window_s: float = 1.5,
+    min_move_m: float = 5.0,
+    causal: bool = False,
+) -> FloatArray:
+    """Direction of travel (degrees, signed) per row where its track's displacement over
+    the rows ``half_window_s`` before and after it (``causal``: over the last two half
+    windows) is at least ``min_move_m``; NaN elsewhere. Which way a vehicle goes, from
+    metres of its path rather than from one row's velocity (that a deformed box at a
+    track's start can turn by 90 degrees or more while its error seems small)."""
+    order, sc, st, _, _ = _by_track(track_ids, times)
+    sp = np.asarray(points_en, dtype=float)[order]
+    behind, ahead = _window(sc, st, (2.0 if causal else 1.0) * half_window_s)
+    if causal:
+        ahead = np.arange(len(sc))
+    d = sp[ahead] - sp[behind]
+    with np.errstate(invalid="ignore"):
+        moved = np.hypot(d[:, 0], d[:, 1]) >= min_move_m
+    out = np.empty(len(sc))
+    out[order] = np.where(moved, np.degrees(np.arctan2(d[:, 0], d[:, 1])), np.nan)
     return out
 
 

@@ -30,9 +30,11 @@ from roadsync.localize.footprint import (
 from roadsync.localize.motion import (
     bridge_weak_rows,
     fill_forward,
+    lane_directions,
     near_reliable,
     sort_by_track,
     track_headings,
+    travel_directions,
 )
 from roadsync.localize.priors import (
     IDEAL_COLUMNS,
@@ -192,31 +194,88 @@ def _travel_heading(
     smoothed: Smoothed,
     default_deg: float,
     causal: bool,
+    weak: NDArray[np.bool_],
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Heading of travel, and where it is the vehicle's own (its velocity's): the
     smoothed velocity's where the vehicle moves fast enough for it to be sure;
     elsewhere (slow or standing) the track's axis of motion on the smoothed positions
     (``track_headings``: the displacement over a few seconds, the axis of a straight
-    track, the heading it had when it last moved or its lane's), turned to agree with
-    the velocity's nearest in time. ``causal``: from the rows
-    before only."""
+    track, the heading it had when it last moved or its lane's), turned to the way the
+    vehicle goes (``_travel_sign``). A sure velocity that goes against that way (a box
+    cut by the border, placed from a size it does not show, can run backwards) takes
+    the axis too. ``weak``: the rows whose box the image border cuts. ``causal``: from
+    the rows before only."""
     v = smoothed.velocity_en
     with np.errstate(invalid="ignore"):
         sure = (smoothed.heading_sd_deg() <= HEADING_SD_DEG) & (
             smoothed.speed_mps >= MIN_HEADING_SPEED_MPS
         )
-    own = np.where(sure, np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0, np.nan)
+    own = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0
     axis = track_headings(ids, times, smoothed.position_en, default_deg, causal=causal)
-    # the sign of travel is sure long before its direction is to a few degrees: the
-    # velocity's where the speed is twice its error, else the nearest sure heading
-    vsd = smoothed.velocity_sd_mps
-    with np.errstate(invalid="ignore"):
-        signed = smoothed.speed_mps >= 2.0 * np.fmax(vsd[:, 0], vsd[:, 1])
-    towards = np.where(signed, np.degrees(np.arctan2(v[:, 0], v[:, 1])), np.nan)
-    towards = fill_forward(ids, times, towards, backward=not causal)
-    flip = np.isfinite(towards) & (np.cos(np.radians(axis - towards)) < 0.0)
+    towards = _travel_sign(ids, times, smoothed, causal, weak)
+    known = np.isfinite(towards)
+    flip = known & (np.cos(np.radians(axis - towards)) < 0.0)
     axis = np.where(flip, axis + 180.0, axis) % 360.0
-    return np.where(sure, own, axis), sure
+    with np.errstate(invalid="ignore"):
+        own_ok = sure & (~known | (np.cos(np.radians(own - towards)) >= 0.0))
+    return np.where(own_ok, own, axis), own_ok
+
+
+# a track's way of travel from its lane's traffic: cell size (m) and agreement
+LANE_CELL_M = 4.0
+LANE_AGREEMENT = 0.8
+
+
+def _travel_sign(
+    ids: NDArray,
+    times: FloatArray,
+    smoothed: Smoothed,
+    causal: bool,
+    weak: NDArray[np.bool_],
+) -> FloatArray:
+    """Which way each row's vehicle goes (degrees, signed; NaN where nothing tells), from
+    the best evidence its track has, each row taking its track's nearest row with it:
+    (1) the way the path of its whole boxes (not cut by the border) went over a few
+    metres (``travel_directions``); (2) for a track whose whole boxes never went that
+    far, their velocity where the speed is twice its error (the smoother carries a cut
+    box's error into its whole neighbours' velocity: measured on a trailer entering
+    cut from the bottom, whose velocity ran backwards for 3 s, so the path over metres
+    comes first); (3) its cut boxes' velocity, where twice its error; (4) a track still
+    without one (a fragment of a few rows, whose velocity is uncertain): its velocity
+    where the speed is at least its error (the likelier way); (5) else the way its
+    lane's traffic goes where it goes one way (``lane_directions``, from the rows that
+    (1) oriented); (6) else its velocity's whatever its error. ``causal``: rows before
+    only (the lanes from the whole call)."""
+    v = smoothed.velocity_en
+    vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
+    vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
+    speed = smoothed.speed_mps
+    with np.errstate(invalid="ignore"):
+        signed = speed >= 2.0 * vsd
+        likelier = (speed >= vsd) & (speed > 0.0)
+        some = np.isfinite(vdir) & (speed > 0.0)
+    whole = ~np.asarray(weak, bool)
+    path = np.full(len(ids), np.nan)
+    if whole.any():
+        path[whole] = travel_directions(
+            ids[whole], times[whole], smoothed.position_en[whole], causal=causal
+        )
+    towards = fill_forward(ids, times, path, backward=not causal)
+    for use in (signed & whole, signed, likelier, None, some):
+        if np.isfinite(towards).all():
+            break
+        rest = ~np.isfinite(towards)
+        if use is None:  # the lane's traffic
+            placed = np.isfinite(path)
+            if placed.any():
+                pos = smoothed.position_en
+                towards[rest] = lane_directions(
+                    pos[placed], path[placed], pos[rest], LANE_CELL_M, LANE_AGREEMENT
+                )
+            continue
+        more = fill_forward(ids, times, np.where(use, vdir, np.nan), backward=not causal)
+        towards = np.where(rest, more, towards)
+    return towards
 
 
 def estimate_vehicles(
@@ -332,7 +391,7 @@ def _estimate_sorted(
         # a first heading from the past motion of the box bottoms
         along, across = _row_noise(cam, plain, points, weak, px)
         first = smooth_tracks(ids, times, points, along, lateral_m=across, causal=True, jerk=jerk)
-        heading, _ = _travel_heading(ids, times, first, cam.heading_deg, causal=True)
+        heading, _ = _travel_heading(ids, times, first, cam.heading_deg, True, weak)
     else:
         heading = track_headings(ids, times, points, cam.heading_deg)
     bridged = weak & near_reliable(ids, times, ~weak, BRIDGE_S, after=not causal)
@@ -344,7 +403,7 @@ def _estimate_sorted(
     # residuals of the whole call (causal: none, a live row cannot wait for the others;
     # the fit's own pixel noise sets the level)
     scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
-    heading, moving = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
+    heading, moving = _travel_heading(ids, times, smoothed, cam.heading_deg, causal, weak)
     estimate = unknown_class(tracks) if sizes != "none" else np.zeros(n, bool)
     if estimate.any() and causal:
         size_rows, sd_rows = _causal_sizes(
@@ -368,7 +427,7 @@ def _estimate_sorted(
     smoothed = smooth_tracks(
         ids, times, points, scale * along, lateral_m=scale * across, causal=causal, jerk=jerk
     )
-    heading, _ = _travel_heading(ids, times, smoothed, cam.heading_deg, causal)
+    heading, _ = _travel_heading(ids, times, smoothed, cam.heading_deg, causal, weak)
     heading_sd = np.clip(smoothed.heading_sd_deg(), 0.0, HEADING_SIGMA_DEG)
     systematic = _systematic_sigma(length, spread, np.where(weak, 0.0, heading_sd))
     return VehicleEstimate(
