@@ -10,7 +10,12 @@ share of the detections within the predicted bound at their distance (``coverage
 the status, the matched passes and the association's precision. Writes
 benchmarks/results/gnss.json.
 
-    python benchmarks/bench_gnss.py [--seeds 0 1 2] [--grid-seeds 0 1]
+The 10 Hz setting runs on the base setting's seeds: a seed's 1 Hz fixes are a subset of
+its 10 Hz ones with the same errors (roadsync.sim.probes), so the two differ by the rate
+alone and are compared camera by camera (``paired``: the 10 Hz RMSE minus the 1 Hz one).
+
+    python benchmarks/bench_gnss.py [--seeds 0 1 2 3 4 5] [--grid-seeds 0 1]  (--grid-seeds
+    with no seed: the grid skipped, for iterating)
 """
 
 from __future__ import annotations
@@ -38,10 +43,10 @@ from roadsync.sim.truth_eval import (
 from roadsync.sync import SyncConfig, sync_site
 
 BASE = {"passes": 5, "rate_hz": 1.0, "sigma_m": 2.0}  # the issue's acceptance setting
-GRID = [
+PAIRED: list[dict[str, float]] = [{"rate_hz": 10.0}]  # on the base seeds, compared camera by camera
+GRID: list[dict[str, float]] = [
     {"passes": 3},
     {"passes": 10},
-    {"rate_hz": 10.0},
     {"sigma_m": 1.0},
     {"sigma_m": 3.0},
 ]
@@ -128,6 +133,8 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "coverage_pooled": sum(c["within_bound"] for c in cs) / n if n else float("nan"),
             "coverage_median": float(np.median([c["coverage_p90"] for c in cs])),
             "share_cameras_coverage_ge_0_8": float(np.mean([c["coverage_p90"] >= 0.8 for c in cs])),
+            "wrong_pairs": sum(c["association_pairs"] - c["association_correct"] for c in cs),
+            "pairs": sum(c["association_pairs"] for c in cs),
         }
 
     statuses: dict[str, int] = {}
@@ -136,14 +143,52 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {"all": stats(fitted), "ok": stats(ok), "statuses": statuses}
 
 
+def _all_right(c: dict[str, Any]) -> bool:
+    return bool(c.get("association_pairs")) and c["association_correct"] == c["association_pairs"]
+
+
+def paired(base: list[dict[str, Any]], other: list[dict[str, Any]]) -> dict[str, Any]:
+    """Camera by camera on the same seeds: the other setting's RMSE minus the base's
+    (median, and how many cameras are worse or better by more than 0.5 m); the same over
+    the cameras whose every pair is right in both (what the rate does to the fit, the
+    association's flips left out)."""
+    by_seed = {r["seed"]: r for r in base}
+    both = [
+        (by_seed[r["seed"]]["cameras"][cid], c)
+        for r in other
+        if r["seed"] in by_seed
+        for cid, c in r["cameras"].items()
+        if "rmse_m" in c and "rmse_m" in by_seed[r["seed"]]["cameras"].get(cid, {})
+    ]
+    if not both:
+        return {"cameras": 0}
+    d = np.array([c["rmse_m"] - b["rmse_m"] for b, c in both])
+    right = np.array(
+        [c["rmse_m"] - b["rmse_m"] for b, c in both if _all_right(b) and _all_right(c)]
+    )
+    return {
+        "cameras": len(d),
+        "base_rmse_median_m": float(np.median([b["rmse_m"] for b, _ in both])),
+        "other_rmse_median_m": float(np.median([c["rmse_m"] for _, c in both])),
+        "rmse_diff_median_m": float(np.median(d)),
+        "worse_by_0_5_m": int(np.sum(d > 0.5)),
+        "better_by_0_5_m": int(np.sum(d < -0.5)),
+        "all_pairs_right_in_both": len(right),
+        "all_pairs_right_rmse_diff_median_m": float(np.median(right)) if len(right) else None,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--grid-seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
+    ap.add_argument(
+        "--grid-seeds", type=int, nargs="*", default=[0, 1], help="none: the grid is skipped"
+    )
     args = ap.parse_args()
     settings: list[tuple[dict[str, float], list[int]]] = [({}, args.seeds)]
-    settings += [(g, args.grid_seeds) for g in GRID]
-    out = []
+    settings += [(g, args.seeds) for g in PAIRED]
+    settings += [(g, args.grid_seeds) for g in GRID if args.grid_seeds]
+    out: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for setting, seeds in settings:
             rows = []
@@ -162,6 +207,8 @@ def main() -> None:
                         flush=True,
                     )
             s = summary(rows)
+            if setting in PAIRED:
+                s["paired_with_base"] = paired(out[0]["runs"], rows)
             print("  summary", s, flush=True)
             out.append({"setting": {**BASE, **setting}, "summary": s, "runs": rows})
     path = write_result(

@@ -109,3 +109,27 @@ def test_preset_writes_a_gnss_reference(tmp_path: Path) -> None:
     assert (tmp_path / "truth" / "probes.csv").exists()
     lidar_ids = pd.read_csv(tmp_path / "truth" / "lidar_ids.csv")
     assert len(lidar_ids) == 5
+
+
+def test_a_slower_receiver_reports_a_subset_of_a_faster_ones_fixes(
+    traffic: tuple[pd.DataFrame, object],
+) -> None:
+    """The same scene at 1 and 10 Hz differs by the rate alone: every 1 Hz fix is one of
+    the 10 Hz fixes, with the same error (bias and white noise) and the same Doppler."""
+    slow, slow_ids, slow_truth = _probes(traffic, passes=5, rate_hz=1.0)
+    fast, fast_ids, fast_truth = _probes(traffic, passes=5, rate_hz=10.0)
+    assert slow_ids.equals(fast_ids)
+    assert 8 * len(slow) < len(fast) < 12 * len(slow)
+    key = ["track_id", "timestamp"]
+    both = slow.round({"timestamp": 3}).merge(
+        fast.round({"timestamp": 3}), on=key, how="left", suffixes=("", "_fast"), indicator=True
+    )
+    assert (both["_merge"] == "both").all()  # no 1 Hz fix that the 10 Hz receiver lacks
+    for c in ("lat", "lon", "heading_deg", "speed_mps"):
+        assert np.allclose(both[c], both[f"{c}_fast"], atol=1e-9), c
+    err = slow_truth.round({"timestamp": 3}).merge(
+        fast_truth.round({"timestamp": 3}), on=key, suffixes=("", "_fast")
+    )
+    assert len(err) == len(slow)
+    for c in ("bias_e_m", "error_e_m", "error_n_m"):
+        assert np.allclose(err[c], err[f"{c}_fast"]), c

@@ -9,8 +9,11 @@ does (a fit may do better where it absorbs the detector's bias, never worse).
 Against a reference that is itself metres off (probe vehicles' GNSS, ``kind: gnss``: 2 m
 of noise, most of it a slow bias that a pass does not average away) the truth is not
 the fit's optimum, and the fit may not end as close as the true camera: measured from
-the truth on seeds 2 and 3, 0.9-2.75 m RMS within 60 m against 0.23-0.37 m. There the
-fit must say so: never ``ok``, and its error within its own predicted 90 % bound.
+the truth on seeds 2 and 3 (each camera alone), 0.76-1.86 m RMS within 60 m against
+0.23-0.37 m. That is the probes' slow bias, not the fit: the same fixes without their
+white noise end 0.87-1.66 m off, without any error 0.24-0.66 m (7 of 8 cameras; one at
+1.19 m). There the fit must say so: never ``ok`` unless it is as good as the true
+start, and its error within its own predicted 90 % bound.
 """
 
 from __future__ import annotations

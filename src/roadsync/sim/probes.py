@@ -9,8 +9,11 @@ noise; ``sigma_m`` is the per-axis standard deviation of the sum, the bias carry
 ``bias_share`` of the variance. Heading and speed come from the receiver's Doppler
 velocity (noise ``velocity_sigma_mps`` per axis: at a standstill the heading is
 noise, as a real receiver's), or with ``heading_from="trace"`` from the reported
-positions' differences. As real probes are: one pass (``dropouts``) loses its fix for
-``dropout_s`` seconds near the site, and single epochs drop out (``epoch_drop_prob``).
+positions' differences. Every error is drawn on the traffic's time grid and the fixes
+taken from it: a slower receiver's fixes are a subset of a faster one's, with the same
+errors (a scene's rates differ by the rate alone). As real probes are: one pass
+(``dropouts``) loses its fix for ``dropout_s`` seconds near the site, and single epochs
+drop out (``epoch_drop_prob``).
 """
 
 from __future__ import annotations
@@ -123,25 +126,31 @@ def observe_probes(
         g = moving[moving["vehicle_id"] == vid].sort_values("timestamp")
         e, n = g["east_m"].to_numpy(float), g["north_m"].to_numpy(float)
         inside = np.flatnonzero(np.hypot(e, n) <= spec.radius_m)
-        phase = int(rng.integers(0, step))
-        idx = inside[(inside - inside[0] + phase) % step == 0]
-        t = g["timestamp"].to_numpy(float)[idx]
-        keep = rng.random(len(idx)) >= spec.epoch_drop_prob
+        # every random draw is made on the traffic's whole time grid inside the radius,
+        # whatever the rate: a slower receiver's fixes are a subset of a faster one's,
+        # with the same errors (rates compared on the same scene differ by rate alone)
+        t_all = g["timestamp"].to_numpy(float)[inside]
+        u_phase, u_mid = rng.random(), rng.uniform(-0.5, 0.5)
+        kept_all = rng.random(len(inside)) >= spec.epoch_drop_prob
+        bias_all = gauss_markov(t_all, spec.bias_sigma_m, spec.bias_tau_s, rng)
+        white_all = rng.normal(0.0, spec.white_sigma_m, (len(inside), 2))
+        vel_all = rng.normal(0.0, spec.velocity_sigma_mps, (len(inside), 2))
+        phase = min(int(u_phase * step), step - 1)
+        on_epoch = (inside - inside[0] + phase) % step == 0
+        keep = on_epoch & kept_all
         if vid in dropped:  # the fix lost for dropout_s near the site's centre
-            r = np.hypot(e[idx], n[idx])
-            t_mid = t[int(np.argmin(r))] + rng.uniform(-0.5, 0.5) * spec.dropout_s
-            keep &= np.abs(t - t_mid) > spec.dropout_s / 2
-        idx, t = idx[keep], t[keep]
-        bias = gauss_markov(t, spec.bias_sigma_m, spec.bias_tau_s, rng)
-        white = rng.normal(0.0, spec.white_sigma_m, (len(t), 2))
-        err = bias + white
+            t_mid = t_all[int(np.argmin(np.hypot(e[inside], n[inside])))] + u_mid * spec.dropout_s
+            keep &= np.abs(t_all - t_mid) > spec.dropout_s / 2
+        idx, t = inside[keep], t_all[keep]
+        bias = bias_all[keep]
+        err = bias + white_all[keep]
         te, tn = e[idx], n[idx]
         re, rn = te + err[:, 0], tn + err[:, 1]
         if spec.heading_from == "receiver":
             psi = np.radians(g["heading_deg"].to_numpy(float)[idx])
             v = g["speed_mps"].to_numpy(float)[idx]
-            ve = v * np.sin(psi) + rng.normal(0.0, spec.velocity_sigma_mps, len(t))
-            vn = v * np.cos(psi) + rng.normal(0.0, spec.velocity_sigma_mps, len(t))
+            ve = v * np.sin(psi) + vel_all[keep, 0]
+            vn = v * np.cos(psi) + vel_all[keep, 1]
         else:  # differences of the reported positions (central, one-sided at the ends)
             ve = np.gradient(re, t) if len(t) > 1 else np.zeros(len(t))
             vn = np.gradient(rn, t) if len(t) > 1 else np.zeros(len(t))
