@@ -9,6 +9,7 @@ from scipy.stats import norm
 from roadsync.monitor.detect import (
     Baseline,
     Cusum,
+    ShareTest,
     _log_arl0_empirical,
     change_point,
     cusum_arl0,
@@ -111,3 +112,36 @@ def test_empirical_threshold_against_monte_carlo_on_heavy_tails() -> None:
     # it jump with h), and the one the chain computes for that threshold
     chain = np.exp(_log_arl0_empirical(h, k, learn, 150))
     assert chain >= arl0 and np.mean(length) == pytest.approx(chain, rel=0.15)
+
+
+@pytest.mark.parametrize("p0", [0.6, 0.95])
+def test_matched_share_threshold_against_monte_carlo(p0: float) -> None:
+    """The Bernoulli CUSUM's threshold gives at least the run length asked for on
+    tracks matched with the learnt share (simulated), and not far more."""
+    rng = np.random.default_rng(6)
+    arl0 = 300.0
+    test = ShareTest.learned(round(p0 * 1000) - 1, 998, arl0)
+    assert test.p0 == pytest.approx(p0)
+    runs = 3000
+    s, length, alive, n = np.zeros(runs), np.zeros(runs), np.ones(runs, bool), 0
+    up, down = test.llr(False), test.llr(True)
+    while alive.any() and n < 50000:
+        n += 1
+        matched = rng.random(runs) < p0
+        s = np.where(alive, np.maximum(0.0, s + np.where(matched, down, up)), s)
+        hit = alive & (s > test.h)
+        length[hit], alive = n, alive & ~hit
+    assert arl0 * 0.9 <= np.mean(length) <= arl0 * 1.6
+
+
+def test_matched_share_alarms_when_matches_vanish() -> None:
+    """In control (80 % of tracks matched) no alarm over 20,000 tracks at a run length
+    of 1e7; after the share falls to 10 % an alarm within 40 tracks."""
+    rng = np.random.default_rng(7)
+    test = ShareTest.learned(160, 200, 1e7)
+    assert not any(test.push(bool(m)) for m in rng.random(20000) < 0.8)
+    test.s = 0.0
+    after = [test.push(bool(m)) for m in rng.random(200) < 0.1]
+    assert any(after) and after.index(True) < 40
+    with pytest.raises(ValueError, match="matched"):
+        ShareTest.learned(20, 5, 100.0)

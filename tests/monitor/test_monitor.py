@@ -12,8 +12,11 @@ import pytest
 from typer.testing import CliRunner
 
 from roadsync.cli import app
-from roadsync.io.cameras_json import calibrations_of, read_cameras_file
+from roadsync.geometry.geodesy import TangentPlane
+from roadsync.io.cameras_json import CalibratedCamera, calibrations_of, read_cameras_file
 from roadsync.io.site import load_site
+from roadsync.localize.vehicles import localize_tracks
+from roadsync.monitor.resync import refit, rotation_refit
 from roadsync.sim import preset, simulate, write_site
 from roadsync.sim.bump import CameraBump
 from roadsync.sync import SyncConfig, sync_site, write_outputs
@@ -118,3 +121,89 @@ def test_localize_across_the_change_uses_each_calibration(
     after = moving & (t > new.valid_from + 120.0)  # type: ignore[operator]
     rmse = [float(np.sqrt(np.nanmean(err[m] ** 2))) for m in (before, after)]
     assert rmse[1] < 1.5 * rmse[0] + 0.2, rmse
+
+
+def _rmse(cal: CalibratedCamera, scene_dir: Path, cam_id: str, t0: float, t1: float) -> float:
+    """RMS error (m) of ``cal``'s localised rows of moving vehicles in [t0, t1) site time
+    against the true positions."""
+    tracks = pd.read_csv(scene_dir / f"{cam_id}.csv")
+    ids = pd.read_csv(scene_dir / "truth" / f"{cam_id}_ids.csv")
+    vehicles = pd.read_parquet(scene_dir / "truth" / "vehicles.parquet")
+    loc = localize_tracks(cal, tracks)
+    truth = ids.assign(timestamp=ids["timestamp"].round(2)).merge(
+        vehicles.assign(timestamp=vehicles["timestamp"].round(2))[
+            ["timestamp", "vehicle_id", "lat", "lon"]
+        ],
+        how="left",
+    )
+    plane = TangentPlane(cal.lat, cal.lon)
+    en = np.asarray(plane.enu(truth["lat"].to_numpy(float), truth["lon"].to_numpy(float)))
+    err = np.hypot(en[:, 0] - loc["east_m"], en[:, 1] - loc["north_m"]).to_numpy()
+    t = loc["timestamp"].to_numpy(float)
+    sel = (ids["kind"] == "moving").to_numpy() & (t >= t0) & (t < t1) & np.isfinite(err)
+    return float(np.sqrt(np.mean(err[sel] ** 2)))
+
+
+def _after(scene_dir: Path, cal: CalibratedCamera, t0: float, t1: float) -> tuple:
+    cam = pd.read_csv(scene_dir / f"{cal.id}.csv")
+    t = cam["timestamp"].to_numpy(float) - cal.time_offset_s
+    ref = pd.read_csv(scene_dir / "lidar-1.csv")
+    r = ref["timestamp"].to_numpy(float)
+    return cam[(t >= t0) & (t < t1)], ref[(r >= t0) & (r < t1)]
+
+
+@pytest.mark.slow
+def test_the_refit_after_a_pan_keeps_what_a_pan_does_not_change(scene: dict[str, Path]) -> None:
+    """Re-fitted on the 120 s after a 0.3 deg pan: the pan found, the focal length and
+    everything else of the old calibration kept, and the localisation error after it
+    within 1.1 x of the old calibration's with the true change applied (the same rows),
+    from the old calibration and from that truth alike."""
+    old = read_cameras_file(scene["cameras"]).cameras["cam-north"]
+    live = scene["site"].parent
+    cam, ref = _after(live, old, CHANGE_S + 1.0, CHANGE_S + 121.0)
+    new, fit = refit(old, cam, ref)
+    assert new is not None, fit
+    assert fit["method"] == "roadsync-refit" and fit["zoom_test"]["focal"] == "kept"
+    assert new.heading_deg - old.heading_deg == pytest.approx(0.3, abs=0.03)
+    assert new.pitch_deg == pytest.approx(old.pitch_deg, abs=0.05)
+    for key in ("lat", "lon", "height_m", "focal_px", "cx", "cy", "aspect", "dist", "box_bias"):
+        assert getattr(new, key) == getattr(old, key), key
+    assert new.time_offset_s == old.time_offset_s
+    # the old calibration's predicted error, with the re-fit's own added: never smaller
+    old_rms, new_rms = old.fit["uncertainty"]["rms_m"], fit["uncertainty"]["rms_m"]
+    assert all(b >= a for a, b in zip(old_rms, new_rms, strict=True))
+    truth = replace(old, heading_deg=old.heading_deg + 0.3)
+    start_at_truth, _ = rotation_refit(old, cam, ref, start=truth)
+    assert start_at_truth is not None
+    span = (CHANGE_S + 120.0, LIVE_S)
+    oracle = _rmse(truth, live, "cam-north", *span)
+    for got in (new, start_at_truth):
+        assert _rmse(got, live, "cam-north", *span) <= 1.1 * oracle
+
+
+@pytest.mark.slow
+def test_the_refit_after_a_zoom_re_estimates_the_focal_length(scene: dict[str, Path]) -> None:
+    """A 5 % zoom: the focal length re-estimated (the zoom within 0.5 %), the angles
+    kept within 0.1 deg, the error after it within 1.1 x of the true change's."""
+    old = read_cameras_file(scene["cameras"]).cameras["cam-east"]
+    base = preset("default", 0)
+    zoomed = replace(
+        base,
+        cameras=base.cameras[1:2],
+        seed=2,
+        duration_s=220.0,
+        bumps=(CameraBump("cam-east", 20.0, zoom=1.05),),
+    )
+    live = write_site(simulate(zoomed), scene["root"] / "zoom")
+    cam, ref = _after(live.parent, old, 21.0, 141.0)
+    new, fit = refit(old, cam, ref)
+    assert new is not None, fit
+    assert fit["zoom_test"]["focal"] == "re-estimated"
+    assert 100.0 * (new.focal_px / old.focal_px - 1.0) == pytest.approx(5.0, abs=0.5)
+    assert new.heading_deg == pytest.approx(old.heading_deg, abs=0.1)
+    assert new.pitch_deg == pytest.approx(old.pitch_deg, abs=0.1)
+    truth = replace(old, focal_px=old.focal_px * 1.05)
+    span = (140.0, 220.0)
+    assert _rmse(new, live.parent, "cam-east", *span) <= 1.1 * _rmse(
+        truth, live.parent, "cam-east", *span
+    )

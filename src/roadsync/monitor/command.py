@@ -8,9 +8,17 @@ camera's current calibration and matched with the reference (:mod:`.resync`); ea
 matched track is one sample of the camera's normalised residual (along and across the
 line of sight). The first ``learn`` samples after a calibration learn their in-control
 centre and spread; then a CUSUM (:mod:`.detect`) with the threshold of the stated
-false-alarm rate watches them. On an alarm the change time is estimated, and once
+false-alarm rate watches them; a second test (:class:`.detect.ShareTest`) watches the
+share of the camera's ended tracks that the reference matches, so that a camera knocked
+so far that its tracks no longer match (no samples at all) raises an alarm too
+(``statistic`` ``matched-``); the camera's stated false-alarm rate is shared by the five
+one-sided tests. On an alarm the change time is estimated, and once
 ``refit_s`` seconds of data after it are in the window the camera is re-fitted on them,
-started from the old calibration. Outputs, in ``--out DIR``:
+started from the old calibration (:func:`.resync.refit`: the rotation and, where it
+changed, the focal length; the pole, the lens and the clock kept). Where the camera still
+moved while those data were taken (a drift), it is re-fitted again, at most
+``refit_retries`` times, on the data from where it was last seen moving. Outputs, in
+``--out DIR``:
 
 - ``cameras.json``: the current calibrations (a re-fitted camera with ``valid_from``, the
   change time) and ``history`` (the calibrations replaced, with ``valid_from`` /
@@ -51,14 +59,15 @@ from roadsync.io.site import load_site
 from roadsync.monitor.detect import (
     Baseline,
     Cusum,
+    ShareTest,
     change_point,
     cusum_threshold,
     cusum_threshold_empirical,
 )
-from roadsync.monitor.resync import COMPONENTS, refit, vehicle_residuals
+from roadsync.monitor.resync import COMPONENTS, full_refit, refit, vehicle_residuals
 from roadsync.monitor.window import GrowingTable, SlidingWindow
 
-__all__ = ["CameraWatch", "MonitorConfig", "camera_test", "run_monitor"]
+__all__ = ["CameraWatch", "MonitorConfig", "camera_test", "run_monitor", "track_matches"]
 
 log = logging.getLogger(__name__)
 
@@ -73,10 +82,17 @@ class MonitorConfig:
     min_rows: int = 10  # rows of a matched track for it to be a sample
     learn: int = 200  # samples that learn the in-control centre, spread and tails
     k: float = 1.0  # CUSUM reference value: designed for a shift of 2 spreads
+    # the matched-share test (detect.ShareTest): designed for the share of the camera's
+    # tracks that the reference matches falling to this times its learnt value
+    share_ratio: float = 0.5
     clip: float = 3.0  # standardised samples clipped at +-clip
     false_alarm_days: float = 365.0  # the stated mean time between false alarms, per camera
     refit_s: float = 180.0  # seconds of data after a change for the re-fit
     refine_s: float = 120.0  # rows before an alarm searched for the change time
+    # the re-fit: "rotation" (pan, tilt, roll and, where it changed, the focal length;
+    # the rest kept: resync.refit) or "full" (the whole sync_camera: resync.full_refit)
+    refit: str = "rotation"
+    refit_retries: int = 3  # re-fits again, later, of a camera that still moved
     poll_s: float = 2.0  # --follow: seconds between polls
     read_bytes: int = 1 << 20  # at most this much of a growing file per poll (~15,000 rows)
     # h for the learning samples' own distribution ("empirical"), or as if they were
@@ -85,7 +101,26 @@ class MonitorConfig:
 
 
 def _tests() -> int:
-    return 2 * len(COMPONENTS)  # up and down per component
+    return 2 * len(COMPONENTS) + 1  # up and down per component, and the matched share
+
+
+def track_matches(
+    cam_rows: pd.DataFrame, vehicles: pd.DataFrame, offset_s: float, min_rows: int
+) -> pd.DataFrame:
+    """The camera tracks of ``cam_rows`` (camera clock) with at least ``min_rows`` rows:
+    track_id, t_start, t_end (site time) and ``matched`` (a sample of ``vehicles``, the
+    residuals' matched tracks, with at least ``min_rows`` matched rows), sorted by t_end."""
+    if cam_rows.empty:
+        return pd.DataFrame({"track_id": [], "t_start": [], "t_end": [], "matched": []})
+    t = cam_rows["timestamp"].to_numpy(float) - offset_s
+    g = pd.Series(t).groupby(cam_rows["track_id"].astype(str).to_numpy())
+    out = pd.DataFrame({"t_start": g.min(), "t_end": g.max(), "rows": g.size()})
+    out = out[out["rows"] >= min_rows].rename_axis("track_id").reset_index()
+    ok = set()
+    if not vehicles.empty:
+        ok = set(vehicles.loc[vehicles["rows"] >= min_rows, "track_id"].astype(str))
+    out["matched"] = out["track_id"].isin(ok)
+    return out.sort_values("t_end", kind="stable").reset_index(drop=True)
 
 
 @dataclass
@@ -104,6 +139,10 @@ class CameraWatch:
     samples: int = 0
     max_cusum: float = 0.0  # the largest statistic seen while watching
     h_gaussian: float = math.nan  # the threshold were the samples normal (Siegmund)
+    share: ShareTest | None = None  # the matched-share test, once learnt
+    share_learnt: list[int] = field(default_factory=lambda: [0, 0])  # matched, tracks
+    share_recent: list[tuple[float, float]] = field(default_factory=list)  # (t_end, llr)
+    max_share: float = 0.0  # the largest matched-share statistic seen
 
     def __post_init__(self) -> None:
         self.baseline = Baseline(self.cfg.learn, self.cfg.clip)
@@ -113,6 +152,7 @@ class CameraWatch:
         self.state, self.cusum, self.change = "learning", None, None
         self.baseline = Baseline(self.cfg.learn, self.cfg.clip)
         self.rows = pd.DataFrame()
+        self.share, self.share_learnt, self.share_recent = None, [0, 0], []
 
     def settings(self) -> dict[str, Any]:
         rate = self.baseline.rate_per_hour() if self.baseline.ready else math.nan
@@ -126,33 +166,112 @@ class CameraWatch:
             "h_if_normal": self.h_gaussian,
             "max_cusum": self.max_cusum,
             "false_alarms_per_year_claimed": 365.0 / self.cfg.false_alarm_days,
+            "matched_share": None if self.share is None else self.share.p0,
+            "matched_share_h": None if self.share is None else self.share.h,
+            "max_matched_share_statistic": self.max_share,
             "centre": None if self.baseline.centre is None else self.baseline.centre.tolist(),
             "spread": None if self.baseline.spread is None else self.baseline.spread.tolist(),
         }
 
     def add(self, vehicles: pd.DataFrame, rows: pd.DataFrame) -> list[dict[str, Any]]:
         """Add samples (sorted by t_end) and their rows; the alarms raised."""
-        alarms = []
+        alarms: list[dict[str, Any]] = []
         if not rows.empty:
             keep = pd.concat([self.rows, rows], ignore_index=True) if len(self.rows) else rows
             t = keep["timestamp"].to_numpy(float)
             self.rows = keep[t >= t.max() - self.cfg.refine_s].reset_index(drop=True)
-        for v in vehicles.itertuples(index=False):
+        if vehicles.empty:
+            return alarms
+        x = vehicles[list(COMPONENTS)].to_numpy(float)
+        t_start, t_end = (vehicles[c].to_numpy(float) for c in ("t_start", "t_end"))
+        return self.add_samples(t_start, t_end, x)
+
+    def add_samples(
+        self, t_start: np.ndarray, t_end: np.ndarray, x: np.ndarray
+    ) -> list[dict[str, Any]]:
+        """``add`` on arrays: each sample's start and end (sorted by end) and components
+        (one row each, in COMPONENTS' order)."""
+        alarms: list[dict[str, Any]] = []
+        for t0, t1, xi in zip(t_start, t_end, x, strict=True):
             if self.state == "changed":
                 break
-            x = np.array([getattr(v, c) for c in COMPONENTS], dtype=float)
             self.samples += 1
             if self.state == "learning":
-                if v.t_start >= self.learn_after:
-                    self._learn(x, float(v.t_end))
+                if t0 >= self.learn_after:
+                    self._learn(xi, float(t1))
                 continue
             assert self.cusum is not None
-            z = self.baseline.standardise(x, self.cfg.clip)
+            z = self.baseline.standardise(xi, self.cfg.clip)
             hit = self.cusum.push(z)
             self.max_cusum = max(self.max_cusum, float(self.cusum.s.max()))
             if hit is not None:
-                alarms.append(self._alarm(hit, float(v.t_end)))
+                alarms.append(self._alarm(hit, float(t1)))
         return alarms
+
+    def add_tracks(self, tracks: pd.DataFrame) -> list[dict[str, Any]]:
+        """Add ended camera tracks (``track_matches``: t_start, t_end, matched; sorted by
+        t_end) to the matched-share test; the alarms raised. Its learning counts the
+        tracks that end while the residuals learn; it starts with the residuals' test."""
+        cols = [tracks[c].to_numpy() for c in ("t_start", "t_end", "matched")]
+        return self.add_track_arrays(*cols)
+
+    def add_track_arrays(
+        self, t_start: np.ndarray, t_end: np.ndarray, matched: np.ndarray
+    ) -> list[dict[str, Any]]:
+        """``add_tracks`` on arrays."""
+        alarms: list[dict[str, Any]] = []
+        for t0, t1, ok in zip(t_start, t_end, matched, strict=True):
+            if self.state == "changed":
+                break
+            if self.state == "learning":
+                if t0 >= self.learn_after:
+                    self.share_learnt[0] += int(bool(ok))
+                    self.share_learnt[1] += 1
+                continue
+            if self.share is None:
+                self.share = self._share_test()
+                if self.share is None:
+                    continue
+            llr = self.share.llr(bool(ok))
+            self.share_recent.append((float(t1), llr))
+            horizon = float(t1) - self.cfg.refine_s
+            while self.share_recent and self.share_recent[0][0] < horizon:
+                self.share_recent.pop(0)
+            hit = self.share.push(bool(ok))
+            self.max_share = max(self.max_share, self.share.s)
+            if hit:
+                alarms.append(self._share_alarm(float(t1)))
+        return alarms
+
+    def _share_test(self) -> ShareTest | None:
+        """The matched-share test from the learning's counts: its run length in tracks
+        is the stated time between false alarms times the tracks per hour (the matched
+        ones per hour while learning over the share), times the camera's tests."""
+        matched, tracks = self.share_learnt
+        rate = self.baseline.rate_per_hour()
+        if tracks < 10 or matched < 1 or not math.isfinite(rate):
+            return None
+        per_test = self.cfg.false_alarm_days * 24.0 * rate * tracks / matched * _tests()
+        return ShareTest.learned(matched, tracks, per_test, self.cfg.share_ratio)
+
+    def _share_alarm(self, t: float) -> dict[str, Any]:
+        assert self.share is not None
+        times = np.array([r[0] for r in self.share_recent])
+        llr = np.array([r[1] for r in self.share_recent])
+        t_change = change_point(times, llr, 0.0)
+        self.state = "changed"
+        self.change = {
+            "camera": self.calibration.id,
+            "time": t,
+            "change_time": t_change if math.isfinite(t_change) else t,
+            "statistic": "matched-",
+            "cusum": self.share.s,
+            "threshold": self.share.h,
+            "matched_share_learnt": self.share.p0,
+            "matched_share_recent": float(np.mean(llr == self.share.llr(True))),
+            "status": "detected",
+        }
+        return dict(self.change)
 
     def _learn(self, x: np.ndarray, t: float) -> None:
         self.baseline.add(x, t)
@@ -197,29 +316,55 @@ class CameraWatch:
         return dict(self.change)
 
 
-def camera_test(vehicles: pd.DataFrame, cfg: MonitorConfig) -> dict[str, Any]:
+def camera_test(
+    vehicles: pd.DataFrame, cfg: MonitorConfig, tracks: pd.DataFrame | None = None
+) -> dict[str, Any]:
     """The monitor's test over a table of samples of one unchanged camera (sorted by
-    t_end), restarting after each alarm as a re-fit would: the alarms raised and the
-    rate the test claims (for the false-alarm benchmark)."""
+    t_end) and, where given, its ended tracks (``track_matches``: the matched-share
+    test), fed as the monitor does (every ``step_s``), restarting after each alarm as a
+    re-fit would: the alarms raised and the rate the test claims (for the false-alarm
+    benchmark)."""
     cal = CalibratedCamera("x", 0, 0, 1, 1, 1.0, 0.0, 10.0, 0.0, 1.0, 0.5, 0.5)
     watch = CameraWatch(cal, cfg)
-    v = vehicles[vehicles["rows"] >= cfg.min_rows]
+    v = vehicles[vehicles["rows"] >= cfg.min_rows].sort_values("t_end", kind="stable")
+    tr = tracks if tracks is not None else track_matches(pd.DataFrame(), v, 0.0, 1)
+    tr = tr.sort_values("t_end", kind="stable")
+    tv, tt = v["t_end"].to_numpy(float), tr["t_end"].to_numpy(float)
+    v_start, v_x = v["t_start"].to_numpy(float), v[list(COMPONENTS)].to_numpy(float)
+    t_start, t_ok = tr["t_start"].to_numpy(float), tr["matched"].to_numpy(bool)
     alarms: list[dict[str, Any]] = []
-    start = 0
-    while start < len(v):
-        got = watch.add(v.iloc[start:], pd.DataFrame())
-        if not got:
-            break
-        alarms.extend(got)
-        t = got[0]["time"]
-        start = int(np.searchsorted(v["t_end"].to_numpy(float), t, side="right"))
-        watch.restart(cal, t)
-    span_h = (float(v["t_end"].max()) - float(v["t_end"].min())) / 3600.0 if len(v) else 0.0
+    kinds: dict[str, int] = {}
+    if len(tv):
+        first = min(tv.min(), tt.min() if len(tt) else math.inf)
+        last = max(tv.max(), tt.max() if len(tt) else -math.inf)
+        after = -math.inf  # samples up to the last alarm are spent
+        for a in np.arange(math.floor(first / cfg.step_s) * cfg.step_s, last + cfg.step_s,
+                           cfg.step_s):  # fmt: skip
+            b = a + cfg.step_s
+            iv, it = (
+                slice(
+                    max(np.searchsorted(x, a, "left"), np.searchsorted(x, after, "right")),
+                    np.searchsorted(x, b, "left"),
+                )
+                for x in (tv, tt)
+            )
+            got = watch.add_samples(v_start[iv], tv[iv], v_x[iv]) or watch.add_track_arrays(
+                t_start[it], tt[it], t_ok[it]
+            )
+            if got:
+                alarms.append(got[0])
+                kinds[got[0]["statistic"]] = kinds.get(got[0]["statistic"], 0) + 1
+                after = float(got[0]["time"])
+                watch.restart(cal, after)
+    span_h = (float(tv.max()) - float(tv.min())) / 3600.0 if len(tv) else 0.0
     return {
         "samples": len(v),
+        "tracks": len(tr),
         "hours": span_h,
         "false_alarms": len(alarms),
+        "false_alarms_by_statistic": kinds,
         "alarm_times_s": [a["time"] for a in alarms],
+        "change_times_s": [a["change_time"] for a in alarms],
         **watch.settings(),
     }
 
@@ -311,8 +456,9 @@ class Monitor:
         if not math.isfinite(self.next_eval):
             self.next_eval = math.floor(t / self.cfg.step_s) * self.cfg.step_s
         while self.next_eval <= t:
-            for cid in self.streams:
-                self._evaluate(cid, self.next_eval)
+            for cid in list(self.streams):  # a camera whose re-fit failed leaves
+                if cid in self.streams:
+                    self._evaluate(cid, self.next_eval)
             self.next_eval += self.cfg.step_s
 
     def _ended(self, cid: str, now: float) -> pd.DataFrame:
@@ -338,7 +484,10 @@ class Monitor:
         if watch.state == "changed":  # tracks that end now are the re-fit's, not samples
             assert watch.change is not None
             self._ended(cid, now)
-            if now >= watch.change["change_time"] + self.cfg.refit_s:
+            if (
+                now
+                >= watch.change.get("refit_from", watch.change["change_time"]) + self.cfg.refit_s
+            ):
                 self._resync(cid)
             return
         rows = self._ended(cid, now)
@@ -348,11 +497,15 @@ class Monitor:
         t = rows["timestamp"].to_numpy(float) - cal.time_offset_s
         ref = self.reference(float(t.min()) - 1.0, float(t.max()) + 1.0)
         res = vehicle_residuals(cal, rows.reset_index(drop=True), ref)
-        if res.vehicles.empty:
-            return
-        v = res.vehicles[res.vehicles["rows"] >= self.cfg.min_rows].sort_values("t_end")
-        alarms = watch.add(v, res.rows)
-        self._write_samples(cid, v, watch)
+        v = res.vehicles
+        if len(v):
+            v = v[v["rows"] >= self.cfg.min_rows].sort_values("t_end")
+        # a camera whose tracks no longer match gives no samples: the matched share
+        tracks = track_matches(rows, v, cal.time_offset_s, self.cfg.min_rows)
+        alarms = watch.add(v, res.rows) if len(v) else []
+        alarms += watch.add_tracks(tracks)
+        if len(v):
+            self._write_samples(cid, v, watch)
         for a in alarms:
             log.warning("camera %s changed at %.1f s (%s)", cid, a["change_time"], a["statistic"])
             self._alert(a)
@@ -361,11 +514,21 @@ class Monitor:
         watch = self.watch[cid]
         assert watch.change is not None
         t0 = float(watch.change["change_time"])
+        t_data = float(watch.change.get("refit_from", t0))
         old = watch.calibration
         s = self.streams[cid]
-        cam = s.window.between(t0 + 1.0, math.inf, old.time_offset_s)
-        ref = self.reference(t0 + 1.0, math.inf)
-        new, fit = refit(old, cam, ref) if len(cam) and len(ref) else (None, {})
+        cam = s.window.between(t_data + 1.0, math.inf, old.time_offset_s)
+        ref = self.reference(t_data + 1.0, math.inf)
+        how = full_refit if self.cfg.refit == "full" else refit
+        new, fit = how(old, cam, ref) if len(cam) and len(ref) else (None, {})
+        moving = new.fit.get("still_moving") if new is not None else None
+        retries = int(watch.change.get("retries", 0))
+        if isinstance(moving, dict) and moving.get("moving") and retries < self.cfg.refit_retries:
+            # the camera still moved while the data were taken (a drift): once more on
+            # the data from where it was last seen moving
+            watch.change.update(refit_from=float(moving["later_from_s"]), retries=retries + 1)
+            log.info("camera %s still moving; re-fit from %.1f s", cid, moving["later_from_s"])
+            return
         alert = {**watch.change, "time": self.site_now()}
         alert_id = f"{cid}@{watch.change['time']:.1f}"
         entry = {**old.to_dict(), "valid_from": old.valid_from, "valid_to": t0}
@@ -385,7 +548,7 @@ class Monitor:
                 changed=_changes(old, new, str(watch.change["statistic"])),
                 fit_status=new.status,
             )
-            watch.restart(new, t0 + self.cfg.refit_s)
+            watch.restart(new, t_data + self.cfg.refit_s)
             self.streams[cid].offset_s = new.time_offset_s
         write_cameras_json(
             self.out / "cameras.json", self.site_name, self.cameras, self.failed, self.history

@@ -24,6 +24,13 @@ is the stated time between false alarms times the matched vehicles per hour meas
 while learning. The change time is
 the maximum-likelihood change point of the alarming CUSUM: the time after which the sum
 of (z - k) over the samples is largest (:func:`change_point`).
+
+A camera knocked so far that its tracks no longer match the reference gives no samples
+at all, so the residuals' CUSUM cannot see it. :class:`ShareTest` watches the share of
+the camera's ended tracks that the reference matches: a Bernoulli CUSUM (the
+log-likelihood ratio of each track, matched or not, for a share fallen to ``ratio``
+times the learnt one), its threshold from the stated false-alarm rate with the same
+Markov chain, on the two values its increments take.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from scipy.optimize import brentq
 __all__ = [
     "Baseline",
     "Cusum",
+    "ShareTest",
     "change_point",
     "cusum_arl0",
     "cusum_threshold",
@@ -71,9 +79,12 @@ def cusum_threshold(arl0: float, k: float) -> float:
     return float(brentq(lambda h: _log_arl0(h, k) - target, 0.0, 1e4))
 
 
-def _log_arl0_empirical(h: float, k: float, z: np.ndarray, cells: int) -> float:
+def _log_arl0_empirical(
+    h: float, k: float, z: np.ndarray, cells: int, weights: np.ndarray | None = None
+) -> float:
     """log ARL0 of a one-sided CUSUM on i.i.d. samples distributed as ``z`` (the
-    Markov chain of Brook and Evans: S on ``cells`` cells of [0, h], 0 its own state)."""
+    Markov chain of Brook and Evans: S on ``cells`` cells of [0, h], 0 its own state);
+    ``weights``: the probability of each value of ``z`` (equal by default)."""
     w = h / (cells - 0.5)  # states S = j w, each the centre of its cell
     s = np.arange(cells) * w
     nxt = np.maximum(0.0, s[:, None] + (np.asarray(z, dtype=float) - k)[None, :])
@@ -81,19 +92,33 @@ def _log_arl0_empirical(h: float, k: float, z: np.ndarray, cells: int) -> float:
     inside = nxt <= h
     rows = np.broadcast_to(np.arange(cells)[:, None], cell.shape)
     flat = (rows * cells + cell)[inside]
-    p = np.bincount(flat, minlength=cells * cells).reshape(cells, cells) / z.shape[0]
+    if weights is None:
+        weights = np.full(z.shape[0], 1.0 / z.shape[0])
+    w_all = np.broadcast_to(np.asarray(weights, dtype=float)[None, :], cell.shape)[inside]
+    p = np.bincount(flat, weights=w_all, minlength=cells * cells).reshape(cells, cells)
     arl = np.linalg.solve(np.eye(cells) - p, np.ones(cells))
     return float(np.log(max(arl[0], 1.0)))
 
 
-def cusum_threshold_empirical(z: np.ndarray, k: float, arl0: float, cells: int = 150) -> float:
+def cusum_threshold_empirical(
+    z: np.ndarray,
+    k: float,
+    arl0: float,
+    cells: int = 150,
+    weights: np.ndarray | None = None,
+) -> float:
     """The threshold ``h`` whose in-control run length is ``arl0`` samples (at least:
     the run length jumps where h passes a point mass) when the standardised samples are
     distributed as ``z`` (their empirical distribution, i.i.d.;
     heavier tails than a normal distribution's give a higher threshold than
-    :func:`cusum_threshold`)."""
+    :func:`cusum_threshold`); ``weights``: the probability of each value of ``z``
+    (then ``z`` may be a few distinct values)."""
     z = np.asarray(z, dtype=float)
-    if z.ndim != 1 or len(z) < 10:
+    if weights is not None:
+        weights = np.asarray(weights, dtype=float)
+        if weights.shape != z.shape or not np.isclose(weights.sum(), 1.0):
+            raise ValueError("weights: expected one probability per value of z, summing to 1")
+    elif z.ndim != 1 or len(z) < 10:
         raise ValueError(f"z: expected at least 10 samples, got shape {z.shape}")
     if not arl0 > 1:
         raise ValueError(f"arl0: expected > 1 sample, got {arl0}")
@@ -101,11 +126,13 @@ def cusum_threshold_empirical(z: np.ndarray, k: float, arl0: float, cells: int =
     if (z - k).max() <= 0:
         return 0.0  # the sum never grows: any threshold holds
     lo, hi = 1e-3, 1.0
-    while _log_arl0_empirical(hi, k, z, cells) < target and hi < 1e4:
+    while _log_arl0_empirical(hi, k, z, cells, weights) < target and hi < 1e4:
         hi *= 2.0
     # the run length jumps where h passes a point mass of z - k (clipped samples): the
     # root may lie in a jump; a step above it keeps the run length at least arl0
-    root = brentq(lambda h: _log_arl0_empirical(h, k, z, cells) - target, lo, hi, xtol=1e-3)
+    root = brentq(
+        lambda h: _log_arl0_empirical(h, k, z, cells, weights) - target, lo, hi, xtol=1e-3
+    )
     return float(root) + 2e-3
 
 
@@ -184,3 +211,45 @@ def change_point(times: np.ndarray, z: np.ndarray, k: float) -> float:
         return math.nan
     tail = np.cumsum((np.asarray(z, dtype=float) - k)[::-1])[::-1]  # sum from i to the end
     return float(np.asarray(times, dtype=float)[int(np.argmax(tail))])
+
+
+@dataclass
+class ShareTest:
+    """A one-sided Bernoulli CUSUM on whether each ended camera track was matched:
+    ``p0`` the in-control matched share, designed for a fall to ``ratio`` x ``p0``;
+    S = max(0, S + llr), llr = log((1 - p1) / (1 - p0)) for an unmatched track and
+    log(p1 / p0) for a matched one; alarm at S > h."""
+
+    p0: float
+    h: float
+    ratio: float = 0.5
+    s: float = 0.0
+
+    @classmethod
+    def learned(
+        cls, matched: int, tracks: int, arl0: float, ratio: float = 0.5, cells: int = 150
+    ) -> ShareTest:
+        """From ``matched`` of ``tracks`` learning tracks (the share's estimate shrunk
+        by one of each, so that a learnt share of 1 still allows a miss) and the
+        in-control run length ``arl0`` in tracks."""
+        if tracks < 10 or not 0 <= matched <= tracks:
+            raise ValueError(f"expected 0 <= matched <= tracks, tracks >= 10: {matched}, {tracks}")
+        if not 0.0 < ratio < 1.0:
+            raise ValueError(f"ratio: expected in (0, 1), got {ratio}")
+        p0 = (matched + 1.0) / (tracks + 2.0)
+        test = cls(p0, 0.0, ratio)
+        z = np.array([test.llr(True), test.llr(False)])  # in control: p0 and 1 - p0
+        weights = np.array([p0, 1.0 - p0])
+        test.h = cusum_threshold_empirical(z, 0.0, arl0, cells=cells, weights=weights)
+        return test
+
+    def llr(self, matched: bool) -> float:
+        p1 = self.ratio * self.p0
+        if matched:
+            return math.log(p1 / self.p0)
+        return math.log((1.0 - p1) / (1.0 - self.p0))
+
+    def push(self, matched: bool) -> bool:
+        """Add one track; whether S crossed h."""
+        self.s = max(0.0, self.s + self.llr(matched))
+        return self.s > self.h
