@@ -107,11 +107,53 @@ def test_interrupted_run_resumes_with_the_missing_cameras(
     address = cluster.scheduler_address
     with pytest.raises(KeyboardInterrupt):
         sync_city(city, tmp_path, scheduler=address, on_done=stop_after_three)
+    stopped = json.loads((tmp_path / "city.json").read_text())
+    assert stopped["complete"] is False and "KeyboardInterrupt" in stopped["interrupted"]
+    cams = [
+        v for s in stopped["sites"].values() for v in s["sensors"].values() if v["kind"] == "camera"
+    ]
+    done = [v for v in cams if v["status"] != "not run"]
+    assert len(cams) == 8 and len(done) == 3 and stopped["summary"]["not_run"] == 5
+    for key, site in stopped["sites"].items():  # a site is published whole or not at all
+        if site["status"] == "not run":
+            assert site["cameras"]["not run"] and not (tmp_path / key).exists()
+        else:
+            assert site["published"] or site["status"] == "failed"
     run = sync_city(city, tmp_path, scheduler=address)
     assert (run.cached, run.computed) == (3, 5)
     assert results(run) == results(local)
+    assert json.loads((tmp_path / "city.json").read_text())["complete"] is True
     again = sync_city(city, tmp_path, scheduler=address)
     assert (again.cached, again.computed) == (8, 0) and results(again) == results(local)
+
+
+def test_cache_key_holds_the_code_a_worker_ran(city: Path, cluster: Any) -> None:
+    """Every roadsync module a worker has loaded to synchronise a camera is in the key's
+    code (``code_files``), but for the client's side of a city run that
+    ``roadsync/city/__init__`` imports."""
+    from roadsync.city.cache import code_files
+    from roadsync.city.manifest import load_city, load_sites
+    from roadsync.city.tasks import load_site_reference, sync_one_camera
+
+    def loaded() -> dict[str, str]:
+        import sys
+
+        mods = [(k, getattr(m, "__file__", None)) for k, m in list(sys.modules.items())]
+        return {k: f for k, f in mods if k.split(".")[0] == "roadsync" and f}
+
+    site = load_sites(load_city(city))[0].site
+    with distributed.Client(cluster.scheduler_address) as client:
+        ref = client.submit(load_site_reference, site)
+        fut = client.submit(sync_one_camera, site, site.cameras[0], ref, SyncConfig())
+        assert fut.result().status in ("ok", "degraded")
+        (worker,) = client.who_has(fut)[fut.key]
+        modules = client.run(loaded, workers=[worker])[worker]
+    key = {str(p) for p in code_files()[0]}
+    assert "roadsync.sync.roadsync_method" in modules  # the camera was synchronised there
+    outside = {k for k, f in modules.items() if str(Path(f).resolve()) not in key}
+    client_side = {"roadsync.city.runner", "roadsync.city.manifest", "roadsync.city.summary",
+                   "roadsync.city.cache"}  # fmt: skip
+    assert outside <= client_side, outside - client_side
 
 
 def test_added_site_alone_is_computed(city: Path, cluster: Any, tmp_path: Path) -> None:

@@ -2,7 +2,8 @@
 
 Exit codes as for one site: 0 every camera synchronised (ok or degraded), 4 some cameras
 (or whole sites) failed, 3 none synchronised, 2 a manifest that cannot be used, Dask not
-installed, an unreachable scheduler.
+installed, an unreachable or lost scheduler (city.json then lists what finished), 130
+interrupted by the user (Ctrl-C: city.json too).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from roadsync.sync.config import SyncConfig
 __all__ = ["run_city"]
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NONE_SYNCHRONISED, EXIT_SOME_FAILED = 0, 2, 3, 4
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a process stopped by Ctrl-C
 
 
 def _table(run: CityRun, summary: dict[str, Any]) -> Table:
@@ -79,6 +81,14 @@ def run_city(
             progress=True,
             **opts,
         )
+    except KeyboardInterrupt:
+        city_json = f"{out}/city.json"
+        Console(stderr=True, soft_wrap=True).print(
+            f"interrupted: {city_json} lists what finished; run it again to do the rest",
+            highlight=False,
+            markup=False,
+        )
+        return EXIT_INTERRUPTED  # not re-raised: click would turn it into "Aborted!", exit 1
     except RoadsyncError as exc:
         Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {exc}", highlight=False)
         return EXIT_BAD_INPUT

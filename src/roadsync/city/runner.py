@@ -10,6 +10,29 @@ are not cached: each run synchronises them). As soon as a site's last camera and
 sensor are in, the site is published with ``roadsync.sync.write_outputs`` into
 ``DIR/<site>/``, exactly as a single-site run writes it; ``DIR/city.json`` closes the run.
 Dask is imported here only, inside the function that opens the cluster.
+
+A run that is interrupted (KeyboardInterrupt, a lost scheduler, any other exception)
+still writes ``DIR/city.json``: what finished, every camera and sensor it did not reach
+``not run``, ``complete: false`` (``roadsync.city.summary``). A site is only ever
+published whole, so ``DIR/<site>/`` of a site the run did not finish keeps what an earlier
+run published there. Cameras finished before the interruption are in the cache, so the
+rerun does only the others. A lost scheduler (its futures cancelled) is an interruption,
+never a failure of the cameras: their sites are not published with cameras failed for
+the cluster's sake, and ``sync_city`` raises :class:`CityInterrupted` once city.json is
+written.
+
+Memory: the LocalCluster's workers run without Dask's statistical profiler
+(``WORKER_CONFIG``). Left on (Dask's default), it samples each worker's stacks every 10
+ms and keeps one tree of them per second of run time, up to an hour of them: a worker's
+memory then grows with the run's length, so with the number of cameras. Measured with
+one worker on the same city of 25 sites (100 cameras, a machine loaded 12-fold, 900 s a
+run): with the profiler a worker grew from 228 MB after its first camera to 385 MB at
+the end, without it 205 to 209 MB (217 at most); ``benchmarks/bench_city.py
+--dask-defaults`` records both. Results do not pile up: each future is released as soon
+as its outcome is read (a pickled outcome is about 50 kB, held by the client until the
+run ends), a site's reference tracks as soon as its last camera is done. The workers of
+an existing scheduler are the user's to configure
+(``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` when starting them).
 """
 
 from __future__ import annotations
@@ -38,9 +61,13 @@ from roadsync.sync.common import CameraOutcome
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.pipeline import SiteSync, write_outputs
 
-__all__ = ["CityRun", "SiteRun", "sync_city"]
+__all__ = ["CityInterrupted", "CityRun", "SiteRun", "sync_city"]
 
 log = logging.getLogger(__name__)
+
+# Dask settings of the LocalCluster's workers (see the module's docstring: the profiler's
+# history grew a worker's memory with the run's length, so with the number of cameras)
+WORKER_CONFIG: dict[str, Any] = {"distributed.worker.profile.enabled": False}
 
 OnDone = Callable[[str, CameraOutcome, bool], None]  # (site key, outcome, from the cache)
 
@@ -73,6 +100,7 @@ class CityRun:
     cached: int = 0  # cameras taken from the cache
     worker_peak_rss_mb: dict[str, float] = field(default_factory=dict)
     paths: dict[str, Path] = field(default_factory=dict)
+    interrupted: str | None = None  # why the run stopped before its end (None: it did not)
 
     @property
     def cameras(self) -> int:
@@ -82,6 +110,19 @@ class CityRun:
     def sensors(self) -> int:
         """Radars and LiDARs (``sensors:``) of the sites that could be read."""
         return sum(len(s.load.site.sensors) for s in self.sites if s.load.site is not None)
+
+
+class CityInterrupted(RoadsyncError):
+    """The run stopped before its end (the scheduler was lost): ``DIR/city.json`` lists
+    what finished (``run``); a rerun does only the rest."""
+
+    def __init__(self, message: str, run: CityRun) -> None:
+        super().__init__(message)
+        self.run = run
+
+
+class _Lost(Exception):
+    """A future was cancelled under the run: the scheduler is gone (or cancelled it)."""
 
 
 @contextmanager
@@ -103,17 +144,18 @@ def open_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         with client:
             yield client
         return
+    import dask
+
     n = max(1, workers or os.cpu_count() or 1)
-    with (
-        LocalCluster(
+    with dask.config.set(WORKER_CONFIG):  # read by the nannies as they spawn the workers
+        cluster = LocalCluster(
             n_workers=n,
             threads_per_worker=1,
             processes=True,
             dashboard_address=":0",
             silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+        )
+    with cluster, Client(cluster) as client:
         yield client
 
 
@@ -142,6 +184,25 @@ class _Run:
     def __init__(self, run: CityRun, cfg: SyncConfig, cache: ResultCache | None, **opts: Any):
         self.run, self.cfg, self.cache, self.opts = run, cfg, cache, opts
         self.keys: dict[tuple[int, str], str] = {}
+        self.t0 = time.perf_counter()
+
+    def close(self) -> Path:
+        """Write DIR/city.json (once) of what the run did, finished or not."""
+        if "city" not in self.run.paths:
+            self.run.seconds = time.perf_counter() - self.t0
+            self.run.paths["city"] = write_city_json(self.run)
+        return self.run.paths["city"]
+
+    def interrupt(self, exc: BaseException) -> None:
+        """The run stops on ``exc``: city.json of what finished (best effort: the
+        exception that stopped the run is the one the caller gets)."""
+        if self.run.interrupted is None:
+            what = "interrupted" if isinstance(exc, KeyboardInterrupt) else "stopped by an error"
+            self.run.interrupted = f"{what} ({type(exc).__name__}{f': {exc}' if str(exc) else ''})"
+        try:
+            self.close()
+        except Exception as err:  # the disk full, ...: the run's own exception goes on
+            log.error("city.json of the interrupted run not written: %s", err)
 
     def take_cached(self, on_done: Callable[[str, CameraOutcome, bool], None]) -> int:
         """Fill in every camera the cache has; returns how many cameras remain."""
@@ -259,6 +320,21 @@ def _sensor_outcome_of(fut: Any, entry_id: str, kind: str) -> tuple[Any, str | N
     return SensorOutcome(entry_id, kind, None, fit), reason
 
 
+def _cancelled(fut: Any) -> str | None:
+    """Why a finished future was cancelled (the scheduler lost, ...), or None."""
+    from concurrent.futures import CancelledError
+
+    if not fut.cancelled():
+        return None
+    try:
+        fut.result()
+    except CancelledError as exc:
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except Exception:
+        pass
+    return "cancelled"
+
+
 def _outcome_of(fut: Any, entry_id: str, method: str) -> tuple[CameraOutcome, str | None]:
     """A finished camera future's outcome and, when it is not a result of the camera's
     inputs (never cached then), why: the site's reference tracks that cannot be read, or
@@ -276,35 +352,60 @@ def _outcome_of(fut: Any, entry_id: str, method: str) -> tuple[CameraOutcome, st
 def _run_cluster(
     state: _Run, on_done: OnDone, pending: int, on_sensor: Callable[[str], None]
 ) -> None:
-    from distributed import as_completed
-
     with open_client(state.opts["workers"], state.opts["scheduler"]) as client:
         state.run.workers = len(client.scheduler_info()["workers"])
         futures = _submit(client, state)
-        for fut in as_completed(list(futures)):
-            srun, entry_id, kind = futures.pop(fut)
-            if kind != "camera":
-                sensor, trouble = _sensor_outcome_of(fut, entry_id, kind)
-                fut.release()
-                if trouble is not None and trouble.startswith("reference tracks"):
-                    srun.error = trouble
-                srun.sensor_outcomes[entry_id] = sensor
-                on_sensor(srun.load.key)
-                if state.site_done(srun) and srun.error is None:
-                    state.publish(srun)
-                continue
-            outcome, trouble = _outcome_of(fut, entry_id, state.cfg.method)
+        try:
+            _collect(state, futures, on_done, on_sensor)
+        except _Lost as exc:
+            state.run.interrupted = f"lost the Dask scheduler ({exc})"
+        except BaseException as exc:  # written before the cluster shuts down (seconds)
+            state.interrupt(exc)
+            raise
+        finally:
+            futures.clear()  # released: the cluster forgets what is left
+        try:
+            state.run.worker_peak_rss_mb = dict(client.run(peak_rss_mb))
+        except (OSError, TimeoutError) as exc:  # the scheduler is gone
+            log.warning("worker memory not read (%s: %s)", type(exc).__name__, exc)
+
+
+def _collect(
+    state: _Run,
+    futures: dict[Any, tuple[SiteRun, str, str]],
+    on_done: OnDone,
+    on_sensor: Callable[[str], None],
+) -> None:
+    """Take each future's result as it completes (and release it), publish each site
+    when its last camera and sensor are in; raise ``_Lost`` at a cancelled future."""
+    from distributed import as_completed
+
+    for fut in as_completed(list(futures)):
+        srun, entry_id, kind = futures.pop(fut)
+        lost = _cancelled(fut)
+        if lost is not None:
+            raise _Lost(lost)
+        if kind != "camera":
+            sensor, trouble = _sensor_outcome_of(fut, entry_id, kind)
             fut.release()
             if trouble is not None and trouble.startswith("reference tracks"):
-                srun.error = trouble  # the site as a whole: no outputs, as a single site
-            if trouble is None and state.cache is not None:
-                state.cache.put(state.keys[(srun.load.index, entry_id)], outcome)
-            srun.outcomes[entry_id] = outcome
-            state.run.computed += 1
-            on_done(srun.load.key, outcome, False)
+                srun.error = trouble
+            srun.sensor_outcomes[entry_id] = sensor
+            on_sensor(srun.load.key)
             if state.site_done(srun) and srun.error is None:
                 state.publish(srun)
-        state.run.worker_peak_rss_mb = dict(client.run(peak_rss_mb))
+            continue
+        outcome, trouble = _outcome_of(fut, entry_id, state.cfg.method)
+        fut.release()
+        if trouble is not None and trouble.startswith("reference tracks"):
+            srun.error = trouble  # the site as a whole: no outputs, as a single site
+        if trouble is None and state.cache is not None:
+            state.cache.put(state.keys[(srun.load.index, entry_id)], outcome)
+        srun.outcomes[entry_id] = outcome
+        state.run.computed += 1
+        on_done(srun.load.key, outcome, False)
+        if state.site_done(srun) and srun.error is None:
+            state.publish(srun)
 
 
 def sync_city(
@@ -351,20 +452,35 @@ def sync_city(
         strict=strict,
         allow_outside_paths=allow_outside_paths,
     )
-    with _progress(progress, run.cameras + run.sensors) as bar:
-        task = bar.add_task("synchronising the city's cameras", total=run.cameras + run.sensors)
+    state.t0 = t0
+    try:
+        with _progress(progress, run.cameras + run.sensors) as bar:
+            total = run.cameras + run.sensors
+            task = bar.add_task("synchronising the city's cameras", total=total)
 
-        def done(site_key: str, outcome: CameraOutcome, cached: bool) -> None:
-            bar.advance(task)
-            if on_done is not None:
-                on_done(site_key, outcome, cached)
+            def done(site_key: str, outcome: CameraOutcome, cached: bool) -> None:
+                bar.advance(task)
+                if on_done is not None:
+                    on_done(site_key, outcome, cached)
 
-        pending = state.take_cached(done)
-        for srun in run.sites:  # sites whose cameras all came from the cache
-            if state.site_done(srun):
-                state.publish(srun)
-        if pending:
-            _run_cluster(state, done, pending, lambda _site: bar.advance(task))
-    run.seconds = time.perf_counter() - t0
-    run.paths["city"] = write_city_json(run)
+            pending = state.take_cached(done)
+            for srun in run.sites:  # sites whose cameras all came from the cache
+                if state.site_done(srun):
+                    state.publish(srun)
+            if pending:
+                _run_cluster(state, done, pending, lambda _site: bar.advance(task))
+    except RoadsyncError as exc:  # no Dask, an unreachable scheduler, ...
+        if any(s.outcomes or s.sensor_outcomes for s in run.sites):
+            state.interrupt(exc)  # else nothing was done: city.json is left as it was
+        raise
+    except BaseException as exc:  # KeyboardInterrupt, ...: city.json of what finished
+        state.interrupt(exc)
+        raise
+    path = state.close()
+    if run.interrupted is not None:
+        again = "what finished is taken from the cache" if store else "without the cache"
+        raise CityInterrupted(
+            f"{run.interrupted}: {path} lists what finished; run it again to do the rest ({again})",
+            run,
+        )
     return run

@@ -14,6 +14,7 @@ from __future__ import annotations
 import inspect
 import logging
 import resource
+import sys
 import time
 from typing import Any
 
@@ -84,5 +85,17 @@ def sync_one_sensor(site: Site, entry: SensorEntry, ref: pd.DataFrame) -> Any:
 
 
 def peak_rss_mb() -> float:
-    """This process's peak resident memory in MiB (Linux reports KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    """This process's own peak resident memory in MiB: Linux's ``VmHWM``, the high-water
+    mark of the memory the process has had since it started. Not ``getrusage``'s
+    ``ru_maxrss`` there: it carries the parent's peak over fork and exec, so a worker
+    spawned by a client of 400 MB would report 400 MB however little it used. Elsewhere
+    ``ru_maxrss`` (bytes on macOS, KiB on the other systems)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError):
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024.0
