@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import roadsync
-from roadsync.city.cache import camera_key, code_digest, code_files
+from roadsync.city.cache import camera_key, code_digest, code_files, file_digest
 from roadsync.city.manifest import City, load_city, load_sites
 from roadsync.city.runner import CityRun
 from roadsync.city.summary import LAST_GOOD, write_city_json
@@ -103,3 +103,21 @@ def test_interrupted_run_keeps_the_last_good_city_json(tmp_path: Path) -> None:
     assert written["complete"] is False and written["interrupted"] == "stopped"
     write_city_json(run)  # a second interrupted run: the good one stays kept
     assert json.loads((tmp_path / LAST_GOOD).read_text()) == good
+
+
+def test_a_folder_of_frames_is_hashed_by_its_files(tmp_path: Path) -> None:
+    """A video given as a folder of frames: editing, adding or removing a frame changes
+    its digest (an unreadable folder would otherwise reuse a stale result)."""
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(3):
+        (frames / f"{i:06d}.jpg").write_bytes(bytes([i]) * 10)
+    before = file_digest(frames)
+    assert before != "missing" and file_digest(frames) == before
+    (frames / "000001.jpg").write_bytes(b"edited")
+    edited = file_digest(frames)
+    (frames / "000003.jpg").write_bytes(b"new")
+    added = file_digest(frames)
+    (frames / "000000.jpg").unlink()
+    removed = file_digest(frames)
+    assert len({before, edited, added, removed}) == 4

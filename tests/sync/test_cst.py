@@ -11,8 +11,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from roadsync.errors import RoadsyncError
 from roadsync.geometry.geodesy import TangentPlane
-from roadsync.io.site import CameraEntry, InitialValues, ReferenceEntry, Site, load_site
+from roadsync.io.site import (
+    CameraEntry,
+    InitialValues,
+    ReferenceEntry,
+    SensorEntry,
+    Site,
+    load_site,
+)
 from roadsync.sim import simulate_to
 from roadsync.sim.split import truncate_site
 from roadsync.sim.truth_eval import Truth, localisation_errors
@@ -145,6 +153,17 @@ def test_footprint_chain_follows_the_overlap() -> None:
     lat, lon = plane.geodetic(e.ravel(), n.ravel())
     ref = pd.DataFrame({"lat": lat, "lon": lon})
     assert footprint_chain(site, ref) == ["east", "side", "away"]
+
+
+def test_a_site_without_cameras_is_refused_by_name() -> None:
+    """A site of radars and LiDARs only has nothing to cascade: a RoadsyncError that
+    says so, not a crash in the planning."""
+    radar = SensorEntry(id="r", kind="radar", lat=30.0, lon=120.0, tracks="r.csv")
+    site = Site(
+        name="s", reference=[ReferenceEntry(id="l", tracks="l.csv")], cameras=[], sensors=[radar]
+    )
+    with pytest.raises(RoadsyncError, match="cascades cameras"):
+        sync_site_cst(site)
 
 
 def test_a_failed_fit_is_no_parent() -> None:

@@ -149,6 +149,7 @@ def test_one_pass_cannot_vouch_for_a_camera(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason="association: since the simulator draws its errors on the traffic's grid "
     "(same scene, new draws) probe 4's own 25 s track loses to its 3.7 s fragment "
     "(lower mean cost, 0.21 against 0.29 m), no fragments are attached to a probe, and "

@@ -78,8 +78,15 @@ def _digest(path: str, size: int, mtime_ns: int) -> str:
 
 def file_digest(path: Path) -> str:
     """SHA-256 of a file's contents ("missing" when it cannot be read: the camera then
-    fails, and that failure is what gets cached). Memoised per (path, size, mtime)."""
+    fails, and that failure is what gets cached). Memoised per (path, size, mtime). A
+    folder (a video given as its frames) hashes the names and contents of every file in
+    it, so a frame edited, added or removed changes the key."""
     try:
+        if path.is_dir():
+            h = hashlib.sha256(b"folder")
+            for sub in sorted(p for p in path.rglob("*") if p.is_file()):
+                h.update(f"{sub.relative_to(path).as_posix()}\0{file_digest(sub)}\n".encode())
+            return h.hexdigest()
         st = path.stat()
         return _digest(str(path), st.st_size, st.st_mtime_ns)
     except OSError:

@@ -460,7 +460,7 @@ def rotation_refit(
     )
     space = _rotation_space(base, cfg)
     table = ReferenceTable(ref)
-    cam, fit, data = base, None, None
+    cam, fit, data, fit_data = base, None, None, None
     pairs: dict[str, str] = {}
     for _ in range(2):  # associate with the old camera, then with the re-fitted one
         pairs = _associated(cam, assoc_rows, ref, offset, bias, cfg) or pairs
@@ -475,6 +475,7 @@ def rotation_refit(
                 data, cam, offset, space, loss=cfg.robust_loss, f_scale=cfg.robust_scale,
                 max_nfev=50, start_bias=bias,
             )  # fmt: skip
+            fit_data = data  # the rows this fit was made on (``data`` may shrink below)
             bad = _outlier_tracks(fit, data, cfg)
             if not bad or len(bad) > 0.2 * len(pairs):
                 break
@@ -482,8 +483,9 @@ def rotation_refit(
         if fit is None:
             break
         cam = fit.camera
-    if fit is None or data is None:
+    if fit is None or fit_data is None:
         return None, {"status": "failed", "reason": "too few matched boxes"}
+    data = fit_data  # a later pass with too few rows left the last fit and its rows
     # the focal length only where the data say it changed (a zoom): a focal length
     # re-estimated without need moves far positions most (an error of 0.05 % in it
     # moves a car at 200 m by ~0.4 m on a pole of 8 m). The yardstick is the re-fit's

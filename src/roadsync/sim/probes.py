@@ -10,8 +10,10 @@ noise; ``sigma_m`` is the per-axis standard deviation of the sum, the bias carry
 velocity (noise ``velocity_sigma_mps`` per axis: at a standstill the heading is
 noise, as a real receiver's), or with ``heading_from="trace"`` from the reported
 positions' differences. Every error is drawn on the traffic's time grid and the fixes
-taken from it: a slower receiver's fixes are a subset of a faster one's, with the same
-errors (a scene's rates differ by the rate alone). As real probes are: one pass
+taken from it: a receiver at the grid's own rate (10 Hz on the default 0.1 s grid) has
+every epoch, so a slower one's fixes are a subset of its fixes with the same errors (a
+scene's 1 Hz and 10 Hz differ by the rate alone; two slower rates, 5 Hz and 1 Hz, draw
+their phases apart and need not nest). As real probes are: one pass
 (``dropouts``) loses its fix for ``dropout_s`` seconds near the site, and single epochs
 drop out (``epoch_drop_prob``).
 """

@@ -284,6 +284,8 @@ def sync_site_cst(
     and None for a camera that no calibrated camera was left to link to)."""
     cfg = cfg or SyncConfig()
     t0 = time.perf_counter()
+    if not site.cameras:  # a site of radars and LiDARs only: nothing to cascade
+        raise RoadsyncError("--method cst cascades cameras, and the site file lists none")
     entries = {e.id: e for e in site.cameras}
     if chain is None and order == "pst":
         pst = sync_site(site, cfg, jobs=jobs, detector=detector, strict=strict)
