@@ -40,6 +40,7 @@ import json
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -141,7 +142,7 @@ class CameraWatch:
     h_gaussian: float = math.nan  # the threshold were the samples normal (Siegmund)
     share: ShareTest | None = None  # the matched-share test, once learnt
     share_learnt: list[int] = field(default_factory=lambda: [0, 0])  # matched, tracks
-    share_recent: list[tuple[float, float]] = field(default_factory=list)  # (t_end, llr)
+    share_recent: deque[tuple[float, float]] = field(default_factory=deque)  # (t_end, llr)
     max_share: float = 0.0  # the largest matched-share statistic seen
 
     def __post_init__(self) -> None:
@@ -152,7 +153,7 @@ class CameraWatch:
         self.state, self.cusum, self.change = "learning", None, None
         self.baseline = Baseline(self.cfg.learn, self.cfg.clip)
         self.rows = pd.DataFrame()
-        self.share, self.share_learnt, self.share_recent = None, [0, 0], []
+        self.share, self.share_learnt, self.share_recent = None, [0, 0], deque()
 
     def settings(self) -> dict[str, Any]:
         rate = self.baseline.rate_per_hour() if self.baseline.ready else math.nan
@@ -236,7 +237,7 @@ class CameraWatch:
             self.share_recent.append((float(t1), llr))
             horizon = float(t1) - self.cfg.refine_s
             while self.share_recent and self.share_recent[0][0] < horizon:
-                self.share_recent.pop(0)
+                self.share_recent.popleft()
             hit = self.share.push(bool(ok))
             self.max_share = max(self.max_share, self.share.s)
             if hit:
