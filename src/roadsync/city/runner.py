@@ -212,7 +212,11 @@ class _Run:
             if site is None:
                 continue
             for entry in site.cameras:
-                key = camera_key(site, entry, self.cfg, self.opts["detector"], self.opts["strict"])
+                if self.cache is None:  # no cache: the inputs and code are not hashed
+                    key = f"{srun.load.index}-{entry.id}-{uuid.uuid4().hex}"
+                else:
+                    opts = (self.opts["detector"], self.opts["strict"])
+                    key = camera_key(site, entry, self.cfg, *opts)
                 self.keys[(srun.load.index, entry.id)] = key
                 hit = self.cache.get(key) if self.cache is not None else None
                 if hit is None:

@@ -277,11 +277,17 @@ def _check_numbers(cam_id: str, d: dict[str, Any], file: str) -> None:
             )
 
 
+_PLAIN = (int, str, bool, type(None))
+
+
 def _clean(obj: Any) -> Any:
     """JSON-safe copy: NaN/inf become null, numpy scalars become Python numbers."""
     if isinstance(obj, dict):
         return {str(k): _clean(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
+        # the long lists (residuals, ids) are of plain values: one pass, no call a value
+        if all(type(v) in _PLAIN or (type(v) is float and math.isfinite(v)) for v in obj):
+            return list(obj)
         return [_clean(v) for v in obj]
     if hasattr(obj, "item") and not isinstance(obj, str):
         obj = obj.item()
@@ -290,10 +296,16 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-def write_json_atomic(path: str | Path, data: Any) -> Path:
+def write_json_atomic(path: str | Path, data: Any, *, compact: bool = False) -> Path:
     """Write JSON through a temporary file and a rename, so readers never see half a file
-    (an error names ``path``, see :mod:`roadsync.io.atomic`)."""
-    text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"  # fails before a write
+    (an error names ``path``, see :mod:`roadsync.io.atomic`). Indented for people to
+    read; ``compact``: on one line (machine-read files of long arrays, such as a camera's
+    diagnostics: Python's C encoder writes those several times faster than indented)."""
+    clean = _clean(data)
+    if compact:
+        text = json.dumps(clean, allow_nan=False, separators=(",", ":")) + "\n"
+    else:
+        text = json.dumps(clean, indent=2, allow_nan=False) + "\n"  # fails before a write
     return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 

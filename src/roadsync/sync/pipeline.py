@@ -531,7 +531,7 @@ def _write_run(
     names: dict[str, Path] = {}
     for cid, o in result.outcomes.items():
         rel = Path("diagnostics") / f"{file_stem(cid)}.json"
-        write_json_atomic(stage / rel, {"camera": cid, "fit": o.fit, **o.diagnostics})
+        write_json_atomic(stage / rel, {"camera": cid, "fit": o.fit, **o.diagnostics}, compact=True)
         names[f"diagnostics/{cid}"] = rel
     metrics = metrics_of(result)
     metrics["run"] = run_id
