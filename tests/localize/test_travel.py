@@ -148,3 +148,34 @@ def test_the_way_of_a_fragment_a_lone_box_and_a_cut_entry() -> None:
     for tag, way in (("up", 45.0), ("down", 225.0), ("lane", 225.0)):
         sel = np.char.startswith(ids.astype(str), tag)
         assert np.abs(_wrap(heading[sel] - way)).max() < 1.0, tag
+
+
+def test_a_fragment_goes_its_lane_way_a_long_track_its_own() -> None:
+    """A one-way lane towards 225 degrees. (a) A fragment of 5 rows in it whose velocity
+    points against the lane at twice its error (3 m/s towards 45, 1.5 m/s of error: a
+    real tracker's entering or re-identified box jitters like that) goes the lane's
+    way: many vehicles' paths over metres outweigh half a second of one box's
+    velocity. (b) A vehicle that drives the wrong way along a lane over 20 m keeps its
+    own way: its path says so."""
+    rng = np.random.default_rng(3)
+    lane = _road(225.0, (300.0, 0.0), "lane", rng)
+    u = np.array([np.sin(np.radians(45.0)), np.cos(np.radians(45.0))])
+    tf = np.arange(5) * 0.1
+    frag_pos = np.array([300.0, 0.0]) + (2.0 + 3.0 * tf)[:, None] * u
+    frag = (np.array(["frag"] * 5), tf, frag_pos, np.tile(3.0 * u, (5, 1)))
+    tw = np.arange(0.0, 8.0, 0.1)
+    wrong_pos = np.array([600.0, 0.0]) + (-12.0 + 3.0 * tw)[:, None] * u
+    wrong = (np.array(["wrong"] * len(tw)), tw, wrong_pos, np.tile(3.0 * u, (len(tw), 1)))
+    other = _road(225.0, (600.0, 0.0), "lane-b", rng)  # the same lane, farther along
+    parts = [lane, frag, wrong, other]
+    ids = np.concatenate([p[0] for p in parts])
+    times = np.concatenate([p[1] for p in parts])
+    pos = np.concatenate([p[2] for p in parts])
+    vel = np.concatenate([p[3] for p in parts])
+    vel_sd = np.where(ids == "frag", 1.5, 0.1)
+    weak = np.zeros(len(ids), bool)
+    heading, _ = _travel_heading(ids, times, _smoothed(pos, vel, vel_sd), 0.0, False, weak)
+    assert np.abs(_wrap(heading[ids == "frag"] - 225.0)).max() < 3.0
+    assert np.abs(_wrap(heading[ids == "wrong"] - 45.0)).max() < 3.0
+    sel = np.char.startswith(ids.astype(str), "lane")
+    assert np.abs(_wrap(heading[sel] - 225.0)).max() < 1.0

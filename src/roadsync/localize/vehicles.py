@@ -237,14 +237,18 @@ def _travel_sign(
     the best evidence its track has, each row taking its track's nearest row with it:
     (1) the way the path of its whole boxes (not cut by the border) went over a few
     metres (``travel_directions``); (2) for a track whose whole boxes never went that
-    far, their velocity where the speed is twice its error (the smoother carries a cut
-    box's error into its whole neighbours' velocity: measured on a trailer entering
-    cut from the bottom, whose velocity ran backwards for 3 s, so the path over metres
-    comes first); (3) its cut boxes' velocity, where twice its error; (4) a track still
-    without one (a fragment of a few rows, whose velocity is uncertain): its velocity
-    where the speed is at least its error (the likelier way); (5) else the way its
-    lane's traffic goes where it goes one way (``lane_directions``, from the rows that
-    (1) oriented); (6) else its velocity's whatever its error. ``causal``: rows before
+    far, the way its lane's traffic goes where it goes one way (``lane_directions``,
+    from the rows that (1) oriented: many vehicles' paths over metres outweigh the
+    velocity of a fragment's few boxes, which a real tracker's entering or
+    re-identified boxes make run backwards at twice its stated error: on the
+    real-tracker preset's cam-west, seed 0, this halved the rows off by more than 90
+    degrees, 0.16 -> 0.08 %); (3) its whole boxes' velocity where the speed is twice
+    its error (the smoother carries a cut box's error into its whole neighbours'
+    velocity: measured on a trailer entering cut from the bottom, whose velocity ran
+    backwards for 3 s, so the path over metres comes first); (4) its cut boxes'
+    velocity, where twice its error; (5) a track still without one (where the traffic
+    goes several ways): its velocity where the speed is at least its error (the
+    likelier way); (6) else its velocity's whatever its error. ``causal``: rows before
     only (the lanes from the whole call)."""
     v = smoothed.velocity_en
     vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
@@ -261,7 +265,7 @@ def _travel_sign(
             ids[whole], times[whole], smoothed.position_en[whole], causal=causal
         )
     towards = fill_forward(ids, times, path, backward=not causal)
-    for use in (signed & whole, signed, likelier, None, some):
+    for use in (None, signed & whole, signed, likelier, some):
         if np.isfinite(towards).all():
             break
         rest = ~np.isfinite(towards)
