@@ -9,12 +9,13 @@ resident memory against the number of cameras done (sampled twice a second; its 
 per 100 cameras is the slope of a least-squares line through the samples after the
 first tenth of the cameras, the start-up's imports left out), with the load average.
 The 1- and 2-worker runs of one size follow each other, so that the machine's load
-weighs on both alike. ``--dask-defaults`` adds, per size, a 1-worker run with Dask's
+weighs on both alike; ``--repeat N`` runs N such pairs and reports each pair's speed-up
+and their median. ``--dask-defaults`` adds, per size, a 1-worker run with Dask's
 default worker settings (its statistical profiler on, which ``sync_city`` turns off):
 the memory the profiler's history takes. Some cameras are also synchronised by
 ``sync_site`` on their own: their fits must be the city's, value for value.
 
-    python benchmarks/bench_city.py --sites 50 --small 12 [--dask-defaults]
+    python benchmarks/bench_city.py --sites 50 --small 12 [--repeat 3] [--dask-defaults]
 """
 
 from __future__ import annotations
@@ -188,6 +189,9 @@ def main() -> None:
     ap.add_argument("--small", type=int, default=12)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--check-sites", type=int, default=2)
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="back-to-back 1- and 2-worker pairs per size"
+    )
     ap.add_argument("--tag", default=None, help="Write results/city-TAG.json")
     ap.add_argument(
         "--dask-defaults",
@@ -212,18 +216,23 @@ def main() -> None:
     sizes = [k for k in (args.small, args.sites) if 0 < k <= args.sites]
     for k in dict.fromkeys(sizes):
         sub = manifest if k == args.sites else _subset(manifest, k)
-        pair = {}
-        for workers in (1, 2):
-            rec = _run(sub, work / f"out-{k}-{workers}", workers)
-            run = rec.pop("run")
-            if workers == 2 and k == args.sites:
-                result["same_as_single_site"] = _same_as_single(run, args.check_sites)
-            pair[workers] = rec
-            result["runs"].append(rec)
-            print(rec, flush=True)
-        result.setdefault("speedup_2_over_1", {})[str(k)] = round(
-            pair[2]["cameras_per_s"] / pair[1]["cameras_per_s"], 3
-        )
+        ratios = []
+        for rep in range(args.repeat):
+            pair = {}
+            for workers in (1, 2):
+                rec = _run(sub, work / f"out-{k}-{workers}-{rep}", workers)
+                rec["repeat"] = rep
+                run = rec.pop("run")
+                if workers == 2 and k == args.sites and rep == 0:
+                    result["same_as_single_site"] = _same_as_single(run, args.check_sites)
+                pair[workers] = rec
+                result["runs"].append(rec)
+                print(rec, flush=True)
+            ratios.append(round(pair[2]["cameras_per_s"] / pair[1]["cameras_per_s"], 3))
+        # one ratio per back-to-back pair; the median of them (the machine's load moves
+        # single runs by 10 % and more, either way)
+        result.setdefault("speedup_2_over_1_pairs", {})[str(k)] = ratios
+        result.setdefault("speedup_2_over_1", {})[str(k)] = round(statistics.median(ratios), 3)
         if args.dask_defaults:
             rec = _run(sub, work / f"out-{k}-1-dask", 1, dask_defaults=True)
             rec.pop("run")

@@ -10,10 +10,14 @@ alarms and memory.
    (truth vehicles, camera rows after the re-fit's data against the rows before the
    change) before and after the re-synchronisation, and of the old calibration with the
    true change applied on the same rows after (what a perfect re-fit of the change
-   reaches: ``ratio_to_true_change``); each case with the default re-fit (rotation and
-   focal length, ``cases``) and, with ``--full-refit``, with the whole sync_camera
-   (``cases_full_refit``). The last case knocks every camera by 30 deg: its tracks no
-   longer match the reference (the matched-share test).
+   reaches: ``ratio_to_true_change``), and of the old calibration on the same window of
+   the same traffic simulated without the change (the error the camera would have had
+   on those vehicles had it not moved: ``ratio_to_unchanged``; a zoomed camera sees
+   fewer of them, so for a zoom ``ratio_to_true_change`` is the like-for-like one);
+   each case with the default re-fit (rotation and focal length, ``cases``) and, with
+   ``--full-refit``, with the whole sync_camera (``cases_full_refit``). The last case
+   knocks every camera by 30 deg: its tracks no longer match the reference (the
+   matched-share test).
 3. False alarms: the unchanged cameras over ``--hours`` of light traffic (150 vehicles
    per hour per inbound lane), concatenated independent 600 s runs (traffic seeds 1...,
    the cameras of seed 0), through the monitor's test; the count against the rate the
@@ -125,6 +129,12 @@ def change_case(
     )
     scene = work / name
     write_site(simulate(cfg), scene)
+    # the same traffic (same seed) seen by the cameras as they were: the old calibration
+    # on its rows of the same window is "the error before the change" on the same
+    # vehicles (the traffic after the change differs from the traffic before it)
+    unchanged = work / f"unchanged-{seed}"
+    if not (unchanged / "site.yaml").exists():
+        write_site(simulate(replace(cfg, bumps=())), unchanged)
     out = work / f"{name}-{refit}-out"
     t0 = time.perf_counter()
     summary = run_monitor(scene / "site.yaml", cameras, out, MonitorConfig(refit=refit))
@@ -161,8 +171,10 @@ def change_case(
             oracle = localisation_rmse(
                 with_true_change(old[cid], bump), scene, cid, end, cfg.duration_s
             )
+            same = localisation_rmse(old[cid], unchanged, cid, end, cfg.duration_s)
             row.update(rmse_before_m=before, rmse_after_m=after, ratio=after / before)
             row.update(rmse_after_true_change_m=oracle, ratio_to_true_change=after / oracle)
+            row.update(rmse_unchanged_same_window_m=same, ratio_to_unchanged=after / same)
             row["refit_method"] = new.fit.get("method")
         per_cam[cid] = row
     return {"cameras": per_cam, "monitor_seconds": seconds, "summary": summary}
