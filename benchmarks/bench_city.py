@@ -200,6 +200,8 @@ def main() -> None:
     )
     ap.add_argument("--work", default=None, help="Folder for the city (default: a temporary one)")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat: expected 1 or more")
     name = f"city-{args.tag}" if args.tag else "city"
     logging.basicConfig(level=logging.ERROR)
     work = Path(args.work or tempfile.mkdtemp(prefix="bench-city-"))

@@ -156,7 +156,7 @@ def test_a_fragment_goes_its_lane_way_a_long_track_its_own() -> None:
     real tracker's entering or re-identified box jitters like that) goes the lane's
     way: many vehicles' paths over metres outweigh half a second of one box's
     velocity. (b) A vehicle that drives the wrong way along a lane over 20 m keeps its
-    own way: its path says so."""
+    own way: its path says so. (c) Causally the fragment keeps its velocity's way."""
     rng = np.random.default_rng(3)
     lane = _road(225.0, (300.0, 0.0), "lane", rng)
     u = np.array([np.sin(np.radians(45.0)), np.cos(np.radians(45.0))])
@@ -179,3 +179,8 @@ def test_a_fragment_goes_its_lane_way_a_long_track_its_own() -> None:
     assert np.abs(_wrap(heading[ids == "wrong"] - 45.0)).max() < 3.0
     sel = np.char.startswith(ids.astype(str), "lane")
     assert np.abs(_wrap(heading[sel] - 225.0)).max() < 1.0
+    # causal: where vehicles enter the view the lanes hold mostly the traffic leaving
+    # it, so there the velocity at twice its error comes before the lane
+    smoothed = _smoothed(pos, vel, vel_sd)
+    heading, _ = _travel_heading(ids, times, smoothed, 0.0, True, weak)
+    assert np.abs(_wrap(heading[ids == "frag"] - 45.0)).max() < 3.0

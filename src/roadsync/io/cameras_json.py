@@ -285,7 +285,7 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _clean(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        # the long lists (residuals, ids) are of plain values: one pass, no call a value
+        # the long lists (residuals, ids) are of plain values: one pass, no call per value
         if all(type(v) in _PLAIN or (type(v) is float and math.isfinite(v)) for v in obj):
             return list(obj)
         return [_clean(v) for v in obj]

@@ -240,16 +240,19 @@ def _travel_sign(
     far, the way its lane's traffic goes where it goes one way (``lane_directions``,
     from the rows that (1) oriented: many vehicles' paths over metres outweigh the
     velocity of a fragment's few boxes, which a real tracker's entering or
-    re-identified boxes make run backwards at twice its stated error: on the
-    real-tracker preset's cam-west, seed 0, this halved the rows off by more than 90
-    degrees, 0.16 -> 0.08 %); (3) its whole boxes' velocity where the speed is twice
-    its error (the smoother carries a cut box's error into its whole neighbours'
-    velocity: measured on a trailer entering cut from the bottom, whose velocity ran
-    backwards for 3 s, so the path over metres comes first); (4) its cut boxes'
-    velocity, where twice its error; (5) a track still without one (where the traffic
-    goes several ways): its velocity where the speed is at least its error (the
-    likelier way); (6) else its velocity's whatever its error. ``causal``: rows before
-    only (the lanes from the whole call)."""
+    re-identified boxes make run backwards at several times its stated error: on the
+    real-tracker preset's cam-west, seed 0, the lane first halved the rows off by more
+    than 90 degrees, 0.16 -> 0.08 %, heading RMSE 8.87 -> 7.52 degrees, where letting a
+    velocity at four times its error come before the lane gave 9.05 degrees; the cost: a fragment of the lighter direction within
+    about 8 m of a busy one-way flow takes that flow's way, however sure its velocity);
+    (3) its whole boxes' velocity where the speed is twice its error (the smoother
+    carries a cut box's error into its whole neighbours' velocity: measured on a trailer
+    entering cut from the bottom, whose velocity ran backwards for 3 s, so the path over
+    metres comes first); (4) its cut boxes' velocity, where twice its error; (5) a track
+    still without one (where the traffic goes several ways): its velocity where the
+    speed is at least its error (the likelier way); (6) else its velocity's whatever its
+    error. ``causal``: rows before only (the lanes from the whole call), and the lane
+    after (3), (4) and (5)."""
     v = smoothed.velocity_en
     vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
     vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
@@ -265,7 +268,12 @@ def _travel_sign(
             ids[whole], times[whole], smoothed.position_en[whole], causal=causal
         )
     towards = fill_forward(ids, times, path, backward=not causal)
-    for use in (None, signed & whole, signed, likelier, some):
+    # causal: a row's path is known only once its vehicle went a few metres, so where
+    # vehicles enter the view the lanes hold mostly the traffic leaving it (the likely
+    # cause; measured: with the lane first, causal heading up to 30.7 deg RMS against
+    # 26.6 on the generated intersections); the lane comes after the velocity there
+    lane_first = (None, signed & whole, signed, likelier, some)
+    for use in (signed & whole, signed, likelier, None, some) if causal else lane_first:
         if np.isfinite(towards).all():
             break
         rest = ~np.isfinite(towards)
