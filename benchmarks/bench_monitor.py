@@ -4,7 +4,7 @@ alarms and memory.
 1. The default intersection (seed 0, 180 s) is synchronised; its cameras.json is the
    calibration every case starts from.
 2. Changes (pan 0.3 deg, tilt 0.3 deg, zoom 5 %, a drift of 0.5 deg pan over 120 s) on
-   every camera at t = 300 s of a 780 s run of the same scene (default traffic): the
+   every camera at t = 300 s of a 1080 s run of the same scene (default traffic): the
    monitor runs over the stream (camera and reference files read in chunks of 10 s);
    per camera the detection delay, the change-time error, and the localisation error
    (truth vehicles, camera rows after the re-fit's data against the rows before the
@@ -57,6 +57,8 @@ from roadsync.sim.generate import simulate
 from roadsync.sim.write import write_site
 
 CHANGE_AT_S = 300.0
+# long enough for the second re-fit's data (twice refit_s after the change) and 400 s after
+DURATION_S = 1080.0
 REFITS = {
     "cases": "rotation: pan, tilt, roll and (where it changed) the focal length re-fitted, "
     "the rest of the old calibration kept (MonitorConfig.refit, the default)",
@@ -124,7 +126,7 @@ def change_case(
     cfg = replace(
         base,
         seed=seed,
-        duration_s=780.0,
+        duration_s=DURATION_S,
         bumps=tuple(CameraBump(c.id, CHANGE_AT_S, **bump) for c in base.cameras),
     )
     scene = work / name
@@ -144,6 +146,7 @@ def change_case(
     old = read_cameras_file(cameras).cameras
     per_cam = {}
     ramp = bump.get("ramp_s", 0.0)
+    cfg_refit_s = MonitorConfig().refit_s
     for cid in old:
         mine = [a for a in alerts if a["camera"] == cid and a["status"] == "detected"]
         done = [a for a in alerts if a["camera"] == cid and a["status"] != "detected"]
@@ -162,7 +165,10 @@ def change_case(
         new = cams.cameras.get(cid)
         if new is not None and new.valid_from is not None:
             # the end of the re-fit's data (later where the camera was still moving)
-            end = float(done[-1].get("refit_from", new.valid_from)) + MonitorConfig().refit_s
+            last = done[-1]
+            end = float(
+                last.get("refit_to", float(last.get("refit_from", new.valid_from)) + cfg_refit_s)
+            )
             row["refit_data_end_s"] = end
             before = localisation_rmse(old[cid], scene, cid, 0.0, CHANGE_AT_S)
             after = localisation_rmse(new, scene, cid, end, cfg.duration_s)

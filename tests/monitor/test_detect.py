@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.stats import norm
@@ -145,3 +147,17 @@ def test_matched_share_alarms_when_matches_vanish() -> None:
     assert any(after) and after.index(True) < 40
     with pytest.raises(ValueError, match="matched"):
         ShareTest.learned(20, 5, 100.0)
+
+
+def test_the_empirical_threshold_past_the_chains_precision() -> None:
+    """A busy camera's stated rate asks for a run length whose threshold lies between two
+    doublings of the bracket, the upper one beyond what the chain computes in float64
+    (a run length of e^28 and more comes out as garbage): the threshold is still found
+    (a monitor's learning raised ValueError from brentq there), and holds the rate."""
+    z = np.clip(np.random.default_rng(7).standard_normal(200), -3.0, 3.0)
+    z = (z - z.mean()) / z.std()
+    assert _log_arl0_empirical(16.0, 1.0, z, 150) < _log_arl0_empirical(8.0, 1.0, z, 150)
+    target = _log_arl0_empirical(8.0, 1.0, z, 150) + 0.5
+    h = cusum_threshold_empirical(z, 1.0, math.exp(target))
+    assert 8.0 < h < 16.0
+    assert _log_arl0_empirical(h, 1.0, z, 150) >= target

@@ -16,6 +16,7 @@ from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera, calibrations_of, read_cameras_file
 from roadsync.io.site import load_site
 from roadsync.localize.vehicles import localize_tracks
+from roadsync.monitor.command import MonitorConfig, run_monitor
 from roadsync.monitor.resync import refit, rotation_refit
 from roadsync.sim import preset, simulate, write_site
 from roadsync.sim.bump import CameraBump
@@ -207,3 +208,27 @@ def test_the_refit_after_a_zoom_re_estimates_the_focal_length(scene: dict[str, P
     assert _rmse(new, live.parent, "cam-east", *span) <= 1.1 * _rmse(
         truth, live.parent, "cam-east", *span
     )
+
+
+@pytest.mark.slow
+def test_the_turned_camera_is_fitted_again_on_twice_the_data(scene: dict[str, Path]) -> None:
+    """With a re-fit on 90 s, the second re-fit comes once 180 s after the change are in
+    (before the scene's end, 360 s): alert ``refined`` on all the data since the change,
+    the calibration still valid from the change, one calibration in the history, the
+    pan still found; and no second re-fit for the camera that did not move."""
+    out = scene["root"] / "mon-again"
+    cfg = MonitorConfig(refit_s=90.0, window_s=240.0, learn=100)
+    run_monitor(scene["site"], scene["cameras"], out, cfg)
+    alerts = [json.loads(x) for x in (out / "alerts.jsonl").read_text().splitlines()]
+    assert [a["status"] for a in alerts] == ["detected", "resynchronised", "refined"]
+    assert {a["camera"] for a in alerts} == {"cam-north"}
+    first, again = alerts[1], alerts[2]
+    assert first["refit_to"] - first["refit_from"] == pytest.approx(90.0)
+    assert again["refit_from"] == first["refit_from"]
+    assert again["refit_to"] - again["refit_from"] >= 180.0
+    assert again["changed"]["what"] == "pan"
+    assert again["changed"]["pan_deg"] == pytest.approx(0.3, abs=0.1)
+    cams = read_cameras_file(out / "cameras.json")
+    timeline = calibrations_of(cams, "cam-north", str(out / "cameras.json"))
+    assert len(timeline) == 2
+    assert timeline[1].valid_from == pytest.approx(alerts[0]["change_time"])

@@ -17,15 +17,18 @@ one-sided tests. On an alarm the change time is estimated, and once
 started from the old calibration (:func:`.resync.refit`: the rotation and, where it
 changed, the focal length; the pole, the lens and the clock kept). Where the camera still
 moved while those data were taken (a drift), it is re-fitted again, at most
-``refit_retries`` times, on the data from where it was last seen moving. Outputs, in
-``--out DIR``:
+``refit_retries`` times, on the data from where it was last seen moving. Once twice
+``refit_s`` of data after the change are in, the camera is fitted once more, from the
+first re-fit, on all of them (``refit_again``: the calibration keeps its ``valid_from``;
+the alert ``refined``), and learns its residuals anew. Outputs, in ``--out DIR``:
 
 - ``cameras.json``: the current calibrations (a re-fitted camera with ``valid_from``, the
   change time) and ``history`` (the calibrations replaced, with ``valid_from`` /
   ``valid_to``, and ``replaced_because``: the alert), written atomically;
 - ``alerts.jsonl``: one JSON object a line (camera, time, change_time, statistic, what
-  changed, by how much, status ``detected`` then ``resynchronised`` or
-  ``refit_failed``), the file rewritten atomically at each alert;
+  changed, by how much, status ``detected`` then ``resynchronised`` (then ``refined``)
+  or ``refit_failed``; ``refit_from`` / ``refit_to``: the re-fit's data), the file
+  rewritten atomically at each alert;
 - ``residuals.csv``: every sample (camera, t_end, along, across, the CUSUM, the state),
   appended as they come (for the report);
 - ``monitor.json``: the test's settings (ARL0, threshold, the rate claimed) per camera.
@@ -94,6 +97,10 @@ class MonitorConfig:
     # the rest kept: resync.refit) or "full" (the whole sync_camera: resync.full_refit)
     refit: str = "rotation"
     refit_retries: int = 3  # re-fits again, later, of a camera that still moved
+    # once twice refit_s of data after the change are in (and the window holds them), the
+    # re-fitted camera is fitted once more on all of them: the first re-fit puts the
+    # camera right within refit_s, the second halves the variance of what it solved
+    refit_again: bool = True
     poll_s: float = 2.0  # --follow: seconds between polls
     read_bytes: int = 1 << 20  # at most this much of a growing file per poll (~15,000 rows)
     # h for the learning samples' own distribution ("empirical"), or as if they were
@@ -144,6 +151,9 @@ class CameraWatch:
     share_learnt: list[int] = field(default_factory=lambda: [0, 0])  # matched, tracks
     share_recent: deque[tuple[float, float]] = field(default_factory=deque)  # (t_end, llr)
     max_share: float = 0.0  # the largest matched-share statistic seen
+    # after a re-fit: (its data's start, the calibration before the change, the change)
+    # for the second re-fit on twice the data (MonitorConfig.refit_again)
+    again: tuple[float, CalibratedCamera, dict[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         self.baseline = Baseline(self.cfg.learn, self.cfg.clip)
@@ -482,6 +492,10 @@ class Monitor:
 
     def _evaluate(self, cid: str, now: float) -> None:
         watch = self.watch[cid]
+        if watch.state == "changed":
+            watch.again = None  # changed again before the second re-fit: that one is off
+        elif watch.again is not None and now >= watch.again[0] + 2.0 * self.cfg.refit_s:
+            self._refit_again(cid, now)
         if watch.state == "changed":  # tracks that end now are the re-fit's, not samples
             assert watch.change is not None
             self._ended(cid, now)
@@ -549,12 +563,54 @@ class Monitor:
                 changed=_changes(old, new, str(watch.change["statistic"])),
                 fit_status=new.status,
             )
+            change = dict(watch.change)
             watch.restart(new, t_data + self.cfg.refit_s)
             self.streams[cid].offset_s = new.time_offset_s
+            alert.update(refit_from=t_data, refit_to=t_data + self.cfg.refit_s)
+            # the window must still hold the first re-fit's data when twice them are in
+            if self.cfg.refit_again and 2.0 * self.cfg.refit_s < self.cfg.window_s - 10.0:
+                watch.again = (t_data, old, change)
         write_cameras_json(
             self.out / "cameras.json", self.site_name, self.cameras, self.failed, self.history
         )
         self._alert(alert)
+
+    def _refit_again(self, cid: str, now: float) -> None:
+        """The second re-fit after a change: from the first one, on all the data since
+        the change (twice the first's); kept where it succeeds and the camera no longer
+        moved, else the first re-fit stays. The camera then learns its residuals anew."""
+        watch = self.watch[cid]
+        assert watch.again is not None
+        t_data, old, change = watch.again
+        watch.again = None
+        first = watch.calibration
+        cam = self.streams[cid].window.between(t_data + 1.0, math.inf, first.time_offset_s)
+        ref = self.reference(t_data + 1.0, math.inf)
+        how = full_refit if self.cfg.refit == "full" else refit
+        new, fit = how(first, cam, ref) if len(cam) and len(ref) else (None, {})
+        moving = new.fit.get("still_moving") if new is not None else None
+        if new is None or (isinstance(moving, dict) and moving.get("moving")):
+            why = fit.get("reason") or ("still moving" if new is not None else "no data")
+            log.info("camera %s: second re-fit not kept (%s)", cid, why)
+            return
+        new = replace(new, valid_from=first.valid_from)
+        self.cameras[cid] = new
+        watch.restart(new, now)
+        self.streams[cid].offset_s = new.time_offset_s
+        write_cameras_json(
+            self.out / "cameras.json", self.site_name, self.cameras, self.failed, self.history
+        )
+        self._alert(
+            {
+                **change,
+                "time": self.site_now(),
+                "status": "refined",
+                "changed": _changes(old, new, str(change["statistic"])),
+                "fit_status": new.status,
+                "refit_from": t_data,
+                "refit_to": now,
+            }
+        )
 
     # -- writing
     def _alert(self, alert: dict[str, Any]) -> None:
