@@ -174,7 +174,7 @@ def full_refit(
 ) -> tuple[CalibratedCamera | None, dict[str, Any]]:
     """Re-synchronise ``old`` on ``cam_rows`` (camera clock) and ``ref_rows`` (site
     clock) with the whole ``sync_camera`` (every parameter re-estimated); the new
-    calibration (None when the fit failed) and its fit."""
+    calibration (None when the fit failed or is not ``ok``) and its fit."""
     from roadsync.sync.pipeline import sync_camera
 
     cfg = cfg or SyncConfig()
@@ -197,6 +197,14 @@ def full_refit(
         outcome = sync_camera(site, entry, load_reference(site), cfg)
     if outcome.camera is None or outcome.status == "failed":
         return None, outcome.fit
+    if outcome.status != "ok":
+        # it replaces a calibration that was good: one the data cannot vouch for is not
+        # published (a camera knocked 30 deg: a fit 10.8 x its noise, its predicted error
+        # 19 m at 60 m, was 'degraded' and went on localising 32 m off); the camera then
+        # needs a new sync
+        reasons = outcome.fit.get("reasons") or []
+        reason = "re-fit not ok: " + ("; ".join(reasons) or str(outcome.status))
+        return None, {**outcome.fit, "status": "failed", "reason": reason}
     return outcome.camera, outcome.fit
 
 
