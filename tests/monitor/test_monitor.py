@@ -232,3 +232,8 @@ def test_the_turned_camera_is_fitted_again_on_twice_the_data(scene: dict[str, Pa
     timeline = calibrations_of(cams, "cam-north", str(out / "cameras.json"))
     assert len(timeline) == 2
     assert timeline[1].valid_from == pytest.approx(alerts[0]["change_time"])
+    # cameras.json holds the second re-fit, not the first
+    old = read_cameras_file(scene["cameras"]).cameras["cam-north"]
+    turned = (timeline[1].heading_deg - old.heading_deg + 180.0) % 360.0 - 180.0
+    assert turned == pytest.approx(again["changed"]["pan_deg"], abs=1e-9)
+    assert timeline[1].fit["refit_of"]["valid_from"] == old.valid_from

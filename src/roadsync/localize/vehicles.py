@@ -243,8 +243,9 @@ def _travel_sign(
     re-identified boxes make run backwards at several times its stated error: on the
     real-tracker preset's cam-west, seed 0, the lane first halved the rows off by more
     than 90 degrees, 0.16 -> 0.08 %, heading RMSE 8.87 -> 7.52 degrees, where letting a
-    velocity at four times its error come before the lane gave 9.05 degrees; the cost: a fragment of the lighter direction within
-    about 8 m of a busy one-way flow takes that flow's way, however sure its velocity);
+    velocity at four times its error come before the lane gave 9.05 degrees; the cost:
+    a fragment of the lighter direction within about 8 m of a busy one-way flow takes
+    that flow's way, however sure its velocity);
     (3) its whole boxes' velocity where the speed is twice its error (the smoother
     carries a cut box's error into its whole neighbours' velocity: measured on a trailer
     entering cut from the bottom, whose velocity ran backwards for 3 s, so the path over

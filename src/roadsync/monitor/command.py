@@ -551,7 +551,7 @@ class Monitor:
         self.history.setdefault(cid, []).append(entry)
         if new is None:
             reason = fit.get("reason") or "; ".join(fit.get("reasons", [])) or "no data"
-            alert.update(status="refit_failed", reason=reason)
+            alert.update(status="refit_failed", reason=reason, refit_from=t_data)
             self.cameras.pop(cid, None)
             self.failed[cid] = {**fit, "status": "failed", "reason": f"moved: {reason}"}
             del self.streams[cid], self.watch[cid]
@@ -576,9 +576,12 @@ class Monitor:
         self._alert(alert)
 
     def _refit_again(self, cid: str, now: float) -> None:
-        """The second re-fit after a change: from the first one, on all the data since
-        the change (twice the first's); kept where it succeeds and the camera no longer
-        moved, else the first re-fit stays. The camera then learns its residuals anew."""
+        """The second re-fit after a change: on all the data since the change (twice
+        the first's), started from the first re-fit, what changed tested against (and
+        what did not held at) the calibration before the change, as the first re-fit
+        did; kept where it succeeds and the camera no longer moved, else the first
+        re-fit stays. The camera then learns its residuals anew (about 200 vehicles:
+        some minutes in which it is not watched)."""
         watch = self.watch[cid]
         assert watch.again is not None
         t_data, old, change = watch.again
@@ -586,8 +589,12 @@ class Monitor:
         first = watch.calibration
         cam = self.streams[cid].window.between(t_data + 1.0, math.inf, first.time_offset_s)
         ref = self.reference(t_data + 1.0, math.inf)
-        how = full_refit if self.cfg.refit == "full" else refit
-        new, fit = how(first, cam, ref) if len(cam) and len(ref) else (None, {})
+        if not (len(cam) and len(ref)):
+            new, fit = None, {}
+        elif self.cfg.refit == "full":
+            new, fit = full_refit(first, cam, ref)
+        else:  # measured against the camera before the change, started from the first
+            new, fit = refit(old, cam, ref, start=first)
         moving = new.fit.get("still_moving") if new is not None else None
         if new is None or (isinstance(moving, dict) and moving.get("moving")):
             why = fit.get("reason") or ("still moving" if new is not None else "no data")

@@ -127,20 +127,22 @@ def cusum_threshold_empirical(
         return 0.0  # the sum never grows: any threshold holds
     lo, hi = 1e-3, 1.0
     value = _log_arl0_empirical(hi, k, z, cells, weights)
+    best = (value, hi)
     while value < target and hi < 1e4:
         step = hi * 2.0
         got = _log_arl0_empirical(step, k, z, cells, weights)
         # beyond a run length of about e^28 the chain's linear solve loses float64's
         # precision and answers garbage (a log run length of 0 where h grew): a shorter
         # step, so that the bracket's top is a value the chain computes
-        while got < value and step - hi > 1e-2:
+        while not got >= value and step - hi > 1e-2:
             step = 0.5 * (hi + step)
             got = _log_arl0_empirical(step, k, z, cells, weights)
         hi, value = step, got
-    if value < target:
+        best = max(best, (value, hi)) if value == value else best
+    if not value >= target:
         raise ValueError(
             f"no CUSUM threshold found for a run length of {arl0:.3g} samples (log "
-            f"{target:.1f}; the largest computed: {value:.1f} at h = {hi:.3g})"
+            f"{target:.1f}; the largest computed: {best[0]:.1f} at h = {best[1]:.3g})"
         )
     # the run length jumps where h passes a point mass of z - k (clipped samples): the
     # root may lie in a jump; a step above it keeps the run length at least arl0

@@ -228,16 +228,19 @@ def refit(
     cam_rows: pd.DataFrame,
     ref_rows: pd.DataFrame,
     cfg: SyncConfig | None = None,
+    *,
+    start: CalibratedCamera | None = None,
 ) -> tuple[CalibratedCamera | None, dict[str, Any]]:
     """Re-synchronise ``old`` on ``cam_rows`` (camera clock) and ``ref_rows`` (site
     clock): :func:`rotation_refit`, or :func:`full_refit` where that cannot describe the
-    data (see the module's description); the new calibration (None when the fit
-    failed) and its fit."""
-    new, fit = rotation_refit(old, cam_rows, ref_rows, cfg)
+    data (see the module's description), each from ``start`` (default ``old``); the new
+    calibration (None when the fit failed, or the whole re-fit is not ``ok``) and its
+    fit."""
+    new, fit = rotation_refit(old, cam_rows, ref_rows, cfg, start=start)
     if new is not None:
         return new, fit
     log.info("camera %s: rotation re-fit not used (%s); full re-fit", old.id, fit.get("reason"))
-    new, full = full_refit(old, cam_rows, ref_rows, cfg)
+    new, full = full_refit(start or old, cam_rows, ref_rows, cfg)
     return new, {**full, "rotation_refit": fit}
 
 
@@ -432,9 +435,11 @@ def rotation_refit(
 ) -> tuple[CalibratedCamera | None, dict[str, Any]]:
     """Re-fit only ``old``'s heading, pitch, roll and focal length on ``cam_rows``
     (camera clock) and ``ref_rows`` (site clock), the rest kept (see the module's
-    description); ``start``: the camera the solve starts from (``old`` by default).
-    The new calibration, or None with the fit's ``reason`` where it cannot describe
-    the data."""
+    description); ``start``: the camera the solve starts from (``old`` by default; the
+    monitor's second re-fit starts from its first). What changed is tested against
+    ``old``, and what did not is held at ``old``'s values; the status, the kept
+    parameters' sigmas and the predicted error build on ``old``'s. The new calibration,
+    or None with the fit's ``reason`` where it cannot describe the data."""
     from roadsync.localize import with_ideal_boxes, with_size_prior
     from roadsync.sync.lsq_fit import fit_camera
     from roadsync.sync.prepare import reference_local as reference_enu
@@ -445,8 +450,9 @@ def rotation_refit(
     t_start = time.perf_counter()
     cfg = cfg or SyncConfig()
     start = start or old
-    base = start.pinhole()
-    if base.tilted or old.model != "pinhole-ground-plane":
+    base = old.pinhole()  # what a change is measured against and a held value taken from
+    first = start.pinhole()  # where the solve starts
+    if base.tilted or first.tilted or old.model != "pinhole-ground-plane":
         return None, {"status": "failed", "reason": "a tilted road or another camera model"}
     if cam_rows.empty or ref_rows.empty:
         return None, {"status": "failed", "reason": "no data"}
@@ -468,7 +474,7 @@ def rotation_refit(
     )
     space = _rotation_space(base, cfg)
     table = ReferenceTable(ref)
-    cam, fit, data, fit_data = base, None, None, None
+    cam, fit, data, fit_data = first, None, None, None
     pairs: dict[str, str] = {}
     for _ in range(2):  # associate with the old camera, then with the re-fitted one
         pairs = _associated(cam, assoc_rows, ref, offset, bias, cfg) or pairs
@@ -565,7 +571,7 @@ def rotation_refit(
         "zoom_test": {**zoom, "focal": "re-estimated" if z >= ZOOM_Z else "kept"},
         "angle_tests": {**angles, "threshold_z": CHANGE_Z, "held": hold},
         "cost": {
-            "start": objective(data, base, offset, space, cfg.robust_loss, cfg.robust_scale, bias),
+            "start": objective(data, first, offset, space, cfg.robust_loss, cfg.robust_scale, bias),
             "fit": objective(
                 data, fit.camera, offset, space, cfg.robust_loss, cfg.robust_scale, bias
             ),
