@@ -366,6 +366,11 @@ def main() -> None:
             "false_alarms": fa,
             "memory": mem,
             "bench_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            # each part's own command and date, so that a later --only run keeps them
+            "parts": {
+                part: {"command": " ".join(sys.argv), "date": time.ctime()}
+                for part in ("cases", "memory", "false_alarms")
+            },
         },
     )
 
