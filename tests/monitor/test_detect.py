@@ -149,16 +149,23 @@ def test_matched_share_alarms_when_matches_vanish() -> None:
         ShareTest.learned(20, 5, 100.0)
 
 
-def test_the_empirical_threshold_past_the_chains_precision() -> None:
+def test_the_empirical_threshold_past_the_chains_precision(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """A busy camera's stated rate asks for a run length whose threshold lies between two
     doublings of the bracket, the upper one beyond what the chain computes in float64
-    (a run length of e^28 and more comes out as garbage): the threshold is still found
-    (a monitor's learning raised ValueError from brentq there), and holds the rate."""
+    (a run length of e^28 and more comes out as garbage, a log run length of 0): the
+    threshold is still found (a monitor's learning raised ValueError from brentq there)
+    and holds the rate. The chain is stood in for by a monotone log run length that
+    turns to garbage above h = 15, so the case arises whatever the BLAS."""
+    import roadsync.monitor.detect as detect
+
+    def chain(h: float, k: float, z: np.ndarray, cells: int, weights: object = None) -> float:
+        return 0.0 if h > 15.0 else 2.0 * h
+
+    monkeypatch.setattr(detect, "_log_arl0_empirical", chain)
     z = np.clip(np.random.default_rng(7).standard_normal(200), -3.0, 3.0)
-    z = (z - z.mean()) / z.std()
-    if not _log_arl0_empirical(16.0, 1.0, z, 150) < _log_arl0_empirical(8.0, 1.0, z, 150):
-        pytest.skip("this BLAS computes the chain at h = 16: the case does not arise")
-    target = _log_arl0_empirical(8.0, 1.0, z, 150) + 0.5
-    h = cusum_threshold_empirical(z, 1.0, math.exp(target))
-    assert 8.0 < h < 16.0
-    assert _log_arl0_empirical(h, 1.0, z, 150) >= target
+    h = cusum_threshold_empirical(z, 1.0, math.exp(19.0))  # log run length 19 at h = 9.5
+    assert h == pytest.approx(9.5, abs=0.01)
+    with pytest.raises(ValueError, match=r"largest computed: 30\.0"):
+        cusum_threshold_empirical(z, 1.0, math.exp(40.0))  # beyond what the chain computes
