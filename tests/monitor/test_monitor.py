@@ -16,7 +16,6 @@ from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.cameras_json import CalibratedCamera, calibrations_of, read_cameras_file
 from roadsync.io.site import load_site
 from roadsync.localize.vehicles import localize_tracks
-from roadsync.monitor.command import MonitorConfig, run_monitor
 from roadsync.monitor.resync import refit, rotation_refit
 from roadsync.sim import preset, simulate, write_site
 from roadsync.sim.bump import CameraBump
@@ -45,12 +44,14 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def monitored(scene: dict[str, Path]) -> tuple[Path, str, int]:
     """``roadsync monitor`` run once over the live scene: (its out folder, its output,
-    exit code), for every test of it (none depends on another's having run)."""
+    exit code), for every test of it (none depends on another's having run). With a
+    re-fit on 90 s, the second re-fit comes once 180 s after the change are in, before
+    the scene's end (360 s)."""
     out = scene["root"] / "mon"
     res = CliRunner().invoke(
         app,
         ["monitor", str(scene["site"]), "--cameras", str(scene["cameras"]), "--out", str(out),
-         "--refit-s", "120", "--window-s", "240", "--learn", "100"],
+         "--refit-s", "90", "--window-s", "240", "--learn", "100"],
     )  # fmt: skip
     return out, res.output, res.exit_code
 
@@ -63,17 +64,28 @@ def test_a_turned_camera_is_found_and_resynchronised(
     assert code == 0, output
     alerts = [json.loads(x) for x in (out / "alerts.jsonl").read_text().splitlines()]
     assert {a["camera"] for a in alerts} == {"cam-north"}  # no false alarm on cam-east
-    found, done = alerts[0], alerts[-1]
-    assert found["status"] == "detected" and found["statistic"].startswith("across")
+    assert [a["status"] for a in alerts] == ["detected", "resynchronised", "refined"]
+    found, done, again = alerts
+    assert found["statistic"].startswith("across")
     assert 0.0 <= found["time"] - CHANGE_S < 60.0
     assert abs(found["change_time"] - CHANGE_S) < 30.0
-    assert done["status"] == "resynchronised"
     assert done["changed"]["what"] == "pan"
     assert done["changed"]["pan_deg"] == pytest.approx(0.3, abs=0.15)
+    # the second re-fit: on all the data since the change, from the same start
+    assert done["refit_to"] - done["refit_from"] == pytest.approx(90.0)
+    assert again["refit_from"] == done["refit_from"]
+    assert again["refit_to"] - again["refit_from"] >= 180.0
+    assert again["changed"]["what"] == "pan"
+    assert again["changed"]["pan_deg"] == pytest.approx(0.3, abs=0.1)
     cams = read_cameras_file(out / "cameras.json")
     timeline = calibrations_of(cams, "cam-north", str(out / "cameras.json"))
-    assert len(timeline) == 2
+    assert len(timeline) == 2  # the second re-fit replaces the first, valid from the change
     assert timeline[0].valid_to == timeline[1].valid_from == pytest.approx(found["change_time"])
+    # cameras.json holds the second re-fit, not the first
+    old = read_cameras_file(scene["cameras"]).cameras["cam-north"]
+    turned = (timeline[1].heading_deg - old.heading_deg + 180.0) % 360.0 - 180.0
+    assert turned == pytest.approx(again["changed"]["pan_deg"], abs=1e-9)
+    assert timeline[1].fit["refit_of"]["valid_from"] == old.valid_from
     assert calibrations_of(cams, "cam-east")[0].valid_from is None  # untouched
     summary = json.loads((out / "monitor.json").read_text())
     assert summary["cameras"]["cam-east"]["state"] == "watching"
@@ -208,32 +220,3 @@ def test_the_refit_after_a_zoom_re_estimates_the_focal_length(scene: dict[str, P
     assert _rmse(new, live.parent, "cam-east", *span) <= 1.1 * _rmse(
         truth, live.parent, "cam-east", *span
     )
-
-
-@pytest.mark.slow
-def test_the_turned_camera_is_fitted_again_on_twice_the_data(scene: dict[str, Path]) -> None:
-    """With a re-fit on 90 s, the second re-fit comes once 180 s after the change are in
-    (before the scene's end, 360 s): alert ``refined`` on all the data since the change,
-    the calibration still valid from the change, one calibration in the history, the
-    pan still found; and no second re-fit for the camera that did not move."""
-    out = scene["root"] / "mon-again"
-    cfg = MonitorConfig(refit_s=90.0, window_s=240.0, learn=100)
-    run_monitor(scene["site"], scene["cameras"], out, cfg)
-    alerts = [json.loads(x) for x in (out / "alerts.jsonl").read_text().splitlines()]
-    assert [a["status"] for a in alerts] == ["detected", "resynchronised", "refined"]
-    assert {a["camera"] for a in alerts} == {"cam-north"}
-    first, again = alerts[1], alerts[2]
-    assert first["refit_to"] - first["refit_from"] == pytest.approx(90.0)
-    assert again["refit_from"] == first["refit_from"]
-    assert again["refit_to"] - again["refit_from"] >= 180.0
-    assert again["changed"]["what"] == "pan"
-    assert again["changed"]["pan_deg"] == pytest.approx(0.3, abs=0.1)
-    cams = read_cameras_file(out / "cameras.json")
-    timeline = calibrations_of(cams, "cam-north", str(out / "cameras.json"))
-    assert len(timeline) == 2
-    assert timeline[1].valid_from == pytest.approx(alerts[0]["change_time"])
-    # cameras.json holds the second re-fit, not the first
-    old = read_cameras_file(scene["cameras"]).cameras["cam-north"]
-    turned = (timeline[1].heading_deg - old.heading_deg + 180.0) % 360.0 - 180.0
-    assert turned == pytest.approx(again["changed"]["pan_deg"], abs=1e-9)
-    assert timeline[1].fit["refit_of"]["valid_from"] == old.valid_from
