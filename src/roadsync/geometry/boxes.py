@@ -63,16 +63,17 @@ def _corners_rel(
     size_m: FloatArray,
     ground_z_m: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """East, north, up (n, 8 each) of the box corners relative to the optical centre."""
-    psi = np.radians(heading_deg)[:, None]
+    """East, north, up (8, n each: corner by vehicle, so that the reductions over the
+    corners run along whole rows) of the box corners relative to the optical centre."""
+    psi = np.radians(heading_deg)[None, :]
     s, c = np.sin(psi), np.cos(psi)
-    lx = _CORNERS[:, 0][None, :] * size_m[:, 0:1]  # (n, 8)
-    wy = _CORNERS[:, 1][None, :] * size_m[:, 1:2]
-    e = (centre_en[:, 0:1] - cam.east_m) + lx * s + wy * c
-    n = (centre_en[:, 1:2] - cam.north_m) + lx * c - wy * s
-    up = _CORNERS[:, 2][None, :] * size_m[:, 2:3] - cam.height_m
+    lx = _CORNERS[:, 0:1] * size_m[:, 0][None, :]  # (8, n)
+    wy = _CORNERS[:, 1:2] * size_m[:, 1][None, :]
+    e = (centre_en[:, 0] - cam.east_m)[None, :] + lx * s + wy * c
+    n = (centre_en[:, 1] - cam.north_m)[None, :] + lx * c - wy * s
+    up = _CORNERS[:, 2:3] * size_m[:, 2][None, :] - cam.height_m
     if ground_z_m is not None:
-        up = up + np.asarray(ground_z_m, dtype=float)[:, None]
+        up = up + np.asarray(ground_z_m, dtype=float)[None, :]
     return e, n, up
 
 
@@ -86,27 +87,47 @@ def _boxes_and_jacobian(
     bias: tuple[float, ...] = NO_BIAS,
 ) -> tuple[FloatArray, FloatArray | None]:
     """As ``_projected``, then as the detector draws the box (``bias``, see BIAS_NAMES),
-    with the bias's own derivatives in the last four columns."""
+    with the bias's own derivatives in the last four columns; the Jacobian (n, 4, 17)."""
+    boxes, jac = _boxes_and_jacobian_by_param(
+        cam, centre_en, heading_deg, size_m, velocity_en, ground_z_m, bias
+    )
+    return boxes, None if jac is None else jac.transpose(2, 1, 0)
+
+
+def _boxes_and_jacobian_by_param(
+    cam: PinholeCamera,
+    centre_en: FloatArray,
+    heading_deg: FloatArray,
+    size_m: FloatArray,
+    velocity_en: FloatArray | None = None,
+    ground_z_m: FloatArray | None = None,
+    bias: tuple[float, ...] = NO_BIAS,
+) -> tuple[FloatArray, FloatArray | None]:
+    """As ``_boxes_and_jacobian``, the Jacobian laid out (17, 4, n): PARAMS by edge by
+    box (contiguous per parameter, for a solver that takes some of them)."""
     boxes, jac = _projected(cam, centre_en, heading_deg, size_m, velocity_en, ground_z_m)
-    if not any(bias) and jac is None:
-        return boxes, None
-    b = np.asarray(bias, dtype=float)
+    if not any(bias):
+        if jac is None:
+            return boxes, None
+        out = boxes
+    else:
+        b = np.asarray(bias, dtype=float)
+        # x1' = x1 - bl w, y1' = y1 - bt h, x2' = x2 + br w, y2' = y2 + bb h
+        mix = np.array(
+            [
+                [1 + b[0], 0, -b[0], 0],
+                [0, 1 + b[1], 0, -b[1]],
+                [-b[2], 0, 1 + b[2], 0],
+                [0, -b[3], 0, 1 + b[3]],
+            ]
+        )
+        out = boxes @ mix.T
+        if jac is None:
+            return out, None
+        jac = np.einsum("ij,kjn->kin", mix, jac)
     w = boxes[:, 2] - boxes[:, 0]
     h = boxes[:, 3] - boxes[:, 1]
-    # x1' = x1 - bl w, y1' = y1 - bt h, x2' = x2 + br w, y2' = y2 + bb h
-    mix = np.array(
-        [
-            [1 + b[0], 0, -b[0], 0],
-            [0, 1 + b[1], 0, -b[1]],
-            [-b[2], 0, 1 + b[2], 0],
-            [0, -b[3], 0, 1 + b[3]],
-        ]
-    )
-    out = boxes @ mix.T
-    if jac is None:
-        return out, None
-    jac = np.einsum("ij,njk->nik", mix, jac)
-    jac[:, 0, 11], jac[:, 1, 12], jac[:, 2, 13], jac[:, 3, 14] = -w, -h, w, h
+    jac[11, 0], jac[12, 1], jac[13, 2], jac[14, 3] = -w, -h, w, h
     return out, jac
 
 
@@ -120,9 +141,10 @@ def _projected(
 ) -> tuple[FloatArray, FloatArray | None]:
     """2D boxes (n, 4) through the camera's lens (the bounding box of the distorted
     corners; ideal pixels without one) and, with ``velocity_en``, their Jacobian
-    (n, 4, 17) over PARAMS (the bias columns zero), for a camera over a level road (a tilted road's
-    camera is solved in the road plane's own frame, see ``PinholeCamera.road_frame``);
-    ``ground_z_m``: the road's height under each vehicle above that plane.
+    (17, 4, n: PARAMS by edge by box, the bias rows zero), for a camera over a level road
+    (a tilted road's camera is solved in the road plane's own frame, see
+    ``PinholeCamera.road_frame``); ``ground_z_m``: the road's height under each vehicle
+    above that plane.
 
     The bounding box edges are the extreme projected corners, so each edge's derivative
     is that corner's: rotations through the 3x3 derivative of R, translations and the
@@ -153,24 +175,24 @@ def _projected(
         xd, yd = xn, yn
     u = fx * xd + cx
     v = fy * yd + cy
-    with np.errstate(invalid="ignore"):
-        sel = np.stack(
-            [
-                np.nanargmin(np.nan_to_num(u, nan=np.inf), axis=1),
-                np.nanargmin(np.nan_to_num(v, nan=np.inf), axis=1),
-                np.nanargmax(np.nan_to_num(u, nan=-np.inf), axis=1),
-                np.nanargmax(np.nan_to_num(v, nan=-np.inf), axis=1),
-            ],
-            axis=1,
-        )
-    boxes = np.stack([u.min(axis=1), v.min(axis=1), u.max(axis=1), v.max(axis=1)], axis=1)
+    # a box with a corner behind the camera (or beyond the lens model) is NaN
+    boxes = np.stack([u.min(axis=0), v.min(axis=0), u.max(axis=0), v.max(axis=0)], axis=1)
     if velocity_en is None:
         return boxes, None
-    take = lambda a: np.take_along_axis(a, sel, axis=1)  # noqa: E731
+    bad = np.isnan(u)
+    if bad.any():  # each edge's corner among those that project
+        lo_u, lo_v = np.where(bad, np.inf, u), np.where(bad, np.inf, v)
+        hi_u, hi_v = np.where(bad, -np.inf, u), np.where(bad, -np.inf, v)
+    else:
+        lo_u, lo_v, hi_u, hi_v = u, v, u, v
+    sel = np.stack(
+        [lo_u.argmin(axis=0), lo_v.argmin(axis=0), hi_u.argmax(axis=0), hi_v.argmax(axis=0)]
+    )  # (4, n): the corner of each edge
+    take = lambda a: np.take_along_axis(a, sel, axis=0)  # noqa: E731
     es, ns, us, xs, ys, zs = (take(a) for a in (e, n, up, xc, yc, zc))
-    is_u = np.array([True, False, True, False])[None, :]
+    is_u = np.array([True, False, True, False])[:, None]
     f_edge = np.where(is_u, fx, fy)
-    jac = np.zeros((*boxes.shape, len(PARAMS)))
+    jac = np.zeros((len(PARAMS), *sel.shape))
     if lens:
         xns, yns = xs / zs, ys / zs
         r2s = xns * xns + yns * yns
@@ -182,19 +204,19 @@ def _projected(
         # each edge's coordinate through the lens, and its derivative by (xn, yn)
         d_sel = np.where(is_u, take(xd), take(yd))
         by_x, by_y = np.where(is_u, d_xx, d_xy), np.where(is_u, d_xy, d_yy)
-        jac[:, :, 15] = f_edge * np.where(is_u, xns, yns) * r2s
-        jac[:, :, 16] = f_edge * np.where(is_u, xns, yns) * r2s * r2s
+        jac[15] = f_edge * np.where(is_u, xns, yns) * r2s
+        jac[16] = f_edge * np.where(is_u, xns, yns) * r2s * r2s
     else:  # an ideal lens; k1, k2 would still move the corners (from zero)
         d_sel = np.where(is_u, xs, ys) / zs
         by_x, by_y = np.where(is_u, 1.0, 0.0), np.where(is_u, 0.0, 1.0)
         r2s = (xs * xs + ys * ys) / (zs * zs)
-        jac[:, :, 15] = f_edge * d_sel * r2s
-        jac[:, :, 16] = f_edge * d_sel * r2s * r2s
-    jac[:, :, 0] = f_edge / cam.focal_px * d_sel
+        jac[15] = f_edge * d_sel * r2s
+        jac[16] = f_edge * d_sel * r2s * r2s
+    jac[0] = f_edge / cam.focal_px * d_sel
     # fx = f sqrt(a), fy = f / sqrt(a)
-    jac[:, :, 8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * d_sel
-    jac[:, :, 9] = np.where(is_u, 1.0, 0.0)
-    jac[:, :, 10] = np.where(is_u, 0.0, 1.0)
+    jac[8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * d_sel
+    jac[9] = np.where(is_u, 1.0, 0.0)
+    jac[10] = np.where(is_u, 0.0, 1.0)
     zz = zs * zs
 
     def edge(dx: FloatArray, dy: FloatArray, dz: FloatArray) -> FloatArray:
@@ -215,15 +237,15 @@ def _projected(
             rotation_enu_to_cam(hi["heading_deg"], hi["pitch_deg"], hi["roll_deg"])
             - rotation_enu_to_cam(lo["heading_deg"], lo["pitch_deg"], lo["roll_deg"])
         ) / (2 * h)
-        jac[:, :, k] = edge(
+        jac[k] = edge(
             dr[0, 0] * es + dr[0, 1] * ns + dr[0, 2] * us,
             dr[1, 0] * es + dr[1, 1] * ns + dr[1, 2] * us,
             dr[2, 0] * es + dr[2, 1] * ns + dr[2, 2] * us,
         )
     for k, col in ((3, 2), (5, 0), (6, 1)):  # height, east, north move the centre
-        jac[:, :, k] = edge(-r[0, col], -r[1, col], -r[2, col])
-    ve, vn = -velocity_en[:, 0:1], -velocity_en[:, 1:2]
-    jac[:, :, 7] = edge(
+        jac[k] = edge(-r[0, col], -r[1, col], -r[2, col])
+    ve, vn = -velocity_en[:, 0][None, :], -velocity_en[:, 1][None, :]
+    jac[7] = edge(
         r[0, 0] * ve + r[0, 1] * vn, r[1, 0] * ve + r[1, 1] * vn, r[2, 0] * ve + r[2, 1] * vn
     )
     return boxes, jac

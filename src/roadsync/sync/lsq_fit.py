@@ -21,6 +21,7 @@ from roadsync.geometry.boxes import (
     NO_BIAS,
     PARAMS,
     _boxes_and_jacobian,
+    _boxes_and_jacobian_by_param,
     project_boxes,
 )
 from roadsync.geometry.camera import PinholeCamera
@@ -325,8 +326,11 @@ def fit_camera(
     # residuals in units of each box's expected noise, so that near and far boxes, short
     # and long lenses weigh alike and ``f_scale`` is in sigmas
     w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
-    free = np.array(space.free)
+    free = np.flatnonzero(space.free)
     mask = data.edge_ok
+    w_by_edge = np.ascontiguousarray(w.T)  # (4, n), as the Jacobian by parameter
+    box, edge = np.nonzero(mask)
+    at_edge = edge * len(mask) + box
     n_data = int(mask.sum())
     k_prior, _, sd_prior = space.priors()
     prior_jac = space.prior_jacobian(len(x0))
@@ -339,7 +343,7 @@ def fit_camera(
     def jac(x: FloatArray) -> FloatArray:
         cam, dt = space.unpack(x, start, start_offset_s)
         centre = data.centre_en - data.velocity_en * dt
-        _, j = _boxes_and_jacobian(
+        _, j = _boxes_and_jacobian_by_param(
             cam,
             centre,
             data.heading_deg,
@@ -349,7 +353,8 @@ def fit_camera(
             space.unpack_bias(x, start_bias),
         )
         assert j is not None
-        j = (j[:, :, free] * w[:, :, None])[mask]
+        # the free parameters' rows, weighted, at the unclipped edges in (box, edge) order
+        j = (j[free] * w_by_edge).reshape(len(free), -1)[:, at_edge].T
         return np.vstack([np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0), prior_jac])
 
     sol = least_squares(
