@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from roadsync.sync.sampling import sample_in_time
+from roadsync.sync.sampling import sample_in_time, standing_tracks, track_motion
 
 
 def _tracks() -> pd.DataFrame:
@@ -68,3 +68,45 @@ def test_cap_never_keeps_more_than_cap(cap: int) -> None:
         assert len(out) == min(n, cap), (n, cap)
         assert out["timestamp"].iloc[0] == 0.0
         assert n == 1 or out["timestamp"].iloc[-1] == n - 1 or cap == 1
+
+
+def test_track_motion_is_the_range_of_centres_and_the_median_height() -> None:
+    # interleaved tracks (order of first appearance kept), odd and even counts, a box
+    # with a NaN edge left out of its track's figures, a track of that box alone
+    rng = np.random.default_rng(3)
+    ids = np.array([*list("abcab" * 40), "d"], dtype=object)
+    b = rng.uniform(0.0, 500.0, (len(ids), 4))
+    b[:, 2:] = b[:, :2] + rng.uniform(5.0, 80.0, (len(ids), 2))
+    b[7, 1] = np.nan
+    b[-1, 0] = np.nan
+    ids[-2] = "e"
+    tracks, codes, moves, heights = track_motion(ids, b)
+    assert list(tracks) == ["a", "b", "c", "e", "d"]
+    assert (tracks[codes] == ids).all()
+    df = pd.DataFrame(
+        {
+            "t": ids,
+            "cx": 0.5 * (b[:, 0] + b[:, 2]),
+            "cy": 0.5 * (b[:, 1] + b[:, 3]),
+            "h": b[:, 3] - b[:, 1],
+        }
+    )
+    df = df[np.isfinite(b).all(axis=1)]
+    g = df.groupby("t")
+    want_move = np.hypot(g["cx"].max() - g["cx"].min(), g["cy"].max() - g["cy"].min())
+    want_h = g["h"].median()
+    for k, t in enumerate(tracks[:4]):
+        assert moves[k] == pytest.approx(want_move[t], rel=1e-12)
+        assert heights[k] == pytest.approx(want_h[t], rel=1e-12)
+    assert np.isnan(moves[4]) and np.isnan(heights[4])  # "d": its only box has a NaN edge
+    # a track that moves less than half its box height stands
+    stand = pd.DataFrame(
+        {
+            "track_id": ["p"] * 5 + ["m"] * 5,
+            "x1": [100.0, 101, 100, 102, 101, 100.0, 130, 160, 190, 220],
+            "y1": [50.0] * 10,
+            "x2": [140.0, 141, 140, 142, 141, 140.0, 170, 200, 230, 260],
+            "y2": [80.0] * 10,
+        }
+    )
+    assert list(standing_tracks(stand)) == ["p"]

@@ -153,16 +153,20 @@ def error_terms(fit: LsqFit) -> dict[str, Any]:
     cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
     cov = np.zeros_like(cov_cal)
     s_px = robust_px(fit)
-    for e in range(4):  # pixel noise on each box edge
-        b2 = boxes.copy()
-        b2[:, e] += 1.0
-        d = _centre(cam, b2, psi, size) - base
-        cov += s_px**2 * np.einsum("di,dj->dij", d, d)
-    for k in range(3):  # vehicle size spread
-        s2 = size.copy()
-        s2[:, k] += SIZE_SIGMA_M[k]
-        d = _centre(cam, boxes, psi, s2) - base
-        cov += np.einsum("di,dj->dij", d, d)
+    # the boxes moved by one pixel on each edge (pixel noise), then the vehicles' sizes
+    # by their spread, localised in one call (the rows are independent)
+    moves = [(e, None) for e in range(4)] + [(None, k) for k in range(3)]
+    b2, s2 = np.tile(boxes, (len(moves), 1)), np.tile(size, (len(moves), 1))
+    for m, (e, k) in enumerate(moves):
+        rows = slice(m * len(boxes), (m + 1) * len(boxes))
+        if e is not None:
+            b2[rows, e] += 1.0
+        else:
+            s2[rows, k] += SIZE_SIGMA_M[k]
+    moved = _centre(cam, b2, np.tile(psi, len(moves)), s2).reshape(len(moves), len(boxes), 2)
+    for m, (e, _) in enumerate(moves):
+        d = moved[m] - base
+        cov += (s_px**2 if e is not None else 1.0) * np.einsum("di,dj->dij", d, d)
     return {
         "model_rms": np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0, None)),
         "model_p90": _p90_of(cov),

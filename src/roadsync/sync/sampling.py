@@ -14,7 +14,13 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-__all__ = ["cap_standing_tracks", "sample_in_time", "standing_tracks", "track_durations"]
+__all__ = [
+    "cap_standing_tracks",
+    "sample_in_time",
+    "standing_tracks",
+    "track_durations",
+    "track_motion",
+]
 
 
 def sample_in_time(
@@ -65,25 +71,45 @@ def _cap(rows: NDArray, codes: NDArray, t: NDArray, cap: int) -> NDArray:
     return rows[pick]
 
 
+def track_motion(ids: NDArray, boxes_px: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """How far each track's box centre moves in the image over the whole track (the
+    diagonal of the range of its centres, pixels) and the median height of its boxes:
+    the tracks (in order of first appearance), each row's track code, the moves and
+    the heights. Boxes with a non-finite edge are left out of their track's figures."""
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    codes, uniques = pd.factorize(np.asarray(ids))
+    k = len(uniques)
+    ok = np.flatnonzero((codes >= 0) & np.isfinite(b).all(axis=1))
+    order = ok[np.argsort(codes[ok], kind="stable")]
+    c = codes[order]
+    cx = 0.5 * (b[order, 0] + b[order, 2])
+    cy = 0.5 * (b[order, 1] + b[order, 3])
+    counts = np.bincount(c, minlength=k)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    seen = counts > 0
+    moves, heights = np.full(k, np.nan), np.full(k, np.nan)
+    at = start[seen]
+    moves[seen] = np.hypot(
+        np.maximum.reduceat(cx, at) - np.minimum.reduceat(cx, at),
+        np.maximum.reduceat(cy, at) - np.minimum.reduceat(cy, at),
+    )
+    h = (b[:, 3] - b[:, 1])[order]
+    h = h[np.lexsort((h, c))]  # each track's heights in order
+    n = counts[seen]
+    heights[seen] = 0.5 * (h[at + (n - 1) // 2] + h[at + n // 2])
+    return uniques, codes, moves, heights
+
+
 def standing_tracks(tracks: pd.DataFrame, min_move: float = 0.5, key: str = "track_id") -> pd.Index:
     """Ids (``key``) of tracks whose box centre moves in the image by less than
     ``min_move`` of the box's own height over the whole track (parked vehicles, standing
     fragments)."""
     if tracks.empty:
         return pd.Index([])
-    b = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    g = pd.DataFrame(
-        {
-            "t": tracks[key].to_numpy(),
-            "cx": 0.5 * (b[:, 0] + b[:, 2]),
-            "cy": 0.5 * (b[:, 1] + b[:, 3]),
-            "h": b[:, 3] - b[:, 1],
-        }
-    ).groupby("t", sort=False)
-    agg = g.agg(cx0=("cx", "min"), cx1=("cx", "max"), cy0=("cy", "min"), cy1=("cy", "max"))
-    h = g["h"].median()
-    moves = np.hypot(agg.cx1 - agg.cx0, agg.cy1 - agg.cy0)
-    return agg.index[(moves < min_move * h).to_numpy()]
+    uniques, _, moves, heights = track_motion(
+        tracks[key].to_numpy(), tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    )
+    return pd.Index(uniques[moves < min_move * heights])
 
 
 def cap_standing_tracks(

@@ -26,6 +26,7 @@ from roadsync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
 from roadsync.sync.association import _bucket_grid, scaled_distance
 from roadsync.sync.common import StartValues, camera_from
 from roadsync.sync.config import SyncConfig
+from roadsync.sync.sampling import track_motion
 
 __all__ = ["coarse_search", "search_rows"]
 
@@ -38,17 +39,9 @@ def search_rows(rows: pd.DataFrame, image_height: int, min_move: float = 0.5) ->
     if rows.empty:
         return rows
     b = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    cx, cy, h = 0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3]), b[:, 3] - b[:, 1]
-    g = pd.DataFrame({"t": rows["track_id"].to_numpy(), "cx": cx, "cy": cy, "h": h})
-    agg = g.groupby("t", sort=False).agg(
-        cx0=("cx", "min"),
-        cx1=("cx", "max"),
-        cy0=("cy", "min"),
-        cy1=("cy", "max"),
-        h=("h", "median"),
-    )
-    moves = np.hypot(agg.cx1 - agg.cx0, agg.cy1 - agg.cy0) >= min_move * agg.h
-    keep = rows["track_id"].map(moves).fillna(False).to_numpy(bool) & (h >= 0.01 * image_height)
+    _, codes, moves, heights = track_motion(rows["track_id"].to_numpy(), b)
+    moving = np.append(moves >= min_move * heights, False)  # code -1: no track
+    keep = moving[codes] & (b[:, 3] - b[:, 1] >= 0.01 * image_height)
     return rows[keep]
 
 
@@ -72,7 +65,9 @@ class _Scorer:
         ok[ok] &= np.isfinite(self.pe[b[ok]]).any(axis=1)
         self.b = b[ok]
         # the reference positions each box could match, gathered once for every score
-        self.ref_e, self.ref_n = self.pe[self.b], self.pn[self.b]
+        # (slot by box, so that the nearest is a reduction along whole rows)
+        self.ref_e = np.ascontiguousarray(self.pe[self.b].T)
+        self.ref_n = np.ascontiguousarray(self.pn[self.b].T)
         self.boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[ok]
         self.ideal = ideal_boxes(camera_from(entry, 40.0, 0.0, 10.0, 0.0, 8.0), self.boxes)
         sizes = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)[ok]
@@ -92,14 +87,15 @@ class _Scorer:
         d = scaled_distance(
             self.ref_e,
             self.ref_n,
-            en[:, 0:1],
-            en[:, 1:2],
+            en[None, :, 0],
+            en[None, :, 1],
             (cam.east_m, cam.north_m),
             self.range_scale_m,
             self.max_range_scale,
         )
         with np.errstate(invalid="ignore"):
-            best = np.nanmin(np.where(np.isfinite(d), d, np.inf), axis=1)
+            best = np.fmin.reduce(d, axis=0)  # NaN (an empty slot) is no reference
+        best = np.where(np.isnan(best), np.inf, best)
         return float(np.mean(np.minimum(best, self.tau)))
 
 
