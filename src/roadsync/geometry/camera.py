@@ -18,7 +18,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from roadsync.geometry.distortion import check_coefficients, distort, radius_limit, undistort
+from roadsync.geometry.distortion import (
+    check_coefficients,
+    distort,
+    radius_limit,
+    undistort_xy,
+)
 
 __all__ = [
     "PinholeCamera",
@@ -249,8 +254,8 @@ class PinholeCamera:
         cx, cy = self.principal_point
         xn = (uv[..., 0] - cx) / self.fx
         yn = (uv[..., 1] - cy) / self.fy
-        und = undistort(np.stack([xn, yn], axis=-1), self.dist)
-        return np.stack([und[..., 0] * self.fx + cx, und[..., 1] * self.fy + cy], -1)
+        ux, uy = undistort_xy(xn, yn, self.dist)
+        return np.stack([ux * self.fx + cx, uy * self.fy + cy], -1)
 
     def distorted_pixels(self, uv_ideal_px: ArrayLike) -> FloatArray:
         """Pixels (..., 2) seen through the lens of ideal pinhole pixels (same K)."""

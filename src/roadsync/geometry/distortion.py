@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["check_coefficients", "distort", "radius_limit", "undistort"]
+__all__ = ["check_coefficients", "distort", "radius_limit", "undistort", "undistort_xy"]
 
 _R_MAX = 10.0  # normalised radius (84 deg off axis): nothing beyond matters for an image
 
@@ -69,10 +69,18 @@ def distort(xy: ArrayLike, dist: ArrayLike) -> FloatArray:
 def undistort(xy_distorted: ArrayLike, dist: ArrayLike, iterations: int = 8) -> FloatArray:
     """Ideal normalised coordinates (..., 2) whose distortion is ``xy_distorted``; NaN
     for a point the lens cannot produce (beyond the radius where it turns back)."""
+    target = np.asarray(xy_distorted, dtype=float)
+    x, y = undistort_xy(target[..., 0], target[..., 1], dist, iterations)
+    return np.stack([x, y], axis=-1)
+
+
+def undistort_xy(
+    tx: ArrayLike, ty: ArrayLike, dist: ArrayLike, iterations: int = 8
+) -> tuple[FloatArray, FloatArray]:
+    """As ``undistort``, on the coordinates apart (x, y arrays of one shape)."""
     c = check_coefficients(dist)
     k1, k2, p1, p2, k3 = c
-    target = np.asarray(xy_distorted, dtype=float)
-    tx, ty = target[..., 0], target[..., 1]
+    tx, ty = np.array(tx, dtype=float), np.array(ty, dtype=float)  # contiguous copies
     x, y = tx.copy(), ty.copy()
     for _ in range(iterations):
         r2, radial, xd, yd = _terms(x, y, c)
@@ -92,4 +100,4 @@ def undistort(xy_distorted: ArrayLike, dist: ArrayLike, iterations: int = 8) -> 
         bad = (np.hypot(xd - tx, yd - ty) > 1e-6 * (1.0 + np.hypot(tx, ty))) | (
             np.hypot(x, y) > radius_limit(c)
         )
-    return np.stack([np.where(bad, np.nan, x), np.where(bad, np.nan, y)], axis=-1)
+    return np.where(bad, np.nan, x), np.where(bad, np.nan, y)

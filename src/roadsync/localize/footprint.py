@@ -19,6 +19,7 @@ top row and its width. Vectorised and chunked: millions of boxes a second.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -157,7 +158,22 @@ def _lens_bow_px(cam: PinholeCamera) -> float:
     """How far the lens moves the image's corners (pixels): the midpoint undistortion of a
     box's edges is off by a small share of it, so below a pixel or so it needs no
     refinement."""
-    w, h = cam.width, cam.height
+    return _bow_of_lens(
+        cam.width, cam.height, cam.focal_px, cam.aspect, cam.cx, cam.cy, tuple(cam.dist)
+    )
+
+
+@functools.lru_cache(maxsize=64)  # one lens is asked many times (association rounds)
+def _bow_of_lens(
+    w: int,
+    h: int,
+    focal_px: float,
+    aspect: float,
+    cx: float | None,
+    cy: float | None,
+    dist: tuple[float, ...],
+) -> float:
+    cam = PinholeCamera(w, h, focal_px, 0.0, 0.0, aspect=aspect, cx=cx, cy=cy, dist=dist)
     corners = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
     ideal = cam.ideal_pixels(corners)
     if not np.isfinite(ideal).all():

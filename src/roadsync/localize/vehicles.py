@@ -67,16 +67,18 @@ def track_footprints(
     *,
     box_bias: tuple[float, ...] = NO_BIAS,
     lens_passes: int = 2,
+    ideal_px: FloatArray | None = None,
 ) -> FloatArray:
     """Footprint centres (n, 2) of tracked boxes, each box on its own: the heading of
     travel from the track itself (from the box bottoms), the vehicle's size from its
-    class prior (``estimate_vehicles`` does the per-track sizes and the smoothing)."""
+    class prior (``estimate_vehicles`` does the per-track sizes and the smoothing).
+    ``ideal_px``: the boxes without the lens, when the caller has them already."""
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     with_prior = with_size_prior(tracks)
     length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
     spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
-    ideal = _ideal(cam, tracks, boxes)
+    ideal = _ideal(cam, tracks, boxes) if ideal_px is None else ideal_px
     points = bottom_centres(
         cam.without_distortion(),
         remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,

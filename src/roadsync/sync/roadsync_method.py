@@ -114,9 +114,13 @@ def camera_ground(
     time_offset_s: float,
     box_bias: tuple[float, ...] = NO_BIAS,
     lens_passes: int = 2,
+    ideal_px: FloatArray | None = None,
 ) -> pd.DataFrame:
-    """Footprint centres of camera boxes (class size priors, heading from the track)."""
-    en = track_footprints(cam, tracks, box_bias=box_bias, lens_passes=lens_passes)
+    """Footprint centres of camera boxes (class size priors, heading from the track);
+    ``ideal_px``: the boxes without the lens, when the caller has them already."""
+    en = track_footprints(
+        cam, tracks, box_bias=box_bias, lens_passes=lens_passes, ideal_px=ideal_px
+    )
     return pd.DataFrame(
         {
             "timestamp": tracks["timestamp"].to_numpy(float) - time_offset_s,
@@ -504,14 +508,18 @@ def _associate(
     do not decide which of two neighbours it is."""
     cfg = ctx.cfg
     rows = ctx.assoc_rows
-    ground = camera_ground(camera, rows, offset, bias, lens_passes=0)
+    # the lens of this camera (its k1 may have been solved since the rows were read)
+    ideal = ideal_boxes(camera, ctx.assoc_boxes) if camera.dist else ctx.assoc_boxes
+    cached = all(c in rows.columns for c in IDEAL_COLUMNS)  # the site's lens, as read
+    ground = camera_ground(
+        camera, rows, offset, bias, lens_passes=0, ideal_px=None if cached else ideal
+    )
     origin = (camera.east_m, camera.north_m)
     rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
     sel = rng <= 1.2 * ctx.max_range_m + 10.0
     ground = ground[sel].reset_index(drop=True)
     boxes = ctx.assoc_boxes[sel]
-    # the lens of this camera (its k1 may have been solved since the rows were read)
-    ideal = ideal_boxes(camera, boxes) if camera.dist else boxes
+    ideal = ideal[sel]
     prior = ctx.assoc_prior[sel]
     est_e, est_n = ground["east_m"].to_numpy(), ground["north_m"].to_numpy()
     g = ctx.grid
