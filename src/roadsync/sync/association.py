@@ -364,8 +364,12 @@ def associate_trajectories(
     common = np.zeros((len(cids), nref))
     common[uc[ok], ur[ok]] = n_common[ok]
     assoc = _hungarian(cost, gate_m, cids, rids)
+    t_first = np.full(len(cids), np.inf)
+    t_last = np.full(len(cids), -np.inf)
+    np.minimum.at(t_first, ccodes, ct)
+    np.maximum.at(t_last, ccodes, ct)
     spans = {
-        cid: (float(ct[ccodes == k].min()), float(ct[ccodes == k].max()))
+        cid: (float(t_first[k]), float(t_last[k]))
         for k, cid in enumerate(cids)
         if np.isfinite(cost[k]).any()
     }

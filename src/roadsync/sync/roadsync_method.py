@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -450,6 +451,8 @@ class _Context:
     standing: pd.Index | None = None  # camera tracks that stand (one box repeated)
     early_rows: pd.DataFrame | None = None  # thinner rows for the rough first fits
     sized: bool = True  # the reference reports vehicle sizes (length_m, width_m, height_m)
+    # footprints and pair distances per camera (see _associate)
+    memo: dict[tuple, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         rows = self.assoc_rows
@@ -492,21 +495,14 @@ class _Solved:
     space: FitSpace
 
 
-def _associate(
-    ctx: _Context,
-    camera: PinholeCamera,
-    offset: float,
-    gate: float,
-    overlap_s: float,
-    bias: tuple[float, ...] = NO_BIAS,
-) -> Association:
-    """Trajectory association of the sampled rows whose footprints fall where the
-    reference sees vehicles; a pair needs ``overlap_s`` seconds of common samples. A
-    box is compared with a reference vehicle through the footprint it would have if it
-    were that vehicle (the reference's size and heading), so that class names and
-    class priors (a "truck" of one dataset is a tractor, of another a rigid lorry)
-    do not decide which of two neighbours it is."""
-    cfg = ctx.cfg
+def _ground_rows(
+    ctx: _Context, camera: PinholeCamera, offset: float, bias: tuple[float, ...]
+) -> tuple[pd.DataFrame, FloatArray, FloatArray, FloatArray]:
+    """The association rows' footprints (class priors) where the reference could see
+    them, with their boxes, ideal boxes and size priors (kept per camera in ctx.memo)."""
+    key = ("ground", camera, offset, bias)
+    if key in ctx.memo:
+        return ctx.memo[key]
     rows = ctx.assoc_rows
     # the lens of this camera (its k1 may have been solved since the rows were read)
     ideal = ideal_boxes(camera, ctx.assoc_boxes) if camera.dist else ctx.assoc_boxes
@@ -517,14 +513,41 @@ def _associate(
     origin = (camera.east_m, camera.north_m)
     rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
     sel = rng <= 1.2 * ctx.max_range_m + 10.0
-    ground = ground[sel].reset_index(drop=True)
-    boxes = ctx.assoc_boxes[sel]
-    ideal = ideal[sel]
-    prior = ctx.assoc_prior[sel]
+    out = (
+        ground[sel].reset_index(drop=True),
+        ctx.assoc_boxes[sel],
+        ideal[sel],
+        ctx.assoc_prior[sel],
+    )
+    _remember(ctx, key, out)
+    return out
+
+
+def _remember(ctx: _Context, key: tuple, value: Any) -> None:
+    if len(ctx.memo) >= 16:  # a solve has a few cameras in flight at most
+        ctx.memo.pop(next(iter(ctx.memo)))
+    ctx.memo[key] = value
+
+
+def _pair_distances(
+    ctx: _Context, camera: PinholeCamera, offset: float, bias: tuple[float, ...], gate: float
+) -> tuple[pd.DataFrame, Callable[[NDArray, NDArray], NDArray]]:
+    """The rows' footprints and ``associate_trajectories``'s ``pair_distance`` of a
+    camera (computed once per camera and gate, then kept)."""
+    key = ("pairs", camera, offset, bias, gate)
+    if key in ctx.memo:
+        return ctx.memo[key]
+    cfg = ctx.cfg
+    ground, boxes, ideal, prior = _ground_rows(ctx, camera, offset, bias)
+    origin = (camera.east_m, camera.north_m)
     est_e, est_n = ground["east_m"].to_numpy(), ground["north_m"].to_numpy()
     g = ctx.grid
+    done: dict[tuple[bytes, bytes], NDArray] = {}
 
     def pair_distance(r_idx: NDArray, buckets: NDArray) -> NDArray:
+        asked = (r_idx.tobytes(), buckets.tobytes())
+        if asked in done:
+            return done[asked]
         pe, pn = g[2][buckets], g[3][buckets]
         coarse = scaled_distance(
             pe,
@@ -561,15 +584,41 @@ def _associate(
             cfg.range_scale_m,
             cfg.max_range_scale,
         )
+        out.flags.writeable = False
+        done[asked] = out
         return out
 
+    _remember(ctx, key, (ground, pair_distance))
+    return ground, pair_distance
+
+
+def _associate(
+    ctx: _Context,
+    camera: PinholeCamera,
+    offset: float,
+    gate: float,
+    overlap_s: float,
+    bias: tuple[float, ...] = NO_BIAS,
+) -> Association:
+    """Trajectory association of the sampled rows whose footprints fall where the
+    reference sees vehicles; a pair needs ``overlap_s`` seconds of common samples. A
+    box is compared with a reference vehicle through the footprint it would have if it
+    were that vehicle (the reference's size and heading), so that class names and
+    class priors (a "truck" of one dataset is a tractor, of another a rigid lorry)
+    do not decide which of two neighbours it is.
+
+    The footprints and pair distances of a camera are kept (``ctx.memo``): a solve
+    associates the same camera again with another gate or overlap (the start, the best
+    camera of the first stage), and only the matching itself is redone."""
+    cfg = ctx.cfg
+    ground, pair_distance = _pair_distances(ctx, camera, float(offset), tuple(bias), gate)
     return associate_trajectories(
         ground,
         ctx.ref_local,
         gate_m=gate,
         min_common=max(2, round(overlap_s / cfg.association_step_s)),
         grid=ctx.grid,
-        origin_en=origin,
+        origin_en=(camera.east_m, camera.north_m),
         range_scale_m=cfg.range_scale_m,
         max_range_scale=cfg.max_range_scale,
         pair_distance=pair_distance,
