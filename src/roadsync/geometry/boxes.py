@@ -11,6 +11,8 @@ in the tests.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -102,10 +104,26 @@ def _boxes_and_jacobian_by_param(
     velocity_en: FloatArray | None = None,
     ground_z_m: FloatArray | None = None,
     bias: tuple[float, ...] = NO_BIAS,
+    *,
+    projection: _Projection | None = None,
+    rows: NDArray[np.intp] | None = None,
 ) -> tuple[FloatArray, FloatArray | None]:
     """As ``_boxes_and_jacobian``, the Jacobian laid out (17, 4, n): PARAMS by edge by
-    box (contiguous per parameter, for a solver that takes some of them)."""
-    boxes, jac = _projected(cam, centre_en, heading_deg, size_m, velocity_en, ground_z_m)
+    box (contiguous per parameter, for a solver that takes some of them). ``projection``:
+    the corners already projected for this camera and these vehicles (``_project``, as a
+    solver's residuals computed them at the same point); ``rows``: the parameters whose
+    derivatives are wanted (the others' rows stay zero)."""
+    if projection is None:
+        projection = _project(cam, centre_en, heading_deg, size_m, ground_z_m)
+    boxes = projection.boxes
+    jac = None if velocity_en is None else _jacobian(projection, velocity_en, rows)
+    return _biased(boxes, jac, bias)
+
+
+def _biased(
+    boxes: FloatArray, jac: FloatArray | None, bias: tuple[float, ...]
+) -> tuple[FloatArray, FloatArray | None]:
+    """Boxes (and their (17, 4, n) Jacobian) as the detector draws them (``bias``)."""
     if not any(bias):
         if jac is None:
             return boxes, None
@@ -151,6 +169,37 @@ def _projected(
     clock offset (the box moves by -velocity per second) through R, the focal length,
     the pixel aspect and the principal point through the projection.
     """
+    p = _project(cam, centre_en, heading_deg, size_m, ground_z_m)
+    return p.boxes, None if velocity_en is None else _jacobian(p, velocity_en)
+
+
+@dataclass(frozen=True)
+class _Projection:
+    """The corners of vehicles projected by one camera (8, n each), with the boxes."""
+
+    cam: PinholeCamera
+    e: FloatArray
+    n: FloatArray
+    up: FloatArray
+    r: FloatArray
+    xc: FloatArray
+    yc: FloatArray
+    zc: FloatArray
+    xd: FloatArray
+    yd: FloatArray
+    u: FloatArray
+    v: FloatArray
+    boxes: FloatArray
+
+
+def _project(
+    cam: PinholeCamera,
+    centre_en: FloatArray,
+    heading_deg: FloatArray,
+    size_m: FloatArray,
+    ground_z_m: FloatArray | None = None,
+) -> _Projection:
+    """The corners through the camera and its lens, and their bounding boxes (n, 4)."""
     e, n, up = _corners_rel(cam, centre_en, heading_deg, size_m, ground_z_m)
     r = rotation_enu_to_cam(cam.heading_deg, cam.pitch_deg, cam.roll_deg)
     xc = r[0, 0] * e + r[0, 1] * n + r[0, 2] * up
@@ -160,8 +209,7 @@ def _projected(
     fx, fy = cam.fx, cam.fy
     cx, cy = cam.principal_point
     xn, yn = xc / zc, yc / zc
-    lens = bool(cam.dist)
-    if lens:
+    if cam.dist:
         k1, k2, p1, p2, k3 = check_coefficients(cam.dist)
         r2 = xn * xn + yn * yn
         # beyond the radius where the polynomial turns back the model is no lens
@@ -177,8 +225,22 @@ def _projected(
     v = fy * yd + cy
     # a box with a corner behind the camera (or beyond the lens model) is NaN
     boxes = np.stack([u.min(axis=0), v.min(axis=0), u.max(axis=0), v.max(axis=0)], axis=1)
-    if velocity_en is None:
-        return boxes, None
+    return _Projection(cam, e, n, up, r, xc, yc, zc, xd, yd, u, v, boxes)
+
+
+def _jacobian(
+    p: _Projection, velocity_en: FloatArray, rows: NDArray[np.intp] | None = None
+) -> FloatArray:
+    """The boxes' Jacobian (17, 4, n) by PARAMS (see ``_projected``); with ``rows``, only
+    those parameters' derivatives (the bias rows are ``_biased``'s)."""
+    cam, e, n, up, r, xc, yc, zc, xd, yd, u, v = (
+        p.cam, p.e, p.n, p.up, p.r, p.xc, p.yc, p.zc, p.xd, p.yd, p.u, p.v,
+    )  # fmt: skip
+    want = np.ones(len(PARAMS), bool) if rows is None else np.isin(np.arange(len(PARAMS)), rows)
+    fx, fy = cam.fx, cam.fy
+    lens = bool(cam.dist)
+    if lens:
+        k1, k2, p1, p2, k3 = check_coefficients(cam.dist)
     bad = np.isnan(u)
     if bad.any():  # each edge's corner among those that project
         lo_u, lo_v = np.where(bad, np.inf, u), np.where(bad, np.inf, v)
@@ -204,19 +266,25 @@ def _projected(
         # each edge's coordinate through the lens, and its derivative by (xn, yn)
         d_sel = np.where(is_u, take(xd), take(yd))
         by_x, by_y = np.where(is_u, d_xx, d_xy), np.where(is_u, d_xy, d_yy)
-        jac[15] = f_edge * np.where(is_u, xns, yns) * r2s
-        jac[16] = f_edge * np.where(is_u, xns, yns) * r2s * r2s
+        if want[15] or want[16]:
+            jac[15] = f_edge * np.where(is_u, xns, yns) * r2s
+            jac[16] = f_edge * np.where(is_u, xns, yns) * r2s * r2s
     else:  # an ideal lens; k1, k2 would still move the corners (from zero)
         d_sel = np.where(is_u, xs, ys) / zs
         by_x, by_y = np.where(is_u, 1.0, 0.0), np.where(is_u, 0.0, 1.0)
-        r2s = (xs * xs + ys * ys) / (zs * zs)
-        jac[15] = f_edge * d_sel * r2s
-        jac[16] = f_edge * d_sel * r2s * r2s
-    jac[0] = f_edge / cam.focal_px * d_sel
+        if want[15] or want[16]:
+            r2s = (xs * xs + ys * ys) / (zs * zs)
+            jac[15] = f_edge * d_sel * r2s
+            jac[16] = f_edge * d_sel * r2s * r2s
+    if want[0]:
+        jac[0] = f_edge / cam.focal_px * d_sel
     # fx = f sqrt(a), fy = f / sqrt(a)
-    jac[8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * d_sel
-    jac[9] = np.where(is_u, 1.0, 0.0)
-    jac[10] = np.where(is_u, 0.0, 1.0)
+    if want[8]:
+        jac[8] = np.where(is_u, 0.5, -0.5) * f_edge / cam.aspect * d_sel
+    if want[9]:
+        jac[9] = np.where(is_u, 1.0, 0.0)
+    if want[10]:
+        jac[10] = np.where(is_u, 0.0, 1.0)
     zz = zs * zs
 
     def edge(dx: FloatArray, dy: FloatArray, dz: FloatArray) -> FloatArray:
@@ -226,6 +294,8 @@ def _projected(
 
     h = 1e-4  # degrees, for the 3x3 rotation derivative
     for k, name in ((1, "pitch_deg"), (2, "roll_deg"), (4, "heading_deg")):
+        if not want[k]:
+            continue
         angles = {
             "heading_deg": cam.heading_deg,
             "pitch_deg": cam.pitch_deg,
@@ -243,12 +313,14 @@ def _projected(
             dr[2, 0] * es + dr[2, 1] * ns + dr[2, 2] * us,
         )
     for k, col in ((3, 2), (5, 0), (6, 1)):  # height, east, north move the centre
-        jac[k] = edge(-r[0, col], -r[1, col], -r[2, col])
-    ve, vn = -velocity_en[:, 0][None, :], -velocity_en[:, 1][None, :]
-    jac[7] = edge(
-        r[0, 0] * ve + r[0, 1] * vn, r[1, 0] * ve + r[1, 1] * vn, r[2, 0] * ve + r[2, 1] * vn
-    )
-    return boxes, jac
+        if want[k]:
+            jac[k] = edge(-r[0, col], -r[1, col], -r[2, col])
+    if want[7]:
+        ve, vn = -velocity_en[:, 0][None, :], -velocity_en[:, 1][None, :]
+        jac[7] = edge(
+            r[0, 0] * ve + r[0, 1] * vn, r[1, 0] * ve + r[1, 1] * vn, r[2, 0] * ve + r[2, 1] * vn
+        )
+    return jac
 
 
 def project_boxes(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,8 +21,11 @@ from roadsync.geometry.boxes import (
     BIAS_NAMES,
     NO_BIAS,
     PARAMS,
+    _biased,
     _boxes_and_jacobian,
-    _boxes_and_jacobian_by_param,
+    _jacobian,
+    _project,
+    _Projection,
     project_boxes,
 )
 from roadsync.geometry.camera import PinholeCamera
@@ -335,22 +339,28 @@ def fit_camera(
     k_prior, _, sd_prior = space.priors()
     prior_jac = space.prior_jacobian(len(x0))
 
+    last: dict[str, Any] = {}
+
+    def projected(x: FloatArray) -> _Projection:
+        # the solver asks for the Jacobian at the point whose residuals it has just
+        # computed: the corners are projected once for both
+        key = x.tobytes()
+        if last.get("key") != key:
+            cam, dt = space.unpack(x, start, start_offset_s)
+            centre = data.centre_en - data.velocity_en * dt
+            p = _project(cam, centre, data.heading_deg, data.size_m, data.ground_z_m)
+            last["key"], last["value"] = key, p
+        return last["value"]
+
     def fun(x: FloatArray) -> FloatArray:
-        cam, dt = space.unpack(x, start, start_offset_s)
-        r = box_residuals(cam, dt, data, space.unpack_bias(x, start_bias)) * w
+        pred = _biased(projected(x).boxes, None, space.unpack_bias(x, start_bias))[0]
+        r = np.where(data.edge_ok, pred - data.boxes_px, np.nan) * w
         return np.concatenate([np.nan_to_num(r[mask], nan=50.0), space.prior_residuals(x)])
 
     def jac(x: FloatArray) -> FloatArray:
-        cam, dt = space.unpack(x, start, start_offset_s)
-        centre = data.centre_en - data.velocity_en * dt
-        _, j = _boxes_and_jacobian_by_param(
-            cam,
-            centre,
-            data.heading_deg,
-            data.size_m,
-            data.velocity_en,
-            data.ground_z_m,
-            space.unpack_bias(x, start_bias),
+        p = projected(x)
+        _, j = _biased(
+            p.boxes, _jacobian(p, data.velocity_en, free), space.unpack_bias(x, start_bias)
         )
         assert j is not None
         # the free parameters' rows, weighted, at the unclipped edges in (box, edge) order
