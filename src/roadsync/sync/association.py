@@ -216,11 +216,20 @@ def scaled_distance(
     rng = np.hypot(re_, rn)
     with np.errstate(invalid="ignore", divide="ignore"):
         ue, un = re_ / rng, rn / rng
-    de, dn = ref_e - est_e, ref_n - est_n
-    along = de * ue + dn * un
-    across = de * un - dn * ue
+    # in place where the arrays are whole grids (the same arithmetic, fewer temporaries):
+    # along = de ue + dn un, across = de un - dn ue
+    de, dn = np.subtract(ref_e, est_e), np.subtract(ref_n, est_n)
     scale = np.clip(rng / range_scale_m, 1.0, max_scale)
-    return np.hypot(along / scale, across)
+    if np.ndim(de) == 0:  # scalars
+        return np.hypot((de * ue + dn * un) / scale, de * un - dn * ue)
+    along = de * ue
+    t = dn * un
+    along += t
+    np.multiply(dn, ue, out=t)
+    de *= un
+    de -= t
+    along /= scale
+    return np.hypot(along, de, out=along)
 
 
 def _bucket_slots(
