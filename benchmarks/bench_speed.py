@@ -4,9 +4,10 @@
    that many boxes): roadsync's whole per-camera step (heading, coarse search,
    association rounds, least squares, quality) on one core, median of 5 runs. The same
    for a camera of the ``real-tracker`` preset (parked cars, fragments, false
-   positives, a real lens), against the code of an earlier commit (``--baseline``,
-   default the last one before the real-camera work) on the same data in the same run,
-   alternating, so that the machine's load weighs on both alike.
+   positives, a real lens), against the code of earlier commits (``--baseline``,
+   default 2f6e0f4, the last one before the real-camera work, and ef00312, the last
+   before the per-camera step's profiling round) on the same data in the same run,
+   alternating, so that the machine's load weighs on all alike.
 2. The paper's Adam against scipy's least_squares on the same paper loss and data:
    the time each needs to reach the same loss.
 3. ``footprint_centres`` throughput (boxes per second, one core, no file I/O).
@@ -174,6 +175,7 @@ print(repr((runs, status)))
 def baseline_runs(commit: str, work: Path, site_file: Path, cam, ref, n: int) -> tuple:
     """Time the per-camera step of the code at ``commit`` on the same data (a git
     worktree, run in a subprocess with one thread)."""
+    work.mkdir(parents=True, exist_ok=True)
     tree = work / "baseline"
     if not tree.exists():
         root = Path(__file__).resolve().parents[1]
@@ -194,43 +196,69 @@ def baseline_runs(commit: str, work: Path, site_file: Path, cam, ref, n: int) ->
     return ast.literal_eval(out.stdout.strip().splitlines()[-1])
 
 
-def real_tracker_against(commit: str, work: Path, rounds: int = 2) -> dict:
-    """The real-tracker camera: this code and the code at ``commit``, alternating."""
+def real_tracker_against(commits: list[str], work: Path, rounds: int = 2) -> dict:
+    """The real-tracker camera: this code and the code at each of ``commits``,
+    alternating (each baseline's runs followed by this code's, every round)."""
     entry, cam, ref = camera_15k(work, "real-tracker")
     site_file = work / "real-tracker" / "site.yaml"
     cfg = SyncConfig()
-    new, old, old_status = [], [], None
+    new: list[float] = []
+    old: dict[str, list[float]] = {c: [] for c in commits}
+    status: dict[str, str | None] = {c: None for c in commits}
+    root = Path(__file__).resolve().parents[1]
     try:
         for _ in range(rounds):
-            old_runs, old_status = baseline_runs(commit, work, site_file, cam, ref, 3)
-            old += old_runs
-            new += time_runs(lambda: sync_camera_roadsync(entry, cam, ref, cfg), 3)
+            for commit in commits:
+                tree = work / f"baseline-{commit}"
+                runs, status[commit] = baseline_runs(commit, tree, site_file, cam, ref, 3)
+                old[commit] += runs
+                new += time_runs(lambda: sync_camera_roadsync(entry, cam, ref, cfg), 3)
     finally:
-        root = Path(__file__).resolve().parents[1]
-        subprocess.run(
-            ["git", "-C", str(root), "worktree", "remove", "--force", str(work / "baseline")],
-            check=False,
-        )
+        for commit in commits:
+            tree = work / f"baseline-{commit}" / "baseline"
+            subprocess.run(
+                ["git", "-C", str(root), "worktree", "remove", "--force", str(tree)],
+                check=False,
+            )
     one = sync_camera_roadsync(entry, cam, ref, cfg)
+    med = statistics.median(new)
+    baselines = [
+        {
+            "commit": c,
+            "runs_s": old[c],
+            "median_s": statistics.median(old[c]),
+            "status": status[c],
+            "ratio_to_baseline": med / statistics.median(old[c]),
+        }
+        for c in commits
+    ]
+    first = baselines[0]
     return {
         "id": entry.id,
         "boxes": len(cam),
         "reference_rows": len(ref),
         "runs_s": new,
-        "median_s": statistics.median(new),
+        "median_s": med,
         "status": one.status,
         "matched_tracks": one.fit["matched_tracks"],
-        "baseline_commit": commit,
-        "baseline_runs_s": old,
-        "baseline_median_s": statistics.median(old),
-        "baseline_status": old_status,
-        "ratio_to_baseline": statistics.median(new) / statistics.median(old),
+        "baseline_commit": first["commit"],
+        "baseline_runs_s": first["runs_s"],
+        "baseline_median_s": first["median_s"],
+        "baseline_status": first["status"],
+        "ratio_to_baseline": first["ratio_to_baseline"],
+        "baselines": baselines,
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", default="2f6e0f4", help="commit to compare with")
+    ap.add_argument(
+        "--baseline",
+        nargs="+",
+        default=["2f6e0f4", "ef00312"],
+        help="commits to compare with (default: the last before the real-camera work, and "
+        "the last before the per-camera step's profiling round)",
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         entry, cam, ref = camera_15k(Path(tmp))
