@@ -221,3 +221,16 @@ def test_opencv_k_r_t_reproduce_project(heading: float, pitch: float, roll: floa
     np.testing.assert_allclose(uv, cam.project(pts), atol=1e-8)
     np.testing.assert_array_equal(cam.K[2], [0.0, 0.0, 1.0])
     np.testing.assert_allclose(cam.K[:2, 2], [950.0, 530.0])
+
+
+def test_camera_fields_are_plain_floats_so_that_a_camera_is_a_cache_key() -> None:
+    """A camera built from numpy values (``focal_from_vfov`` gives a 0-d array) hashes
+    and compares as the same camera of plain floats (the lens's bow and a solve's
+    footprints are cached per camera)."""
+    as_array = PinholeCamera(
+        1920, 1080, np.asarray(1000.0), np.float64(90.0), 10, cx=np.asarray(950.0),
+        dist=(-0.3, 0.1, 0.0, 0.0),
+    )  # fmt: skip
+    plain = PinholeCamera(1920, 1080, 1000.0, 90.0, 10.0, cx=950.0, dist=(-0.3, 0.1, 0.0, 0.0))
+    assert as_array == plain and hash(as_array) == hash(plain)
+    assert all(type(getattr(as_array, f)) is float for f in ("focal_px", "pitch_deg", "cx", "cy"))

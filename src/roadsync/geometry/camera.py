@@ -154,10 +154,12 @@ class PinholeCamera:
             )
         coeffs = check_coefficients(self.dist)
         object.__setattr__(self, "dist", coeffs if any(coeffs) else ())
-        if self.cx is None:
-            object.__setattr__(self, "cx", self.width / 2.0)
-        if self.cy is None:
-            object.__setattr__(self, "cy", self.height / 2.0)
+        # plain floats (a 0-d array from numpy would make the camera unhashable, and a
+        # camera is a cache key: the lens's bow, a solve's footprints)
+        for name, value in values.items():
+            object.__setattr__(self, name, float(value))
+        object.__setattr__(self, "cx", self.width / 2.0 if self.cx is None else float(self.cx))
+        object.__setattr__(self, "cy", self.height / 2.0 if self.cy is None else float(self.cy))
 
     # ------------------------------------------------------------------ derived
     @property
