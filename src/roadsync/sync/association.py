@@ -259,19 +259,21 @@ def _bucket_slots(
     )
 
 
-def bucket_values(ref_local: pd.DataFrame, column: str) -> NDArray:
-    """A reference column in the (time bucket x slot) layout of ``_bucket_grid``."""
-    _, _, b, slot, nb, ns, _, _ = _bucket_slots(ref_local)
+def bucket_values(ref_local: pd.DataFrame, column: str, slots: tuple | None = None) -> NDArray:
+    """A reference column in the (time bucket x slot) layout of ``_bucket_grid``
+    (``slots``: ``_bucket_slots(ref_local)``, when the caller keeps it)."""
+    _, _, b, slot, nb, ns, _, _ = _bucket_slots(ref_local) if slots is None else slots
     out = np.full((nb, ns), np.nan)
     out[b, slot] = ref_local[column].to_numpy(float)
     return out
 
 
 def _bucket_grid(
-    ref_local: pd.DataFrame,
+    ref_local: pd.DataFrame, slots: tuple | None = None
 ) -> tuple[float, float, NDArray, NDArray, NDArray, list[str], NDArray, NDArray]:
-    """Reference positions in a padded (time bucket x slot) grid at the sensor's rate."""
-    t0, step, b, slot, nb, ns, codes, ref_ids = _bucket_slots(ref_local)
+    """Reference positions in a padded (time bucket x slot) grid at the sensor's rate
+    (``slots``: ``_bucket_slots(ref_local)``, when the caller keeps it)."""
+    t0, step, b, slot, nb, ns, codes, ref_ids = _bucket_slots(ref_local) if slots is None else slots
     t = ref_local["timestamp"].to_numpy(float)
     pe = np.full((nb, ns), np.nan)
     pn = np.full((nb, ns), np.nan)

@@ -48,6 +48,7 @@ from roadsync.sync.association import (
     Association,
     ReferenceTable,
     _bucket_grid,
+    _bucket_slots,
     associate_trajectories,
     bucket_values,
     reference_at,
@@ -453,6 +454,7 @@ class _Context:
     sized: bool = True  # the reference reports vehicle sizes (length_m, width_m, height_m)
     # footprints and pair distances per camera (see _associate)
     memo: dict[tuple, Any] = field(default_factory=dict)
+    slots: tuple | None = None  # _bucket_slots(ref_local), the grid's layout
 
     def __post_init__(self) -> None:
         rows = self.assoc_rows
@@ -472,9 +474,10 @@ class _Context:
             c in self.ref_local.columns and self.ref_local[c].notna().any()
             for c in ("length_m", "width_m", "height_m")
         )
-        self.ref_heading = bucket_values(self.ref_local, "heading_deg")
+        slots = self.slots if self.slots is not None else _bucket_slots(self.ref_local)
+        self.ref_heading = bucket_values(self.ref_local, "heading_deg", slots)
         self.ref_size = tuple(
-            bucket_values(self.ref_local, c)
+            bucket_values(self.ref_local, c, slots)
             if c in self.ref_local.columns
             else np.full(self.ref_heading.shape, np.nan)
             for c in ("length_m", "width_m", "height_m")
@@ -977,8 +980,10 @@ def sync_camera_roadsync(
         ),
         entry.height,
     )
+    slots = _bucket_slots(ref_local)
+    grid = _bucket_grid(ref_local, slots)
     starts, search_summary = coarse_search(
-        entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m
+        entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m, grid=grid
     )
     dist = ref_local["distance_m"].to_numpy(float)
     space = _space(entry, cfg, starts[0].heading_deg, sv, heading_src == "site", plane)
@@ -986,12 +991,13 @@ def sync_camera_roadsync(
         entry,
         cfg,
         ref_local,
-        _bucket_grid(ref_local),
+        grid,
         assoc_rows,
         sample_in_time(cam, cfg.fit_step_s, t_min=t0, t_max=t1),  # capped once matched
         float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
         space,
         replace(space, free=(*space.free[:5], *(False,) * (len(space.free) - 5))),
+        slots=slots,
     )
     solved, tried = _solve_from(ctx, starts, search_summary.get("site_start"))
     fit, pairs, data = solved.fit, solved.pairs, solved.data

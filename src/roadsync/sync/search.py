@@ -54,10 +54,13 @@ class _Scorer:
         tau_m: float,
         range_scale_m: float,
         max_range_scale: float = np.inf,
+        grid: tuple | None = None,
     ) -> None:
         self.range_scale_m = range_scale_m
         self.max_range_scale = max_range_scale
-        t0, step, self.pe, self.pn, _, _, _, _ = _bucket_grid(ref_local)
+        t0, step, self.pe, self.pn, _, _, _, _ = (
+            grid if grid is not None else _bucket_grid(ref_local)
+        )
         b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
         ok = (b >= 0) & (b < self.pe.shape[0])
         # only times when the reference sees some vehicle: elsewhere every camera scores
@@ -112,11 +115,13 @@ def coarse_search(
     cfg: SyncConfig,
     tau_m: float = 8.0,
     n_candidates: int = 3,
+    grid: tuple | None = None,
 ) -> tuple[list[PinholeCamera], dict[str, Any]]:
     """Start cameras on a coarse grid around what is known, best first: the best grid
     point, then the best ones that differ clearly from those already taken, then the
-    site file's values as they are."""
-    sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m, cfg.max_range_scale)
+    site file's values as they are. ``grid``: ``association._bucket_grid(ref_local)``,
+    when the caller keeps it."""
+    sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m, cfg.max_range_scale, grid)
     src = sv.source
     # the grid narrows around what the site file (or a lab calibration) says; an
     # estimate (traffic, geometric, network) is a start of its own and the fit's prior,
