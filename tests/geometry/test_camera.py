@@ -234,3 +234,27 @@ def test_camera_fields_are_plain_floats_so_that_a_camera_is_a_cache_key() -> Non
     plain = PinholeCamera(1920, 1080, 1000.0, 90.0, 10.0, cx=950.0, dist=(-0.3, 0.1, 0.0, 0.0))
     assert as_array == plain and hash(as_array) == hash(plain)
     assert all(type(getattr(as_array, f)) is float for f in ("focal_px", "pitch_deg", "cx", "cy"))
+
+
+def test_boxes_in_ideal_pixels_and_through_the_lens_from_one_projection() -> None:
+    """``project_boxes_both`` is ``project_boxes`` without and with the lens, exactly
+    (a tilted road, a lens, corners behind the camera included)."""
+    from roadsync.geometry.boxes import project_boxes, project_boxes_both
+
+    cam = PinholeCamera(
+        1920, 1200, 1300.0, 290.0, 25.0, -0.8, 8.4, cx=946.0, cy=622.0, aspect=0.98,
+        dist=(-0.2, 0.05, 0.001, -0.001, 0.0), road_slope_e=-0.02, road_slope_n=0.01,
+    )  # fmt: skip
+    rng = np.random.default_rng(4)
+    n = 200
+    ang = np.radians(290.0 + rng.uniform(-40, 40, n))
+    r = rng.uniform(-2.0, 120.0, n)  # some behind the camera
+    centre = np.stack([r * np.sin(ang), r * np.cos(ang)], axis=1)
+    heading = rng.uniform(0, 360, n)
+    size = np.stack([rng.uniform(3, 12, n), rng.uniform(1.7, 2.6, n), rng.uniform(1.4, 4, n)], 1)
+    ideal, lens = project_boxes_both(cam, centre, heading, size)
+    assert np.array_equal(ideal, project_boxes(cam, centre, heading, size), equal_nan=True)
+    assert np.array_equal(
+        lens, project_boxes(cam, centre, heading, size, lens=True), equal_nan=True
+    )
+    assert np.isnan(ideal).any() and np.isfinite(lens).any() and not np.allclose(ideal, lens)

@@ -346,4 +346,27 @@ def project_boxes(
     return _boxes_and_jacobian(camera, centre, heading, size)[0]
 
 
+def project_boxes_both(
+    cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray, size_m: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """``project_boxes`` in ideal pixels and through the lens, from one projection of
+    the corners: (ideal, lens), each (n, 4)."""
+    centre = np.asarray(centre_en, float).reshape(-1, 2)
+    heading = np.asarray(heading_deg, float).reshape(-1)
+    size = np.asarray(size_m, float).reshape(-1, 3)
+    level, q = cam.road_frame()
+    if cam.tilted:
+        p = np.column_stack([centre, cam.road_z(centre[:, 0], centre[:, 1])]) @ q.T
+        centre = p[:, :2]
+        heading = headings_in_frame(heading, q)
+    p = _project(level, centre, heading, size)
+    if not level.dist:
+        return p.boxes, p.boxes
+    cx, cy = level.principal_point
+    u = level.fx * (p.xc / p.zc) + cx
+    v = level.fy * (p.yc / p.zc) + cy
+    ideal = np.stack([u.min(axis=0), v.min(axis=0), u.max(axis=0), v.max(axis=0)], axis=1)
+    return ideal, p.boxes
+
+
 boxes_and_jacobian = _boxes_and_jacobian

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from roadsync.geometry.boxes import NO_BIAS, project_boxes
+from roadsync.geometry.boxes import NO_BIAS, project_boxes_both
 from roadsync.geometry.camera import PinholeCamera, headings_in_frame, ideal_boxes
 from roadsync.localize.priors import DEFAULT_SIZE_SD
 
@@ -116,9 +116,8 @@ def footprint_centres(
         # does to the box of the vehicle where it now stands, and solve again
         size = np.stack(per_row[1:4], axis=1)
         heading = np.asarray(np.broadcast_to(heading_deg, (n,)), dtype=float)
-        shift = project_boxes(cam, out, heading, size) - project_boxes(
-            cam, out, heading, size, lens=True
-        )
+        ideal_of, lens_of = project_boxes_both(cam, out, heading, size)
+        shift = ideal_of - lens_of
         better = b + np.where(np.isfinite(shift), shift, ideal - b)
         out = _solve_level(level, rot, better, left, right, cut, per_row)
     return out
