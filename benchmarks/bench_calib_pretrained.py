@@ -148,7 +148,7 @@ class _Heads:
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(b)
+                total += float(loss.detach()) * len(b)
             history.append(total / len(xt))
         self.net.eval()
         return history
