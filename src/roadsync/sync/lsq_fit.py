@@ -259,6 +259,11 @@ def box_residuals(
 
 
 EDGE_WEIGHTS = np.array([1.0, 0.5, 1.0, 1.0])  # the top edge depends on the box height
+# the solver stops when the cost or the step changes by less than this share: far below
+# what the data can tell (a cost over n residuals fluctuates by about sqrt(2 / n), 2 % for
+# 5,000 edges); measured on nine cameras against scipy's default 1e-8: every parameter
+# within 0.004 of its 1-sigma, 22 % fewer evaluations
+FIT_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -377,6 +382,8 @@ def fit_camera(
         x_scale="jac",
         max_nfev=max_nfev,
         method="trf",
+        ftol=FIT_TOL,
+        xtol=FIT_TOL,
     )
     cam, dt = space.unpack(sol.x, start, start_offset_s)
     bias = space.unpack_bias(sol.x, start_bias)
