@@ -782,7 +782,16 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     full = _lens_space(ctx, assoc.pairs)
     budget = cfg.fit_max_boxes
     out = _fit(
-        ctx, ctx.fit_rows, assoc.pairs, camera, offset, full, cfg.robust_loss, 30, NO_BIAS, budget
+        ctx,
+        ctx.fit_rows,
+        assoc.pairs,
+        camera,
+        offset,
+        full,
+        cfg.robust_loss,
+        30,
+        NO_BIAS,
+        cfg.first_fit_max_boxes,
     )
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
