@@ -237,3 +237,45 @@ def test_bus_taller_than_the_pole_cut_at_the_bottom_is_placed_from_its_width() -
     cut = np.clip(box, 0.0, [1920, 1080, 1920, 1080])
     est = footprint_centres(cam, cut, [0.0], 12.0, 2.55, 3.2)
     np.testing.assert_allclose(est, centre, atol=1e-6)
+
+
+def test_many_cameras_in_one_pass_give_each_camera_its_own_footprints() -> None:
+    """The coarse search's batch: the same boxes through several cameras (focal, aspect,
+    principal point, pitch, roll, height, heading all differ), cut boxes included, as
+    camera by camera; and no batch for a tilted road or a lens's refinement."""
+    rng = np.random.default_rng(7)
+    n = 300
+    x1 = rng.uniform(-50, 1800, n)
+    y1 = rng.uniform(300, 1000, n)
+    boxes = np.stack([x1, y1, x1 + rng.uniform(30, 400, n), y1 + rng.uniform(20, 200, n)], 1)
+    boxes[::7, 3] = 1080.0  # cut by the bottom
+    boxes = np.clip(boxes, 0.0, [1920, 1080, 1920, 1080])
+    size = (np.full(n, 4.6), np.full(n, 1.85), rng.uniform(1.4, 3.5, n))
+    cams = [
+        PinholeCamera(
+            1920,
+            1080,
+            float(rng.uniform(900, 3000)),
+            float(rng.uniform(0, 360)),
+            float(rng.uniform(5, 30)),
+            float(rng.normal(0, 2)),
+            float(rng.uniform(5, 14)),
+            cx=float(rng.uniform(900, 1020)),
+            cy=float(rng.uniform(500, 580)),
+            aspect=float(rng.uniform(0.95, 1.05)),
+        )
+        for _ in range(6)
+    ]
+    many = localize_footprint.footprint_centres_many(cams, boxes, *size, ideal_px=boxes)
+    assert many is not None and many.shape == (6, n, 2)
+    for cam, got in zip(cams, many, strict=True):
+        one = footprint_centres(cam, boxes, cam.heading_deg, *size, ideal_px=boxes)
+        assert np.allclose(got, one, rtol=0, atol=1e-9, equal_nan=True)
+        assert np.array_equal(np.isnan(got), np.isnan(one)) and np.isfinite(one).mean() > 0.5
+    tilted = cams[0].with_(road_slope_e=0.02)  # type: ignore[arg-type]
+    lens = cams[0].with_(dist=(-0.3, 0.1, 0.0, 0.0))  # type: ignore[arg-type]
+    for odd in (tilted, lens):
+        assert (
+            localize_footprint.footprint_centres_many([cams[1], odd], boxes, *size, ideal_px=boxes)
+            is None
+        )

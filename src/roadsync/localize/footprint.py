@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +34,7 @@ __all__ = [
     "BORDER_MARGIN_PX",
     "bottom_centres",
     "footprint_centres",
+    "footprint_centres_many",
     "remove_box_bias",
 ]
 
@@ -204,7 +206,7 @@ def _solve_level(
 
 
 def _footprint_chunk(
-    cam: PinholeCamera,
+    cam: PinholeCamera | _RowCameras,
     b: FloatArray,
     left: NDArray[np.bool_],
     right: NDArray[np.bool_],
@@ -219,10 +221,10 @@ def _footprint_chunk(
 ) -> FloatArray:
     """The closed form on one chunk of rows (ideal pixels, a level road); see
     ``_edge_terms`` and ``_row_depth``. ``left``, ``right``, ``cut``: the box's left,
-    right or bottom edge is the image border's."""
+    right or bottom edge is the image border's. ``cam``: one camera, or one per row."""
     fx, fy = cam.fx, cam.fy
-    p, r = math.radians(cam.pitch_deg), math.radians(cam.roll_deg)
-    cp, sp, cr, sr = math.cos(p), math.sin(p), math.cos(r), math.sin(r)
+    cp, sp = _cos_sin(cam.pitch_deg)
+    cr, sr = _cos_sin(cam.roll_deg)
     assert cam.cx is not None and cam.cy is not None
     n, hc = len(b), cam.height_m
     x1, y1, x2, y2 = (np.ascontiguousarray(b[:, k]) for k in range(4))
@@ -259,15 +261,16 @@ def _footprint_chunk(
     # through the vehicle's size), weighted by how well the size prior knows each
     if cut.any():
         hv = height_m[cut]
+        at = functools.partial(_rows_of, rows=cut)  # per-row camera values of the cut rows
         f_top = _row_depth(
-            y1[cut] - cam.cy,
-            hc - hv,
-            hc,
-            fy,
-            cp,
-            sp,
-            cr,
-            sr,
+            y1[cut] - at(cam.cy),
+            at(hc) - hv,
+            at(hc),
+            at(fy),
+            at(cp),
+            at(sp),
+            at(cr),
+            at(sr),
             g[cut],
             h[cut],
             k[cut],
@@ -275,16 +278,16 @@ def _footprint_chunk(
             lowest=False,
         )
         with np.errstate(divide="ignore", invalid="ignore"):
-            f_w = (k2[cut] - k1[cut] + hc * (h2[cut] - h1[cut])) / (g1[cut] - g2[cut])
+            f_w = (k2[cut] - k1[cut] + at(hc) * (h2[cut] - h1[cut])) / (g1[cut] - g2[cut])
         half_d = np.abs(c_[cut]) + np.abs(d_[cut])
         f_cut = _mix_depths(
             f_top,
             f_w,
             ~(left | right)[cut] & (x2[cut] - x1[cut] > 1.0),
             (x2[cut] - x1[cut]),
-            cp,
-            sp,
-            hc,
+            at(cp),
+            at(sp),
+            at(hc),
             hv,
             half_d,
             np.abs(sd[cut]) * length_sd[cut],
@@ -296,8 +299,7 @@ def _footprint_chunk(
     s_c = f_c * g
     s_c += hc * h
     s_c += k
-    hd = math.radians(cam.heading_deg)
-    ch, sh = math.cos(hd), math.sin(hd)
+    ch, sh = _cos_sin(cam.heading_deg)
     out = np.empty((n, 2))
     e = s_c * ch
     e += cam.east_m
@@ -309,6 +311,94 @@ def _footprint_chunk(
     s_c += f_c
     out[:, 1] = s_c
     return out
+
+
+def _cos_sin(angle_deg: float | FloatArray) -> tuple[float | FloatArray, float | FloatArray]:
+    """cos and sin of degrees: math's for one camera (as always), numpy's per row."""
+    if np.ndim(angle_deg) == 0:
+        a = math.radians(angle_deg)
+        return math.cos(a), math.sin(a)
+    a = np.radians(angle_deg)
+    return np.cos(a), np.sin(a)
+
+
+def _rows_of(x: float | FloatArray, rows: NDArray[np.bool_]) -> float | FloatArray:
+    """A camera value of the selected rows: itself for one camera, else those rows'."""
+    return x if np.ndim(x) == 0 else x[rows]
+
+
+@dataclass(frozen=True)
+class _RowCameras:
+    """Several level cameras, one per row (each row's camera parameters), for the kernel."""
+
+    fx: FloatArray
+    fy: FloatArray
+    cx: FloatArray
+    cy: FloatArray
+    pitch_deg: FloatArray
+    roll_deg: FloatArray
+    height_m: FloatArray
+    heading_deg: FloatArray
+    east_m: FloatArray
+    north_m: FloatArray
+
+    def rows(self, z: slice) -> _RowCameras:
+        return _RowCameras(*(getattr(self, f.name)[z] for f in fields(self)))
+
+
+def footprint_centres_many(
+    cams: list[PinholeCamera],
+    boxes_px: ArrayLike,
+    length_m: ArrayLike,
+    width_m: ArrayLike,
+    height_m: ArrayLike,
+    *,
+    ideal_px: ArrayLike,
+) -> FloatArray | None:
+    """``footprint_centres`` of the same boxes through each of several cameras, every
+    vehicle heading along its camera's view (a coarse search's question), in one pass:
+    (cameras, n, 2). For cameras over a level road without a lens's refinement passes and
+    of one image size (else None: the caller asks camera by camera). Equal to the camera
+    by camera answer up to the last bits of the trigonometry (numpy's, not math's)."""
+    if not cams or any(
+        c.tilted
+        or (c.dist and _lens_bow_px(c) > 0.05)
+        or (c.width, c.height) != (cams[0].width, cams[0].height)
+        for c in cams
+    ):
+        return None
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    ideal = np.asarray(ideal_px, dtype=float).reshape(-1, 4)
+    n, k = len(b), len(cams)
+    m = BORDER_MARGIN_PX
+    w, h = cams[0].width, cams[0].height
+    left, right = b[:, 0] <= m, b[:, 2] >= w - m
+    cut = (b[:, 3] >= h - m) & (b[:, 1] > m)
+    sizes = [
+        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (length_m, width_m, height_m)
+    ]
+    spread = [s * x for s, x in zip(DEFAULT_SIZE_SD, sizes, strict=True)]
+    value = lambda f: np.repeat(np.array([f(c) for c in cams], dtype=float), n)  # noqa: E731
+    rc = _RowCameras(
+        value(lambda c: c.fx),
+        value(lambda c: c.fy),
+        value(lambda c: c.principal_point[0]),
+        value(lambda c: c.principal_point[1]),
+        value(lambda c: c.pitch_deg),
+        value(lambda c: c.roll_deg),
+        value(lambda c: c.height_m),
+        value(lambda c: c.heading_deg),
+        value(lambda c: c.east_m),
+        value(lambda c: c.north_m),
+    )
+    tile = lambda x: np.tile(x, k) if x.ndim == 1 else np.tile(x, (k, 1))  # noqa: E731
+    ib, lt, rt, ct = tile(ideal), tile(left), tile(right), tile(cut)
+    per_row = [rc.heading_deg, *(tile(np.ascontiguousarray(x)) for x in (*sizes, *spread))]
+    out = np.empty((n * k, 2))
+    for a in range(0, n * k, CHUNK_ROWS):
+        z = slice(a, a + CHUNK_ROWS)
+        out[z] = _footprint_chunk(rc.rows(z), ib[z], lt[z], rt[z], ct[z], *(x[z] for x in per_row))
+    return out.reshape(k, n, 2)
 
 
 def _edge_terms(

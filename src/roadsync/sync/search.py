@@ -19,10 +19,12 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from roadsync.geometry.camera import PinholeCamera, ideal_boxes
 from roadsync.io.site import CameraEntry
 from roadsync.localize import PRIOR_COLUMNS, footprint_centres, with_size_prior
+from roadsync.localize.footprint import footprint_centres_many
 from roadsync.sync.association import _bucket_grid, scaled_distance
 from roadsync.sync.common import StartValues, camera_from
 from roadsync.sync.config import SyncConfig
@@ -43,6 +45,10 @@ def search_rows(rows: pd.DataFrame, image_height: int, min_move: float = 0.5) ->
     moving = np.append(moves >= min_move * heights, False)  # code -1: no track
     keep = moving[codes] & (b[:, 3] - b[:, 1] >= 0.01 * image_height)
     return rows[keep]
+
+
+# boxes (cameras x samples) localised in one pass
+BATCH_ROWS = 16384
 
 
 class _Scorer:
@@ -87,9 +93,38 @@ class _Scorer:
         if len(self.b) == 0:
             return float("inf")
         en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size, ideal_px=self.ideal)
+        return float(self._capped_mean(en, cam, self.ref_e, self.ref_n)[0])
+
+    def scores(self, cams: list[PinholeCamera]) -> list[float]:
+        """``score`` of each camera, the footprints of all of them in one pass where the
+        cameras allow it (see ``footprint_centres_many``), the distances camera by
+        camera."""
+        if len(self.b) == 0:
+            return [float("inf")] * len(cams)
+        per_pass = max(1, BATCH_ROWS // len(self.boxes))  # cameras a pass
+        if len(cams) > per_pass:
+            return [
+                x
+                for a in range(0, len(cams), per_pass)
+                for x in self.scores(cams[a : a + per_pass])
+            ]
+        en = footprint_centres_many(cams, self.boxes, *self.size, ideal_px=self.ideal)
+        if en is None:
+            return [self.score(c) for c in cams]
+        # the distances camera by camera: a grid of one camera's boxes stays in the cache
+        return [
+            float(self._capped_mean(e, c, self.ref_e, self.ref_n)[0])
+            for c, e in zip(cams, en, strict=True)
+        ]
+
+    def _capped_mean(
+        self, en: NDArray, cam: PinholeCamera, ref_e: NDArray, ref_n: NDArray
+    ) -> NDArray:
+        """The mean distance of each box (``en``, the footprints) to its nearest reference
+        vehicle, capped at tau."""
         d = scaled_distance(
-            self.ref_e,
-            self.ref_n,
+            ref_e,
+            ref_n,
             en[None, :, 0],
             en[None, :, 1],
             (cam.east_m, cam.north_m),
@@ -99,7 +134,7 @@ class _Scorer:
         with np.errstate(invalid="ignore"):
             best = np.fmin.reduce(d, axis=0)  # NaN (an empty slot) is no reference
         best = np.where(np.isnan(best), np.inf, best)
-        return float(np.mean(np.minimum(best, self.tau)))
+        return np.atleast_1d(np.mean(np.minimum(best, self.tau)))
 
 
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
@@ -155,30 +190,39 @@ def coarse_search(
     best = (np.inf, (headings[0], pitches[0], v0, h0))
     evaluated = 0
     seen: list[tuple[float, tuple[float, float, float, float]]] = []
+
+    def score_all(points: list[tuple[float, float, float, float]]) -> list[float]:
+        nonlocal evaluated
+        evaluated += len(points)
+        return sc.scores([sc.camera(h, p, v, hh, roll) for h, p, v, hh in points])
+
     # 1) heading x pitch at the start field of view and height
-    for h, p in itertools.product(headings, pitches):
-        s = sc.score(sc.camera(h, p, v0, h0, roll))
-        evaluated += 1
-        seen.append((s, (h, p, v0, h0)))
+    points = [(h, p, v0, h0) for h, p in itertools.product(headings, pitches)]
+    for s, pt in zip(score_all(points), points, strict=True):
+        seen.append((s, pt))
         if s < best[0]:
-            best = (s, (h, p, v0, h0))
+            best = (s, pt)
     # 2) field of view x height x pitch near the best
     h_b, p_b, _, _ = best[1]
-    for v, hh, dp in itertools.product(vfovs, heights, (-2 * step, 0.0, 2 * step)):
-        s = sc.score(sc.camera(h_b, p_b + dp, v, hh, roll))
-        evaluated += 1
-        seen.append((s, (h_b, p_b + dp, v, hh)))
+    points = [
+        (h_b, p_b + dp, v, hh)
+        for v, hh, dp in itertools.product(vfovs, heights, (-2 * step, 0.0, 2 * step))
+    ]
+    for s, pt in zip(score_all(points), points, strict=True):
+        seen.append((s, pt))
         if s < best[0]:
-            best = (s, (h_b, p_b + dp, v, hh))
+            best = (s, pt)
     # 3) a finer pass over heading and pitch
     h_b, p_b, v_b, hh_b = best[1]
-    for dh, dp in itertools.product(
-        (-2.0, -1.0, 0.0, 1.0, 2.0), (-step, -step / 2, 0.0, step / 2, step)
-    ):
-        s = sc.score(sc.camera(h_b + dh, p_b + dp, v_b, hh_b, roll))
-        evaluated += 1
+    points = [
+        (h_b + dh, p_b + dp, v_b, hh_b)
+        for dh, dp in itertools.product(
+            (-2.0, -1.0, 0.0, 1.0, 2.0), (-step, -step / 2, 0.0, step / 2, step)
+        )
+    ]
+    for s, pt in zip(score_all(points), points, strict=True):
         if s < best[0]:
-            best = (s, (h_b + dh, p_b + dp, v_b, hh_b))
+            best = (s, pt)
     h_b, p_b, v_b, hh_b = best[1]
     focal = sc.camera(h_b, p_b, v_b, hh_b, roll).fy
     chosen = [best[1]]
