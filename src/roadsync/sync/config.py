@@ -91,9 +91,9 @@ class SyncConfig:
     early_fit_max_per_track: int = 8
     fit_step_s: float = 0.25  # ... then thinned to fit_max_boxes over the matched tracks
     fit_max_boxes: int = 1500
-    # the second stage's first solve, from which its tracks are associated again (the
-    # solves after it take fit_max_boxes): measured on nine cameras, every final parameter
-    # within 0.03 of its 1-sigma of a first solve on fit_max_boxes
+    # the second stage's first solve (at most fit_max_boxes), from which its tracks are
+    # associated again (the solves after it take fit_max_boxes): measured on nine cameras,
+    # every final parameter within 0.03 of its 1-sigma of a first solve on fit_max_boxes
     first_fit_max_boxes: int = 750
     fit_max_per_track: int = 24
     search_step_s: float = 2.0

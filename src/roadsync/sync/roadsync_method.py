@@ -791,7 +791,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
         cfg.robust_loss,
         30,
         NO_BIAS,
-        cfg.first_fit_max_boxes,
+        min(cfg.first_fit_max_boxes, budget),
     )
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
