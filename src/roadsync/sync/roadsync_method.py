@@ -38,7 +38,6 @@ from roadsync.localize import (
     BORDER_MARGIN_PX,
     IDEAL_COLUMNS,
     PRIOR_COLUMNS,
-    bottom_centres,
     estimate_vehicles,
     footprint_centres,
     track_footprints,
@@ -511,18 +510,8 @@ def _ground_rows(
     # the lens of this camera (its k1 may have been solved since the rows were read)
     ideal = ideal_boxes(camera, ctx.assoc_boxes) if camera.dist else ctx.assoc_boxes
     cached = all(c in rows.columns for c in IDEAL_COLUMNS)  # the site's lens, as read
-    # where each box stands, roughly (the ground under its bottom centre): only to keep
-    # the rows the reference could see and the pairs near enough to be compared
-    # (``pair_distance`` places each pair's box as that reference vehicle)
-    site_ideal = rows[list(IDEAL_COLUMNS)].to_numpy(float) if cached else ideal
-    en = bottom_centres(camera.without_distortion(), site_ideal)
-    ground = pd.DataFrame(
-        {
-            "timestamp": rows["timestamp"].to_numpy(float) - offset,
-            "track_id": rows["track_id"].to_numpy(),
-            "east_m": en[:, 0],
-            "north_m": en[:, 1],
-        }
+    ground = camera_ground(
+        camera, rows, offset, bias, lens_passes=0, ideal_px=None if cached else ideal
     )
     origin = (camera.east_m, camera.north_m)
     rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
