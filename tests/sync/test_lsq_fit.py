@@ -73,16 +73,14 @@ def test_analytic_jacobian_matches_finite_differences(cam0: PinholeCamera) -> No
 def test_jacobian_of_some_parameters_is_those_rows_of_the_whole(cam0: PinholeCamera) -> None:
     """The solver asks for its free parameters' derivatives only, from the corners its
     residuals projected: the same numbers as the whole Jacobian's rows, zero elsewhere."""
-    from roadsync.geometry.boxes import _boxes_and_jacobian_by_param, _project
+    from roadsync.geometry.boxes import _biased, _boxes_and_jacobian_by_param, _jacobian, _project
 
     centre, heading, size, vel = _vehicles(30, seed=3)
     whole_boxes, whole = _boxes_and_jacobian_by_param(cam0, centre, heading, size, vel, None, BIAS)
     assert whole is not None
     p = _project(cam0, centre, heading, size)
     for rows in ([0, 1, 2, 3, 4], [5, 6, 7, 11, 12, 13, 14], [8, 9, 10, 15, 16]):
-        boxes, part = _boxes_and_jacobian_by_param(
-            cam0, centre, heading, size, vel, None, BIAS, projection=p, rows=np.array(rows)
-        )
+        boxes, part = _biased(p.boxes, _jacobian(p, vel, np.array(rows)), BIAS)
         assert part is not None
         assert np.array_equal(boxes, whole_boxes, equal_nan=True)
         assert np.array_equal(part[rows], whole[rows], equal_nan=True)

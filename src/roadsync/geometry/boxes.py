@@ -104,20 +104,12 @@ def _boxes_and_jacobian_by_param(
     velocity_en: FloatArray | None = None,
     ground_z_m: FloatArray | None = None,
     bias: tuple[float, ...] = NO_BIAS,
-    *,
-    projection: _Projection | None = None,
-    rows: NDArray[np.intp] | None = None,
 ) -> tuple[FloatArray, FloatArray | None]:
     """As ``_boxes_and_jacobian``, the Jacobian laid out (17, 4, n): PARAMS by edge by
-    box (contiguous per parameter, for a solver that takes some of them). ``projection``:
-    the corners already projected for this camera and these vehicles (``_project``, as a
-    solver's residuals computed them at the same point); ``rows``: the parameters whose
-    derivatives are wanted (the others' rows stay zero)."""
-    if projection is None:
-        projection = _project(cam, centre_en, heading_deg, size_m, ground_z_m)
-    boxes = projection.boxes
-    jac = None if velocity_en is None else _jacobian(projection, velocity_en, rows)
-    return _biased(boxes, jac, bias)
+    box (contiguous per parameter, for a solver that takes some of them; a solver that
+    has the corners projected already calls ``_jacobian`` and ``_biased`` itself)."""
+    p = _project(cam, centre_en, heading_deg, size_m, ground_z_m)
+    return _biased(p.boxes, None if velocity_en is None else _jacobian(p, velocity_en), bias)
 
 
 def _biased(
@@ -224,8 +216,12 @@ def _project(
     u = fx * xd + cx
     v = fy * yd + cy
     # a box with a corner behind the camera (or beyond the lens model) is NaN
-    boxes = np.stack([u.min(axis=0), v.min(axis=0), u.max(axis=0), v.max(axis=0)], axis=1)
-    return _Projection(cam, e, n, up, r, xc, yc, zc, xd, yd, u, v, boxes)
+    return _Projection(cam, e, n, up, r, xc, yc, zc, xd, yd, u, v, _bounding(u, v))
+
+
+def _bounding(u: FloatArray, v: FloatArray) -> FloatArray:
+    """The bounding boxes (n, 4) of corners (8, n) in pixels."""
+    return np.stack([u.min(axis=0), v.min(axis=0), u.max(axis=0), v.max(axis=0)], axis=1)
 
 
 def _jacobian(
@@ -334,14 +330,7 @@ def project_boxes(
     """2D bounding boxes (n, 4: x1 y1 x2 y2) of 3D vehicle boxes standing on the road
     (on a tilted road they stand on its plane, square to it), in ideal pixels, or with
     ``lens`` through the lens distortion (the bounding box of the distorted corners)."""
-    centre = np.asarray(centre_en, float).reshape(-1, 2)
-    heading = np.asarray(heading_deg, float).reshape(-1)
-    size = np.asarray(size_m, float).reshape(-1, 3)
-    level, q = cam.road_frame()
-    if cam.tilted:
-        p = np.column_stack([centre, cam.road_z(centre[:, 0], centre[:, 1])]) @ q.T
-        centre = p[:, :2]
-        heading = headings_in_frame(heading, q)
+    level, centre, heading, size = _in_road_frame(cam, centre_en, heading_deg, size_m)
     camera = level if lens else level.without_distortion()
     return _boxes_and_jacobian(camera, centre, heading, size)[0]
 
@@ -351,6 +340,19 @@ def project_boxes_both(
 ) -> tuple[FloatArray, FloatArray]:
     """``project_boxes`` in ideal pixels and through the lens, from one projection of
     the corners: (ideal, lens), each (n, 4)."""
+    level, centre, heading, size = _in_road_frame(cam, centre_en, heading_deg, size_m)
+    p = _project(level, centre, heading, size)
+    if not level.dist:
+        return p.boxes, p.boxes
+    cx, cy = level.principal_point
+    return _bounding(level.fx * (p.xc / p.zc) + cx, level.fy * (p.yc / p.zc) + cy), p.boxes
+
+
+def _in_road_frame(
+    cam: PinholeCamera, centre_en: FloatArray, heading_deg: FloatArray, size_m: FloatArray
+) -> tuple[PinholeCamera, FloatArray, FloatArray, FloatArray]:
+    """The camera over a level road and the vehicles' centres and headings in the road
+    plane's own frame (as given on a level road), with their sizes as arrays."""
     centre = np.asarray(centre_en, float).reshape(-1, 2)
     heading = np.asarray(heading_deg, float).reshape(-1)
     size = np.asarray(size_m, float).reshape(-1, 3)
@@ -359,14 +361,7 @@ def project_boxes_both(
         p = np.column_stack([centre, cam.road_z(centre[:, 0], centre[:, 1])]) @ q.T
         centre = p[:, :2]
         heading = headings_in_frame(heading, q)
-    p = _project(level, centre, heading, size)
-    if not level.dist:
-        return p.boxes, p.boxes
-    cx, cy = level.principal_point
-    u = level.fx * (p.xc / p.zc) + cx
-    v = level.fy * (p.yc / p.zc) + cy
-    ideal = np.stack([u.min(axis=0), v.min(axis=0), u.max(axis=0), v.max(axis=0)], axis=1)
-    return ideal, p.boxes
+    return level, centre, heading, size
 
 
 boxes_and_jacobian = _boxes_and_jacobian

@@ -93,7 +93,7 @@ class _Scorer:
         if len(self.b) == 0:
             return float("inf")
         en = footprint_centres(cam, self.boxes, cam.heading_deg, *self.size, ideal_px=self.ideal)
-        return float(self._capped_mean(en, cam, self.ref_e, self.ref_n)[0])
+        return self._capped_mean(en, cam)
 
     def scores(self, cams: list[PinholeCamera]) -> list[float]:
         """``score`` of each camera, the footprints of all of them in one pass where the
@@ -112,19 +112,14 @@ class _Scorer:
         if en is None:
             return [self.score(c) for c in cams]
         # the distances camera by camera: a grid of one camera's boxes stays in the cache
-        return [
-            float(self._capped_mean(e, c, self.ref_e, self.ref_n)[0])
-            for c, e in zip(cams, en, strict=True)
-        ]
+        return [self._capped_mean(e, c) for c, e in zip(cams, en, strict=True)]
 
-    def _capped_mean(
-        self, en: NDArray, cam: PinholeCamera, ref_e: NDArray, ref_n: NDArray
-    ) -> NDArray:
+    def _capped_mean(self, en: NDArray, cam: PinholeCamera) -> float:
         """The mean distance of each box (``en``, the footprints) to its nearest reference
         vehicle, capped at tau."""
         d = scaled_distance(
-            ref_e,
-            ref_n,
+            self.ref_e,
+            self.ref_n,
             en[None, :, 0],
             en[None, :, 1],
             (cam.east_m, cam.north_m),
@@ -134,7 +129,7 @@ class _Scorer:
         with np.errstate(invalid="ignore"):
             best = np.fmin.reduce(d, axis=0)  # NaN (an empty slot) is no reference
         best = np.where(np.isnan(best), np.inf, best)
-        return np.atleast_1d(np.mean(np.minimum(best, self.tau)))
+        return float(np.mean(np.minimum(best, self.tau)))
 
 
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
