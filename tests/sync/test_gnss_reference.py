@@ -147,22 +147,15 @@ def test_one_pass_cannot_vouch_for_a_camera(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="association: since the simulator draws its errors on the traffic's grid "
-    "(same scene, new draws) probe 4's own 25 s track loses to its 3.7 s fragment "
-    "(lower mean cost, 0.21 against 0.29 m), no fragments are attached to a probe, and "
-    "a start that matches the neighbour's long track in its place explains more "
-    "traffic: 3.05 m (4/5 pairs right). Attaching fragments fixed it (0.44 m) but "
-    "tripled the wrong pairs at 2 m noise, so it was not kept",
-)
 def test_exact_probes_give_the_camera_a_lidar_would(tmp_path: Path) -> None:
     """Probes with (almost) no error fit the camera as well as their dense-path fit: the
     nuisance the sparse path adds (offsets, sizes) must not make it worse. Solving each
     probe's size with the camera took 1.99 m here (sizes held at the prior: 0.45 m;
     the same fixes as a LiDAR: 0.50 m; the true camera: 0.25 m), on the simulator's
-    earlier draws."""
+    earlier draws. It failed (3.05 m, 4 of 5 pairs right: a start that matched a
+    neighbour's long track in place of a probe's explained more traffic) until the
+    coarse search scored a sparse reference by how well a camera track follows each
+    reference vehicle instead of by every box's nearest reference vehicle."""
     config = gnss_probes(0, passes=5, rate_hz=10.0, sigma_m=0.05)
     config = replace(config, cameras=tuple(c for c in config.cameras if c.id == "cam-west"))
     site = load_site(write_site(simulate(config), tmp_path))
@@ -171,3 +164,26 @@ def test_exact_probes_give_the_camera_a_lidar_would(tmp_path: Path) -> None:
     e = localisation_errors(Truth(tmp_path), out.camera, max_dist_m=60.0)
     assert e["n"] > 1000
     assert e["rmse_m"] < 1.0
+
+
+@pytest.mark.slow
+def test_search_scores_a_sparse_reference_by_the_vehicles_it_reports(tmp_path: Path) -> None:
+    """Against 5 probes among unreported traffic, the site's start (heading 4, pitch 1.2
+    degrees and height 0.9 m off: the probes' own tracks 10-17 m from them) matched
+    nothing right, and the box-side search score (every box to its nearest probe) chose
+    a start further off (heading 14 degrees, vfov 6.5 degrees): the camera ended
+    `failed`, 36 m off, 6 parameters at their bounds. Scored by how well a camera track
+    follows each probe, the search's best start is near the truth and the fit follows."""
+    from roadsync.sim.truth_eval import oracle_camera
+
+    site = load_site(write_site(simulate(gnss_probes(3)), tmp_path))  # the scene's own draws
+    truth = Truth(tmp_path)
+    true_cam = oracle_camera(truth, "cam-south")
+    entry = next(c for c in site.cameras if c.id == "cam-south")
+    out = sync_camera(site, entry, load_reference(site), SyncConfig())
+    search = out.fit["search"]
+    dh = (search["heading_deg"] - true_cam.heading_deg + 180.0) % 360.0 - 180.0
+    assert abs(dh) < 3.0 and abs(search["pitch_deg"] - true_cam.pitch_deg) < 1.0
+    assert out.camera is not None and out.status != "failed"
+    assert localisation_errors(truth, out.camera, max_dist_m=60.0)["rmse_m"] < 1.5
+    assert out.fit["matched_tracks"] >= 3

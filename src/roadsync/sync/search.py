@@ -49,6 +49,8 @@ def search_rows(rows: pd.DataFrame, image_height: int, min_move: float = 0.5) ->
 
 # boxes (cameras x samples) localised in one pass
 BATCH_ROWS = 16384
+# a sparse reference's vehicle is followed by a camera track over this many samples
+SPARSE_MIN_COMMON = 3
 
 
 class _Scorer:
@@ -61,10 +63,11 @@ class _Scorer:
         range_scale_m: float,
         max_range_scale: float = np.inf,
         grid: tuple | None = None,
+        sparse: bool = False,
     ) -> None:
         self.range_scale_m = range_scale_m
         self.max_range_scale = max_range_scale
-        t0, step, self.pe, self.pn, _, _, _, _ = (
+        t0, step, self.pe, self.pn, pid, _, _, _ = (
             grid if grid is not None else _bucket_grid(ref_local)
         )
         b = np.rint((rows["timestamp"].to_numpy(float) - t0) / step).astype(np.int64)
@@ -83,6 +86,19 @@ class _Scorer:
         self.size = (sizes[:, 0], sizes[:, 1], sizes[:, 2])
         self.entry = entry
         self.tau = tau_m
+        self.sparse = sparse
+        if sparse:  # which reference track each (slot, box) is, which camera track each box
+            ref_of = pid[self.b].T  # slots x boxes, -1 where the slot is empty
+            cams = pd.factorize(rows["track_id"].to_numpy()[ok])[0]
+            self.pair_at = np.nonzero(ref_of >= 0)
+            n_cam = int(cams.max()) + 1 if len(cams) else 1
+            key = ref_of[self.pair_at] * n_cam + cams[self.pair_at[1]]
+            self.pair_key, self.pair_inv = np.unique(key, return_inverse=True)
+            self.pair_ref = self.pair_key // n_cam
+            self.n_ref = int(ref_of.max()) + 1 if ref_of.size else 0
+            counts = np.bincount(self.pair_inv, minlength=len(self.pair_key))
+            self.pair_ok = counts >= SPARSE_MIN_COMMON
+            self.pair_n = np.maximum(counts, 1)
 
     def camera(
         self, heading: float, pitch: float, vfov: float, height: float, roll: float
@@ -126,10 +142,31 @@ class _Scorer:
             self.range_scale_m,
             self.max_range_scale,
         )
+        if self.sparse:
+            return self._reference_mean(d)
         with np.errstate(invalid="ignore"):
             best = np.fmin.reduce(d, axis=0)  # NaN (an empty slot) is no reference
         best = np.where(np.isnan(best), np.inf, best)
         return float(np.mean(np.minimum(best, self.tau)))
+
+    def _reference_mean(self, d: NDArray) -> float:
+        """For a reference of a few vehicles among unreported traffic (probe vehicles):
+        the mean over the reference's vehicles of how well the best camera track
+        follows each (its boxes' mean distance to that vehicle, capped at tau, over at
+        least ``SPARSE_MIN_COMMON`` samples in common; tau for a vehicle no track
+        follows). The unreported traffic, most of the camera's boxes, has no say: the
+        box-side mean rewards a camera that gathers every box near the one probe."""
+        if self.n_ref == 0:
+            return float("inf")
+        dist = np.nan_to_num(d[self.pair_at], nan=self.tau, posinf=self.tau)
+        dist = np.minimum(dist, self.tau)
+        mean = np.bincount(self.pair_inv, weights=dist, minlength=len(self.pair_key))
+        mean = np.where(self.pair_ok, mean / self.pair_n, self.tau)
+        per_ref = np.full(self.n_ref, self.tau)
+        np.minimum.at(per_ref, self.pair_ref, mean)
+        seen = np.zeros(self.n_ref, bool)
+        seen[self.pair_ref] = True  # a vehicle the camera's sampled times overlap
+        return float(np.mean(per_ref[seen]))
 
 
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
@@ -151,7 +188,16 @@ def coarse_search(
     point, then the best ones that differ clearly from those already taken, then the
     site file's values as they are. ``grid``: ``association._bucket_grid(ref_local)``,
     when the caller keeps it."""
-    sc = _Scorer(entry, rows, ref_local, tau_m, cfg.range_scale_m, cfg.max_range_scale, grid)
+    sc = _Scorer(
+        entry,
+        rows,
+        ref_local,
+        tau_m,
+        cfg.range_scale_m,
+        cfg.max_range_scale,
+        grid,
+        sparse=cfg.reference_kind != "lidar",
+    )
     src = sv.source
     # the grid narrows around what the site file (or a lab calibration) says; an
     # estimate (traffic, geometric, network) is a start of its own and the fit's prior,
