@@ -13,6 +13,9 @@ benchmarks/results/gnss.json.
 The 10 Hz setting runs on the base setting's seeds: a seed's 1 Hz fixes are a subset of
 its 10 Hz ones with the same errors (roadsync.sim.probes), so the two differ by the rate
 alone and are compared camera by camera (``paired``: the 10 Hz RMSE minus the 1 Hz one).
+So is ``motion: trace``: the same probe files without their ``heading_deg`` and
+``speed_mps`` columns (a position logger's), heading and speed derived from the trace by
+the reader (roadsync.io.trace).
 
     python benchmarks/bench_gnss.py [--seeds 0 1 2 3 4 5] [--grid-seeds 0 1]  (--grid-seeds
     with no seed: the grid skipped, for iterating)
@@ -28,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from _common import write_result
 from roadsync.demo import _pairs
@@ -43,7 +47,8 @@ from roadsync.sim.truth_eval import (
 from roadsync.sync import SyncConfig, sync_site
 
 BASE = {"passes": 5, "rate_hz": 1.0, "sigma_m": 2.0}  # the acceptance setting
-PAIRED: list[dict[str, float]] = [{"rate_hz": 10.0}]  # on the base seeds, compared camera by camera
+# on the base seeds, compared camera by camera: 10 Hz; a log without heading and speed
+PAIRED: list[dict[str, Any]] = [{"rate_hz": 10.0}, {"motion": "trace"}]
 GRID: list[dict[str, float]] = [
     {"passes": 3},
     {"passes": 10},
@@ -63,16 +68,26 @@ def _coverage(fit: dict[str, Any], e: dict[str, Any]) -> tuple[float, int]:
     return float(np.mean(e["errors_m"] <= bound)), int(np.sum(e["errors_m"] <= bound))
 
 
-def run(setting: dict[str, float], seed: int, work: Path) -> dict[str, Any]:
+def run(setting: dict[str, Any], seed: int, work: Path) -> dict[str, Any]:
     kw = {**BASE, **setting}
-    folder = work / f"probes-{seed}-{kw['passes']}-{kw['rate_hz']:g}-{kw['sigma_m']:g}"
+    motion = kw.pop("motion", "receiver")
+    folder = work / f"probes-{seed}-{kw['passes']}-{kw['rate_hz']:g}-{kw['sigma_m']:g}-{motion}"
     site = write_site(
         simulate(gnss_probes(seed, int(kw["passes"]), kw["rate_hz"], kw["sigma_m"])), folder
     )
+    if motion == "trace":  # a position logger's file: heading and speed from the trace
+        probes = folder / "probes-1.csv"
+        pd.read_csv(probes).drop(columns=["heading_deg", "speed_mps"]).to_csv(probes, index=False)
     truth = Truth(folder)
     t0 = time.perf_counter()
     res = sync_site(load_site(site), SyncConfig(), jobs=2)
-    row: dict[str, Any] = {**kw, "seed": seed, "seconds": time.perf_counter() - t0, "cameras": {}}
+    row: dict[str, Any] = {
+        **kw,
+        "motion": motion,
+        "seed": seed,
+        "seconds": time.perf_counter() - t0,
+        "cameras": {},
+    }
     for cid, o in res.outcomes.items():
         cam: dict[str, Any] = {"status": o.status, "reasons": o.fit.get("reasons")}
         row["cameras"][cid] = cam

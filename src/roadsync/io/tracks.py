@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from roadsync.errors import InputError, check_input_file
+from roadsync.io.trace import MOTION_COLUMNS, motion_from_trace
 
 __all__ = [
     "BOUNDS",
@@ -338,13 +339,27 @@ def _finish(df: pd.DataFrame) -> pd.DataFrame:
     return df.sort_values(["track_id", "timestamp"], kind="stable").reset_index(drop=True)
 
 
-def validate_reference_tracks(df: pd.DataFrame, file: str = "<reference>") -> pd.DataFrame:
-    """Check and normalise a reference-track table (a copy is returned)."""
+def validate_reference_tracks(
+    df: pd.DataFrame, file: str = "<reference>", *, motion: str = "required"
+) -> pd.DataFrame:
+    """Check and normalise a reference-track table (a copy is returned). ``motion``:
+    "required" (``heading_deg`` and ``speed_mps`` must be columns of the file, as the
+    contract says) or "trace" (a probe GNSS log: a column of the two that the file
+    lacks is derived from the positions, ``roadsync.io.trace``; one that it has is
+    checked as usual)."""
+    if motion not in ("required", "trace"):
+        raise ValueError(f"motion: expected required or trace, got {motion!r}")
     df = _start(df.copy(), file)
-    _numeric(df, [c for c in REFERENCE_COLUMNS if c != "track_id"], file, required=True)
+    derive = motion == "trace" and any(c not in df.columns for c in MOTION_COLUMNS)
+    given = [c for c in REFERENCE_COLUMNS if c != "track_id"]
+    if derive:
+        given = [c for c in given if c not in MOTION_COLUMNS or c in df.columns]
+    _numeric(df, given, file, required=True)
     _numeric(df, REFERENCE_OPTIONAL, file, required=False)
-    df["heading_deg"] = df["heading_deg"] % 360.0
     _check_ids(df, file)
+    if derive:
+        df = motion_from_trace(df)
+    df["heading_deg"] = df["heading_deg"] % 360.0
     return _finish(df)
 
 
@@ -514,10 +529,11 @@ def validate_camera_tracks(
     return _validate_camera(df, file, image_size, strict).tracks
 
 
-def read_reference_tracks(path: str | Path) -> pd.DataFrame:
-    """Read a reference-track file (CSV or Parquet)."""
+def read_reference_tracks(path: str | Path, *, motion: str = "required") -> pd.DataFrame:
+    """Read a reference-track file (CSV or Parquet); ``motion`` as for
+    :func:`validate_reference_tracks` ("trace" for a ``kind: gnss`` reference)."""
     p = Path(path)
-    return validate_reference_tracks(_read_table(p), str(p))
+    return validate_reference_tracks(_read_table(p), str(p), motion=motion)
 
 
 def check_mot_fps(path: Path, fps: float | None) -> float:

@@ -70,7 +70,9 @@ def load_reference(site: Site) -> pd.DataFrame:
     there are several sensors)."""
     frames = []
     for ref in site.reference:
-        df = read_reference_tracks(site.path(ref.tracks))
+        # a probe log may lack heading and speed: taken from its trace (io.trace)
+        motion = "trace" if ref.kind == "gnss" else "required"
+        df = read_reference_tracks(site.path(ref.tracks), motion=motion)
         if len(site.reference) > 1:
             df["track_id"] = ref.id + ":" + df["track_id"]
         frames.append(df)
