@@ -135,6 +135,10 @@ def test_camera_against_probes_within_its_bound(probe_site: Path) -> None:
     bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
     assert np.mean(e["errors_m"] <= bound) >= 0.8  # the predicted 90 % bound covers
     assert out.fit["matched_tracks"] >= 3
+    # ... and is not the probes' noise taken for the detector's: their 1 m per axis is
+    # tens of pixels in the fit's residuals (the bound was twice too wide while it was)
+    assert unc["pixel_sigma"] < 3.0 * SyncConfig().detector_sigma_px, unc["pixel_sigma"]
+    assert out.fit["rms_px"] > 3.0 * unc["pixel_sigma"], (out.fit["rms_px"], unc["pixel_sigma"])
 
 
 @pytest.mark.slow

@@ -25,6 +25,7 @@ from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit
 
 __all__ = [
     "assess",
+    "detector_px",
     "error_terms",
     "matched_vehicles",
     "position_error_model",
@@ -124,9 +125,11 @@ def _without_reference(
     return rms, p90
 
 
-def error_terms(fit: LsqFit) -> dict[str, Any]:
+def error_terms(fit: LsqFit, pixel_sigma_px: float | None = None) -> dict[str, Any]:
     """The modelled parts of the predicted error at DISTANCES_M: the calibration's
-    (covariance through the localiser) and one box's (pixel noise, vehicle size spread)."""
+    (covariance through the localiser) and one box's (pixel noise, vehicle size spread).
+    ``pixel_sigma_px``: the detector's pixel noise (default: the fit's robust pixel
+    residual scale, see :func:`detector_px`)."""
     cam = fit.camera
     h = np.radians(cam.heading_deg)
     fwd = np.array([np.sin(h), np.cos(h)])
@@ -152,7 +155,7 @@ def error_terms(fit: LsqFit) -> dict[str, Any]:
         jac[:, :, k] = (moved - base) / step
     cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
     cov = np.zeros_like(cov_cal)
-    s_px = robust_px(fit)
+    s_px = robust_px(fit) if pixel_sigma_px is None else float(pixel_sigma_px)
     # the boxes moved by one pixel on each edge (pixel noise), then the vehicles' sizes
     # by their spread, localised in one call (the rows are independent)
     moves = [(e, None) for e in range(4)] + [(None, k) for k in range(3)]
@@ -202,6 +205,21 @@ def robust_px(fit: LsqFit) -> float:
     """Robust scale (MAD) of the fit's pixel residuals."""
     r = fit.residuals_px[np.isfinite(fit.residuals_px)]
     return float(1.4826 * np.median(np.abs(r - np.median(r)))) if len(r) else float("nan")
+
+
+def detector_px(fit: LsqFit, cfg: SyncConfig) -> float:
+    """The detector's pixel noise behind a fit, for the error model and the localiser.
+    Against a LiDAR, the robust scale of the fit's pixel residuals. Against a noisy
+    reference (probe GNSS, radar) the reference's own error dominates those residuals
+    (a probe's 0.9 m of fix-to-fix noise is 30 px at 45 m with a 1,600 px lens, and the
+    residuals cannot tell it from the detector's): the configured detector noise, scaled
+    by the residuals' robust scale in units of their expected noise (the box weights
+    carry both the detector's and the reference's noise), so that a detector noisier than
+    configured still widens it."""
+    if cfg.reference_kind == "lidar":
+        return robust_px(fit)
+    scale = robust_sigma(fit)
+    return float(cfg.detector_sigma_px * (scale if np.isfinite(scale) else 1.0))
 
 
 def residual_coverage(
@@ -309,8 +327,13 @@ def assess(
     own = calibration_model or error_model
     p90 = dict(zip(own["distance_m"], own["p90_m"], strict=True))
     if p90.get(60.0, 0.0) > 3.0:
+        noisy = (
+            ", its box noise read from the fit's residuals, the reference's noise in them"
+            if cfg.reference_kind != "lidar"
+            else ""
+        )
         reasons.append(
-            f"predicted 90 % error of the calibration at 60 m is {p90[60.0]:.1f} m (> 3 m)"
+            f"predicted 90 % error of the calibration at 60 m is {p90[60.0]:.1f} m (> 3 m{noisy})"
         )
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return {

@@ -77,10 +77,10 @@ from roadsync.sync.lsq_fit import (
 from roadsync.sync.prepare import reference_local
 from roadsync.sync.quality import (
     assess,
+    detector_px,
     error_terms,
     matched_vehicles,
     position_error_model,
-    robust_px,
     robust_sigma,
 )
 from roadsync.sync.reference_kind import (
@@ -1045,11 +1045,12 @@ def sync_camera_roadsync(
     after = errors_summary(pred_after, ref_en)
     residual_m = np.hypot(*(pred_after - ref_en).T)
     ref_dist_m = np.hypot(ref_en[:, 0] - fit.camera.east_m, ref_en[:, 1] - fit.camera.north_m)
-    terms = error_terms(fit)
+    pixel_px = detector_px(fit, cfg)
+    terms = error_terms(fit, pixel_px)
     # the same rows as localize places them by default (each track smoothed with its
     # motion, the likeliest kind's size where no class is given)
     smoothed_en = estimate_vehicles(
-        fit.camera, rows, box_bias=fit.box_bias, pixel_sigma_px=robust_px(fit)
+        fit.camera, rows, box_bias=fit.box_bias, pixel_sigma_px=pixel_px
     ).position_en
     model = position_error_model(
         fit,
@@ -1084,7 +1085,10 @@ def sync_camera_roadsync(
         data,
         ref_dist_m,
         np.hypot(*(as_matched - ref_en).T),
-        terms,
+        # the status reads the box noise pessimistically where the reference is noisy:
+        # the fit's own pixel residuals, the reference's noise in them (the data cannot
+        # tell the two apart; the published error takes the detector's alone, above)
+        terms if cfg.reference_kind == "lidar" else error_terms(fit),
         reference_sigma_m=cfg.reference_bias_sigma_m,
     )
     fit_cost = objective(
