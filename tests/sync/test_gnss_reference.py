@@ -135,9 +135,10 @@ def test_camera_against_probes_within_its_bound(probe_site: Path) -> None:
     bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
     assert np.mean(e["errors_m"] <= bound) >= 0.8  # the predicted 90 % bound covers
     assert out.fit["matched_tracks"] >= 3
-    # ... and is not the probes' noise taken for the detector's: their 1 m per axis is
-    # tens of pixels in the fit's residuals (the bound was twice too wide while it was)
-    assert unc["pixel_sigma"] < 3.0 * SyncConfig().detector_sigma_px, unc["pixel_sigma"]
+    # ... and is not the probes' noise taken for the detector's (their 1 m per axis fills
+    # the fit's pixel residuals; the bound was twice too wide while it was): the
+    # localiser's pixel noise is the configured detector's
+    assert unc["pixel_sigma"] == SyncConfig().detector_sigma_px
     assert out.fit["rms_px"] > 3.0 * unc["pixel_sigma"], (out.fit["rms_px"], unc["pixel_sigma"])
 
 
@@ -191,3 +192,28 @@ def test_search_scores_a_sparse_reference_by_the_vehicles_it_reports(tmp_path: P
     assert out.camera is not None and out.status != "failed"
     assert localisation_errors(truth, out.camera, max_dist_m=60.0)["rmse_m"] < 1.5
     assert out.fit["matched_tracks"] >= 3
+
+
+@pytest.mark.slow
+def test_search_falls_back_to_the_boxes_where_no_track_follows_a_probe(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where no camera track follows any probe over enough samples (a probe crossing the
+    view in a few seconds), every camera scored the cap and the search's best was the
+    grid's first point (the site's heading - 8 degrees, pitch - 3 steps): the box-side
+    mean then orders the cameras."""
+    import roadsync.sync.search as search
+
+    monkeypatch.setattr(search, "SPARSE_MIN_COMMON", 10**6)  # no pair has enough samples
+    site = load_site(write_site(simulate(gnss_probes(0)), tmp_path))
+    entry = next(c for c in site.cameras if c.id == "cam-south")
+    ref = load_reference(site)
+    out = sync_camera(site, entry, ref, SyncConfig())
+    s = out.fit["search"]
+    _, cfg, _ = for_reference(site, ref, SyncConfig())
+    assert s["score_m"] > cfg.search_tau_m  # the cap, plus the box-side mean
+    assert entry.initial is not None and entry.initial.heading_deg is not None
+    first = (entry.initial.heading_deg - 8.0) % 360.0, entry.initial.pitch_deg - 3.0
+    assert (round(s["heading_deg"], 2), round(s["pitch_deg"], 2)) != tuple(
+        round(v, 2) for v in first
+    )

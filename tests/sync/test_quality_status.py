@@ -76,27 +76,30 @@ def test_residual_coverage() -> None:
 
 def test_detector_noise_is_not_the_references_noise() -> None:
     """Against a LiDAR the detector's pixel noise is the fit's residual scale; against
-    probes whose own error fills those residuals (tens of pixels) it is the configured
-    detector noise, scaled by the residuals' scale in units of their expected noise."""
+    probes, whose own error fills those residuals (tens of pixels) and cannot be told
+    from the detector's, it is the configured detector noise, whatever the residuals."""
     from roadsync.sync.lsq_fit import LsqFit
     from roadsync.sync.quality import detector_px
 
     rng = np.random.default_rng(0)
-    fit = LsqFit(
-        camera=None,  # type: ignore[arg-type]  # detector_px reads the residuals only
-        time_offset_s=0.0,
-        cost=0.0,
-        rms_px=0.0,
-        nfev=0,
-        success=True,
-        covariance=np.eye(1),
-        jacobian_rank=1,
-        residuals_px=rng.normal(0.0, 30.0, (4000, 4)),  # the probes' error, in pixels
-        residuals_sigma=rng.normal(0.0, 1.2, (4000, 4)),  # 1.2 x the expected noise
-        free_names=(),
-        bounds={},
-    )
-    lidar = SyncConfig()
-    probes = SyncConfig().with_(reference_kind="gnss")
-    assert abs(detector_px(fit, lidar) - 30.0) < 1.5
-    assert abs(detector_px(fit, probes) - 1.2 * lidar.detector_sigma_px) < 0.1
+    for px_scale, sigma_scale in ((30.0, 0.08), (30.0, 3.0), (1.0, 1.0)):
+        res_px = rng.normal(0.0, px_scale, (4000, 4))
+        fit = LsqFit(
+            camera=None,  # type: ignore[arg-type]  # detector_px reads the residuals only
+            time_offset_s=0.0,
+            cost=0.0,
+            rms_px=0.0,
+            nfev=0,
+            success=True,
+            covariance=np.eye(1),
+            jacobian_rank=1,
+            residuals_px=res_px,
+            residuals_sigma=res_px / px_scale * sigma_scale,
+            free_names=(),
+            bounds={},
+        )
+        lidar = SyncConfig()
+        assert abs(detector_px(fit, lidar) - px_scale) < 0.05 * px_scale
+        for kind in ("gnss", "radar"):
+            probes = SyncConfig().with_(reference_kind=kind)
+            assert detector_px(fit, probes) == probes.detector_sigma_px

@@ -5,7 +5,8 @@ uncertainty (parameter covariance from the Jacobian, propagated to the ground) w
 (2) the error of localising one box given the camera: measured where the fit has matched
 reference positions (the errors of the calibrated camera's footprint centres against
 them, binned by distance), and modelled elsewhere from the detector's pixel noise (the
-fit's robust residual scale, propagated through the box edges) and the spread of vehicle
+fit's robust residual scale against a LiDAR, the configured noise against a noisy
+reference: :func:`detector_px`; propagated through the box edges) and the spread of vehicle
 sizes around the class prior. It is tabulated against the ground distance from the
 camera, RMS and a 90 % bound.
 """
@@ -210,16 +211,15 @@ def robust_px(fit: LsqFit) -> float:
 def detector_px(fit: LsqFit, cfg: SyncConfig) -> float:
     """The detector's pixel noise behind a fit, for the error model and the localiser.
     Against a LiDAR, the robust scale of the fit's pixel residuals. Against a noisy
-    reference (probe GNSS, radar) the reference's own error dominates those residuals
-    (a probe's 0.9 m of fix-to-fix noise is 30 px at 45 m with a 1,600 px lens, and the
-    residuals cannot tell it from the detector's): the configured detector noise, scaled
-    by the residuals' robust scale in units of their expected noise (the box weights
-    carry both the detector's and the reference's noise), so that a detector noisier than
-    configured still widens it."""
+    reference (probe GNSS, radar) the reference's own error fills those residuals (a
+    probe's 0.9 m of fix-to-fix noise is 30 px at 45 m with a 1,600 px lens) and the
+    data cannot tell the detector's part from it (nor can the residuals in units of
+    their expected noise: the box weights carry the reference's noise as the sample
+    noise the fit counts once per fix or piece, far above a box's own): the configured
+    detector noise (``SyncConfig.detector_sigma_px``), as stated, not measured."""
     if cfg.reference_kind == "lidar":
         return robust_px(fit)
-    scale = robust_sigma(fit)
-    return float(cfg.detector_sigma_px * (scale if np.isfinite(scale) else 1.0))
+    return float(cfg.detector_sigma_px)
 
 
 def residual_coverage(
@@ -327,14 +327,16 @@ def assess(
     own = calibration_model or error_model
     p90 = dict(zip(own["distance_m"], own["p90_m"], strict=True))
     if p90.get(60.0, 0.0) > 3.0:
-        noisy = (
-            ", its box noise read from the fit's residuals, the reference's noise in them"
-            if cfg.reference_kind != "lidar"
-            else ""
-        )
-        reasons.append(
-            f"predicted 90 % error of the calibration at 60 m is {p90[60.0]:.1f} m (> 3 m{noisy})"
-        )
+        if cfg.reference_kind == "lidar":
+            reasons.append(
+                f"predicted 90 % error of the calibration at 60 m is {p90[60.0]:.1f} m (> 3 m)"
+            )
+        else:  # the published error takes the configured detector noise (detector_px)
+            reasons.append(
+                "the calibration's 90 % error at 60 m read pessimistically, with the fit's "
+                "own pixel residuals (the reference's noise in them) as the box noise, is "
+                f"{p90[60.0]:.1f} m (> 3 m): the noisy reference cannot vouch for it"
+            )
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return {
         "status": status,

@@ -155,7 +155,10 @@ class _Scorer:
         follows each (its boxes' mean distance to that vehicle, capped at tau, over at
         least ``SPARSE_MIN_COMMON`` samples in common; tau for a vehicle no track
         follows). The unreported traffic, most of the camera's boxes, has no say: the
-        box-side mean rewards a camera that gathers every box near the one probe."""
+        box-side mean rewards a camera that gathers every box near the one probe. Where
+        no track follows any vehicle, tau plus the box-side mean (such cameras rank
+        after every camera that explains a vehicle, and among themselves as a LiDAR's
+        would)."""
         if self.n_ref == 0:
             return float("inf")
         dist = np.nan_to_num(d[self.pair_at], nan=self.tau, posinf=self.tau)
@@ -166,7 +169,15 @@ class _Scorer:
         np.minimum.at(per_ref, self.pair_ref, mean)
         seen = np.zeros(self.n_ref, bool)
         seen[self.pair_ref] = True  # a vehicle the camera's sampled times overlap
-        return float(np.mean(per_ref[seen]))
+        score = float(np.mean(per_ref[seen]))
+        if score < self.tau:
+            return score
+        # no track follows any reference vehicle (a probe crossing the view in a few
+        # seconds): the box-side mean orders these cameras, after any that one follows
+        with np.errstate(invalid="ignore"):
+            best = np.fmin.reduce(d, axis=0)
+        best = np.where(np.isnan(best), np.inf, best)
+        return self.tau + float(np.mean(np.minimum(best, self.tau)))
 
 
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
