@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from test_site_reference_kind import SITE
 
 from roadsync.errors import InputError
 from roadsync.geometry.geodesy import TangentPlane
@@ -106,27 +107,13 @@ def test_a_bad_position_is_refused_by_row_before_any_derivation(tmp_path: Path) 
     assert (exc.value.row, exc.value.column) == (5, "lat")
 
 
-SITE = """\
-reference:
-  - id: probes-1
-    tracks: probes-1.csv
-    kind: {kind}
-cameras:
-  - id: cam-1
-    lat: 30.2741
-    lon: 120.1551
-    width: 1920
-    height: 1080
-    tracks: cam-1.csv
-"""
-
-
 def test_site_with_a_gnss_log_of_positions_only(tmp_path: Path) -> None:
     t = np.arange(0.0, 20.0)
-    _trace(t, 6.0 * t, 2.0 * t).to_csv(tmp_path / "probes-1.csv", index=False)
+    _trace(t, 6.0 * t, 2.0 * t).to_csv(tmp_path / "ref-1.csv", index=False)
     (tmp_path / "cam-1.csv").write_text("timestamp,track_id,x1,y1,x2,y2\n", encoding="utf-8")
     for kind in ("gnss", "lidar"):
-        (tmp_path / "site.yaml").write_text(SITE.format(kind=kind), encoding="utf-8")
+        site_text = SITE.format(extra=f"    kind: {kind}\n")
+        (tmp_path / "site.yaml").write_text(site_text, encoding="utf-8")
         site = load_site(tmp_path / "site.yaml")
         if kind == "lidar":
             with pytest.raises(InputError, match="missing required column"):

@@ -136,7 +136,7 @@ def test_camera_against_probes_within_its_bound(probe_site: Path) -> None:
     assert np.mean(e["errors_m"] <= bound) >= 0.8  # the predicted 90 % bound covers
     assert out.fit["matched_tracks"] >= 3
     # ... and is not the probes' noise taken for the detector's (their 1 m per axis fills
-    # the fit's pixel residuals; the bound was twice too wide while it was): the
+    # the fit's pixel residuals; the predicted error was 1.45x the actual while it was): the
     # localiser's pixel noise is the configured detector's
     assert unc["pixel_sigma"] == SyncConfig().detector_sigma_px
     assert out.fit["rms_px"] > 3.0 * unc["pixel_sigma"], (out.fit["rms_px"], unc["pixel_sigma"])

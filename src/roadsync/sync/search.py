@@ -132,7 +132,7 @@ class _Scorer:
 
     def _capped_mean(self, en: NDArray, cam: PinholeCamera) -> float:
         """The mean distance of each box (``en``, the footprints) to its nearest reference
-        vehicle, capped at tau."""
+        vehicle, capped at tau (a sparse reference: ``_reference_mean``)."""
         d = scaled_distance(
             self.ref_e,
             self.ref_n,
@@ -142,8 +142,11 @@ class _Scorer:
             self.range_scale_m,
             self.max_range_scale,
         )
-        if self.sparse:
-            return self._reference_mean(d)
+        return self._reference_mean(d) if self.sparse else self._box_mean(d)
+
+    def _box_mean(self, d: NDArray) -> float:
+        """The mean over the boxes of the distance to the nearest reference vehicle
+        (``d``: slots x boxes), capped at tau."""
         with np.errstate(invalid="ignore"):
             best = np.fmin.reduce(d, axis=0)  # NaN (an empty slot) is no reference
         best = np.where(np.isnan(best), np.inf, best)
@@ -174,10 +177,7 @@ class _Scorer:
             return score
         # no track follows any reference vehicle (a probe crossing the view in a few
         # seconds): the box-side mean orders these cameras, after any that one follows
-        with np.errstate(invalid="ignore"):
-            best = np.fmin.reduce(d, axis=0)
-        best = np.where(np.isnan(best), np.inf, best)
-        return self.tau + float(np.mean(np.minimum(best, self.tau)))
+        return self.tau + self._box_mean(d)
 
 
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
