@@ -120,13 +120,32 @@ class ReferenceEntry(_Strict):
     ``sigma_m`` (an extension of the contract, optional): the per-axis standard
     deviation of its position error in metres, slow bias included, and ``bias_tau_s``
     the time constant of that bias in seconds (defaults by kind:
-    :data:`roadsync.sync.reference_kind.DEFAULT_SIGMA_M`, ``DEFAULT_TAU_S``)."""
+    :data:`roadsync.sync.reference_kind.DEFAULT_SIGMA_M`, ``DEFAULT_TAU_S``).
+    ``reports`` (an extension, optional): which point of a vehicle its tracks give,
+    ``centre`` (the footprint centre, the default: a LiDAR tracker's box, a radar
+    tracker that models the object's extent) or ``surface`` (a radar's reflection on the
+    vehicle's face nearest it; needs the radar's ``lat``/``lon``: each point is then
+    moved to the footprint centre, :func:`roadsync.sync.reference_kind.surface_to_centre`)."""
 
     id: str
     tracks: str
     kind: Literal["lidar", "gnss", "radar"] = "lidar"
     sigma_m: float | None = Field(default=None, gt=0, le=100)
     bias_tau_s: float | None = Field(default=None, gt=0, le=86400)
+    reports: Literal["centre", "surface"] = "centre"
+    lat: float | None = Field(default=None, ge=-90, le=90)
+    lon: float | None = Field(default=None, ge=-180, le=180)
+
+    @model_validator(mode="after")
+    def _surface(self) -> ReferenceEntry:
+        if (self.lat is None) != (self.lon is None):
+            raise ValueError("lat and lon: give both (the sensor's position) or neither")
+        if self.reports == "surface" and (self.kind != "radar" or self.lat is None):
+            raise ValueError(
+                "reports: surface is a radar's reflection: it needs kind: radar and the "
+                "radar's lat and lon"
+            )
+        return self
 
 
 class CameraEntry(_Strict):

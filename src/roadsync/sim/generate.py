@@ -51,6 +51,30 @@ class Scenario:
         return self.config.true_camera(camera_id)
 
 
+def _radar_reference(vehicles: pd.DataFrame, config: ScenarioConfig) -> tuple[pd.DataFrame, ...]:
+    """The reference table of ``config.reference_radars`` on the map, and its ids."""
+    from roadsync.sim.radar import observe_radar_reference
+
+    df, ids = observe_radar_reference(
+        vehicles, config.reference_radars, config.dt_s, np.random.default_rng([config.seed, 23])
+    )
+    geo = geodetic_from_enu(
+        df[["east_m", "north_m"]].to_numpy(), config.origin_lat_deg, config.origin_lon_deg
+    )
+    out = pd.DataFrame(
+        {
+            "timestamp": df["timestamp"].to_numpy(float),
+            "track_id": df["track_id"].to_numpy(),
+            "sensor": df["sensor"].to_numpy(),  # written one file per radar (sim.write)
+            "lat": np.round(geo[:, 0], 9),
+            "lon": np.round(geo[:, 1], 9),
+            "heading_deg": np.round(df["heading_deg"].to_numpy(float), 3),
+            "speed_mps": np.round(df["speed_mps"].to_numpy(float), 3),
+        }
+    )
+    return out, ids
+
+
 def _world(traffic: pd.DataFrame, config: ScenarioConfig) -> pd.DataFrame:
     """The traffic with the parked vehicles and those of the far roads (ids after the
     traffic's), every row's ``kind`` and the road's height ``up_m`` under it."""
@@ -86,7 +110,9 @@ def simulate(config: ScenarioConfig) -> Scenario:
     vehicles.insert(4, "lat", geo[:, 0])
     vehicles.insert(5, "lon", geo[:, 1])
     probe_truth = None
-    if config.probes is None:
+    if config.reference_radars:  # georeferenced radars as the reference (sim.radar)
+        lidar, lidar_ids = _radar_reference(vehicles, config)
+    elif config.probes is None:
         lidar, lidar_ids = observe_lidar(
             vehicles, config.lidar, config, np.random.default_rng([config.seed, 2])
         )

@@ -502,6 +502,17 @@ def radar_intersection(seed: int = 0) -> ScenarioConfig:
     return replace(config, sensors=intersection_sensors(seed))
 
 
+def radar_reference(seed: int = 0) -> ScenarioConfig:
+    """The default intersection with its LiDAR replaced by georeferenced radars, one on
+    each camera's pole looking where the camera looks (roadsync.sim.radar: reflections
+    on the nearest face, ghosts, split and merged targets, parked cars never reported),
+    as one reference table of ``kind: radar``."""
+    from roadsync.sim.radar import reference_radars
+
+    config = _intersection(seed, "intersection-radar-reference")
+    return replace(config, reference_radars=reference_radars(seed, config.cameras))
+
+
 PRESETS: dict[str, Callable[[int], ScenarioConfig]] = {
     "class-free": class_free_intersection,
     "clock-offset": clock_offset_intersection,
@@ -510,6 +521,7 @@ PRESETS: dict[str, Callable[[int], ScenarioConfig]] = {
     "highway": highway,
     "long-focus": long_focus_highway,
     "radar": radar_intersection,
+    "radar-reference": radar_reference,
     "real-tracker": real_tracker,
     "rotated": rotated_intersection,
     "sparse-long-focus": sparse_long_focus,

@@ -27,7 +27,7 @@ or a merged target).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -38,7 +38,9 @@ from roadsync.geometry.geodesy import geodetic_from_enu
 
 __all__ = [
     "SensorSpec",
+    "observe_radar_reference",
     "observe_sensor",
+    "reference_radars",
     "sensor_site_entry",
     "sensor_truth",
     "simulate_sensors",
@@ -320,9 +322,14 @@ def _noisy(df: pd.DataFrame, spec: SensorSpec, rng: np.random.Generator) -> pd.D
 
 
 def observe_sensor(
-    vehicles: pd.DataFrame, spec: SensorSpec, dt_s: float, rng: np.random.Generator
+    vehicles: pd.DataFrame,
+    spec: SensorSpec,
+    dt_s: float,
+    rng: np.random.Generator,
+    with_state: bool = False,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(tracks in the contract's columns, per-row truth: track_id, vehicle_id, target)."""
+    """(tracks in the contract's columns, per-row truth: track_id, vehicle_id, target;
+    ``with_state``: also the target's true ``heading_deg`` and ``speed_mps``)."""
     from roadsync.sim.sensors import _track_ids  # (sim.sensors imports the scenario)
 
     obs = _at_frames(vehicles, spec, dt_s)
@@ -353,6 +360,9 @@ def observe_sensor(
     truth = pd.DataFrame(
         {"track_id": track, "vehicle_id": obs["vehicle_id"].to_numpy(), "target": obs["target"]}
     )
+    if with_state:
+        truth["heading_deg"] = obs["heading_deg"].to_numpy(float)
+        truth["speed_mps"] = obs["speed_mps"].to_numpy(float)
     order = np.lexsort((track, out["timestamp"].to_numpy()))
     return out.iloc[order].reset_index(drop=True), truth.iloc[order].reset_index(drop=True)
 
@@ -481,4 +491,93 @@ def intersection_sensors(seed: int) -> tuple[SensorSpec, ...]:
             first_track_id=9001,
             **errors(),
         ),
+    )
+
+
+# ---------------------------------------------------------------- radars as the reference
+
+REFERENCE_VELOCITY_SIGMA_MPS = 0.2  # a radar tracker's velocity estimate, per axis
+
+
+def observe_radar_reference(
+    vehicles: pd.DataFrame, specs: tuple[SensorSpec, ...], dt_s: float, rng: np.random.Generator
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Georeferenced radars as the site's reference (``kind: radar``): what each radar
+    of ``specs`` reports (:func:`observe_sensor`: the reflection on the nearest face, not
+    the footprint centre; noise growing with range; ghosts, split and merged targets; id
+    switches), placed on the map with its TRUE pose and clock (a radar that is
+    georeferenced already), in one table of the reference columns (``timestamp``,
+    ``track_id``, ``lat``, ``lon``, ``heading_deg``, ``speed_mps``: its tracker's
+    velocity, the target's own plus ``REFERENCE_VELOCITY_SIGMA_MPS`` per axis; ``sensor``:
+    the radar's id; track ids unique over the radars). A radar
+    filters what does not move, so parked vehicles are never reported (vehicles that stop
+    in a queue are: their tracks go on). Returns the table and its truth, a row per
+    track (``track_id``, ``vehicle_id``: -1 for a ghost, and ``target``)."""
+    moving = vehicles[vehicles["kind"] != "parked"]
+    tables, truths = [], []
+    first = 1
+    for spec in specs:
+        spec = replace(spec, clock_offset_s=0.0, first_track_id=first)
+        obs, truth = observe_sensor(moving, spec, dt_s, rng, with_state=True)
+        if obs.empty:
+            continue
+        az = np.radians(obs["azimuth_deg"].to_numpy(float))
+        r = obs["range_m"].to_numpy(float)
+        x, y = r * np.cos(az), -r * np.sin(az)  # forward, left
+        h = math.radians(spec.heading_deg)
+        east = spec.east_m + x * math.sin(h) - y * math.cos(h)
+        north = spec.north_m + x * math.cos(h) + y * math.sin(h)
+        state = truth[["heading_deg", "speed_mps"]].to_numpy(float)
+        hd = np.radians(state[:, 0])
+        ve = state[:, 1] * np.sin(hd) + rng.normal(0.0, REFERENCE_VELOCITY_SIGMA_MPS, len(r))
+        vn = state[:, 1] * np.cos(hd) + rng.normal(0.0, REFERENCE_VELOCITY_SIGMA_MPS, len(r))
+        tables.append(
+            pd.DataFrame(
+                {
+                    "timestamp": np.round(obs["timestamp"].to_numpy(float), 3),
+                    "track_id": obs["track_id"].to_numpy(),
+                    "sensor": spec.id,
+                    "east_m": east,
+                    "north_m": north,
+                    "heading_deg": np.degrees(np.arctan2(ve, vn)) % 360.0,
+                    "speed_mps": np.hypot(ve, vn),
+                }
+            )
+        )
+        vid = np.where(truth["target"].to_numpy() == "ghost", -1, truth["vehicle_id"].to_numpy())
+        truths.append(
+            pd.DataFrame(
+                {"track_id": truth["track_id"], "vehicle_id": vid, "target": truth["target"]}
+            )
+        )
+        first = int(obs["track_id"].max()) + 1
+    cols = ["timestamp", "track_id", "sensor", "east_m", "north_m", "heading_deg", "speed_mps"]
+    if not tables:
+        return pd.DataFrame(columns=cols), pd.DataFrame(columns=["track_id", "vehicle_id"])
+    df = pd.concat(tables, ignore_index=True)
+    truth = pd.concat(truths, ignore_index=True)
+    order = np.lexsort((df["track_id"].to_numpy(), df["timestamp"].to_numpy()))
+    truth = truth.iloc[order].drop_duplicates("track_id").reset_index(drop=True)
+    return df.iloc[order].reset_index(drop=True), truth
+
+
+def reference_radars(seed: int, cameras: tuple[Any, ...]) -> tuple[SensorSpec, ...]:
+    """The ``radar-reference`` preset's radars: one on each camera's pole, looking where
+    the camera looks (the usual roadside unit), 160 m range, 100 degrees wide, with the
+    ``radar`` preset's ghosts, split and merged targets."""
+    rng = np.random.default_rng([seed, 22])
+    return tuple(
+        SensorSpec(
+            f"radar-{c.id.removeprefix('cam-')}",
+            "radar",
+            c.east_m,
+            c.north_m,
+            (c.heading_deg + float(rng.uniform(-2.0, 2.0))) % 360.0,
+            phase_s=round(float(rng.uniform(0.0, 0.05)), 3),
+            ghost_rate_hz=0.3,
+            split_share=0.5,
+            cell_range_m=2.0,
+            cell_azimuth_deg=3.5,
+        )
+        for c in cameras
     )

@@ -391,6 +391,9 @@ class ScenarioConfig:
     tracker: TrackerSpec = field(default_factory=TrackerSpec)
     # probe vehicles' GNSS as the reference instead of the LiDAR (roadsync.sim.probes)
     probes: ProbeSpec | None = None
+    # georeferenced radars as the reference instead of the LiDAR (one table of all their
+    # tracks, ``kind: radar``; roadsync.sim.radar.observe_radar_reference)
+    reference_radars: tuple[SensorSpec, ...] = ()
     bumps: tuple[CameraBump, ...] = ()  # cameras moved or zoomed mid-scene (sim.bump)
     # radars and LiDARs that are not georeferenced (roadsync.sim.radar)
     sensors: tuple[SensorSpec, ...] = ()

@@ -16,6 +16,10 @@ Layout of ``out_dir``::
     truth/probes.csv          with probe vehicles as the reference (``probes-1.csv``, kind
                               gnss, instead of the LiDAR): their true positions, bias and
                               error fix by fix (roadsync.sim.probes.observe_probes)
+    radar-<id>.csv            with georeferenced radars as the reference (kind radar,
+                              reports surface, their lat/lon; instead of the LiDAR), one
+                              file per radar; truth/lidar_ids.csv then gives vehicle_id
+                              -1 for a ghost, truth.json their poses (``reference_radars``)
 
 Every file is written to a temporary name and renamed into place.
 """
@@ -40,6 +44,7 @@ from roadsync.geometry.geodesy import geodetic_from_enu
 from roadsync.sim.bump import bumps_truth
 from roadsync.sim.generate import Scenario, simulate
 from roadsync.sim.presets import preset as preset_config
+from roadsync.sim.radar import sensor_truth
 from roadsync.sim.scenario import CameraSpec, ScenarioConfig
 
 __all__ = ["simulate_to", "write_site"]
@@ -130,9 +135,24 @@ def _site(config: ScenarioConfig) -> dict[str, Any]:
             "kind": "gnss",
             "sigma_m": probes.sigma_m,
         }
+    references = [reference]
+    if config.reference_radars:  # georeferenced radars: where they are, what they report
+        references = []
+        for r in config.reference_radars:
+            lat, lon = _latlon(config, r.east_m, r.north_m)
+            references.append(
+                {
+                    "id": r.id,
+                    "tracks": f"{r.id}.csv",
+                    "kind": "radar",
+                    "reports": "surface",
+                    "lat": lat,
+                    "lon": lon,
+                }
+            )
     return {
         "name": config.name,
-        "reference": [reference],
+        "reference": references,
         "cameras": cameras,
     }
 
@@ -202,7 +222,12 @@ def _truth(scenario: Scenario) -> dict[str, Any]:
     config = scenario.config
     lidar = config.lidar
     lat, lon = _latlon(config, lidar.east_m, lidar.north_m)
-    settings = {k: v for k, v in asdict(config).items() if k not in ("cameras", "lidar", "probes")}
+    settings = {
+        k: v
+        for k, v in asdict(config).items()
+        if k not in ("cameras", "lidar", "probes", "reference_radars")
+    }
+    origin = (config.origin_lat_deg, config.origin_lon_deg)
     return {
         "roadsync": __version__,
         "scene": config.name,
@@ -221,7 +246,14 @@ def _truth(scenario: Scenario) -> dict[str, Any]:
         "vehicles": _vehicle_counts(scenario),
         "cameras": {s.id: _camera_truth(config, s) for s in config.cameras},
         **({"bumps": bumps_truth(config)} if config.bumps else {}),
-        "lidars": {} if config.probes else {lidar.id: {**asdict(lidar), "lat": lat, "lon": lon}},
+        "lidars": {}
+        if config.probes or config.reference_radars
+        else {lidar.id: {**asdict(lidar), "lat": lat, "lon": lon}},
+        **(
+            {"reference_radars": {s.id: sensor_truth(s, origin) for s in config.reference_radars}}
+            if config.reference_radars
+            else {}
+        ),
         "probes": asdict(config.probes) if config.probes else None,
         "config": settings,
     }
@@ -247,7 +279,13 @@ def write_site(scenario: Scenario, out_dir: str | os.PathLike[str]) -> Path:
     (out / "truth").mkdir(parents=True, exist_ok=True)
     config = scenario.config
     ref_id = config.lidar.id if config.probes is None else config.probes.id
-    _write_csv(scenario.lidar_tracks, out / f"{ref_id}.csv")
+    if config.reference_radars:  # one file per radar
+        by = scenario.lidar_tracks.groupby("sensor", sort=False)
+        for r in config.reference_radars:
+            rows = by.get_group(r.id) if r.id in by.groups else scenario.lidar_tracks.iloc[0:0]
+            _write_csv(rows.drop(columns="sensor"), out / f"{r.id}.csv")
+    else:
+        _write_csv(scenario.lidar_tracks, out / f"{ref_id}.csv")
     if scenario.probe_truth is not None:
         _write_csv(scenario.probe_truth, out / "truth" / "probes.csv")
     _write_csv(scenario.lidar_ids, out / "truth" / "lidar_ids.csv")

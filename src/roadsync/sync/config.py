@@ -127,6 +127,11 @@ class SyncConfig:
     # --- the reference's kind (roadsync.sync.reference_kind sets these for a site whose
     # reference is not a LiDAR: probe vehicles' GNSS, a radar)
     reference_kind: str = "lidar"
+    # a reference of a few vehicles among traffic that it does not report (probe GNSS):
+    # the search scores per reference vehicle, a vehicle is matched only when no other
+    # camera track fits it nearly as well, every start is solved, and the status counts
+    # passes (roadsync.sync.reference_kind); a radar reports all traffic, as a LiDAR
+    reference_sparse: bool = False
     reference_bias_sigma_m: float = 0.0  # per axis, common to a matched vehicle's pass
     reference_bias_segment_s: float = float("inf")  # pieces of a pass this long, ...
     reference_bias_tau_s: float = float("inf")  # ... their offsets correlated so

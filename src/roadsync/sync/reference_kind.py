@@ -55,6 +55,7 @@ from scipy.optimize import least_squares
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.site import Site
+from roadsync.localize.priors import SIZE_PRIORS
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.lsq_fit import (
     EDGE_WEIGHTS,
@@ -96,6 +97,9 @@ LOW_SPEED_MPS = 1.5
 # time constant (s) of a kind's slowly varying error when the site does not give
 # ``bias_tau_s``: a GNSS receiver's (multipath, atmosphere) drifts over tens of seconds
 DEFAULT_TAU_S = {"lidar": 1.0, "gnss": 30.0, "radar": 10.0}
+# kinds that report a few vehicles among traffic they do not report (SyncConfig.
+# reference_sparse); a radar, like a LiDAR, reports every vehicle it sees
+SPARSE_KINDS = frozenset({"gnss"})
 SEGMENTS_PER_TAU = 6  # the bias held piecewise constant over tau / 6 (2 fixes at least)
 
 
@@ -113,7 +117,9 @@ class ReferenceProfile:
 
     @property
     def dense(self) -> bool:
-        return self.kind == "lidar"
+        """Whether the reference reports all the traffic it sees (LiDAR, radar), not a
+        few vehicles among it (probe GNSS)."""
+        return self.kind not in SPARSE_KINDS
 
 
 def reference_profile(site: Site, ref: pd.DataFrame) -> ReferenceProfile:
@@ -185,38 +191,111 @@ def resample_reference(ref: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
         if c not in ("timestamp", "track_id") and pd.api.types.is_numeric_dtype(ref[c])
     ]
     text = [c for c in ref.columns if c not in ("timestamp", "track_id", *numeric)]
-    out = []
-    for tid, g in ref.sort_values(["track_id", "timestamp"], kind="stable").groupby(
-        "track_id", sort=False
-    ):
-        t = g["timestamp"].to_numpy(float)
-        if len(t) < 2:
-            out.append(g)
+    # one pass over plain arrays, track by track (a frame per track cost 3 ms each: 6 s
+    # for the 2,000 tracks of four radars)
+    srt = ref.sort_values(["track_id", "timestamp"], kind="stable")
+    ids = srt["track_id"].to_numpy()
+    times = srt["timestamp"].to_numpy(float)
+    cols = {c: srt[c].to_numpy(float) for c in numeric}
+    texts = {c: srt[c].to_numpy() for c in text}
+    hold = "heading_deg" in srt.columns and "speed_mps" in srt.columns
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if len(ids) else np.zeros(0, int)
+    ends = np.r_[starts[1:], len(ids)]
+    parts: dict[str, list[NDArray]] = {c: [] for c in ref.columns}
+    for lo, hi in zip(starts, ends, strict=True):
+        t = times[lo:hi]
+        if len(t) < 2:  # a single fix, as it is
+            parts["timestamp"].append(t)
+            parts["track_id"].append(ids[lo:hi])
+            for c in numeric:
+                parts[c].append(cols[c][lo:hi])
+            for c in text:
+                parts[c].append(texts[c][lo:hi])
             continue
         grid = np.arange(math.ceil(t[0] / GRID_S - 1e-6), math.floor(t[-1] / GRID_S + 1e-6) + 1)
         grid = grid * GRID_S
         k = np.clip(np.searchsorted(t, grid, side="right"), 1, len(t) - 1)
         ok = (t[k] - t[k - 1] <= max_gap + 1e-9) | (np.abs(grid - t[k - 1]) < 1e-6)
         grid, k = grid[ok], k[ok]
-        res = {"timestamp": grid, "track_id": np.full(len(grid), tid, dtype=object)}
+        parts["timestamp"].append(grid)
+        parts["track_id"].append(np.full(len(grid), ids[lo], dtype=object))
         heading = None
-        if "heading_deg" in g.columns and "speed_mps" in g.columns:
-            heading = _hold_heading(
-                g["heading_deg"].to_numpy(float), g["speed_mps"].to_numpy(float)
-            )
+        if hold:
+            heading = _hold_heading(cols["heading_deg"][lo:hi], cols["speed_mps"][lo:hi])
         for c in numeric:
-            v = g[c].to_numpy(float)
+            v = cols[c][lo:hi]
             if c == "heading_deg":
                 v = np.degrees(np.unwrap(np.radians(heading if heading is not None else v)))
-                res[c] = np.interp(grid, t, v) % 360.0
+                parts[c].append(np.interp(grid, t, v) % 360.0)
             else:
-                res[c] = np.interp(grid, t, v)
+                parts[c].append(np.interp(grid, t, v))
         for c in text:
-            res[c] = g[c].to_numpy()[k - 1]
-        out.append(pd.DataFrame(res, columns=list(ref.columns)))
-    df = pd.concat(out, ignore_index=True)
+            parts[c].append(texts[c][lo:hi][k - 1])
+    df = pd.DataFrame(
+        {c: np.concatenate(v) if v else np.zeros(0) for c, v in parts.items()},
+        columns=list(ref.columns),
+    )
     df["track_id"] = df["track_id"].astype(ref["track_id"].dtype)
     return df.sort_values(["timestamp", "track_id"], kind="stable").reset_index(drop=True)
+
+
+def surface_to_centre(
+    ref: pd.DataFrame, radar_lat: float, radar_lon: float, iterations: int = 4
+) -> pd.DataFrame:
+    """A radar's reported points (the reflection on each vehicle's face nearest the radar
+    at ``radar_lat``, ``radar_lon``) moved to the vehicles' footprint centres: the point
+    of the vehicle's box (its ``heading_deg``; ``length_m`` and ``width_m`` where the
+    table gives them, else a car's) nearest the radar is the reported one, so the centre
+    is the reported point minus that point's place on the box, found by a few fixed-point
+    steps (the nearest point depends on where the centre is). Other columns unchanged.
+
+    Moving the centre again by each matched camera track's class size instead of a
+    car's was measured and left out (default intersection, seeds 0-2, 12 cameras:
+    median RMSE within 60 m 0.89 m against 0.87 m with a car's size throughout)."""
+    if ref.empty:
+        return ref
+    plane = TangentPlane(radar_lat, radar_lon)
+    p = plane.enu(ref["lat"].to_numpy(float), ref["lon"].to_numpy(float))
+    h = np.radians(ref["heading_deg"].to_numpy(float))
+    fwd = np.stack([np.sin(h), np.cos(h)], axis=1)
+    right = np.stack([np.cos(h), -np.sin(h)], axis=1)
+    car = SIZE_PRIORS["car"]
+    half = []
+    for c, default in (("length_m", car[0]), ("width_m", car[1])):
+        v = ref[c].to_numpy(float) if c in ref.columns else np.full(len(ref), np.nan)
+        half.append(0.5 * np.where(np.isfinite(v) & (v > 0), v, default))
+    centre = p.copy()
+    for _ in range(iterations):
+        d = -centre  # the radar (the plane's origin) from the centre
+        ql = np.clip(np.einsum("ij,ij->i", d, fwd), -half[0], half[0])
+        qw = np.clip(np.einsum("ij,ij->i", d, right), -half[1], half[1])
+        centre = p - ql[:, None] * fwd - qw[:, None] * right
+    lat, lon = plane.geodetic(centre[:, 0], centre[:, 1])
+    out = ref.copy()
+    out["lat"], out["lon"] = lat, lon
+    return out
+
+
+def _surface_to_centre_by_entry(site: Site, ref: pd.DataFrame) -> pd.DataFrame:
+    """``surface_to_centre`` on the rows of each reference entry that ``reports:
+    surface`` (an entry's rows: its track-id prefix, as load_reference gives several)."""
+    surface = [r for r in site.reference if r.reports == "surface"]
+    if not surface:
+        return ref
+    if len(site.reference) == 1:
+        r = surface[0]
+        assert r.lat is not None and r.lon is not None  # the site model requires them
+        return surface_to_centre(ref, r.lat, r.lon)
+    ids = ref["track_id"].astype(str)
+    parts = []
+    rest = np.ones(len(ref), bool)
+    for r in surface:
+        assert r.lat is not None and r.lon is not None
+        mine = ids.str.startswith(f"{r.id}:").to_numpy()
+        rest &= ~mine
+        parts.append(surface_to_centre(ref[mine], r.lat, r.lon))
+    out = pd.concat([ref[rest], *parts])
+    return out.sort_values(["timestamp", "track_id"], kind="stable").reset_index(drop=True)
 
 
 def sample_noise_m(
@@ -250,22 +329,32 @@ def for_reference(
         return ref, cfg, None
     prof = reference_profile(site, ref)
     rate = prof.rate_hz if np.isfinite(prof.rate_hz) else 1.0
-    tracks = resample_reference(ref, rate)
+    tracks = _surface_to_centre_by_entry(site, resample_reference(ref, rate))
     sigma = prof.sigma_m
-    segment = max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate)
+    sparse = not prof.dense
+    white = white_noise_m(ref, sigma)
+    if sparse:
+        segment = max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate)
+        box_sigma = sample_noise_m(white, sigma, rate, segment, prof.tau_s, cfg)
+    else:
+        # every vehicle it sees (a radar): the fit solves no offsets (hundreds of matched
+        # vehicles), each box carries the whole declared error; the covariance still
+        # marginalises an offset per matched vehicle (sync_camera_roadsync)
+        segment = float("inf")
+        per_fix = max(1.0, (1.0 / rate) / cfg.fit_step_s)
+        box_sigma = math.hypot(white * math.sqrt(per_fix), sigma)
     out = cfg.with_(
         reference_kind=prof.kind,
-        reference_sigma_m=max(
-            cfg.reference_sigma_m,
-            sample_noise_m(white_noise_m(ref, sigma), sigma, rate, segment, prof.tau_s, cfg),
-        ),
+        reference_sparse=sparse,
+        reference_sigma_m=max(cfg.reference_sigma_m, box_sigma),
         reference_bias_sigma_m=sigma,
         reference_bias_segment_s=segment,
         reference_bias_tau_s=prof.tau_s,
         gate_m=math.hypot(cfg.gate_m, 3.0 * sigma),
         search_tau_m=math.hypot(cfg.search_tau_m, 3.0 * sigma),
-        min_matched_tracks=min(cfg.min_matched_tracks, 2),
-        min_ok_tracks=min(cfg.min_ok_tracks, 3),
+        # passes: one pass's bias cannot be told from the pose, a bad one shows among three
+        min_matched_tracks=min(cfg.min_matched_tracks, 2) if sparse else cfg.min_matched_tracks,
+        min_ok_tracks=min(cfg.min_ok_tracks, 3) if sparse else cfg.min_ok_tracks,
     )
     return tracks, out, prof
 

@@ -146,9 +146,8 @@ def _box_data(
     sel = np.flatnonzero(pd.Index(list(pairs)).get_indexer(ids) >= 0)
     ids = ids[sel]
     t_site = cam_rows["timestamp"].to_numpy(float)[sel] - offset_s
-    has_z = "ground_z_m" in (
-        ref_local.values if isinstance(ref_local, ReferenceTable) else ref_local.columns
-    )
+    names = ref_local.values if isinstance(ref_local, ReferenceTable) else ref_local.columns
+    has_z = "ground_z_m" in names
     columns = REFERENCE_STATE + (("ground_z_m",) if has_z else ())
     vals = reference_at(ref_local, pd.Series(ids).map(pairs).to_numpy(), t_site, columns=columns)
     ref = {c: vals[c].to_numpy(float) for c in vals.columns}
@@ -629,7 +628,7 @@ def _associate(
         strict_min_common=overlap_s >= cfg.first_stage_overlap_s,
         # a few probe vehicles among traffic that no reference reports: a probe whose
         # unreported neighbour fits about as well is not matched
-        distinct_ratio=None if cfg.reference_kind == "lidar" else AMBIGUOUS_RATIO,
+        distinct_ratio=AMBIGUOUS_RATIO if cfg.reference_sparse else None,
     )
 
 
@@ -668,7 +667,8 @@ def _fit(
     data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
-    if ctx.cfg.reference_bias_sigma_m > 0:  # a reference whose error is common to a pass
+    if ctx.cfg.reference_bias_sigma_m > 0 and ctx.cfg.reference_sparse:
+        # a few vehicles whose error is common to a pass: their offsets solved too
         # the probes' sizes held at the class prior (solved with the camera, a few
         # vehicles' sizes take up its focal length and distance: worse even on exact
         # fixes); their spread is marginalised in the covariance (sync_camera_roadsync)
@@ -913,7 +913,7 @@ def _solve_from(
         # (its neighbours unreported); every start is solved, the most explaining kept:
         # a solution inside the site's bounds first (a clock offset at its bound is the
         # follower of each probe matched in its place)
-        sparse = cfg.reference_kind != "lidar"
+        sparse = cfg.reference_sparse
         if sparse:
             key = (float(enough), -float(parameters_at_bounds(out.fit)), *key)
         if best is None or key > best[0]:

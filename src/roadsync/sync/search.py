@@ -207,7 +207,7 @@ def coarse_search(
         cfg.range_scale_m,
         cfg.max_range_scale,
         grid,
-        sparse=cfg.reference_kind != "lidar",
+        sparse=cfg.reference_sparse,
     )
     src = sv.source
     # the grid narrows around what the site file (or a lab calibration) says; an
