@@ -239,19 +239,20 @@ def resample_reference(ref: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
     return df.sort_values(["timestamp", "track_id"], kind="stable").reset_index(drop=True)
 
 
-def surface_to_centre(
-    ref: pd.DataFrame, radar_lat: float, radar_lon: float, iterations: int = 4
-) -> pd.DataFrame:
-    """A radar's reported points (the reflection on each vehicle's face nearest the radar
-    at ``radar_lat``, ``radar_lon``) moved to the vehicles' footprint centres: the point
-    of the vehicle's box (its ``heading_deg``; ``length_m`` and ``width_m`` where the
-    table gives them, else a car's) nearest the radar is the reported one, so the centre
-    is the reported point minus that point's place on the box, found by a few fixed-point
-    steps (the nearest point depends on where the centre is). Other columns unchanged.
+SURFACE_SCATTER_M = 0.5  # how far a radar's reflection strays along a face (m)
 
-    Moving the centre again by each matched camera track's class size instead of a
-    car's was measured and left out (default intersection, seeds 0-2, 12 cameras:
-    median RMSE within 60 m 0.89 m against 0.87 m with a car's size throughout)."""
+
+def surface_to_centre(ref: pd.DataFrame, radar_lat: float, radar_lon: float) -> pd.DataFrame:
+    """A radar's reported points (the reflection on each vehicle's box nearest the radar
+    at ``radar_lat``, ``radar_lon``) moved to the vehicles' footprint centres, the box
+    of ``heading_deg`` and of ``length_m`` x ``width_m`` where the table gives them, else
+    a car's. Along each of the box's axes the radar lies beyond one face (the reflection
+    is on that face: the centre is half the box's extent behind it) or between the two
+    (the reflection is opposite the radar wherever the centre is: the centre is put
+    opposite too, the middle of where it can be, up to half that extent off: a car seen
+    from the side, 2.3 m along its length). Which of the two is told by how far the radar
+    is from the reported point along that axis, softly over ``SURFACE_SCATTER_M`` (a
+    reflection strays along the face). Other columns unchanged."""
     if ref.empty:
         return ref
     plane = TangentPlane(radar_lat, radar_lon)
@@ -264,12 +265,10 @@ def surface_to_centre(
     for c, default in (("length_m", car[0]), ("width_m", car[1])):
         v = ref[c].to_numpy(float) if c in ref.columns else np.full(len(ref), np.nan)
         half.append(0.5 * np.where(np.isfinite(v) & (v > 0), v, default))
-    centre = p.copy()
-    for _ in range(iterations):
-        d = -centre  # the radar (the plane's origin) from the centre
-        ql = np.clip(np.einsum("ij,ij->i", d, fwd), -half[0], half[0])
-        qw = np.clip(np.einsum("ij,ij->i", d, right), -half[1], half[1])
-        centre = p - ql[:, None] * fwd - qw[:, None] * right
+    radar = -p  # the radar (the plane's origin) from each reported point
+    side_l = np.clip(np.einsum("ij,ij->i", radar, fwd) / SURFACE_SCATTER_M, -1.0, 1.0)
+    side_w = np.clip(np.einsum("ij,ij->i", radar, right) / SURFACE_SCATTER_M, -1.0, 1.0)
+    centre = p - (half[0] * side_l)[:, None] * fwd - (half[1] * side_w)[:, None] * right
     lat, lon = plane.geodetic(centre[:, 0], centre[:, 1])
     out = ref.copy()
     out["lat"], out["lon"] = lat, lon
