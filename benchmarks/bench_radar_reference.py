@@ -163,7 +163,19 @@ def before_child(site_file: str, camera: str) -> None:
     entry = next(c for c in site.cameras if c.id == camera)
     t0 = time.perf_counter()
     o = sync_camera(site, entry, load_reference(site), SyncConfig())
-    print(json.dumps({"seconds": time.perf_counter() - t0, "status": o.status}))
+    seconds = time.perf_counter() - t0
+    rmse = None
+    if o.camera is not None:
+        rmse = localisation_errors(Truth(Path(site_file).parent), o.camera, max_dist_m=60.0)
+    print(
+        json.dumps(
+            {
+                "seconds": seconds,
+                "status": o.status,
+                "rmse_m": None if rmse is None else rmse["rmse_m"],
+            }
+        )
+    )
 
 
 def before(seed: int, work: Path, limit_s: float) -> dict[str, Any]:

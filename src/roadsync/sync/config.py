@@ -132,6 +132,10 @@ class SyncConfig:
     # camera track fits it nearly as well, every start is solved, and the status counts
     # passes (roadsync.sync.reference_kind); a radar reports all traffic, as a LiDAR
     reference_sparse: bool = False
+    # per axis, the reference's error common to every vehicle it reports (a sensor's own
+    # georeferencing, a radar's reported point taken at a car's size): in the predicted
+    # error; a LiDAR reference is taken as exact in its frame
+    reference_common_sigma_m: float = 0.0
     reference_bias_sigma_m: float = 0.0  # per axis, common to a matched vehicle's pass
     reference_bias_segment_s: float = float("inf")  # pieces of a pass this long, ...
     reference_bias_tau_s: float = float("inf")  # ... their offsets correlated so

@@ -75,6 +75,7 @@ def position_error_model(
     terms: dict[str, Any] | None = None,
     smoothed_residual_m: NDArray | None = None,
     reference_sigma_m: float = 0.0,
+    common_sigma_m: float = 0.0,
 ) -> dict[str, list[Any]]:
     """Predicted RMS and 90 % error (m) of footprint centres at DISTANCES_M. ``terms``:
     ``error_terms(fit)``, when the caller builds several models of one fit.
@@ -84,7 +85,10 @@ def position_error_model(
     does not remove (the calibration's, a vehicle's size and model), which the
     localiser's ``sigma_m`` does not go below. ``reference_sigma_m``: the reference's own
     position noise per axis (a probe's GNSS), taken out of the measured errors (in
-    quadrature, down to the modelled box error at most), which measure it too."""
+    quadrature, down to the modelled box error at most), which measure it too.
+    ``common_sigma_m``: the reference's error common to all the vehicles it reports, per
+    axis (SyncConfig.reference_common_sigma_m): the camera fitted to them inherits it,
+    and no residual shows it, so it is added to the calibration's part."""
     t = error_terms(fit) if terms is None else terms
     emp_rms, emp_p90 = (np.full(len(DISTANCES_M), np.nan),) * 2
     if ref_dist_m is not None and residual_m is not None:
@@ -93,14 +97,16 @@ def position_error_model(
         emp_rms, emp_p90 = _without_reference(emp_rms, emp_p90, t, reference_sigma_m)
     box_rms = np.where(np.isfinite(emp_rms), emp_rms, t["model_rms"])
     box_p90 = np.where(np.isfinite(emp_p90), emp_p90, t["model_p90"])
-    rms = np.sqrt(box_rms**2 + t["cal_rms"] ** 2)
-    p90 = np.sqrt(box_p90**2 + t["cal_p90"] ** 2)
+    cal_rms = np.sqrt(t["cal_rms"] ** 2 + 2.0 * common_sigma_m**2)
+    cal_p90 = np.sqrt(t["cal_p90"] ** 2 + (P90_PER_SIGMA * common_sigma_m) ** 2)
+    rms = np.sqrt(box_rms**2 + cal_rms**2)
+    p90 = np.sqrt(box_p90**2 + cal_p90**2)
     ok = t["ok"]
     out: dict[str, list[Any]] = {
         "distance_m": DISTANCES_M[ok].tolist(),
         "rms_m": rms[ok].tolist(),
         "p90_m": p90[ok].tolist(),
-        "calibration_rms_m": t["cal_rms"][ok].tolist(),
+        "calibration_rms_m": cal_rms[ok].tolist(),
         "measured": np.isfinite(emp_rms)[ok].tolist(),
         "pixel_sigma": t["pixel_sigma"],
     }

@@ -347,6 +347,9 @@ def for_reference(
         reference_sparse=sparse,
         reference_sigma_m=max(cfg.reference_sigma_m, box_sigma),
         reference_bias_sigma_m=sigma,
+        # many vehicles average their own errors away, not what they share: the declared
+        # noise bounds that (a few probe passes' biases are independent: modelled above)
+        reference_common_sigma_m=0.0 if sparse else sigma,
         reference_bias_segment_s=segment,
         reference_bias_tau_s=prof.tau_s,
         gate_m=math.hypot(cfg.gate_m, 3.0 * sigma),

@@ -1060,6 +1060,7 @@ def sync_camera_roadsync(
         terms,
         np.hypot(*(smoothed_en - ref_en).T),
         reference_sigma_m=cfg.reference_bias_sigma_m,
+        common_sigma_m=cfg.reference_common_sigma_m,
     )
     # the calibration's own error, for the status: the matched boxes localised as the
     # reference vehicles they are (their size and heading), so that a class prior that
@@ -1090,6 +1091,7 @@ def sync_camera_roadsync(
         # tell the two apart; the published error takes the detector's alone, above)
         terms if cfg.reference_kind == "lidar" else error_terms(fit),
         reference_sigma_m=cfg.reference_bias_sigma_m,
+        common_sigma_m=cfg.reference_common_sigma_m,
     )
     fit_cost = objective(
         data,
