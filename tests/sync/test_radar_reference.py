@@ -204,6 +204,10 @@ def test_camera_against_radars_with_their_reflections_moved(radar_site: Path) ->
     out = sync_camera(site, entry, load_reference(site), SyncConfig())
     assert out.camera is not None
     e = localisation_errors(truth, out.camera, max_dist_m=60.0)
+    # the predicted 90 % bound covers (the radars' common error in it)
+    unc = out.fit["uncertainty"]
+    bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
+    assert np.mean(e["errors_m"] <= bound) >= 0.8
     pairs = out.diagnostics["pairs"]
     assert association_precision(truth, entry.id, pairs)["precision"] >= 0.9
     assert out.fit["matched_tracks"] >= 10

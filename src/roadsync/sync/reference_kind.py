@@ -2,11 +2,19 @@
 
 The site file's reference entries say ``kind: lidar`` (the default: dense, 10 Hz,
 decimetres), ``gnss`` (probe vehicles reporting their own fixes: few vehicles, 1-10
-Hz, metres of noise, most of it a slow bias) or ``radar``. A LiDAR reference is used as
-it is, with :class:`~roadsync.sync.config.SyncConfig` as given. For any other kind,
+Hz, metres of noise, most of it a slow bias) or ``radar`` (a georeferenced radar: every
+vehicle it sees, half a metre of noise; with ``reports: surface`` and its position, the
+reflection on each vehicle's nearest face, moved to the centre by
+:func:`surface_to_centre`). A LiDAR reference is used as it is, with
+:class:`~roadsync.sync.config.SyncConfig` as given. For any other kind,
 :func:`for_reference` derives from the reference's own properties, its declared noise
 ``sigma_m`` (per axis, metres; the kind's default when the site does not say) and its
-rate measured on the tracks:
+rate measured on the tracks. Probes (``SPARSE_KINDS``: a few vehicles among traffic
+that nobody reports) get all of the following; a radar (dense) only the grid, the held
+headings, the box weights' noise (the declared noise in each box, no offsets solved:
+hundreds of matched vehicles) and the widened gates, is otherwise searched, associated
+and judged as against a LiDAR, and its declared noise enters the predicted error as
+common to all its vehicles (``reference_common_sigma_m``):
 
 * the tracks on the 0.1 s grid that the look-ups and time buckets of the method are
   built for (linear between fixes, never across a gap longer than 2.5 fix periods; a
