@@ -203,6 +203,9 @@ def test_camera_against_radars_with_their_reflections_moved(radar_site: Path) ->
     entry = next(c for c in site.cameras if c.id == "cam-east")
     out = sync_camera(site, entry, load_reference(site), SyncConfig())
     assert out.camera is not None
+    # never ok: the radars' common error is declared, not measured
+    assert out.status == "degraded"
+    assert any("common to all its vehicles" in r for r in out.fit["reasons"])
     e = localisation_errors(truth, out.camera, max_dist_m=60.0)
     # the predicted 90 % bound covers (the radars' common error in it)
     unc = out.fit["uncertainty"]

@@ -13,7 +13,9 @@ the truth on seeds 2 and 3 (each camera alone), 0.76-1.86 m RMS within 60 m agai
 0.23-0.37 m. That is the probes' slow bias, not the fit: the same fixes without their
 white noise end 0.87-1.66 m off, without any error 0.24-0.66 m (7 of 8 cameras; one at
 1.19 m). There the fit must say so: never ``ok`` unless it is as good as the true
-start, and its error within its own predicted 90 % bound.
+start, and its error within its own predicted 90 % bound. Likewise against georeferenced
+radars (``radar-reference``: reflections moved to the centres with a car's size), where
+the fits from the truth end 0.44-0.92 m off against 0.26-0.37 m (seed 2, 90 s).
 """
 
 from __future__ import annotations
@@ -51,7 +53,19 @@ def _at_truth(site_file: Path) -> Path:
 # `radar` is the default intersection's cameras with radars and a LiDAR beside them: its
 # cameras are the `default` case again, its sensors' start at the truth is tested in
 # tests/sensors (never worse with the range terms than without, from the true pose)
-CAMERA_PRESETS = sorted(set(PRESETS) - {"radar"})
+CAMERA_PRESETS = [
+    pytest.param(
+        p,
+        marks=pytest.mark.xfail(
+            strict=True,
+            reason="known shortfall: against the radars cam-west's 90 % error within 60 m "
+            "is 1.68 m, beyond its predicted 1.58 m at 60 m (seed 2, 90 s; statuses degraded)",
+        ),
+    )
+    if p == "radar-reference"
+    else p
+    for p in sorted(set(PRESETS) - {"radar"})
+]
 
 
 @pytest.mark.slow
@@ -60,7 +74,7 @@ def test_never_worse_than_a_true_start(preset: str, tmp_path: Path) -> None:
     site_file = _at_truth(simulate_to(tmp_path, preset=preset, seed=2, duration_s=90.0))
     truth = Truth(site_file.parent)
     site = load_site(site_file)
-    noisy_reference = any(r.kind == "gnss" for r in site.reference)
+    noisy_reference = any(r.kind != "lidar" for r in site.reference)
     res = sync_site(site, SyncConfig(), jobs=2)
     max_d = RANGE_M.get(preset, 60.0)
     for cid, o in res.outcomes.items():

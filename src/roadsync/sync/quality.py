@@ -272,10 +272,20 @@ def assess(
     ``calibration_model``: the predicted error with the matched vehicles localised as
     the reference vehicles they are (their own size); the camera is ``degraded`` when its
     90 % error at 60 m exceeds 3 m by that measure (``error_model`` by default), so that
-    what a class size prior gets wrong does not count against the calibration.
+    what a class size prior gets wrong does not count against the calibration. Against a
+    reference with an error common to all its vehicles (``reference_common_sigma_m``: a
+    georeferenced radar), never ``ok``: the data cannot tell that error.
     """
     reasons: list[str] = []
     failed: list[str] = []
+    if cfg.reference_common_sigma_m > 0:
+        # measured against a georeferenced radar the fits were 2-4 times the true
+        # camera's error, limited by the reference (bench_radar_reference.py)
+        reasons.append(
+            f"the reference's error common to all its vehicles ({cfg.reference_kind}: "
+            f"{cfg.reference_common_sigma_m:g} m per axis, declared, in the predicted "
+            "error) is not measured: the data cannot vouch for the calibration below it"
+        )
     n_tracks = matched_vehicles(data, pairs, cfg)
     if n_tracks < cfg.min_matched_tracks:
         failed.append(
