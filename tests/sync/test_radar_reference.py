@@ -15,6 +15,7 @@ import yaml
 from roadsync.errors import InputError
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.site import load_site
+from roadsync.io.tracks import read_reference_tracks
 from roadsync.localize.priors import SIZE_PRIORS
 from roadsync.sim import simulate, simulate_to
 from roadsync.sim.presets import real_tracker
@@ -228,3 +229,57 @@ def test_camera_against_radars_with_their_reflections_moved(radar_site: Path) ->
     e_plain = localisation_errors(truth, other.camera, max_dist_m=60.0)
     assert e["rmse_m"] < 0.8 * e_plain["rmse_m"]
     assert e["rmse_m"] < 1.5
+
+
+def test_a_radar_file_is_moved_as_read(tmp_path: Path) -> None:
+    """``reports: surface``: load_reference moves each radar's points (not the site's
+    other entries'), rows in the file's order; a track that never moves has no heading and
+    moves straight away from the radar."""
+    plane = TangentPlane(LAT0, LON0)
+    t = np.arange(0.0, 5.0, 0.5)
+    # a car driving north 40 m east of the radar, and one standing 30 m north of it
+    en_drive = np.stack([np.full(len(t), 40.0), 10.0 * t - 20.0], 1)
+    en_stand = np.stack([np.zeros(len(t)), np.full(len(t), 30.0)], 1)
+    rows = []
+    for tid, en, speed in (("1", en_drive, 10.0), ("2", en_stand, 0.1)):
+        lat, lon = plane.geodetic(en[:, 0], en[:, 1])
+        rows.append(
+            pd.DataFrame({"timestamp": t, "track_id": tid, "lat": lat, "lon": lon,
+                          "heading_deg": 0.0 if speed > 1 else 123.0, "speed_mps": speed})
+        )  # fmt: skip
+    df = pd.concat(rows).sort_values("timestamp", kind="stable")  # not in track order
+    df.to_csv(tmp_path / "radar.csv", index=False)
+    df.to_csv(tmp_path / "lidar.csv", index=False)
+    entries = (
+        "  - id: radar\n    tracks: radar.csv\n    kind: radar\n    reports: surface\n"
+        f"    lat: {LAT0}\n    lon: {LON0}\n"
+        "  - id: lidar\n    tracks: lidar.csv\n"
+    )
+    ref = load_reference(load_site(_site(tmp_path, entries)))
+    radar = ref[ref["track_id"].str.startswith("radar:")]
+    lidar = ref[ref["track_id"].str.startswith("lidar:")]
+    # the same rows in the same order as the reader gives them, only the radar's moved
+    np.testing.assert_array_equal(radar["timestamp"], lidar["timestamp"])
+    as_read = read_reference_tracks(tmp_path / "lidar.csv")
+    np.testing.assert_allclose(lidar[["lat", "lon"]], as_read[["lat", "lon"]])
+    got = plane.enu(radar["lat"].to_numpy(), radar["lon"].to_numpy())
+    seen = plane.enu(lidar["lat"].to_numpy(), lidar["lon"].to_numpy())
+    drive = (radar["track_id"] == "radar:1").to_numpy()
+    car = SIZE_PRIORS["car"]
+    # seen from the west, the driving car's left side faces the radar: its centre lies
+    # half a car's width further east
+    np.testing.assert_allclose(got[drive, 0] - seen[drive, 0], car[1] / 2, atol=1e-6)
+    # the standing one moves north, away from the radar, by half a car's mean extent
+    d = got[~drive] - seen[~drive]
+    np.testing.assert_allclose(d[:, 0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(d[:, 1], 0.25 * (car[0] + car[1]), atol=1e-6)
+
+
+def test_probes_among_the_references_make_it_sparse_in_any_order(tmp_path: Path) -> None:
+    ref = _tracks()
+    radar = "  - id: r\n    tracks: r.csv\n    kind: radar\n"
+    gnss = "  - id: g\n    tracks: g.csv\n    kind: gnss\n"
+    for entries in (radar + gnss, gnss + radar):
+        _, cfg, prof = for_reference(load_site(_site(tmp_path, entries)), ref, SyncConfig())
+        assert prof is not None and prof.kind == "gnss" and cfg.reference_sparse
+        assert cfg.reference_common_sigma_m == 0.0

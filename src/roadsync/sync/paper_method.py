@@ -228,6 +228,11 @@ def _paper_status(
         failed.append(text + ": the fit does not describe its data")
     elif share > 0.2:
         reasons.append(text)
+    if cfg.reference_common_sigma_m > 0:  # as the roadsync method (quality.assess)
+        reasons.append(
+            f"the reference's error common to all its vehicles ({cfg.reference_kind}) is "
+            "not measured: the data cannot vouch for the calibration below it"
+        )
     status = "failed" if failed else ("degraded" if reasons else "ok")
     return status, failed + reasons
 

@@ -67,12 +67,18 @@ class SiteSync:
 
 def load_reference(site: Site) -> pd.DataFrame:
     """All reference tracks of a site in one table (track ids prefixed by sensor id when
-    there are several sensors)."""
+    there are several sensors); a radar entry that ``reports: surface`` with its points
+    moved to the vehicles' footprint centres (reference_kind.surface_tracks_to_centres)."""
     frames = []
     for ref in site.reference:
         # a probe log may lack heading and speed: taken from its trace (io.trace)
         motion = "trace" if ref.kind == "gnss" else "required"
         df = read_reference_tracks(site.path(ref.tracks), motion=motion)
+        if ref.reports == "surface":  # a radar's reflections, moved to the centres
+            from roadsync.sync.reference_kind import surface_tracks_to_centres
+
+            assert ref.lat is not None and ref.lon is not None  # the site model requires them
+            df = surface_tracks_to_centres(df, ref.lat, ref.lon)
         if len(site.reference) > 1:
             df["track_id"] = ref.id + ":" + df["track_id"]
         frames.append(df)

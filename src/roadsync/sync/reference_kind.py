@@ -114,8 +114,9 @@ SEGMENTS_PER_TAU = 6  # the bias held piecewise constant over tau / 6 (2 fixes a
 @dataclass(frozen=True)
 class ReferenceProfile:
     """The site's reference as the fit sees it: kind (``lidar`` when every entry is a
-    LiDAR, else the first other kind), fix rate (Hz, median over tracks), declared
-    noise (m per axis, the largest of the entries) and number of tracks."""
+    LiDAR, else a sparse kind if any entry is one, else the first other kind), fix rate
+    (Hz, median over tracks), declared noise (m per axis, the largest of the entries) and
+    number of tracks."""
 
     kind: str
     rate_hz: float
@@ -133,7 +134,9 @@ class ReferenceProfile:
 def reference_profile(site: Site, ref: pd.DataFrame) -> ReferenceProfile:
     """The reference's profile from the site's entries and the tracks' own times."""
     kinds = [r.kind for r in site.reference]
-    kind = next((k for k in kinds if k != "lidar"), "lidar")
+    # a few probes among other references: sparse, whatever the order of the entries
+    kind = next((k for k in kinds if k in SPARSE_KINDS), None)
+    kind = kind or next((k for k in kinds if k != "lidar"), "lidar")
     sigma = max(r.sigma_m or DEFAULT_SIGMA_M[r.kind] for r in site.reference)
     tau = max(r.bias_tau_s or DEFAULT_TAU_S[r.kind] for r in site.reference)
     n = int(ref["track_id"].nunique())
@@ -208,7 +211,7 @@ def resample_reference(ref: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
     texts = {c: srt[c].to_numpy() for c in text}
     hold = "heading_deg" in srt.columns and "speed_mps" in srt.columns
     starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if len(ids) else np.zeros(0, int)
-    ends = np.r_[starts[1:], len(ids)]
+    ends = np.r_[starts[1:], len(ids)] if len(ids) else np.zeros(0, int)
     parts: dict[str, list[NDArray]] = {c: [] for c in ref.columns}
     for lo, hi in zip(starts, ends, strict=True):
         t = times[lo:hi]
@@ -283,26 +286,43 @@ def surface_to_centre(ref: pd.DataFrame, radar_lat: float, radar_lon: float) -> 
     return out
 
 
-def _surface_to_centre_by_entry(site: Site, ref: pd.DataFrame) -> pd.DataFrame:
-    """``surface_to_centre`` on the rows of each reference entry that ``reports:
-    surface`` (an entry's rows: its track-id prefix, as load_reference gives several)."""
-    surface = [r for r in site.reference if r.reports == "surface"]
-    if not surface:
+def surface_tracks_to_centres(
+    ref: pd.DataFrame, radar_lat: float, radar_lon: float
+) -> pd.DataFrame:
+    """:func:`surface_to_centre` on one radar's tracks as read (the reference's
+    ``reports: surface``), with each track's heading held from its fixes at speed below
+    LOW_SPEED_MPS (a radar's heading is its velocity's: noise at a standstill); a track
+    never at speed has no heading, so its points move along the line of sight, by half
+    the mean of a car's length and width (its aspect unknown). Rows in the input order."""
+    if ref.empty:
         return ref
-    if len(site.reference) == 1:
-        r = surface[0]
-        assert r.lat is not None and r.lon is not None  # the site model requires them
-        return surface_to_centre(ref, r.lat, r.lon)
-    ids = ref["track_id"].astype(str)
-    parts = []
-    rest = np.ones(len(ref), bool)
-    for r in surface:
-        assert r.lat is not None and r.lon is not None
-        mine = ids.str.startswith(f"{r.id}:").to_numpy()
-        rest &= ~mine
-        parts.append(surface_to_centre(ref[mine], r.lat, r.lon))
-    out = pd.concat([ref[rest], *parts])
-    return out.sort_values(["timestamp", "track_id"], kind="stable").reset_index(drop=True)
+    order = np.lexsort((ref["timestamp"].to_numpy(float), ref["track_id"].astype(str)))
+    df = ref.iloc[order]
+    ids = df["track_id"].astype(str).to_numpy()
+    heading = df["heading_deg"].to_numpy(float).copy()
+    speed = df["speed_mps"].to_numpy(float)
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    still = np.zeros(len(df), bool)
+    for lo, hi in zip(starts, np.r_[starts[1:], len(ids)], strict=True):
+        if (speed[lo:hi] >= LOW_SPEED_MPS).any():
+            heading[lo:hi] = _hold_heading(heading[lo:hi], speed[lo:hi])
+        else:
+            still[lo:hi] = True
+    plane = TangentPlane(radar_lat, radar_lon)
+    en = plane.enu(df["lat"].to_numpy(float), df["lon"].to_numpy(float))
+    sight = np.degrees(np.arctan2(en[:, 0], en[:, 1])) % 360.0  # from the radar
+    car = SIZE_PRIORS["car"]
+    side = 0.5 * (car[0] + car[1])
+    moved = df.assign(heading_deg=np.where(still, sight, heading))
+    for c, default in (("length_m", car[0]), ("width_m", car[1])):
+        v = df[c].to_numpy(float) if c in df.columns else np.full(len(df), default)
+        moved[c] = np.where(still, side, np.where(np.isfinite(v) & (v > 0), v, default))
+    centres = surface_to_centre(moved, radar_lat, radar_lon)
+    out = df.copy()
+    out["lat"], out["lon"] = centres["lat"].to_numpy(), centres["lon"].to_numpy()
+    back = np.empty(len(order), int)
+    back[order] = np.arange(len(order))
+    return out.iloc[back].reset_index(drop=True)
 
 
 def sample_noise_m(
@@ -336,7 +356,7 @@ def for_reference(
         return ref, cfg, None
     prof = reference_profile(site, ref)
     rate = prof.rate_hz if np.isfinite(prof.rate_hz) else 1.0
-    tracks = _surface_to_centre_by_entry(site, resample_reference(ref, rate))
+    tracks = resample_reference(ref, rate)
     sigma = prof.sigma_m
     sparse = not prof.dense
     white = white_noise_m(ref, sigma)
