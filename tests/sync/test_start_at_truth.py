@@ -15,7 +15,7 @@ white noise end 0.87-1.66 m off, without any error 0.24-0.66 m (7 of 8 cameras; 
 1.19 m). There the fit must say so: never ``ok`` unless it is as good as the true
 start, and its error within its own predicted 90 % bound. Likewise against georeferenced
 radars (``radar-reference``: reflections moved to the centres with a car's size), where
-the fits from the truth end 0.44-0.92 m off against 0.26-0.37 m (seed 2, 90 s).
+the fits from the truth end 0.43-0.89 m off against 0.26-0.37 m (seed 2, 90 s).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ CAMERA_PRESETS = [
         marks=pytest.mark.xfail(
             strict=True,
             reason="known shortfall: against the radars cam-west's 90 % error within 60 m "
-            "is 1.68 m, beyond its predicted 1.58 m at 60 m (seed 2, 90 s; statuses degraded)",
+            "is 1.63 m, beyond its predicted 1.58 m at 60 m (seed 2, 90 s; statuses degraded)",
         ),
     )
     if p == "radar-reference"
