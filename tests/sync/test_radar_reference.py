@@ -28,6 +28,7 @@ from roadsync.sync.reference_kind import (
     for_reference,
     resample_reference,
     surface_to_centre,
+    surface_tracks_to_centres,
 )
 
 LAT0, LON0 = 30.0, 120.0
@@ -283,3 +284,26 @@ def test_probes_among_the_references_make_it_sparse_in_any_order(tmp_path: Path)
         _, cfg, prof = for_reference(load_site(_site(tmp_path, entries)), ref, SyncConfig())
         assert prof is not None and prof.kind == "gnss" and cfg.reference_sparse
         assert cfg.reference_common_sigma_m == 0.0
+
+
+def test_the_monitor_moves_a_radar_s_reflections_as_it_reads_them(tmp_path: Path) -> None:
+    from roadsync.io.cameras_json import write_cameras_json
+    from roadsync.monitor.command import Monitor, MonitorConfig
+
+    ref = _tracks(2, 10)
+    ref.to_csv(tmp_path / "radar.csv", index=False)
+    entry = (
+        "  - id: radar\n    tracks: radar.csv\n    kind: radar\n    reports: surface\n"
+        "    lat: 29.9995\n    lon: 120.0\n"
+    )
+    site = _site(tmp_path, entry)
+    cams = write_cameras_json(tmp_path / "cameras.json", "s", {})
+    mon = Monitor(site, cams, tmp_path / "mon", MonitorConfig())
+    while mon.poll():
+        pass
+    got = mon.reference(-np.inf, np.inf).sort_values(["track_id", "timestamp"])
+    want = surface_tracks_to_centres(ref, 29.9995, 120.0).sort_values(["track_id", "timestamp"])
+    assert len(got) == len(ref)
+    np.testing.assert_allclose(got[["lat", "lon"]], want[["lat", "lon"]])
+    as_read = ref.sort_values(["track_id", "timestamp"])
+    assert np.abs(got["lat"].to_numpy() - as_read["lat"].to_numpy()).min() > 1e-6  # moved

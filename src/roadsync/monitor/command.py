@@ -70,6 +70,7 @@ from roadsync.monitor.detect import (
 )
 from roadsync.monitor.resync import COMPONENTS, full_refit, refit, vehicle_residuals
 from roadsync.monitor.window import GrowingTable, SlidingWindow
+from roadsync.sync.reference_kind import surface_tracks_to_centres
 
 __all__ = ["CameraWatch", "MonitorConfig", "camera_test", "run_monitor", "track_matches"]
 
@@ -412,6 +413,7 @@ class Monitor:
             _Stream(GrowingTable(site.path(r.tracks), "reference"), SlidingWindow(cfg.window_s))
             for r in site.reference
         ]
+        self.ref_entries = list(site.reference)
         self.streams: dict[str, _Stream] = {}
         self.watch: dict[str, CameraWatch] = {}
         for entry in site.cameras:
@@ -446,6 +448,10 @@ class Monitor:
                 continue
             df = s.reader.poll(self.cfg.read_bytes)
             if df is not None and len(df):
+                if s in self.refs:  # a radar's reflections, moved to the centres (per part)
+                    r = self.ref_entries[self.refs.index(s)]
+                    if r.reports == "surface" and r.lat is not None and r.lon is not None:
+                        df = surface_tracks_to_centres(df, r.lat, r.lon)
                 if len(self.refs) > 1 and s in self.refs:
                     df = df.assign(track_id=f"{self.refs.index(s)}:" + df["track_id"].astype(str))
                 s.window.push(df)
