@@ -30,6 +30,19 @@ def machine() -> dict[str, Any]:
     }
 
 
+def coverage_p90(fit: dict[str, Any], e: dict[str, Any]) -> tuple[float, int]:
+    """Share (and number) of the errors ``e`` (``truth_eval.localisation_errors``) within
+    the fit's predicted 90 % bound at their distance (NaN, 0 without a bound or errors)."""
+    import numpy as np
+
+    unc = fit.get("uncertainty") or {}
+    if not unc.get("distance_m") or e["n"] == 0:
+        return float("nan"), 0
+    bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
+    inside = e["errors_m"] <= bound
+    return float(np.mean(inside)), int(np.sum(inside))
+
+
 def write_result(name: str, data: dict[str, Any]) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / f"{name}.json"

@@ -18,9 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from _common import write_result
+from _common import coverage_p90, write_result
 from roadsync.demo import _pairs
 from roadsync.io.site import load_site
 from roadsync.sim import simulate_to
@@ -85,17 +83,8 @@ def run_scene(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, Any
                 cam["per_box_rmse_m"] = box["rmse_m"]
                 cam["oracle_per_box_rmse_m"] = box_orc["rmse_m"]
                 cam["per_box_ratio_to_oracle"] = box["rmse_m"] / box_orc["rmse_m"]
-                cam["coverage_p90"] = _coverage(o.fit, e)
+                cam["coverage_p90"] = coverage_p90(o.fit, e)[0]
     return row
-
-
-def _coverage(fit: dict[str, Any], e: dict[str, Any]) -> float:
-    """Share of actual errors within the predicted 90 % bound at their distance."""
-    unc = fit.get("uncertainty") or {}
-    if not unc.get("distance_m") or e["n"] == 0:
-        return float("nan")
-    bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
-    return float(np.mean(e["errors_m"] <= bound))
 
 
 def main() -> None:

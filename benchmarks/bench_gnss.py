@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from _common import write_result
+from _common import coverage_p90, write_result
 from roadsync.demo import _pairs
 from roadsync.io.site import load_site
 from roadsync.sim import simulate, write_site
@@ -56,16 +56,6 @@ GRID: list[dict[str, float]] = [
     {"sigma_m": 3.0},
 ]
 MAX_DIST_M = 60.0
-
-
-def _coverage(fit: dict[str, Any], e: dict[str, Any]) -> tuple[float, int]:
-    """Share (and number) of the errors within the predicted 90 % bound at their
-    distance (bench_accuracy.py's measure)."""
-    unc = fit.get("uncertainty") or {}
-    if not unc.get("distance_m") or e["n"] == 0:
-        return float("nan"), 0
-    bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
-    return float(np.mean(e["errors_m"] <= bound)), int(np.sum(e["errors_m"] <= bound))
 
 
 def run(setting: dict[str, Any], seed: int, work: Path) -> dict[str, Any]:
@@ -110,7 +100,7 @@ def run(setting: dict[str, Any], seed: int, work: Path) -> dict[str, Any]:
             cam["smoother_error"] = f"{type(exc).__name__}: {exc}"
             e = localisation_errors(truth, o.camera, max_dist_m=MAX_DIST_M, smooth=False)
         unc = o.fit["uncertainty"]
-        cover, inside = _coverage(o.fit, e)
+        cover, inside = coverage_p90(o.fit, e)
         assoc = association_precision(truth, cid, _pairs(o.diagnostics))
         cam.update(
             rmse_m=e["rmse_m"],

@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from _common import write_result
+from _common import coverage_p90, write_result
 from roadsync.demo import _pairs
 from roadsync.io.site import load_site
 from roadsync.sim import simulate_to
@@ -78,15 +78,6 @@ def scene(variant: str, seed: int, work: Path) -> Path:
     return out
 
 
-def _coverage(fit: dict[str, Any], e: dict[str, Any]) -> float:
-    """Share of the errors within the predicted 90 % bound at their distance."""
-    unc = fit.get("uncertainty") or {}
-    if not unc.get("distance_m") or e["n"] == 0:
-        return float("nan")
-    bound = np.interp(e["distance_m"], unc["distance_m"], unc["p90_m"])
-    return float(np.mean(e["errors_m"] <= bound))
-
-
 def run(variant: str, seed: int, work: Path) -> dict[str, Any]:
     site_file = scene(variant, seed, work)
     truth = Truth(site_file.parent)
@@ -109,7 +100,7 @@ def run(variant: str, seed: int, work: Path) -> dict[str, Any]:
         cam.update(
             rmse_m=e["rmse_m"],
             n_eval=e["n"],
-            coverage_p90=_coverage(o.fit, e),
+            coverage_p90=coverage_p90(o.fit, e)[0],
             matched_vehicles=o.fit.get("matched_tracks"),
             association_correct=assoc["correct"],
             association_pairs=assoc["pairs"],

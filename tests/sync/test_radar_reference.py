@@ -24,6 +24,7 @@ from roadsync.sim.truth_eval import Truth, association_precision, localisation_e
 from roadsync.sync import SyncConfig
 from roadsync.sync.pipeline import load_reference, sync_camera
 from roadsync.sync.reference_kind import (
+    GRID_S,
     SURFACE_SCATTER_M,
     for_reference,
     resample_reference,
@@ -81,6 +82,9 @@ def test_a_radar_reports_all_the_traffic_it_sees(tmp_path: Path) -> None:
 def test_resampling_keeps_every_track_apart() -> None:
     ref = _tracks()
     both = resample_reference(ref, 20.0)
+    # onto the 0.1 s grid (the 20 Hz fixes, offset by 13 ms a track, are not on it)
+    assert np.allclose(both["timestamp"] / GRID_S, np.round(both["timestamp"] / GRID_S))
+    assert len(both) < 0.6 * len(ref)
     for tid, g in ref.groupby("track_id"):
         alone = resample_reference(g.reset_index(drop=True), 20.0)
         mine = both[both["track_id"] == tid].reset_index(drop=True)

@@ -175,6 +175,14 @@ def white_noise_m(ref: pd.DataFrame, sigma_m: float) -> float:
     return float(min(sigma_m, np.sqrt(np.mean(mad**2)) / math.sqrt(6.0)))
 
 
+def _track_runs(ids: NDArray) -> list[tuple[int, int]]:
+    """(first, past-last) row of each track in ``ids`` sorted by track."""
+    if len(ids) == 0:
+        return []
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    return list(zip(starts.tolist(), [*starts[1:].tolist(), len(ids)], strict=True))
+
+
 def _hold_heading(heading: NDArray, speed: NDArray) -> NDArray:
     """Headings of fixes below LOW_SPEED_MPS replaced by the nearest fix's at speed."""
     fast = speed >= LOW_SPEED_MPS
@@ -210,10 +218,8 @@ def resample_reference(ref: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
     cols = {c: srt[c].to_numpy(float) for c in numeric}
     texts = {c: srt[c].to_numpy() for c in text}
     hold = "heading_deg" in srt.columns and "speed_mps" in srt.columns
-    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if len(ids) else np.zeros(0, int)
-    ends = np.r_[starts[1:], len(ids)] if len(ids) else np.zeros(0, int)
     parts: dict[str, list[NDArray]] = {c: [] for c in ref.columns}
-    for lo, hi in zip(starts, ends, strict=True):
+    for lo, hi in _track_runs(ids):
         t = times[lo:hi]
         if len(t) < 2:  # a single fix, as it is
             parts["timestamp"].append(t)
@@ -301,9 +307,8 @@ def surface_tracks_to_centres(
     ids = df["track_id"].astype(str).to_numpy()
     heading = df["heading_deg"].to_numpy(float).copy()
     speed = df["speed_mps"].to_numpy(float)
-    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
     still = np.zeros(len(df), bool)
-    for lo, hi in zip(starts, np.r_[starts[1:], len(ids)], strict=True):
+    for lo, hi in _track_runs(ids):
         if (speed[lo:hi] >= LOW_SPEED_MPS).any():
             heading[lo:hi] = _hold_heading(heading[lo:hi], speed[lo:hi])
         else:
@@ -314,9 +319,9 @@ def surface_tracks_to_centres(
     car = SIZE_PRIORS["car"]
     side = 0.5 * (car[0] + car[1])
     moved = df.assign(heading_deg=np.where(still, sight, heading))
-    for c, default in (("length_m", car[0]), ("width_m", car[1])):
-        v = df[c].to_numpy(float) if c in df.columns else np.full(len(df), default)
-        moved[c] = np.where(still, side, np.where(np.isfinite(v) & (v > 0), v, default))
+    for c in ("length_m", "width_m"):  # surface_to_centre takes a car's where not given
+        v = df[c].to_numpy(float) if c in df.columns else np.full(len(df), np.nan)
+        moved[c] = np.where(still, side, v)
     centres = surface_to_centre(moved, radar_lat, radar_lon)
     out = df.copy()
     out["lat"], out["lon"] = centres["lat"].to_numpy(), centres["lon"].to_numpy()
