@@ -98,6 +98,10 @@ class SyncConfig:
     fit_max_per_track: int = 24
     search_step_s: float = 2.0
     search_max_per_track: int = 8
+    # estimates (traffic, geometric) first centre the coarse search's grid as site
+    # values do; what that search finds is kept only if its solve is clearly good, else
+    # the whole grid is searched (False: estimates are starts and priors only)
+    narrow_search: bool = True
     # --- staged association: tracks seen this long with a reference first, the rest
     # (fragments, short tracks) only once the camera is fitted
     first_stage_overlap_s: float = 3.0

@@ -96,7 +96,7 @@ from roadsync.sync.sampling import (
     standing_tracks,
     track_durations,
 )
-from roadsync.sync.search import coarse_search, search_rows
+from roadsync.sync.search import coarse_search, estimate_narrowing, search_rows
 
 __all__ = [
     "RoadPlane",
@@ -878,6 +878,19 @@ def _outlier_tracks(fit: LsqFit, data: BoxData, cfg: SyncConfig) -> set[str]:
     return bad
 
 
+def _enough(out: _Solved, cfg: SyncConfig) -> bool:
+    """The solve kept enough vehicles: the fewest a fit needs, and a fair part of those
+    its first round matched."""
+    n_tracks = matched_vehicles(out.data, out.pairs, cfg)
+    return n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * out.first_pairs)
+
+
+def _clearly_good(out: _Solved, cfg: SyncConfig) -> bool:
+    """A solve that stops the search for more: enough vehicles and robust residuals
+    within ``good_robust_sigma`` of the expected noise."""
+    return robust_sigma(out.fit) <= cfg.good_robust_sigma and _enough(out, cfg)
+
+
 def _solve_from(
     ctx: _Context, starts: list[PinholeCamera], site_index: int | None = None
 ) -> tuple[_Solved, int]:
@@ -906,8 +919,7 @@ def _solve_from(
             errors.append(str(exc))
             continue
         robust = robust_sigma(out.fit)
-        n_tracks = matched_vehicles(out.data, out.pairs, cfg)
-        enough = n_tracks >= max(cfg.min_matched_tracks, cfg.min_kept_fraction * out.first_pairs)
+        enough = _enough(out, cfg)
         key: tuple[float, ...] = (out.consensus if enough else out.consensus - 1e9, -robust)
         # a reference of a few vehicles: a start that fits them well may still be wrong
         # (its neighbours unreported); every start is solved, the most explaining kept:
@@ -991,24 +1003,69 @@ def sync_camera_roadsync(
     )
     slots = _bucket_slots(ref_local)
     grid = _bucket_grid(ref_local, slots)
-    starts, search_summary = coarse_search(
-        entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m, grid=grid
-    )
     dist = ref_local["distance_m"].to_numpy(float)
-    space = _space(entry, cfg, starts[0].heading_deg, sv, heading_src == "site", plane)
-    ctx = _Context(
-        entry,
-        cfg,
-        ref_local,
-        grid,
-        assoc_rows,
-        sample_in_time(cam, cfg.fit_step_s, t_min=t0, t_max=t1),  # capped once matched
-        float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
-        space,
-        replace(space, free=(*space.free[:5], *(False,) * (len(space.free) - 5))),
-        slots=slots,
+    fit_rows = sample_in_time(cam, cfg.fit_step_s, t_min=t0, t_max=t1)  # capped once matched
+
+    def context(start_heading_deg: float) -> _Context:
+        space = _space(entry, cfg, start_heading_deg, sv, heading_src == "site", plane)
+        return _Context(
+            entry,
+            cfg,
+            ref_local,
+            grid,
+            assoc_rows,
+            fit_rows,
+            float(np.quantile(dist, 0.99)) if len(dist) else 0.0,
+            space,
+            replace(space, free=(*space.free[:5], *(False,) * (len(space.free) - 5))),
+            slots=slots,
+        )
+
+    # estimates precise enough (traffic, an image's geometry) first narrow the search as
+    # site values would; what it finds is kept only when its solve is clearly good (the
+    # rule that ends the search over starts), else the whole grid is searched as from
+    # nothing: an estimate that is wrong with a small sigma costs the narrow search and
+    # one solve, never the result
+    narrow = (
+        estimate_narrowing(sv) if cfg.narrow_search and not cfg.reference_sparse else frozenset()
     )
-    solved, tried = _solve_from(ctx, starts, search_summary.get("site_start"))
+    narrowed: dict[str, Any] | None = None
+    solved = None
+    if narrow:
+        starts, search_summary = coarse_search(
+            entry,
+            search,
+            ref_local,
+            sv,
+            heading,
+            cfg,
+            tau_m=cfg.search_tau_m,
+            grid=grid,
+            narrow=narrow,
+        )
+        ctx = context(starts[0].heading_deg)
+        try:
+            first, _ = _solve_from(ctx, starts[:1])
+        except CameraFitError:
+            first = None
+        accepted = first is not None and _clearly_good(first, cfg)
+        narrowed = {
+            "by": sorted(narrow),
+            "evaluated": search_summary["evaluated"],
+            "accepted": accepted,
+        }
+        if accepted:
+            solved, tried = first, 1
+    if solved is None:
+        starts, search_summary = coarse_search(
+            entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m, grid=grid
+        )
+        ctx = context(starts[0].heading_deg)
+        solved, tried = _solve_from(ctx, starts, search_summary.get("site_start"))
+    if narrowed is not None:
+        search_summary["narrowed"] = narrowed
+        if not narrowed["accepted"]:  # every grid point scored, both searches
+            search_summary["evaluated"] += narrowed["evaluated"]
     fit, pairs, data = solved.fit, solved.pairs, solved.data
     if cfg.reference_bias_sigma_m > 0:  # a reference whose error is common to a pass
         # the calibration's uncertainty with the reference's slow bias (pieces of each

@@ -30,7 +30,7 @@ from roadsync.sync.common import StartValues, camera_from
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.sampling import track_motion
 
-__all__ = ["coarse_search", "search_rows"]
+__all__ = ["coarse_search", "estimate_narrowing", "search_rows"]
 
 
 def search_rows(rows: pd.DataFrame, image_height: int, min_move: float = 0.5) -> pd.DataFrame:
@@ -180,6 +180,11 @@ class _Scorer:
         return self.tau + self._box_mean(d)
 
 
+# how far the grid reaches around a given value (``coarse_search``'s grids): pitch
+# +-3 degrees, vfov +-15 %, height +-1 m
+NARROW_REACH = {"pitch_deg": 3.0, "vfov_pct": 15.0, "height_m": 1.0}
+
+
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
     return unknown if centre is None else [centre + k for k in known]
 
@@ -194,11 +199,14 @@ def coarse_search(
     tau_m: float = 8.0,
     n_candidates: int = 3,
     grid: tuple | None = None,
+    narrow: frozenset[str] = frozenset(),
 ) -> tuple[list[PinholeCamera], dict[str, Any]]:
     """Start cameras on a coarse grid around what is known, best first: the best grid
     point, then the best ones that differ clearly from those already taken, then the
     site file's values as they are. ``grid``: ``association._bucket_grid(ref_local)``,
-    when the caller keeps it."""
+    when the caller keeps it. ``narrow``: start values of ``sv`` that are estimates
+    (``estimate_narrowing``) and centre the grid as a site value would; the caller
+    verifies what such a search finds (see ``sync_camera_roadsync``)."""
     sc = _Scorer(
         entry,
         rows,
@@ -210,12 +218,13 @@ def coarse_search(
         sparse=cfg.reference_sparse,
     )
     src = sv.source
-    # the grid narrows around what the site file (or a lab calibration) says; an
-    # estimate (traffic, geometric, network) is a start of its own and the fit's prior,
-    # never a narrower search: measured on the default scene, seed 1, without initial:
-    # values, traffic estimates 30 degrees off in vfov narrowed the grid of two cameras
-    # into a wrong basin (14 and 19 m, degraded, against 0.21-0.23 m from nothing)
-    given = {n for n, v in src.items() if v in ("site", "intrinsics")}
+    # the grid narrows around what the site file (or a lab calibration) says, and
+    # around the estimates in ``narrow`` when the caller asks; such a search alone is
+    # not trusted: on the default scene, seed 1, without initial: values, traffic
+    # estimates 30 degrees off in vfov narrowed the grid of two cameras into a wrong
+    # basin (14 and 19 m, degraded, against 0.21-0.23 m from nothing), so the caller
+    # keeps it only when its solve is clearly good (there: both rejected)
+    given = {n for n, v in src.items() if v in ("site", "intrinsics")} | set(narrow)
     pitch_c = sv.pitch_deg if "pitch_deg" in given else None
     vfov_c = sv.vfov_deg if "vfov_deg" in given else None
     vfov_known = src.get("vfov_deg") == "intrinsics"
@@ -223,19 +232,22 @@ def coarse_search(
     # angular steps follow the field of view (a twelfth of it): 1 degree is 25 px with a
     # 40-degree lens, 140 px with an 8-degree one, 270 px with a 4-degree one
     step = float(np.clip((vfov_c or cfg.default_vfov_deg) / 12.0, 0.2, 1.5))
-    span = np.arange(-3.0, 3.0 + 1e-9, step)
+    reach_p = NARROW_REACH["pitch_deg"]
+    span = np.arange(-reach_p, reach_p + 1e-9, step)
     headings = _grid(heading_deg, [-8, -4, 0, 4, 8], list(np.arange(0.0, 360.0, 6.0)))
     pitches = _grid(pitch_c, list(span), list(np.arange(3.0, 45.0, 3.0)))
+    reach_v = NARROW_REACH["vfov_pct"] / 100.0
     vfovs = [
         v
         for v in _grid(
             vfov_c,
-            [0.0] if vfov_known else [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
+            [0.0] if vfov_known else [-reach_v * (vfov_c or 0), 0, reach_v * (vfov_c or 0)],
             [6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 55.0, 75.0],
         )
         if v > 1
     ]
-    heights = _grid(height_c, [-1, 0, 1], [5.0, 7.0, 9.0, 12.0, 16.0])
+    reach_h = NARROW_REACH["height_m"]
+    heights = _grid(height_c, [-reach_h, 0, reach_h], [5.0, 7.0, 9.0, 12.0, 16.0])
     roll = sv.roll_deg
     v0 = vfov_c or cfg.default_vfov_deg
     h0 = height_c or cfg.default_height_m
@@ -304,6 +316,19 @@ def coarse_search(
         "site_start": site_start,  # which start holds the site's own values
     }
     return starts, summary
+
+
+def estimate_narrowing(sv: StartValues) -> frozenset[str]:
+    """The start values (pitch, vfov, height) that are estimates fused from sources with
+    a sigma (traffic, geometric; ``sv.priors``) and so centre the coarse search's grid
+    as a site value would. Their sigmas do not choose: measured on the default and
+    real-tracker scenes (seeds 0-1, no ``initial:``), narrowing where two sigmas fit
+    the grid's reach narrowed 2 of 16 cameras (6,355 evaluations against 6,520 from
+    nothing), one sigma 9 (5,524), every estimate 13 (3,038), all with the fits from
+    nothing: traffic estimates 2-5 sigmas off are common, and what the narrowed search
+    finds is verified by its solve instead. The network's values, without a sigma,
+    never narrow."""
+    return frozenset(n for n in ("pitch_deg", "vfov_deg", "height_m") if n in sv.priors)
 
 
 def _distinct(

@@ -1,0 +1,124 @@
+"""Estimates (traffic, geometric) narrow the coarse search, verified by its solve: right
+ones save search evaluations and end where the whole search ends; wrong ones with small
+sigmas are caught and the camera is searched as from nothing."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from roadsync.io.site import CameraEntry, load_site
+from roadsync.sync import SyncConfig
+from roadsync.sync.common import StartEstimate, start_values
+from roadsync.sync.pipeline import load_reference, sync_camera
+from roadsync.sync.search import estimate_narrowing
+
+CFG = SyncConfig()
+CAMERA = "cam-north"
+
+
+def _entry(**initial: float) -> CameraEntry:
+    return CameraEntry(
+        id="c", lat=0.0, lon=0.0, width=1920, height=1080, tracks="c.csv", initial=initial
+    )
+
+
+def test_only_estimates_with_a_sigma_narrow() -> None:
+    est = StartEstimate(
+        "traffic",
+        {"pitch_deg": 14.0, "roll_deg": 0.5, "vfov_deg": 44.0, "height_m": 7.0},
+        {"pitch_deg": 9.0, "roll_deg": 0.6, "vfov_deg": 30.0, "height_m": 0.8},
+    )
+    assert estimate_narrowing(start_values(_entry(), CFG, None, [est])) == {
+        "pitch_deg",
+        "vfov_deg",
+        "height_m",
+    }
+    # a site value is already the grid's centre; the network has no sigma; defaults
+    site = start_values(_entry(pitch_deg=10.0), CFG, {"vfov_deg": 50.0}, [])
+    assert estimate_narrowing(site) == frozenset()
+    no_sigma = StartEstimate("traffic", {"pitch_deg": 14.0}, {})
+    assert estimate_narrowing(start_values(_entry(), CFG, None, [no_sigma])) == frozenset()
+
+
+@pytest.fixture(scope="module")
+def bare_site(demo_run: dict[str, Any], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The demo scene's cam-north without its ``initial:`` values."""
+    src = Path(demo_run["site_file"])
+    site = yaml.safe_load(src.read_text())
+    cam = next(c for c in site["cameras"] if c["id"] == CAMERA)
+    cam.pop("initial")
+    cam["tracks"] = str(src.parent / cam["tracks"])
+    site["cameras"] = [cam]
+    site["reference"][0]["tracks"] = str(src.parent / site["reference"][0]["tracks"])
+    out = tmp_path_factory.mktemp("bare") / "site.yaml"
+    out.write_text(yaml.safe_dump(site))
+    return out
+
+
+def _truth(demo_run: dict[str, Any]) -> dict[str, float]:
+    truth = Path(demo_run["site_file"]).parent / "truth" / "truth.json"
+    return json.loads(truth.read_text())["cameras"][CAMERA]
+
+
+def _sync(site_file: Path, est: StartEstimate, narrow: bool) -> Any:
+    site = load_site(site_file)
+    cfg = SyncConfig(start_sources=(), narrow_search=narrow)
+    return sync_camera(site, site.cameras[0], load_reference(site), cfg, geometric=est)
+
+
+def _pose(out: Any) -> tuple[float, ...]:
+    c = out.camera
+    return (c.focal_px, c.pitch_deg, c.roll_deg, c.heading_deg, c.height_m, c.lat, c.lon, c.cx)
+
+
+def test_right_estimates_save_evaluations_and_end_where_the_whole_search_ends(
+    demo_run: dict[str, Any], bare_site: Path
+) -> None:
+    t = _truth(demo_run)
+    est = StartEstimate(
+        "geometric",
+        {"pitch_deg": t["pitch_deg"] + 1.0, "vfov_deg": t["vfov_deg"] * 1.05},
+        {"pitch_deg": 1.5, "vfov_deg": 3.0},
+    )
+    narrowed = _sync(bare_site, est, narrow=True)
+    whole = _sync(bare_site, est, narrow=False)
+    search = narrowed.fit["search"]
+    assert search["narrowed"]["accepted"] and search["narrowed"]["by"] == ["pitch_deg", "vfov_deg"]
+    assert "narrowed" not in whole.fit["search"]
+    assert search["evaluated"] < 0.7 * whole.fit["search"]["evaluated"]
+    assert narrowed.status == whole.status == "ok"
+    # the same camera within a small part of its own uncertainty
+    sd = narrowed.fit["sigma"]
+    assert abs(narrowed.camera.pitch_deg - whole.camera.pitch_deg) < 0.3 * sd["pitch_deg"]
+    assert abs(narrowed.camera.height_m - whole.camera.height_m) < 0.3 * sd["height_m"]
+    assert abs(narrowed.camera.pitch_deg - t["pitch_deg"]) < 0.5
+
+
+def test_wrong_estimates_with_small_sigmas_fall_back_to_the_whole_search(
+    demo_run: dict[str, Any], bare_site: Path
+) -> None:
+    t = _truth(demo_run)
+    # far off (a lens or a tilted road the estimator does not model), and sure of it:
+    # the narrowed grid cannot reach the truth
+    est = StartEstimate(
+        "geometric",
+        {"pitch_deg": t["pitch_deg"] + 9.0, "vfov_deg": t["vfov_deg"] * 1.6, "height_m": 4.0},
+        {"pitch_deg": 6.0, "vfov_deg": 20.0, "height_m": 3.0},
+    )
+    narrowed = _sync(bare_site, est, narrow=True)
+    whole = _sync(bare_site, est, narrow=False)
+    info = narrowed.fit["search"]["narrowed"]
+    assert not info["accepted"]
+    # the fallback is the search from nothing: the same camera, value for value, and
+    # both searches counted
+    assert _pose(narrowed) == _pose(whole)
+    assert (
+        narrowed.fit["search"]["evaluated"] == whole.fit["search"]["evaluated"] + info["evaluated"]
+    )
+    assert narrowed.status == "ok"
+    assert abs(narrowed.camera.pitch_deg - t["pitch_deg"]) < 0.5
