@@ -7,7 +7,9 @@
 2. roadsync's sync of the default and real-tracker presets with the ``initial:`` block
    removed, fitted on the first ``--fit-s`` seconds: from nothing (defaults, Algorithm
    1 and the coarse search: ``start_sources=()``) and from the traffic start
-   (``start_sources=("traffic",)``). Per camera: RMSE of the later detections against
+   (``start_sources=("traffic",)``), which first searches around the estimates and keeps
+   that only when its solve is clearly good, and from the traffic start with the whole
+   grid searched (``narrow_search=False``). Per camera: RMSE of the later detections against
    truth within 60 m, the coarse search's evaluations, the starts solved, the final
    least squares' evaluations and seconds.
 
@@ -86,8 +88,12 @@ def sync_compare(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, 
     fit_dir = truncate_site(full.parent, work / f"{preset}-{seed}-fit", fit_s)
     bare = without_initial(Path(fit_dir))
     row: dict[str, Any] = {"cameras": {}}
-    for name, sources in (("nothing", ()), ("traffic", ("traffic",))):
-        cfg = SyncConfig(start_sources=sources)
+    for name, sources, narrow in (
+        ("nothing", (), True),
+        ("traffic", ("traffic",), True),
+        ("traffic_whole_search", ("traffic",), False),
+    ):
+        cfg = SyncConfig(start_sources=sources, narrow_search=narrow)
         t0 = time.perf_counter()
         res = sync_site(load_site(bare), cfg, jobs=2)
         row[f"{name}_seconds"] = time.perf_counter() - t0
@@ -98,6 +104,7 @@ def sync_compare(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, 
             r: dict[str, Any] = {
                 "status": o.status,
                 "search_evaluated": search.get("evaluated"),
+                "narrowed": search.get("narrowed"),
                 "starts_tried": search.get("starts_tried"),
                 "nfev": f.get("nfev"),
                 "seconds": f.get("seconds"),
@@ -123,6 +130,30 @@ def sync_compare(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, 
     return row
 
 
+def summary(sync: dict[str, Any]) -> dict[str, Any]:
+    """Per mode over every camera: search evaluations, cameras narrowed and kept, the
+    largest RMSE difference from the fit from nothing, the sites' seconds."""
+    out: dict[str, Any] = {}
+    for mode in ("nothing", "traffic", "traffic_whole_search"):
+        cams = [c[mode] for site in sync.values() for c in site["cameras"].values()]
+        base = [c["nothing"] for site in sync.values() for c in site["cameras"].values()]
+        diffs = [
+            abs(c["rmse_m"] - b["rmse_m"])
+            for c, b in zip(cams, base, strict=True)
+            if c.get("rmse_m") is not None and b.get("rmse_m") is not None
+        ]
+        out[mode] = {
+            "cameras": len(cams),
+            "ok": sum(c["status"] == "ok" for c in cams),
+            "search_evaluated": sum(c["search_evaluated"] or 0 for c in cams),
+            "narrowed": sum(c.get("narrowed") is not None for c in cams),
+            "narrowed_kept": sum(bool((c.get("narrowed") or {}).get("accepted")) for c in cams),
+            "max_rmse_diff_from_nothing_m": max(diffs) if diffs else None,
+            "sites_seconds": sum(site[f"{mode}_seconds"] for site in sync.values()),
+        }
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--fit-s", type=float, default=90.0)
@@ -143,6 +174,8 @@ def main() -> None:
                 rows["estimates"][f"{preset}/{seed}"] = estimate_errors(site_file, cams)
             for preset in ("default", "real-tracker"):
                 rows["sync"][f"{preset}/{seed}"] = sync_compare(preset, seed, args.fit_s, work)
+    rows["summary"] = summary(rows["sync"])
+    print(json.dumps(rows["summary"], indent=1))
     print(f"wrote {write_result('traffic_start', rows)}")
 
 
