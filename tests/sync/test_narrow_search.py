@@ -15,6 +15,7 @@ from roadsync.io.site import CameraEntry, load_site
 from roadsync.sync import SyncConfig
 from roadsync.sync.common import StartEstimate, start_values
 from roadsync.sync.pipeline import load_reference, sync_camera
+from roadsync.sync.roadsync_method import search_narrowing
 from roadsync.sync.search import estimate_narrowing
 
 CFG = SyncConfig()
@@ -43,6 +44,12 @@ def test_only_estimates_with_a_sigma_narrow() -> None:
     assert estimate_narrowing(site) == frozenset()
     no_sigma = StartEstimate("traffic", {"pitch_deg": 14.0}, {})
     assert estimate_narrowing(start_values(_entry(), CFG, None, [no_sigma])) == frozenset()
+    # against a LiDAR only, and only when asked
+    sv = start_values(_entry(), CFG, None, [est])
+    assert search_narrowing(sv, CFG) == {"pitch_deg", "vfov_deg", "height_m"}
+    assert search_narrowing(sv, SyncConfig(narrow_search=False)) == frozenset()
+    assert search_narrowing(sv, SyncConfig(reference_kind="radar")) == frozenset()
+    assert search_narrowing(sv, SyncConfig(reference_sparse=True)) == frozenset()
 
 
 @pytest.fixture(scope="module")
@@ -120,5 +127,8 @@ def test_wrong_estimates_with_small_sigmas_fall_back_to_the_whole_search(
     assert (
         narrowed.fit["search"]["evaluated"] == whole.fit["search"]["evaluated"] + info["evaluated"]
     )
+    assert "kept_after_whole_search" not in info and info["robust_sigma"] > CFG.good_robust_sigma
+    tried = narrowed.fit["search"]["starts_tried"]
+    assert tried == whole.fit["search"]["starts_tried"] + info["starts_tried"]
     assert narrowed.status == "ok"
     assert abs(narrowed.camera.pitch_deg - t["pitch_deg"]) < 0.5

@@ -891,6 +891,22 @@ def _clearly_good(out: _Solved, cfg: SyncConfig) -> bool:
     return robust_sigma(out.fit) <= cfg.good_robust_sigma and _enough(out, cfg)
 
 
+def _solve_key(out: _Solved, cfg: SyncConfig) -> tuple[float, ...]:
+    """How solves of one camera from different starts rank (larger is better): the most
+    traffic explained by one with enough vehicles, then the smaller robust residuals.
+    A reference of a few vehicles: a start that fits them well may still be wrong (its
+    neighbours unreported), so a solution inside the site's bounds first (a clock offset
+    at its bound is the follower of each probe matched in its place)."""
+    enough = _enough(out, cfg)
+    key: tuple[float, ...] = (
+        out.consensus if enough else out.consensus - 1e9,
+        -robust_sigma(out.fit),
+    )
+    if cfg.reference_sparse:
+        key = (float(enough), -float(parameters_at_bounds(out.fit)), *key)
+    return key
+
+
 def _solve_from(
     ctx: _Context, starts: list[PinholeCamera], site_index: int | None = None
 ) -> tuple[_Solved, int]:
@@ -918,19 +934,10 @@ def _solve_from(
         except CameraFitError as exc:
             errors.append(str(exc))
             continue
-        robust = robust_sigma(out.fit)
-        enough = _enough(out, cfg)
-        key: tuple[float, ...] = (out.consensus if enough else out.consensus - 1e9, -robust)
-        # a reference of a few vehicles: a start that fits them well may still be wrong
-        # (its neighbours unreported); every start is solved, the most explaining kept:
-        # a solution inside the site's bounds first (a clock offset at its bound is the
-        # follower of each probe matched in its place)
-        sparse = cfg.reference_sparse
-        if sparse:
-            key = (float(enough), -float(parameters_at_bounds(out.fit)), *key)
+        key = _solve_key(out, cfg)
         if best is None or key > best[0]:
             best = (key, out)
-        if robust <= cfg.good_robust_sigma and enough and not sparse:
+        if _clearly_good(out, cfg) and not cfg.reference_sparse:
             if site_score is None or site_index in tried or best[1].consensus >= site_score:
                 break
             assert site_index is not None  # site_score is set only with it
@@ -964,6 +971,16 @@ def objective(
     rho = _split_loss(loss, len(z))(z)[0]
     x = np.clip(space.pack(cam, offset, bias), *space.bounds())
     return float(0.5 * (f_scale**2 * np.sum(rho) + np.sum(space.prior_residuals(x) ** 2)))
+
+
+def search_narrowing(sv: StartValues, cfg: SyncConfig) -> frozenset[str]:
+    """The estimates that first narrow the coarse search (``estimate_narrowing``): with
+    ``cfg.narrow_search``, against a LiDAR only (measured there; a noisy or sparse
+    reference loosens what "clearly good" can tell, so there the whole grid is always
+    searched)."""
+    if not cfg.narrow_search or cfg.reference_kind != "lidar" or cfg.reference_sparse:
+        return frozenset()
+    return estimate_narrowing(sv)
 
 
 def sync_camera_roadsync(
@@ -1026,11 +1043,9 @@ def sync_camera_roadsync(
     # rule that ends the search over starts), else the whole grid is searched as from
     # nothing: an estimate that is wrong with a small sigma costs the narrow search and
     # one solve, never the result
-    narrow = (
-        estimate_narrowing(sv) if cfg.narrow_search and not cfg.reference_sparse else frozenset()
-    )
+    narrow = search_narrowing(sv, cfg)
     narrowed: dict[str, Any] | None = None
-    solved = None
+    solved, first, tried = None, None, 0
     if narrow:
         starts, search_summary = coarse_search(
             entry,
@@ -1043,29 +1058,52 @@ def sync_camera_roadsync(
             grid=grid,
             narrow=narrow,
         )
-        ctx = context(starts[0].heading_deg)
+        # the best grid point, and the start values as they are when they explain more
+        # traffic (the rule of _solve_from: a good start is never left for a worse one)
+        site_start = search_summary.get("site_start") or 0
+        narrow_ctx = context(starts[0].heading_deg)
         try:
-            first, _ = _solve_from(ctx, starts[:1])
+            first, tried = _solve_from(narrow_ctx, starts[: 1 + site_start], site_start)
         except CameraFitError:
             first = None
         accepted = first is not None and _clearly_good(first, cfg)
         narrowed = {
             "by": sorted(narrow),
             "evaluated": search_summary["evaluated"],
+            "starts_tried": tried,
             "accepted": accepted,
+            **(
+                {"robust_sigma": robust_sigma(first.fit), "consensus": first.consensus}
+                if first is not None
+                else {}
+            ),
         }
         if accepted:
-            solved, tried = first, 1
+            solved, ctx = first, narrow_ctx
     if solved is None:
         starts, search_summary = coarse_search(
             entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m, grid=grid
         )
         ctx = context(starts[0].heading_deg)
-        solved, tried = _solve_from(ctx, starts, search_summary.get("site_start"))
+        try:
+            solved, tried_whole = _solve_from(ctx, starts, search_summary.get("site_start"))
+        except CameraFitError:
+            if first is None:
+                raise
+            solved, tried_whole = None, len(starts)
+        tried += tried_whole
+        # the narrowed search's solve stays a candidate: kept where it ranks above
+        if first is not None and (
+            solved is None or _solve_key(first, cfg) > _solve_key(solved, cfg)
+        ):
+            solved, ctx = first, narrow_ctx
+            assert narrowed is not None
+            narrowed["kept_after_whole_search"] = True
     if narrowed is not None:
         search_summary["narrowed"] = narrowed
         if not narrowed["accepted"]:  # every grid point scored, both searches
             search_summary["evaluated"] += narrowed["evaluated"]
+    assert solved is not None
     fit, pairs, data = solved.fit, solved.pairs, solved.data
     if cfg.reference_bias_sigma_m > 0:  # a reference whose error is common to a pass
         # the calibration's uncertainty with the reference's slow bias (pieces of each
