@@ -224,3 +224,31 @@ def test_importing_it_does_not_import_torch_or_cv2() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_height_from_box_widths_inverts_the_projection() -> None:
+    """Cars of known size seen by a camera 7 m up: the height whose boxes are as wide
+    as the seen ones is 7 m (no noise: to a millimetre); boxes no height explains are
+    left out, not clipped to the search's range."""
+    from roadsync.calib.traffic import _height_from_sizes
+
+    cam = _camera()
+    heading = 20.0
+    d = np.array([math.sin(math.radians(heading)), math.cos(math.radians(heading))])
+    side = np.array([d[1], -d[0]])
+    centres = np.concatenate([np.outer(np.arange(12.0, 80.0, 4.0), d) + side * o for o in (-3, 3)])
+    b = _boxes(cam, centres, heading)
+    far = np.append(centres[0] + 1e7 * d, 0.0)
+    vp = tuple(cam.project(far[None])[0])
+    uv = np.column_stack([0.5 * (b[:, 0] + b[:, 2]), b[:, 3]])
+    width = b[:, 2] - b[:, 0]
+    size = np.tile(CAR, (len(b), 1))
+    track = np.arange(len(b)) % 5
+    pp = (cam.cx, cam.cy)
+    args = (cam.pitch_deg, cam.roll_deg, cam.fy, pp, (W, H), vp, uv)
+    hgt, per_track = _height_from_sizes(*args, width, size, track)
+    assert hgt == pytest.approx(7.0, abs=1e-3)
+    assert np.allclose(per_track, 7.0, atol=2e-3)
+    # boxes 50 times as wide: a camera 0.14 m up, outside 1.5-80 m: no estimate
+    hgt, per_track = _height_from_sizes(*args, 50.0 * width, size, track)
+    assert math.isnan(hgt) and len(per_track) == 0

@@ -327,12 +327,12 @@ def _box_widths(
         + signs[None, :, 1:2] * size[:, None, 1:2] * across
         + signs[None, :, 2:3] * size[:, None, 2:3] * np.array([0.0, 0.0, 1.0])
     )
-    target = uv
-    centre = cam.ground_from_pixel(uv)
+    target = cam.ground_from_pixel(uv)
+    centre = target
     for _ in range(3):
         px = cam.project(centre[:, None, :] + offs)
         box_uv = np.stack([0.5 * (px[..., 0].min(1) + px[..., 0].max(1)), px[..., 1].max(1)], 1)
-        shift = cam.ground_from_pixel(target) - cam.ground_from_pixel(box_uv)
+        shift = target - cam.ground_from_pixel(box_uv)
         centre = centre + shift
     px = cam.project(centre[:, None, :] + offs)
     return px[..., 0].max(1) - px[..., 0].min(1)
@@ -349,20 +349,33 @@ def _height_from_sizes(
     width_px: FloatArray,
     size: FloatArray,
     track: NDArray,
+    scale_range: tuple[float, float] = (1.5, 80.0),
+    iterations: int = 4,
 ) -> tuple[float, FloatArray]:
     """Camera height (m) at which the priors' boxes are as wide as the detected ones:
-    per box the scale (the camera 1 m up, the vehicles shrunk by the height) by
-    interpolating on a grid, the median per track, the median of the tracks."""
+    per box the scale (the camera 1 m up, the vehicles shrunk by the height) solved by
+    fixed-point steps on width ~ 1 / scale (exact but for the perspective of the
+    vehicle's own depth: converged to 1e-3 in two or three steps), boxes whose scale
+    leaves ``scale_range`` or does not converge dropped; the median per track, the
+    median of the tracks."""
     cam = PinholeCamera(size_wh[0], size_wh[1], focal, 0.0, pitch, roll, 1.0, cx=pp[0], cy=pp[1])
     heading = _road_heading(cam, vp1_px)
-    grid = np.geomspace(1.5, 80.0, 40)
-    pred = np.stack([_box_widths(cam, uv, heading, size / g) for g in grid], axis=1)  # (n, g)
-    est = np.full(len(uv), np.nan)
-    for i in range(len(uv)):  # widths fall with the height: interpolate on the reversed grid
-        p = pred[i]
-        ok = np.isfinite(p)
-        if ok.sum() >= 2 and p[ok][-1] <= width_px[i] <= p[ok][0]:
-            est[i] = float(np.exp(np.interp(width_px[i], p[ok][::-1], np.log(grid[ok][::-1]))))
+    lo, hi = scale_range
+    g = np.full(len(uv), math.sqrt(lo * hi))
+    w = np.full(len(uv), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(iterations):
+            w = _box_widths(cam, uv, heading, size / g[:, None])
+            g = np.clip(g * w / width_px, 0.5 * lo, 2.0 * hi)
+        w = _box_widths(cam, uv, heading, size / g[:, None])
+        ok = (
+            np.isfinite(g)
+            & (g >= lo)
+            & (g <= hi)
+            & (np.abs(w / width_px - 1.0) < 1e-3)
+            & (width_px > 0)
+        )
+    est = np.where(ok, g, np.nan)
     per_track = pd.Series(est).groupby(track).median().dropna()
     return (float(per_track.median()) if len(per_track) else float("nan")), per_track.to_numpy(
         float
