@@ -111,6 +111,20 @@ def sync_compare(preset: str, seed: int, fit_s: float, work: Path) -> dict[str, 
                 "start_source": f.get("start", {}).get("source"),
                 "start_priors": f.get("start", {}).get("priors"),
             }
+            start = f.get("start", {})
+            true_cam = truth.meta["cameras"][cid]
+            # the start values the sync used (estimated on the fitted window) against the
+            # truth, in their own sigmas
+            r["start_errors_sigma"] = {
+                n: (start[n] - true_cam[n]) / start["sigma"][n]
+                for n in ("pitch_deg", "vfov_deg", "height_m")
+                if n in start.get("priors", []) and start.get("sigma", {}).get(n)
+            }
+            r["start_errors"] = {
+                n: start[n] - true_cam[n]
+                for n in ("pitch_deg", "vfov_deg", "height_m")
+                if n in start.get("priors", [])
+            }
             if o.camera is not None:
                 e = localisation_errors(truth, o.camera, t_min=fit_s, max_dist_m=60.0)
                 r["rmse_m"], r["p90_m"] = e["rmse_m"], e["p90_m"]
@@ -142,7 +156,12 @@ def summary(sync: dict[str, Any]) -> dict[str, Any]:
             for c, b in zip(cams, base, strict=True)
             if c.get("rmse_m") is not None and b.get("rmse_m") is not None
         ]
+        z = [abs(v) for c in cams for v in (c.get("start_errors_sigma") or {}).values()]
         out[mode] = {
+            "start_values_within_2_sigma": sum(v <= 2 for v in z),
+            "start_values_beyond_3_sigma": sum(v > 3 for v in z),
+            "start_values_with_a_sigma": len(z),
+            "start_error_sigmas_max": max(z) if z else None,
             "cameras": len(cams),
             "ok": sum(c["status"] == "ok" for c in cams),
             "search_evaluated": sum(c["search_evaluated"] or 0 for c in cams),
