@@ -252,3 +252,44 @@ def test_height_from_box_widths_inverts_the_projection() -> None:
     # boxes 50 times as wide: a camera 0.14 m up, outside 1.5-80 m: no estimate
     hgt, per_track = _height_from_sizes(*args, 50.0 * width, size, track)
     assert math.isnan(hgt) and len(per_track) == 0
+
+
+@pytest.mark.parametrize(("height", "size"), [(7.0, CAR), (2.5, (12.0, 2.5, 3.5))])
+def test_every_box_gives_its_height(height: float, size: tuple[float, float, float]) -> None:
+    """Each box alone (one a track): cars 7 m below the camera, and trucks 16-60 m from a
+    camera 2.5 m up, whose own depth makes the solve converge slowly (four steps left 2-5
+    of these boxes out): every box is kept, each at the camera's height; a box of no
+    width gives none."""
+    from roadsync.calib.traffic import _height_from_sizes
+
+    cam = PinholeCamera(W, H, float(focal_from_vfov(42.0, H)), 35.0, 13.0, 1.5, height)
+    heading = 20.0
+    d = np.array([math.sin(math.radians(heading)), math.cos(math.radians(heading))])
+    side = np.array([d[1], -d[0]])
+    centres = np.concatenate([np.outer(np.arange(16.0, 60.0, 2.0), d) + side * o for o in (-3, 3)])
+    lo, c, z = np.meshgrid((-0.5, 0.5), (-0.5, 0.5), (0.0, 1.0), indexing="ij")
+    across = np.array([d[1], -d[0], 0.0])
+    along = np.array([d[0], d[1], 0.0])
+    offs = (
+        lo.reshape(-1, 1) * size[0] * along
+        + c.reshape(-1, 1) * size[1] * across
+        + z.reshape(-1, 1) * size[2] * np.array([0.0, 0.0, 1.0])
+    )
+    px = cam.project(np.column_stack([centres, np.zeros(len(centres))])[:, None, :] + offs)
+    b = np.column_stack(
+        [px[..., 0].min(1), px[..., 1].min(1), px[..., 0].max(1), px[..., 1].max(1)]
+    )
+    seen = np.isfinite(b).all(1) & (b[:, 0] > 0) & (b[:, 2] < W) & (b[:, 3] < H)
+    b = b[seen]
+    assert len(b) > 20
+    far = np.append(centres[0] + 1e7 * d, 0.0)
+    vp = tuple(cam.project(far[None])[0])
+    uv = np.column_stack([0.5 * (b[:, 0] + b[:, 2]), b[:, 3]])
+    width = b[:, 2] - b[:, 0]
+    width[0] = 0.0  # a degenerate box
+    sizes = np.tile(size, (len(b), 1))
+    args = (cam.pitch_deg, cam.roll_deg, cam.fy, (cam.cx, cam.cy), (W, H), vp, uv, width, sizes)
+    hgt, per_track = _height_from_sizes(*args, np.arange(len(b)))
+    assert len(per_track) == len(b) - 1
+    assert np.allclose(per_track, height, rtol=1e-3)
+    assert hgt == pytest.approx(height, rel=1e-4)

@@ -350,32 +350,43 @@ def _height_from_sizes(
     size: FloatArray,
     track: NDArray,
     scale_range: tuple[float, float] = (1.5, 80.0),
-    iterations: int = 4,
+    max_steps: int = 30,
+    tol: float = 1e-4,
 ) -> tuple[float, FloatArray]:
     """Camera height (m) at which the priors' boxes are as wide as the detected ones:
     per box the scale (the camera 1 m up, the vehicles shrunk by the height) solved by
-    fixed-point steps on width ~ 1 / scale (exact but for the perspective of the
-    vehicle's own depth: converged to 1e-3 in two or three steps), boxes whose scale
-    leaves ``scale_range`` or does not converge dropped; the median per track, the
-    median of the tracks."""
+    fixed-point steps on width ~ 1 / scale, each box until its width matches to ``tol``
+    (far boxes in two or three steps; a near truck's own depth makes it a contraction of
+    about 0.3 a step, a dozen steps), boxes whose scale leaves ``scale_range`` or that do
+    not converge in ``max_steps`` dropped; the median per track, the median of the
+    tracks."""
     cam = PinholeCamera(size_wh[0], size_wh[1], focal, 0.0, pitch, roll, 1.0, cx=pp[0], cy=pp[1])
     heading = _road_heading(cam, vp1_px)
     lo, hi = scale_range
-    g = np.full(len(uv), math.sqrt(lo * hi))
-    w = np.full(len(uv), np.nan)
+    n = len(uv)
+    g = np.full(n, math.sqrt(lo * hi))
+    done = np.zeros(n, bool)
+    active = np.flatnonzero(np.isfinite(width_px) & (width_px > 0))
     with np.errstate(invalid="ignore", divide="ignore"):
-        for _ in range(iterations):
-            w = _box_widths(cam, uv, heading, size / g[:, None])
-            g = np.clip(g * w / width_px, 0.5 * lo, 2.0 * hi)
-        w = _box_widths(cam, uv, heading, size / g[:, None])
-        ok = (
-            np.isfinite(g)
-            & (g >= lo)
-            & (g <= hi)
-            & (np.abs(w / width_px - 1.0) < 1e-3)
-            & (width_px > 0)
-        )
-    est = np.where(ok, g, np.nan)
+        for _ in range(max_steps):
+            if not len(active):
+                break
+            ga = g[active]
+            ratio = (
+                _box_widths(cam, uv[active], heading, size[active] / ga[:, None]) / width_px[active]
+            )
+            conv = np.abs(ratio - 1.0) < tol
+            done[active[conv]] = True
+            g[active] = np.where(conv, ga, np.clip(ga * ratio, 0.5 * lo, 2.0 * hi))
+            # a box whose scale is pinned beyond the range, or whose width is not finite
+            # there, never comes back
+            gone = (
+                ~np.isfinite(ratio)
+                | ((ga <= 0.5 * lo) & (ratio < 1))
+                | ((ga >= 2 * hi) & (ratio > 1))
+            )
+            active = active[~conv & ~gone]
+    est = np.where(done & (g >= lo) & (g <= hi), g, np.nan)
     per_track = pd.Series(est).groupby(track).median().dropna()
     return (float(per_track.median()) if len(per_track) else float("nan")), per_track.to_numpy(
         float
