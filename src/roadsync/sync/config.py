@@ -101,7 +101,9 @@ class SyncConfig:
     search_max_per_track: int = 8
     # estimates (traffic, geometric) first centre the coarse search's grid as site
     # values do; what that search finds is kept only if its solve is clearly good, else
-    # the whole grid is searched (False: estimates are starts and priors only)
+    # the whole grid is searched, and where that is not clearly good either and the
+    # heading is Algorithm 1's, every heading (False: estimates are starts and priors
+    # only, Algorithm 1's heading is trusted; against a LiDAR only)
     narrow_search: bool = True
     # --- staged association: tracks seen this long with a reference first, the rest
     # (fragments, short tracks) only once the camera is fitted

@@ -973,12 +973,19 @@ def objective(
     return float(0.5 * (f_scale**2 * np.sum(rho) + np.sum(space.prior_residuals(x) ** 2)))
 
 
+def _verified_searches(cfg: SyncConfig) -> bool:
+    """Searches are narrowed first and verified by their solve (``cfg.narrow_search``)
+    against a LiDAR only: measured there; a noisy or sparse reference loosens what
+    "clearly good" can tell, so there the whole grid is always searched."""
+    return cfg.narrow_search and cfg.reference_kind == "lidar" and not cfg.reference_sparse
+
+
 def search_narrowing(sv: StartValues, cfg: SyncConfig) -> frozenset[str]:
     """The estimates that first narrow the coarse search (``estimate_narrowing``): with
     ``cfg.narrow_search``, against a LiDAR only (measured there; a noisy or sparse
     reference loosens what "clearly good" can tell, so there the whole grid is always
     searched)."""
-    if not cfg.narrow_search or cfg.reference_kind != "lidar" or cfg.reference_sparse:
+    if not _verified_searches(cfg):
         return frozenset()
     return estimate_narrowing(sv)
 
@@ -1038,72 +1045,71 @@ def sync_camera_roadsync(
             slots=slots,
         )
 
-    # estimates precise enough (traffic, an image's geometry) first narrow the search as
-    # site values would; what it finds is kept only when its solve is clearly good (the
-    # rule that ends the search over starts), else the whole grid is searched as from
-    # nothing: an estimate that is wrong with a small sigma costs the narrow search and
-    # one solve, never the result
+    # the searches, narrowest first, each kept only when its solve is clearly good (the
+    # rule that ends the search over starts), else the next is searched, and the best
+    # solve of all (``_solve_key``) is kept: around the estimates (traffic, geometric;
+    # only the best start and the start values are solved), then the whole grid at the
+    # site's or Algorithm 1's heading, then, where the heading is Algorithm 1's own
+    # estimate, every heading (Algorithm 1 was 100 and 140 degrees off on the real
+    # site's two cameras without initial: values, both failed). A wrong estimate costs
+    # a search and a solve, never the result
+    plan: list[tuple[str, float | None, frozenset[str]]] = []
     narrow = search_narrowing(sv, cfg)
-    narrowed: dict[str, Any] | None = None
-    solved, first, tried = None, None, 0
     if narrow:
-        starts, search_summary = coarse_search(
-            entry,
-            search,
-            ref_local,
-            sv,
-            heading,
-            cfg,
-            tau_m=cfg.search_tau_m,
-            grid=grid,
-            narrow=narrow,
+        plan.append(("estimates", heading, narrow))
+    plan.append(("whole", heading, frozenset()))
+    if heading_src == "algorithm-1" and _verified_searches(cfg):
+        plan.append(("every heading", None, frozenset()))
+    best: tuple[_Solved, _Context, dict[str, Any]] | None = None
+    tried = evaluated = 0
+    record: list[dict[str, Any]] = []
+    error: CameraFitError | None = None
+    for name, h, nar in plan:
+        starts, summary = coarse_search(
+            entry, search, ref_local, sv, h, cfg, tau_m=cfg.search_tau_m, grid=grid, narrow=nar
         )
-        # the best grid point, and the start values as they are when they explain more
-        # traffic (the rule of _solve_from: a good start is never left for a worse one)
-        site_start = search_summary.get("site_start") or 0
-        narrow_ctx = context(starts[0].heading_deg)
+        evaluated += summary["evaluated"]
+        site_start = summary.get("site_start")
+        c = context(starts[0].heading_deg)
+        if nar:  # the best grid point, and the start values when they explain more
+            starts = starts[: 1 + (site_start or 0)]
         try:
-            first, tried = _solve_from(narrow_ctx, starts[: 1 + site_start], site_start)
-        except CameraFitError:
-            first = None
-        accepted = first is not None and _clearly_good(first, cfg)
-        narrowed = {
-            "by": sorted(narrow),
-            "evaluated": search_summary["evaluated"],
-            "starts_tried": tried,
-            "accepted": accepted,
-            **(
-                {"robust_sigma": robust_sigma(first.fit), "consensus": first.consensus}
-                if first is not None
-                else {}
-            ),
-        }
-        if accepted:
-            solved, ctx = first, narrow_ctx
-    if solved is None:
-        starts, search_summary = coarse_search(
-            entry, search, ref_local, sv, heading, cfg, tau_m=cfg.search_tau_m, grid=grid
+            out, n = _solve_from(c, starts, site_start)
+        except CameraFitError as exc:
+            out, n, error = None, len(starts), exc
+        tried += n
+        good = out is not None and _clearly_good(out, cfg)
+        record.append(
+            {
+                "search": name,
+                **({"by": sorted(nar)} if nar else {}),
+                "evaluated": summary["evaluated"],
+                "starts_tried": n,
+                "accepted": good,
+                **(
+                    {"robust_sigma": robust_sigma(out.fit), "consensus": out.consensus}
+                    if out is not None
+                    else {}
+                ),
+            }
         )
-        ctx = context(starts[0].heading_deg)
-        try:
-            solved, tried_whole = _solve_from(ctx, starts, search_summary.get("site_start"))
-        except CameraFitError:
-            if first is None:
-                raise
-            solved, tried_whole = None, len(starts)
-        tried += tried_whole
-        # the narrowed search's solve stays a candidate: kept where it ranks above
-        if first is not None and (
-            solved is None or _solve_key(first, cfg) > _solve_key(solved, cfg)
-        ):
-            solved, ctx = first, narrow_ctx
-            assert narrowed is not None
-            narrowed["kept_after_whole_search"] = True
-    if narrowed is not None:
-        search_summary["narrowed"] = narrowed
-        if not narrowed["accepted"]:  # every grid point scored, both searches
-            search_summary["evaluated"] += narrowed["evaluated"]
-    assert solved is not None
+        if out is not None and (best is None or _solve_key(out, cfg) > _solve_key(best[0], cfg)):
+            best = (out, c, summary)
+            kept = len(record) - 1
+        if good:
+            break
+    if best is None:
+        assert error is not None
+        raise error
+    solved, ctx, search_summary = best
+    record[kept]["kept"] = True
+    if record[kept]["search"] == "every heading":  # Algorithm 1's heading was not kept
+        heading_src = "search"
+    search_summary = {**search_summary, "evaluated": evaluated, "searches": record}
+    if narrow:  # the estimates' search, as before (bench_traffic_start reads it)
+        search_summary["narrowed"] = {
+            k: v for k, v in record[0].items() if k not in ("search", "kept")
+        } | ({"kept_after_whole_search": True} if kept == 0 and len(record) > 1 else {})
     fit, pairs, data = solved.fit, solved.pairs, solved.data
     if cfg.reference_bias_sigma_m > 0:  # a reference whose error is common to a pass
         # the calibration's uncertainty with the reference's slow bias (pieces of each
@@ -1232,6 +1238,7 @@ def sync_camera_roadsync(
             "height_m": sv.height_m,
             "roll_deg": sv.roll_deg,
             "heading_deg": entry.initial.heading_deg if heading_src == "site" else heading,
+            "heading_source": "site" if heading_src == "site" else "algorithm-1",
             "source": sv.source,
             "sigma": sv.sigma,
             "priors": sorted(sv.priors),
