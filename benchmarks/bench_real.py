@@ -6,7 +6,8 @@ camera geometry (non-square pixels, off-centre principal points, a road tilted a
 first 70 % is synchronised, the later 30 % localised and compared with the true
 footprint centres: RMSE within 60 m of the camera and over every range, per track too.
 Run without the cameras' intrinsics (as an installer would) and with them (``intrinsics:``
-from the dataset's calibration files, ``roadsync.io.tumtraf``), for both methods.
+from the dataset's calibration files, ``roadsync.io.tumtraf``), for both methods; and
+with no ``initial:`` values at all (``no_initial_runs``).
 Writes benchmarks/results/real.json.
 
     python benchmarks/bench_real.py
@@ -111,6 +112,82 @@ def parameters(camera: Any, cam_id: str) -> dict[str, Any]:
     return out
 
 
+# one real frame of each camera (``image:``), for the geometric start values
+FRAMES = {
+    "cam-south1": "1651673069_860530393_s110_camera_basler_south1_8mm.jpg",
+    "cam-south2": "s110_camera_basler_south2_8mm.jpg",
+}
+
+
+def no_initial_runs() -> list[dict[str, Any]]:
+    """The site with no ``initial:`` values at all (roadsync's method, no intrinsics):
+    from nothing; from nothing with Algorithm 1's heading trusted and no search verified
+    (``narrow_search=False``, the code before); with each camera's real frame as
+    ``image:``, the geometric start values (needs the [calib] extra's OpenCV)."""
+    import importlib.util
+
+    rows = []
+    variants: list[tuple[str, SyncConfig, bool]] = [
+        ("nothing", SyncConfig(start_sources=()), False),
+        (
+            "nothing, searches not verified",
+            SyncConfig(start_sources=(), narrow_search=False),
+            False,
+        ),
+    ]
+    if importlib.util.find_spec("cv2") is not None:
+        variants += [
+            ("real frame (geometric)", SyncConfig(start_sources=("geometric",)), True),
+            (
+                "real frame (geometric), searches not verified",
+                SyncConfig(start_sources=("geometric",), narrow_search=False),
+                True,
+            ),
+        ]
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, cfg, frames in variants:
+            path = real_site(Path(tmp) / name.replace(" ", "_"), False)
+            site_yaml = yaml.safe_load(path.read_text())
+            for cam in site_yaml["cameras"]:
+                cam.pop("initial", None)
+                if frames:
+                    cam["image"] = str(CALIB / FRAMES[cam["id"]])
+            path.write_text(yaml.safe_dump(site_yaml, sort_keys=False))
+            t0 = time.perf_counter()
+            res = sync_site(load_site(path), cfg, jobs=2)
+            seconds = time.perf_counter() - t0
+            for cid, o in res.outcomes.items():
+                search = o.fit.get("search", {})
+                row: dict[str, Any] = {
+                    "camera": cid,
+                    "start": name,
+                    "status": o.status,
+                    "reasons": o.fit.get("reasons") or [o.fit.get("reason")],
+                    "heading_source": o.fit.get("heading_source"),
+                    "heading_algorithm1_deg": o.fit.get("heading_algorithm1_deg"),
+                    "search_evaluated": search.get("evaluated"),
+                    "searches": search.get("searches"),
+                    "start_values": {
+                        k: o.fit.get("start", {}).get(k)
+                        for k in ("pitch_deg", "roll_deg", "vfov_deg", "height_m")
+                    },
+                    "start_sources": o.fit.get("start", {}).get("source"),
+                    "site_seconds": seconds,
+                }
+                if o.camera is not None:
+                    lw = later_window_errors(o.camera, cid)
+                    row["later_window"] = {k: v for k, v in lw.items() if k != "per_track"}
+                    row["parameters"] = parameters(o.camera, cid)
+                rows.append(row)
+                print(
+                    f"no initial, {name}: {cid} {o.status} "
+                    f"{row.get('later_window', {}).get('rmse_60_m', float('nan')):.2f} m within "
+                    f"60 m, {row['search_evaluated']} evaluations",
+                    flush=True,
+                )
+    return rows
+
+
 def main() -> None:
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -153,7 +230,7 @@ def main() -> None:
                         ),
                         flush=True,
                     )
-    out = write_result("real", {"site": str(REAL), "runs": runs})
+    out = write_result("real", {"site": str(REAL), "runs": runs, "no_initial": no_initial_runs()})
     print(f"wrote {out}")
 
 

@@ -321,13 +321,11 @@ def coarse_search(
 def estimate_narrowing(sv: StartValues) -> frozenset[str]:
     """The start values (pitch, vfov, height) that are estimates fused from sources with
     a sigma (traffic, geometric; ``sv.priors``) and so centre the coarse search's grid
-    as a site value would. Their sigmas do not choose: measured on the default and
-    real-tracker scenes (seeds 0-1, no ``initial:``), narrowing where two sigmas fit
-    the grid's reach narrowed 2 of 16 cameras (6,355 evaluations against 6,520 from
-    nothing), one sigma 9 (5,524), every estimate 13 (3,038), all with the fits from
-    nothing: traffic estimates 2-5 sigmas off are common, and what the narrowed search
-    finds is verified by its solve instead. The network's values, without a sigma,
-    never narrow."""
+    as a site value would. Their sigmas do not choose: the traffic's are honest but wide
+    (vfov 1-sigma up to about 30 degrees on the generated intersections), so requiring
+    them to fit the grid's reach would narrow few cameras; what the narrowed search
+    finds is verified by its solve instead (``sync_camera_roadsync``). The network's
+    values, without a sigma, never narrow."""
     return frozenset(n for n in ("pitch_deg", "vfov_deg", "height_m") if n in sv.priors)
 
 
