@@ -123,33 +123,47 @@ def no_initial_runs() -> list[dict[str, Any]]:
     """The site with no ``initial:`` values at all (roadsync's method, no intrinsics):
     from nothing; from nothing with Algorithm 1's heading trusted and no search verified
     (``narrow_search=False``, the code before); with each camera's real frame as
-    ``image:``, the geometric start values (needs the [calib] extra's OpenCV)."""
+    ``image:``, the geometric start values (needs the [calib] extra's OpenCV); and with
+    the site's (installer's) heading as the only ``initial:`` value, with and without the
+    frames."""
     import importlib.util
 
     rows = []
-    variants: list[tuple[str, SyncConfig, bool]] = [
-        ("nothing", SyncConfig(start_sources=()), False),
+    # (name, configuration, the real frames as image:, the site's heading kept)
+    variants: list[tuple[str, SyncConfig, bool, bool]] = [
+        ("nothing", SyncConfig(start_sources=()), False, False),
         (
             "nothing, searches not verified",
             SyncConfig(start_sources=(), narrow_search=False),
             False,
+            False,
         ),
+        ("the site's heading only", SyncConfig(start_sources=()), False, True),
     ]
     if importlib.util.find_spec("cv2") is not None:
         variants += [
-            ("real frame (geometric)", SyncConfig(start_sources=("geometric",)), True),
+            ("real frame (geometric)", SyncConfig(start_sources=("geometric",)), True, False),
             (
                 "real frame (geometric), searches not verified",
                 SyncConfig(start_sources=("geometric",), narrow_search=False),
                 True,
+                False,
+            ),
+            (
+                "the site's heading only, real frame (geometric)",
+                SyncConfig(start_sources=("geometric",)),
+                True,
+                True,
             ),
         ]
     with tempfile.TemporaryDirectory() as tmp:
-        for name, cfg, frames in variants:
-            path = real_site(Path(tmp) / name.replace(" ", "_"), False)
+        for k, (name, cfg, frames, heading) in enumerate(variants):
+            path = real_site(Path(tmp) / f"variant-{k}", False)
             site_yaml = yaml.safe_load(path.read_text())
             for cam in site_yaml["cameras"]:
-                cam.pop("initial", None)
+                initial = cam.pop("initial", {})
+                if heading:
+                    cam["initial"] = {"heading_deg": initial["heading_deg"]}
                 if frames:
                     cam["image"] = str(CALIB / FRAMES[cam["id"]])
             path.write_text(yaml.safe_dump(site_yaml, sort_keys=False))
