@@ -132,3 +132,65 @@ def test_wrong_estimates_with_small_sigmas_fall_back_to_the_whole_search(
     assert tried == whole.fit["search"]["starts_tried"] + info["starts_tried"]
     assert narrowed.status == "ok"
     assert abs(narrowed.camera.pitch_deg - t["pitch_deg"]) < 0.5
+
+
+def test_a_misleading_algorithm_1_heading_is_searched_around(
+    demo_run: dict[str, Any], bare_site: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Algorithm 1's heading 120 degrees off (as on the real site's cameras): the search
+    at it finds no clearly good camera, every heading is searched, the camera is found
+    and the record says so; the "before" figures start from the start that was kept."""
+    import dataclasses
+
+    from roadsync.sync import roadsync_method
+    from roadsync.sync.heading import estimate_heading
+
+    t = _truth(demo_run)
+    truth_cam = t
+
+    def wrong(ref_local: Any, cfg: SyncConfig) -> Any:
+        est = estimate_heading(ref_local, cfg)
+        assert est.heading_deg is not None
+        return dataclasses.replace(est, heading_deg=(est.heading_deg + 120.0) % 360.0)
+
+    site = load_site(bare_site)
+    plain = sync_camera(site, site.cameras[0], load_reference(site), SyncConfig(start_sources=()))
+    assert [s["search"] for s in plain.fit["search"]["searches"]] == ["whole"]  # clearly good
+    monkeypatch.setattr(roadsync_method, "estimate_heading", wrong)
+    out = sync_camera(site, site.cameras[0], load_reference(site), SyncConfig(start_sources=()))
+    searches = out.fit["search"]["searches"]
+    assert [s["search"] for s in searches] == ["whole", "every heading"]
+    assert not searches[0]["accepted"] and searches[1]["accepted"] and searches[1]["kept"]
+    assert out.fit["heading_source"] == "search" and out.fit["start"]["heading_source"] == "search"
+    assert out.fit["search"]["evaluated"] == sum(s["evaluated"] for s in searches)
+    assert out.status == "ok"
+    d = (out.camera.heading_deg - truth_cam["heading_deg"] + 180.0) % 360.0 - 180.0
+    assert abs(d) < 1.0
+    assert abs(out.camera.pitch_deg - plain.camera.pitch_deg) < 0.1
+    # the trusted heading alone (the code before) fails
+    trusted = sync_camera(
+        site,
+        site.cameras[0],
+        load_reference(site),
+        SyncConfig(start_sources=(), narrow_search=False),
+    )
+    assert (
+        trusted.status == "failed"
+        or abs((trusted.camera.heading_deg - truth_cam["heading_deg"] + 180.0) % 360.0 - 180.0)
+        > 20.0
+    )
+
+
+def test_a_site_heading_is_never_searched_around(bare_site: Path, tmp_path: Path) -> None:
+    """The site's own heading, here 120 degrees wrong: the solve at it is not clearly
+    good, and still no every-heading search runs (the installer's value, with its
+    tolerance as a prior, is not second-guessed by the grid); the fit says it failed."""
+    data = yaml.safe_load(bare_site.read_text())
+    data["cameras"][0]["initial"] = {"heading_deg": 50.0}  # the truth is about 180
+    path = tmp_path / "site.yaml"
+    path.write_text(yaml.safe_dump(data))
+    site = load_site(path)
+    out = sync_camera(site, site.cameras[0], load_reference(site), SyncConfig(start_sources=()))
+    searches = out.fit["search"]["searches"]
+    assert [s["search"] for s in searches] == ["whole"] and not searches[0]["accepted"]
+    assert out.status != "ok"
