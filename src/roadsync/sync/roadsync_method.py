@@ -31,7 +31,7 @@ from roadsync.geometry.camera import (
     headings_in_frame,
     ideal_boxes,
 )
-from roadsync.geometry.geodesy import TangentPlane
+from roadsync.geometry.geodesy import TangentPlane, wrap_deg
 from roadsync.io.cameras_json import CalibratedCamera
 from roadsync.io.site import CameraEntry
 from roadsync.localize import (
@@ -891,6 +891,40 @@ def _clearly_good(out: _Solved, cfg: SyncConfig) -> bool:
     return robust_sigma(out.fit) <= cfg.good_robust_sigma and _enough(out, cfg)
 
 
+def _solve_spread(
+    context: Any, starts: list[PinholeCamera], cfg: SyncConfig, site_index: int | None = None
+) -> tuple[_Solved, _Context, int]:
+    """``_solve_from`` over starts anywhere on the heading ring: a solve's heading window
+    is +-30 degrees around the start its context was built for, so the starts within 25
+    degrees of the first are solved together in its window (``_solve_from``, the site's
+    values included), every other start in a window of its own, until one is clearly
+    good; the best by ``_solve_key``, its context and how many starts were solved."""
+    h0 = starts[0].heading_deg
+    near = [k for k, s in enumerate(starts) if abs(float(wrap_deg(s.heading_deg - h0))) <= 25.0]
+    groups = [(h0, near, site_index if site_index in near else None)]
+    groups += [(starts[k].heading_deg, [k], None) for k in range(len(starts)) if k not in near]
+    best: tuple[_Solved, _Context] | None = None
+    error: CameraFitError | None = None
+    n = 0
+    for heading, ks, site in groups:
+        c = context(heading)
+        try:
+            site_k = None if site is None else ks.index(site)
+            out, m = _solve_from(c, [starts[k] for k in ks], site_k)
+        except CameraFitError as exc:
+            error, m = exc, len(ks)
+            n += m
+            continue
+        n += m
+        if best is None or _solve_key(out, cfg) > _solve_key(best[0], cfg):
+            best = (out, c)
+        if _clearly_good(out, cfg):
+            break
+    if best is None:
+        raise error or CameraFitError("no start value to solve from")
+    return best[0], best[1], n
+
+
 def _solve_key(out: _Solved, cfg: SyncConfig) -> tuple[float, ...]:
     """How solves of one camera from different starts rank (larger is better): the most
     traffic explained by one with enough vehicles, then the smaller robust residuals.
@@ -1060,7 +1094,7 @@ def sync_camera_roadsync(
     plan.append(("whole", heading, frozenset()))
     if heading_src == "algorithm-1" and _verified_searches(cfg):
         plan.append(("every heading", None, frozenset()))
-    best: tuple[_Solved, _Context, dict[str, Any]] | None = None
+    results: list[tuple[_Solved, _Context, dict[str, Any]] | None] = []
     tried = evaluated = 0
     record: list[dict[str, Any]] = []
     error: CameraFitError | None = None
@@ -1070,15 +1104,19 @@ def sync_camera_roadsync(
         )
         evaluated += summary["evaluated"]
         site_start = summary.get("site_start")
-        c = context(starts[0].heading_deg)
         if nar:  # the best grid point, and the start values when they explain more
             starts = starts[: 1 + (site_start or 0)]
         try:
-            out, n = _solve_from(c, starts, site_start)
+            if h is None:  # starts anywhere on the ring: each its own heading window
+                out, c, n = _solve_spread(context, starts, cfg, site_start)
+            else:
+                c = context(starts[0].heading_deg)
+                out, n = _solve_from(c, starts, site_start)
         except CameraFitError as exc:
             out, n, error = None, len(starts), exc
         tried += n
         good = out is not None and _clearly_good(out, cfg)
+        results.append((out, c, summary) if out is not None else None)
         record.append(
             {
                 "search": name,
@@ -1093,18 +1131,28 @@ def sync_camera_roadsync(
                 ),
             }
         )
-        if out is not None and (best is None or _solve_key(out, cfg) > _solve_key(best[0], cfg)):
-            best = (out, c, summary)
-            kept = len(record) - 1
         if good:
             break
-    if best is None:
-        assert error is not None
-        raise error
+    # the kept solve: the clearly good one; else the whole grid's (the answer without
+    # the verified searches: a search that was not verified never replaces it); else,
+    # where that failed, the best of the others
+    names = [r["search"] for r in record]
+    if record[-1]["accepted"]:
+        kept = len(record) - 1
+    elif results[names.index("whole")] is not None:
+        kept = names.index("whole")
+    else:
+        found = [k for k, r in enumerate(results) if r is not None]
+        if not found:
+            assert error is not None
+            raise error
+        kept = max(found, key=lambda k: _solve_key(results[k][0], cfg))  # type: ignore[index]
+    best = results[kept]
+    assert best is not None
     solved, ctx, search_summary = best
     record[kept]["kept"] = True
-    if record[kept]["search"] == "every heading":  # Algorithm 1's heading was not kept
-        heading_src = "search"
+    if names[kept] == "every heading":  # Algorithm 1's heading was not kept
+        heading, heading_src = None, "search"
     search_summary = {**search_summary, "evaluated": evaluated, "searches": record}
     if narrow:  # the estimates' search, as before (bench_traffic_start reads it)
         search_summary["narrowed"] = {
@@ -1238,7 +1286,7 @@ def sync_camera_roadsync(
             "height_m": sv.height_m,
             "roll_deg": sv.roll_deg,
             "heading_deg": entry.initial.heading_deg if heading_src == "site" else heading,
-            "heading_source": "site" if heading_src == "site" else "algorithm-1",
+            "heading_source": heading_src,
             "source": sv.source,
             "sigma": sv.sigma,
             "priors": sorted(sv.priors),
