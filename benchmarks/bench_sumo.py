@@ -33,6 +33,7 @@ from roadsync.city import sync_city
 from roadsync.sim.city import simulate_city
 from roadsync.sim.sumo import simulate_sumo_city
 from roadsync.sim.truth_eval import Truth, localisation_errors
+from roadsync.sync.config import SyncConfig
 
 
 def _quantiles(values: list[float]) -> dict[str, float | None]:
@@ -51,13 +52,20 @@ def _lens(vfov_deg: float) -> str:
 
 
 def run_city(
-    kind: str, make: Callable[[Path], Path], work: Path, workers: int, max_d: float
+    kind: str,
+    make: Callable[[Path], Path],
+    work: Path,
+    workers: int,
+    max_d: float,
+    cfg: SyncConfig | None = None,
 ) -> dict[str, Any]:
     t0 = time.perf_counter()
     manifest = make(work / kind)
     simulate_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    run = sync_city(manifest, work / f"out-{kind}", workers=workers, cache=False, report=False)
+    run = sync_city(
+        manifest, work / f"out-{kind}", workers=workers, cache=False, report=False, cfg=cfg
+    )
     sync_s = time.perf_counter() - t0
     statuses: list[str] = []
     by_status: dict[str, list[float]] = {}
@@ -114,6 +122,12 @@ def main() -> None:
     ap.add_argument("--max-dist", type=float, default=60.0)
     ap.add_argument("--work", default=None, help="Folder for the cities (default: temporary)")
     ap.add_argument("--tag", default="", help="Results file sumo<-tag>.json (default sumo.json)")
+    ap.add_argument(
+        "--unverified",
+        action="store_true",
+        help="Algorithm 1's heading trusted, no search verified (SyncConfig.narrow_search="
+        "False: the code before the verified searches), for comparison",
+    )
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
     work = Path(args.work or tempfile.mkdtemp(prefix="bench-sumo-"))
@@ -122,13 +136,15 @@ def main() -> None:
         "duration_s": args.duration,
         "workers": args.workers,
         "max_dist_m": args.max_dist,
+        "unverified": args.unverified,
     }
     makers: dict[str, Callable[[Path], Path]] = {
         "sumo": lambda d: simulate_sumo_city(d, args.sites, seed=0, duration_s=args.duration),
         "builtin": lambda d: simulate_city(d, args.sites, seed=0, duration_s=args.duration),
     }
     for kind, make in makers.items():
-        result[kind] = run_city(kind, make, work, args.workers, args.max_dist)
+        cfg = SyncConfig(narrow_search=False) if args.unverified else None
+        result[kind] = run_city(kind, make, work, args.workers, args.max_dist, cfg)
         print(kind, result[kind], flush=True)
     s, b = result["sumo"], result["builtin"]
     result["sumo_over_builtin"] = {
