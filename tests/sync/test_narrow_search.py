@@ -1,6 +1,7 @@
 """Estimates (traffic, geometric) narrow the coarse search, verified by its solve: right
-ones save search evaluations and end where the whole search ends; wrong ones with small
-sigmas are caught and the camera is searched as from nothing."""
+ones save search evaluations and end where the whole search ends; wrong ones are caught
+and the camera is searched as from nothing; a misleading Algorithm 1 heading is searched
+around, a site heading never."""
 
 from __future__ import annotations
 
@@ -78,6 +79,12 @@ def _sync(site_file: Path, est: StartEstimate, narrow: bool) -> Any:
     return sync_camera(site, site.cameras[0], load_reference(site), cfg, geometric=est)
 
 
+def _both(site_file: Path, values: dict[str, float], sigma: dict[str, float]) -> tuple[Any, Any]:
+    """The camera synchronised from these geometric estimates, narrowed and not."""
+    est = StartEstimate("geometric", values, sigma)
+    return _sync(site_file, est, narrow=True), _sync(site_file, est, narrow=False)
+
+
 def _pose(out: Any) -> tuple[float, ...]:
     c = out.camera
     return (c.focal_px, c.pitch_deg, c.roll_deg, c.heading_deg, c.height_m, c.lat, c.lon, c.cx)
@@ -87,13 +94,11 @@ def test_right_estimates_save_evaluations_and_end_where_the_whole_search_ends(
     demo_run: dict[str, Any], bare_site: Path
 ) -> None:
     t = _truth(demo_run)
-    est = StartEstimate(
-        "geometric",
+    narrowed, whole = _both(
+        bare_site,
         {"pitch_deg": t["pitch_deg"] + 1.0, "vfov_deg": t["vfov_deg"] * 1.05},
         {"pitch_deg": 1.5, "vfov_deg": 3.0},
     )
-    narrowed = _sync(bare_site, est, narrow=True)
-    whole = _sync(bare_site, est, narrow=False)
     search = narrowed.fit["search"]
     assert search["narrowed"]["accepted"] and search["narrowed"]["by"] == ["pitch_deg", "vfov_deg"]
     assert "narrowed" not in whole.fit["search"]
@@ -106,19 +111,18 @@ def test_right_estimates_save_evaluations_and_end_where_the_whole_search_ends(
     assert abs(narrowed.camera.pitch_deg - t["pitch_deg"]) < 0.5
 
 
-def test_wrong_estimates_with_small_sigmas_fall_back_to_the_whole_search(
+def test_wrong_estimates_fall_back_to_the_whole_search(
     demo_run: dict[str, Any], bare_site: Path
 ) -> None:
     t = _truth(demo_run)
-    # far off (a lens or a tilted road the estimator does not model), and sure of it:
-    # the narrowed grid cannot reach the truth
-    est = StartEstimate(
-        "geometric",
+    # far off (a lens or a tilted road the estimator does not model) yet within two of
+    # their sigmas, as the traffic's wrong estimates were: the narrowed grid cannot
+    # reach the truth
+    narrowed, whole = _both(
+        bare_site,
         {"pitch_deg": t["pitch_deg"] + 9.0, "vfov_deg": t["vfov_deg"] * 1.6, "height_m": 4.0},
         {"pitch_deg": 6.0, "vfov_deg": 20.0, "height_m": 3.0},
     )
-    narrowed = _sync(bare_site, est, narrow=True)
-    whole = _sync(bare_site, est, narrow=False)
     info = narrowed.fit["search"]["narrowed"]
     assert not info["accepted"]
     # the fallback is the search from nothing: the same camera, value for value, and
@@ -145,8 +149,7 @@ def test_a_misleading_algorithm_1_heading_is_searched_around(
     from roadsync.sync import roadsync_method
     from roadsync.sync.heading import estimate_heading
 
-    t = _truth(demo_run)
-    truth_cam = t
+    truth_cam = _truth(demo_run)
 
     def wrong(ref_local: Any, cfg: SyncConfig) -> Any:
         est = estimate_heading(ref_local, cfg)
@@ -181,12 +184,15 @@ def test_a_misleading_algorithm_1_heading_is_searched_around(
     )
 
 
-def test_a_site_heading_is_never_searched_around(bare_site: Path, tmp_path: Path) -> None:
-    """The site's own heading, here 120 degrees wrong: the solve at it is not clearly
+def test_a_site_heading_is_never_searched_around(
+    demo_run: dict[str, Any], bare_site: Path, tmp_path: Path
+) -> None:
+    """The site's own heading, here 125 degrees wrong: the solve at it is not clearly
     good, and still no every-heading search runs (the installer's value, with its
-    tolerance as a prior, is not second-guessed by the grid); the fit says it failed."""
+    tolerance as a prior, is not second-guessed by the grid); the fit is not ``ok``."""
     data = yaml.safe_load(bare_site.read_text())
-    data["cameras"][0]["initial"] = {"heading_deg": 50.0}  # the truth is about 180
+    wrong = (_truth(demo_run)["heading_deg"] - 125.0) % 360.0
+    data["cameras"][0]["initial"] = {"heading_deg": wrong}
     path = tmp_path / "site.yaml"
     path.write_text(yaml.safe_dump(data))
     site = load_site(path)

@@ -60,7 +60,7 @@ class SyncConfig:
     # where start values without an ``initial:`` value come from, besides the defaults:
     # "traffic" (the camera's own tracks, roadsync.calib.traffic: opt-in, measured on
     # the default and real-tracker scenes, seeds 0-1, without initial: the same fits
-    # within 1.4 mm, 3,038 search evaluations against 6,520, 1.5 x the sites' time),
+    # within 1.4 mm, 3,038 search evaluations against 6,520, 1.3-1.6 x the sites' time),
     # "geometric" (one frame's line segments, needs ``image:``), "network" (the
     # calibration network)
     start_sources: tuple[str, ...] = ("geometric", "network")

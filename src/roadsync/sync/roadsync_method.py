@@ -912,8 +912,7 @@ def _solve_spread(
             site_k = None if site is None else ks.index(site)
             out, m = _solve_from(c, [starts[k] for k in ks], site_k)
         except CameraFitError as exc:
-            error, m = exc, len(ks)
-            n += m
+            error, n = exc, n + len(ks)
             continue
         n += m
         if best is None or _solve_key(out, cfg) > _solve_key(best[0], cfg):
@@ -1015,10 +1014,8 @@ def _verified_searches(cfg: SyncConfig) -> bool:
 
 
 def search_narrowing(sv: StartValues, cfg: SyncConfig) -> frozenset[str]:
-    """The estimates that first narrow the coarse search (``estimate_narrowing``): with
-    ``cfg.narrow_search``, against a LiDAR only (measured there; a noisy or sparse
-    reference loosens what "clearly good" can tell, so there the whole grid is always
-    searched)."""
+    """The estimates that first narrow the coarse search (``estimate_narrowing``), where
+    searches are verified at all (``_verified_searches``)."""
     if not _verified_searches(cfg):
         return frozenset()
     return estimate_narrowing(sv)
@@ -1079,14 +1076,13 @@ def sync_camera_roadsync(
             slots=slots,
         )
 
-    # the searches, narrowest first, each kept only when its solve is clearly good (the
-    # rule that ends the search over starts), else the next is searched, and the best
-    # solve of all (``_solve_key``) is kept: around the estimates (traffic, geometric;
-    # only the best start and the start values are solved), then the whole grid at the
-    # site's or Algorithm 1's heading, then, where the heading is Algorithm 1's own
-    # estimate, every heading (Algorithm 1 was 100 and 140 degrees off on the real
-    # site's two cameras without initial: values, both failed). A wrong estimate costs
-    # a search and a solve, never the result
+    # the searches, narrowest first, until one's solve is clearly good (the rule that
+    # ends the search over starts): around the estimates (traffic, geometric; only the
+    # best start and the start values are solved), then the whole grid at the site's or
+    # Algorithm 1's heading, then, where the heading is Algorithm 1's own estimate,
+    # every heading (Algorithm 1 was 104 and 141 degrees off on the real site's two
+    # cameras without initial: values, both failed). A wrong estimate costs a search and
+    # a solve, never the result
     plan: list[tuple[str, float | None, frozenset[str]]] = []
     narrow = search_narrowing(sv, cfg)
     if narrow:

@@ -180,11 +180,6 @@ class _Scorer:
         return self.tau + self._box_mean(d)
 
 
-# how far the grid reaches around a given value (``coarse_search``'s grids): pitch
-# +-3 degrees, vfov +-15 %, height +-1 m
-NARROW_REACH = {"pitch_deg": 3.0, "vfov_pct": 15.0, "height_m": 1.0}
-
-
 def _grid(centre: float | None, known: list[float], unknown: list[float]) -> list[float]:
     return unknown if centre is None else [centre + k for k in known]
 
@@ -232,22 +227,19 @@ def coarse_search(
     # angular steps follow the field of view (a twelfth of it): 1 degree is 25 px with a
     # 40-degree lens, 140 px with an 8-degree one, 270 px with a 4-degree one
     step = float(np.clip((vfov_c or cfg.default_vfov_deg) / 12.0, 0.2, 1.5))
-    reach_p = NARROW_REACH["pitch_deg"]
-    span = np.arange(-reach_p, reach_p + 1e-9, step)
+    span = np.arange(-3.0, 3.0 + 1e-9, step)
     headings = _grid(heading_deg, [-8, -4, 0, 4, 8], list(np.arange(0.0, 360.0, 6.0)))
     pitches = _grid(pitch_c, list(span), list(np.arange(3.0, 45.0, 3.0)))
-    reach_v = NARROW_REACH["vfov_pct"] / 100.0
     vfovs = [
         v
         for v in _grid(
             vfov_c,
-            [0.0] if vfov_known else [-reach_v * (vfov_c or 0), 0, reach_v * (vfov_c or 0)],
+            [0.0] if vfov_known else [-0.15 * (vfov_c or 0), 0, 0.15 * (vfov_c or 0)],
             [6.0, 10.0, 15.0, 22.0, 30.0, 40.0, 55.0, 75.0],
         )
         if v > 1
     ]
-    reach_h = NARROW_REACH["height_m"]
-    heights = _grid(height_c, [-reach_h, 0, reach_h], [5.0, 7.0, 9.0, 12.0, 16.0])
+    heights = _grid(height_c, [-1, 0, 1], [5.0, 7.0, 9.0, 12.0, 16.0])
     roll = sv.roll_deg
     v0 = vfov_c or cfg.default_vfov_deg
     h0 = height_c or cfg.default_height_m
@@ -321,11 +313,12 @@ def coarse_search(
 def estimate_narrowing(sv: StartValues) -> frozenset[str]:
     """The start values (pitch, vfov, height) that are estimates fused from sources with
     a sigma (traffic, geometric; ``sv.priors``) and so centre the coarse search's grid
-    as a site value would. Their sigmas do not choose: the traffic's are honest but wide
-    (vfov 1-sigma up to about 30 degrees on the generated intersections), so requiring
-    them to fit the grid's reach would narrow few cameras; what the narrowed search
-    finds is verified by its solve instead (``sync_camera_roadsync``). The network's
-    values, without a sigma, never narrow."""
+    as a site value would (pitch +-3 degrees, vfov +-15 %, height +-1 m). Their sigmas
+    do not choose: the traffic's are honest but wide (vfov 1-sigma up to about 30
+    degrees on the generated intersections), so requiring them to fit the grid's reach
+    would narrow few cameras; what the narrowed search finds is verified by its solve
+    instead (``sync_camera_roadsync``). The network's values, without a sigma, never
+    narrow."""
     return frozenset(n for n in ("pitch_deg", "vfov_deg", "height_m") if n in sv.priors)
 
 
