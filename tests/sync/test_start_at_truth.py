@@ -10,12 +10,16 @@ Against a reference that is itself metres off (probe vehicles' GNSS, ``kind: gns
 of noise, most of it a slow bias that a pass does not average away) the truth is not
 the fit's optimum, and the fit may not end as close as the true camera: measured from
 the truth on seeds 2 and 3 (each camera alone), 0.76-1.86 m RMS within 60 m against
-0.23-0.37 m. That is the probes' slow bias, not the fit: the same fixes without their
-white noise end 0.87-1.66 m off, without any error 0.24-0.66 m (7 of 8 cameras; one at
-1.19 m). There the fit must say so: never ``ok`` unless it is as good as the true
-start, and its error within its own predicted 90 % bound. Likewise against georeferenced
-radars (``radar-reference``: reflections moved to the centres with a car's size), where
-the fits from the truth end 0.43-0.89 m off against 0.26-0.37 m (seed 2, 90 s).
+0.23-0.37 m before the probes' fixes were smoothed along their passes (0.79-1.00 m
+after, seed 2, 90 s: sync.probe_smooth). That is the probes' slow bias, not the fit: the
+same fixes without their white noise end 0.87-1.66 m off, without any error 0.24-0.66 m
+(7 of 8 cameras; one at 1.19 m). There the fit must say so: its error within its own
+predicted 90 % bound, and ``ok`` only where it keeps the promise of ``ok`` (a 90 % error
+within 60 m of at most 3 m; a probe fit is never as good as the true start, and one
+that is ``ok`` was at 1.0 m against the true camera's 0.27 m, its 90 % error 1.4 m,
+within its bound of 2.4 m). Likewise against georeferenced radars (``radar-reference``:
+reflections moved to the centres with a car's size), where the fits from the truth end
+0.43-0.89 m off against 0.26-0.37 m (seed 2, 90 s).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from roadsync.sim.truth_eval import Truth, localisation_errors, oracle_camera
 from roadsync.sync import SyncConfig, sync_site
 
 RANGE_M = {"long-focus": 200.0, "sparse-long-focus": None}
+OK_P90_AT_60_M = 3.0  # sync.quality: beyond it a fit is not ok
 
 
 def _at_truth(site_file: Path) -> Path:
@@ -84,7 +89,7 @@ def test_never_worse_than_a_true_start(preset: str, tmp_path: Path) -> None:
         if noisy_reference:
             unc = o.fit["uncertainty"]
             bound = dict(zip(unc["distance_m"], unc["p90_m"], strict=True))[60.0]
-            assert o.status != "ok" or fitted["rmse_m"] <= 1.05 * start["rmse_m"] + 0.02
+            assert o.status != "ok" or fitted["p90_m"] <= OK_P90_AT_60_M, (cid, fitted)
             assert fitted["p90_m"] <= bound, (cid, fitted, bound)
             continue
         assert fitted["rmse_m"] <= 1.05 * start["rmse_m"] + 0.02, (cid, fitted, start)

@@ -43,6 +43,7 @@ __all__ = [
     "read_camera_track_file",
     "read_camera_tracks",
     "read_reference_tracks",
+    "table_columns",
     "validate_camera_table",
     "validate_camera_tracks",
     "validate_reference_tracks",
@@ -161,6 +162,20 @@ def _read_parquet(path: Path) -> pd.DataFrame:
     names = [str(n).strip() for n in pq.read_schema(path).names]
     _refuse_duplicate_names(names, path)
     return pd.read_parquet(path)
+
+
+def table_columns(path: str | Path) -> list[str]:
+    """The column names of a CSV or Parquet table as its file writes them (its header
+    or schema), without reading its rows; [] where the file cannot be read."""
+    path = Path(path)
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            return [str(n).strip() for n in pq.read_schema(path).names]
+        return _csv_header(path)
+    except Exception:  # missing, unreadable or malformed: no columns to tell
+        return []
 
 
 def _read_table(path: Path) -> pd.DataFrame:

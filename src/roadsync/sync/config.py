@@ -105,6 +105,10 @@ class SyncConfig:
     # heading is Algorithm 1's, every heading (False: estimates are starts and priors
     # only, Algorithm 1's heading is trusted; against a LiDAR only)
     narrow_search: bool = True
+    # a sparse reference's (probe GNSS) fixes smoothed along each pass with the
+    # receiver's velocity before the fit (sync.probe_smooth: the white part of their
+    # noise biases the fit as noise in its input); False: the fixes as reported
+    smooth_probes: bool = True
     # --- staged association: tracks seen this long with a reference first, the rest
     # (fragments, short tracks) only once the camera is fitted
     first_stage_overlap_s: float = 3.0

@@ -63,6 +63,8 @@ from scipy.optimize import least_squares
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.io.site import Site
+from roadsync.io.trace import MOTION_COLUMNS
+from roadsync.io.tracks import table_columns
 from roadsync.localize.priors import SIZE_PRIORS
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.lsq_fit import (
@@ -77,6 +79,7 @@ from roadsync.sync.lsq_fit import (
     box_residuals,
     fit_camera,
 )
+from roadsync.sync.probe_smooth import smooth_probe_fixes
 
 __all__ = [
     "DEFAULT_SIGMA_M",
@@ -352,6 +355,20 @@ def sample_noise_m(
     return math.sqrt(white_m**2 * per_fix + drift_var * per_piece)
 
 
+def _measured_motion(site: Site, ref: pd.DataFrame) -> NDArray[np.bool_]:
+    """Per row of ``ref`` (``pipeline.load_reference``'s table: track ids prefixed by the
+    entry's id where the site has several): whether its heading and speed are its file's
+    own columns (a receiver's), not derived from the trace on reading (``io.trace``)."""
+    own = {
+        r.id: all(c in table_columns(site.path(r.tracks)) for c in MOTION_COLUMNS)
+        for r in site.reference
+    }
+    if len(site.reference) == 1:
+        return np.full(len(ref), own[site.reference[0].id])
+    entry = ref["track_id"].astype(str).str.split(":", n=1).str[0]
+    return entry.map(own).fillna(False).to_numpy(bool)
+
+
 def for_reference(
     site: Site, ref: pd.DataFrame, cfg: SyncConfig
 ) -> tuple[pd.DataFrame, SyncConfig, ReferenceProfile | None]:
@@ -361,10 +378,12 @@ def for_reference(
         return ref, cfg, None
     prof = reference_profile(site, ref)
     rate = prof.rate_hz if np.isfinite(prof.rate_hz) else 1.0
-    tracks = resample_reference(ref, rate)
     sigma = prof.sigma_m
     sparse = not prof.dense
     white = white_noise_m(ref, sigma)
+    if sparse and cfg.smooth_probes:
+        ref = smooth_probe_fixes(ref, white, rate, _measured_motion(site, ref))
+    tracks = resample_reference(ref, rate)
     if sparse:
         segment = max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate)
         box_sigma = sample_noise_m(white, sigma, rate, segment, prof.tau_s, cfg)
