@@ -17,8 +17,13 @@ So is ``motion: trace``: the same probe files without their ``heading_deg`` and
 ``speed_mps`` columns (a position logger's), heading and speed derived from the trace by
 the reader (roadsync.io.trace).
 
-    python benchmarks/bench_gnss.py [--seeds 0 1 2 3 4 5] [--grid-seeds 0 1]  (--grid-seeds
-    with no seed: the grid skipped, for iterating)
+``--unsmoothed``: the probes' fixes as reported, not smoothed along their passes
+(``SyncConfig.smooth_probes=False``, the code before roadsync.sync.probe_smooth), written
+to ``gnss-unsmoothed.json``; other seeds than the default write ``gnss-seeds-A-B.json``
+(held-out seeds: the default file keeps the acceptance seeds).
+
+    python benchmarks/bench_gnss.py [--seeds 0 1 2 3 4 5] [--grid-seeds 0 1] [--unsmoothed]
+    (--grid-seeds with no seed: the grid skipped, for iterating)
 """
 
 from __future__ import annotations
@@ -56,9 +61,12 @@ GRID: list[dict[str, float]] = [
     {"sigma_m": 3.0},
 ]
 MAX_DIST_M = 60.0
+DEFAULT_SEEDS = [0, 1, 2, 3, 4, 5]
 
 
-def run(setting: dict[str, Any], seed: int, work: Path) -> dict[str, Any]:
+def run(
+    setting: dict[str, Any], seed: int, work: Path, smooth_probes: bool = True
+) -> dict[str, Any]:
     kw = {**BASE, **setting}
     motion = kw.pop("motion", "receiver")
     folder = work / f"probes-{seed}-{kw['passes']}-{kw['rate_hz']:g}-{kw['sigma_m']:g}-{motion}"
@@ -70,7 +78,7 @@ def run(setting: dict[str, Any], seed: int, work: Path) -> dict[str, Any]:
         pd.read_csv(probes).drop(columns=["heading_deg", "speed_mps"]).to_csv(probes, index=False)
     truth = Truth(folder)
     t0 = time.perf_counter()
-    res = sync_site(load_site(site), SyncConfig(), jobs=2)
+    res = sync_site(load_site(site), SyncConfig(smooth_probes=smooth_probes), jobs=2)
     row: dict[str, Any] = {
         **kw,
         "motion": motion,
@@ -185,10 +193,11 @@ def paired(base: list[dict[str, Any]], other: list[dict[str, Any]]) -> dict[str,
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
+    ap.add_argument("--seeds", type=int, nargs="+", default=DEFAULT_SEEDS)
     ap.add_argument(
         "--grid-seeds", type=int, nargs="*", default=[0, 1], help="none: the grid is skipped"
     )
+    ap.add_argument("--unsmoothed", action="store_true", help="the fixes as reported")
     args = ap.parse_args()
     settings: list[tuple[dict[str, float], list[int]]] = [({}, args.seeds)]
     settings += [(g, args.seeds) for g in PAIRED]
@@ -198,7 +207,7 @@ def main() -> None:
         for setting, seeds in settings:
             rows = []
             for seed in seeds:
-                row = run(setting, seed, Path(tmp))
+                row = run(setting, seed, Path(tmp), smooth_probes=not args.unsmoothed)
                 rows.append(row)
                 for cid, c in row["cameras"].items():
                     print(
@@ -216,8 +225,17 @@ def main() -> None:
                 s["paired_with_base"] = paired(out[0]["runs"], rows)
             print("  summary", s, flush=True)
             out.append({"setting": {**BASE, **setting}, "summary": s, "runs": rows})
+    name = "gnss" + ("-unsmoothed" if args.unsmoothed else "")
+    if args.seeds != DEFAULT_SEEDS:
+        name += f"-seeds-{min(args.seeds)}-{max(args.seeds)}"
     path = write_result(
-        "gnss", {"max_dist_m": MAX_DIST_M, "fit_window": "whole scene", "settings": out}
+        name,
+        {
+            "max_dist_m": MAX_DIST_M,
+            "fit_window": "whole scene",
+            "smooth_probes": not args.unsmoothed,
+            "settings": out,
+        },
     )
     print(f"wrote {path}")
 
