@@ -84,6 +84,7 @@ def run(
         "motion": motion,
         "seed": seed,
         "seconds": time.perf_counter() - t0,
+        "white_noise": white_noise_left(folder, kw["sigma_m"], motion),
         "cameras": {},
     }
     for cid, o in res.outcomes.items():
@@ -121,8 +122,52 @@ def run(
             association_correct=assoc["correct"],
             association_pairs=assoc["pairs"],
             time_offset_s=o.camera.time_offset_s,
+            errors=camera_errors(o.camera, oracle),
         )
     return row
+
+
+def white_noise_left(folder: Path, sigma_m: float, motion: str) -> dict[str, float]:
+    """RMS per axis (m) of the probes' white error (error minus bias, from the truth) in
+    the fixes as reported and after ``smooth_probe_fixes`` (the receiver's velocity used
+    where the file has it; ``motion: trace``: the positions alone)."""
+    from roadsync.geometry.geodesy import TangentPlane
+    from roadsync.sync.probe_smooth import smooth_probe_fixes
+    from roadsync.sync.reference_kind import fix_rate_hz, white_noise_m
+
+    fixes = pd.read_csv(folder / "probes-1.csv", dtype={"track_id": str})
+    truth = pd.read_csv(folder / "truth" / "probes.csv", dtype={"track_id": str})
+    origin = Truth(folder).meta["origin"]
+    plane = TangentPlane(origin["lat"], origin["lon"])
+
+    def rms(df: pd.DataFrame) -> float:
+        m = df.merge(truth, on=["timestamp", "track_id"])
+        en = np.asarray(plane.enu(m["lat"].to_numpy(), m["lon"].to_numpy()))
+        de = en[:, 0] - m["true_east_m"] - m["bias_e_m"]
+        dn = en[:, 1] - m["true_north_m"] - m["bias_n_m"]
+        return float(np.sqrt(np.mean(np.r_[de, dn] ** 2)))
+
+    white = white_noise_m(fixes, sigma_m)
+    measured = np.full(len(fixes), motion == "receiver")
+    smoothed = smooth_probe_fixes(fixes, white, fix_rate_hz(fixes), measured)
+    return {"reported_m": rms(fixes), "smoothed_m": rms(smoothed), "measured_m": white}
+
+
+def camera_errors(fitted: Any, true: Any) -> dict[str, float]:
+    """The fitted camera minus the true one: angles (degrees), height and the pole's
+    east / north (metres, on the true pole's tangent plane)."""
+    from roadsync.geometry.geodesy import TangentPlane
+
+    east, north = np.asarray(TangentPlane(true.lat, true.lon).enu(fitted.lat, fitted.lon))[:2]
+    return {
+        "vfov_deg": float(fitted.vfov_deg - true.vfov_deg),
+        "pitch_deg": float(fitted.pitch_deg - true.pitch_deg),
+        "roll_deg": float(fitted.roll_deg - true.roll_deg),
+        "heading_deg": float((fitted.heading_deg - true.heading_deg + 180.0) % 360.0 - 180.0),
+        "height_m": float(fitted.height_m - true.height_m),
+        "east_m": float(east),
+        "north_m": float(north),
+    }
 
 
 def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -148,12 +193,20 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "share_cameras_coverage_ge_0_8": float(np.mean([c["coverage_p90"] >= 0.8 for c in cs])),
             "wrong_pairs": sum(c["association_pairs"] - c["association_correct"] for c in cs),
             "pairs": sum(c["association_pairs"] for c in cs),
+            # the fitted cameras' mean and median errors (fitted minus true)
+            "vfov_error_mean_deg": float(np.mean([c["errors"]["vfov_deg"] for c in cs])),
+            "vfov_error_median_deg": float(np.median([c["errors"]["vfov_deg"] for c in cs])),
+            "pitch_error_mean_deg": float(np.mean([c["errors"]["pitch_deg"] for c in cs])),
+            "height_error_mean_m": float(np.mean([c["errors"]["height_m"] for c in cs])),
         }
 
     statuses: dict[str, int] = {}
     for c in cams:
         statuses[c["status"]] = statuses.get(c["status"], 0) + 1
-    return {"all": stats(fitted), "ok": stats(ok), "statuses": statuses}
+    white = {
+        k: float(np.mean([r["white_noise"][k] for r in rows])) for k in ("reported_m", "smoothed_m")
+    }
+    return {"all": stats(fitted), "ok": stats(ok), "statuses": statuses, "white_noise": white}
 
 
 def _all_right(c: dict[str, Any]) -> bool:
