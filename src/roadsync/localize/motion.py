@@ -8,6 +8,8 @@ after. Vectorised over all tracks (rows sorted once by track and time).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
@@ -27,6 +29,16 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
+def finite_rows(a: FloatArray) -> NDArray[np.bool_]:
+    """Rows (n, k) whose every value is finite (``np.isfinite(a).all(axis=1)``, column
+    by column)."""
+    a = np.asarray(a)
+    out = np.isfinite(a[:, 0])
+    for k in range(1, a.shape[1]):
+        out &= np.isfinite(a[:, k])
+    return out
+
+
 def segments(sorted_ids: NDArray | pd.Series) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Start and stop indices of runs of equal ids in an id array sorted by id."""
     ids = np.asarray(sorted_ids)
@@ -40,7 +52,7 @@ def segments(sorted_ids: NDArray | pd.Series) -> tuple[NDArray[np.int64], NDArra
 
 def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float) -> FloatArray:
     """Per track: the principal axis (degrees) of tracks that run straight, else NaN."""
-    ok = np.isfinite(points_en).all(axis=1)
+    ok = finite_rows(points_en)
     k = codes[ok]
     e, n = points_en[ok, 0], points_en[ok, 1]
     m = int(codes.max()) + 1 if len(codes) else 0
@@ -76,21 +88,22 @@ def _flow_headings(
     offset, another origin) changes nothing. ``signed``: the mean direction instead (of
     the unit vectors, not of the axes), NaN where the mean vector is shorter than
     ``min_agreement`` (1: every row goes the same way; 0: as many each way)."""
-    ok = np.isfinite(points).all(axis=1) & np.isfinite(heading_deg)
+    ok = finite_rows(points) & np.isfinite(heading_deg)
     out = np.full(len(query), np.nan)
     if not ok.any():
         return out
-    anchor = points[ok].min(axis=0)
-    points = points - anchor
+    points = np.compress(ok, points, axis=0)  # rows: faster than points[ok]
+    anchor = np.array([points[:, 0].min(), points[:, 1].min()])
+    points -= anchor
     query = query - anchor
-    cells = np.floor(points[ok] / cell_m).astype(np.int64)
+    cells = np.floor(points / cell_m).astype(np.int64)
     key = cells[:, 0] * 1_000_003 + cells[:, 1]
-    uniq, inv = np.unique(key, return_inverse=True)
+    uniq, inv = _unique_inverse(key)
     two = np.radians((1.0 if signed else 2.0) * heading_deg[ok])
     c_sum = np.bincount(inv, np.cos(two), len(uniq))
     s_sum = np.bincount(inv, np.sin(two), len(uniq))
     n_sum = np.bincount(inv, minlength=len(uniq)).astype(float)
-    q_ok: NDArray[np.bool_] = np.asarray(np.isfinite(query).all(axis=1))
+    q_ok = finite_rows(query)
     qc = np.floor(np.where(q_ok[:, None], query, 0.0) / cell_m).astype(np.int64)
     c_tot, s_tot, n_tot = np.zeros(len(query)), np.zeros(len(query)), np.zeros(len(query))
     for de in (-1, 0, 1):
@@ -107,6 +120,17 @@ def _flow_headings(
         some &= length >= min_agreement * n_tot
     out[some] = (1.0 if signed else 0.5) * np.degrees(np.arctan2(s_tot[some], c_tot[some]))
     return out
+
+
+def _unique_inverse(key: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.intp]]:
+    """``np.unique(key, return_inverse=True)``, by hashing (only the distinct keys are
+    sorted)."""
+    codes, first = pd.factorize(key, sort=False)
+    uniq = np.asarray(first)
+    srt = np.argsort(uniq, kind="stable")
+    rank = np.empty(len(srt), np.intp)
+    rank[srt] = np.arange(len(srt))
+    return uniq[srt], rank[codes]
 
 
 def lane_headings(
@@ -138,25 +162,137 @@ def lane_directions(
 def sort_by_track(codes: NDArray, times: FloatArray) -> NDArray:
     """The order of rows by (track code, time); the identity, found in one pass, for
     rows that are in that order already (as the localiser hands them on)."""
-    if len(codes) > 1:
-        dc = np.diff(codes)
-        if (dc >= 0).all() and ((dc > 0) | (np.diff(times) >= 0)).all():
-            return np.arange(len(codes))
+    if len(codes) > 1 and _in_track_order(codes, times):
+        return np.arange(len(codes))
     return np.lexsort((times, codes))
 
 
-def _by_track(
-    track_ids: ArrayLike, times: ArrayLike
-) -> tuple[NDArray, NDArray, FloatArray, NDArray, NDArray]:
-    """Rows sorted by (track, time): the order, the sorted track codes and times, and the
-    first and last sorted index of each row's track."""
-    t = np.asarray(times, dtype=float)
-    codes = pd.factorize(np.asarray(track_ids))[0]  # hashing: strings sort slowly
-    order = sort_by_track(codes, t)
-    sc = codes[order]
-    starts, stops = segments(sc)
-    seg = np.repeat(np.arange(len(starts)), stops - starts)
-    return order, sc, t[order], starts[seg], stops[seg] - 1
+def _in_track_order(codes: NDArray, times: FloatArray) -> bool:
+    """Whether rows are sorted by (track code, time) already (one pass)."""
+    if len(codes) < 2:
+        return True
+    dc = np.diff(codes)
+    return bool((dc >= 0).all() and ((dc > 0) | (np.diff(times) >= 0)).all())
+
+
+def factorize_ids(track_ids: ArrayLike) -> NDArray[np.intp]:
+    """Track codes 0..k-1 numbered by first appearance (``pandas.factorize``'s), in one
+    pass for integer ids already sorted (the localiser's rows sorted by track)."""
+    ids = np.asarray(track_ids)
+    if len(ids) and ids.dtype.kind in "iu" and (ids[1:] >= ids[:-1]).all():
+        codes = np.empty(len(ids), np.intp)
+        codes[0] = 0
+        np.cumsum(ids[1:] != ids[:-1], dtype=np.intp, out=codes[1:])
+        return codes
+    return np.asarray(pd.factorize(ids)[0], dtype=np.intp)
+
+
+class TrackIndex:
+    """Rows sorted by (track, time): their track codes (0..k-1 in order, as
+    ``factorize_ids`` numbers them) and times, and each row's track's first and last
+    row (``lo``, ``hi``). The windows of ``window`` and the indices of ``subset`` are
+    kept, for callers that ask of the same rows again (the localiser: every heading and
+    direction of a call on one index)."""
+
+    def __init__(self, codes: NDArray, times: FloatArray) -> None:
+        self.codes = codes
+        self.times = times
+        starts, stops = segments(codes)
+        self.lo = np.repeat(starts, stops - starts)
+        self.hi = np.repeat(stops - 1, stops - starts)
+        self._windows: dict[float, tuple[NDArray, NDArray]] = {}
+        self._subsets: dict[bytes, TrackIndex] = {}
+
+    def __len__(self) -> int:
+        return len(self.codes)
+
+    def window(self, half_s: float) -> tuple[NDArray, NDArray]:
+        """``_window`` of these rows (kept)."""
+        if half_s not in self._windows:
+            self._windows[half_s] = _window(self.codes, self.times, half_s)
+        return self._windows[half_s]
+
+    def subset(self, rows: NDArray[np.bool_]) -> TrackIndex:
+        """The index of the ``rows`` (a mask) alone, its tracks numbered again (kept)."""
+        key = np.packbits(rows).tobytes()
+        if key not in self._subsets:
+            self._subsets[key] = TrackIndex(factorize_ids(self.codes[rows]), self.times[rows])
+        return self._subsets[key]
+
+
+class TrackRows:
+    """Rows in any order (a caller's) with their track ids and times: their order by
+    (track, time) (None where they are in it already) and the ``TrackIndex`` of the
+    sorted rows. Its methods take and give values in the caller's order."""
+
+    def __init__(self, track_ids: ArrayLike, times: ArrayLike) -> None:
+        t = np.asarray(times, dtype=float)
+        codes = factorize_ids(track_ids)  # hashing: strings sort slowly
+        self.codes, self.times = codes, t
+        if _in_track_order(codes, t):
+            self.order: NDArray | None = None
+            self.index = TrackIndex(codes, t)
+        else:
+            self.order = np.lexsort((t, codes))
+            self.back = np.empty(len(codes), np.intp)  # the rows' places in that order
+            self.back[self.order] = np.arange(len(codes))
+            self.index = TrackIndex(codes[self.order], t[self.order])
+        self._subsets: dict[bytes, TrackRows] = {}
+
+    def __len__(self) -> int:
+        return len(self.codes)
+
+    def sort(self, values: ArrayLike) -> NDArray:
+        """``values`` (per row, the caller's order) in the sorted order."""
+        values = np.asarray(values)
+        return values if self.order is None else np.take(values, self.order, axis=0)
+
+    def unsort(self, values: NDArray) -> NDArray:
+        """Sorted ``values`` back in the caller's order."""
+        return values if self.order is None else np.take(values, self.back, axis=0)
+
+    def headings(self, points_en: FloatArray, default_deg: float, **options: Any) -> FloatArray:
+        """``track_headings`` of these rows."""
+        sp = self.sort(points_en)
+        return self.unsort(track_headings_sorted(self.index, sp, default_deg, **options))
+
+    def directions(self, points_en: FloatArray, **options: Any) -> FloatArray:
+        """``travel_directions`` of these rows."""
+        sp = self.sort(np.asarray(points_en, dtype=float))
+        return self.unsort(travel_directions_sorted(self.index, sp, **options))
+
+    def fill_forward(self, values: ArrayLike, *, backward: bool = True) -> FloatArray:
+        """``fill_forward`` of these rows."""
+        v = self.sort(np.asarray(values, dtype=float))
+        return self.unsort(fill_forward_sorted(self.index, v, backward))
+
+    def near_reliable(
+        self, reliable: NDArray[np.bool_], within_s: float, *, after: bool = True
+    ) -> NDArray[np.bool_]:
+        """``near_reliable`` of these rows."""
+        good = self.sort(np.asarray(reliable, dtype=bool))
+        return self.unsort(near_reliable_sorted(self.index, good, within_s, after))
+
+    def bridge(
+        self, points_en: FloatArray, reliable: NDArray[np.bool_], **options: Any
+    ) -> FloatArray:
+        """``bridge_weak_rows`` of these rows."""
+        sp = self.sort(np.asarray(points_en, dtype=float))
+        good = self.sort(np.asarray(reliable, dtype=bool))
+        return self.unsort(bridge_weak_rows_sorted(self.index, sp, good, **options))
+
+    def subset(self, rows: NDArray[np.bool_]) -> TrackRows:
+        """The ``rows`` (a mask) alone, their tracks numbered again (kept)."""
+        if self.order is None:
+            sub = TrackRows.__new__(TrackRows)
+            sub.index = self.index.subset(rows)
+            sub.codes, sub.times, sub.order = sub.index.codes, sub.index.times, None
+            sub._subsets = {}
+            return sub
+        key = np.packbits(rows).tobytes()
+        if key not in self._subsets:
+            self._subsets[key] = TrackRows(self.codes[rows], self.times[rows])
+        return self._subsets[key]
 
 
 def _window(codes: NDArray, t: FloatArray, half_s: float) -> tuple[NDArray, NDArray]:
@@ -198,17 +334,18 @@ def fill_forward(
 ) -> FloatArray:
     """``values`` (n,) with each NaN replaced by its track's last finite value before it
     in time (and, with ``backward``, where there is none, the first one after it)."""
-    order, _, _, lo, hi = _by_track(track_ids, times)
-    v = np.asarray(values, dtype=float)[order]
-    prev, has_prev, nxt, has_next = _nearest_valid(np.isfinite(v), lo, hi)
-    out = np.full(len(v), np.nan)
-    out[has_prev] = v[prev[has_prev]]
+    return TrackRows(track_ids, times).fill_forward(values, backward=backward)
+
+
+def fill_forward_sorted(index: TrackIndex, values: FloatArray, backward: bool) -> FloatArray:
+    """``fill_forward`` of rows sorted by (track, time) (``index``), in that order."""
+    prev, has_prev, nxt, has_next = _nearest_valid(np.isfinite(values), index.lo, index.hi)
+    out = np.full(len(values), np.nan)
+    out[has_prev] = values[prev[has_prev]]
     if backward:
         use_next = ~has_prev & has_next
-        out[use_next] = v[nxt[use_next]]
-    result = np.empty(len(v))
-    result[order] = out
-    return result
+        out[use_next] = values[nxt[use_next]]
+    return out
 
 
 def near_reliable(
@@ -221,15 +358,19 @@ def near_reliable(
 ) -> NDArray[np.bool_]:
     """Rows that have a ``reliable`` row of their own track within ``within_s`` before
     them (or, with ``after``, after them; a reliable row has itself)."""
-    order, _, st, lo, hi = _by_track(track_ids, times)
-    good = np.asarray(reliable, dtype=bool)[order]
-    prev, has_prev, nxt, has_next = _nearest_valid(good, lo, hi)
+    return TrackRows(track_ids, times).near_reliable(reliable, within_s, after=after)
+
+
+def near_reliable_sorted(
+    index: TrackIndex, reliable: NDArray[np.bool_], within_s: float, after: bool
+) -> NDArray[np.bool_]:
+    """``near_reliable`` of rows sorted by (track, time) (``index``), in that order."""
+    st = index.times
+    prev, has_prev, nxt, has_next = _nearest_valid(reliable, index.lo, index.hi)
     near = has_prev & (st - st[prev] <= within_s)
     if after:
         near |= has_next & (st[nxt] - st <= within_s)
-    out = np.empty(len(st), bool)
-    out[order] = near
-    return out
+    return near
 
 
 def travel_directions(
@@ -246,17 +387,30 @@ def travel_directions(
     windows) is at least ``min_move_m``; NaN elsewhere. Which way a vehicle goes, from
     metres of its path rather than from one row's velocity (that a deformed box at a
     track's start can turn by 90 degrees or more while its error seems small)."""
-    order, sc, st, _, _ = _by_track(track_ids, times)
-    sp = np.asarray(points_en, dtype=float)[order]
-    behind, ahead = _window(sc, st, (2.0 if causal else 1.0) * half_window_s)
+    return TrackRows(track_ids, times).directions(
+        points_en, half_window_s=half_window_s, min_move_m=min_move_m, causal=causal
+    )
+
+
+def travel_directions_sorted(
+    index: TrackIndex,
+    points_en: FloatArray,
+    *,
+    half_window_s: float = 1.5,
+    min_move_m: float = 5.0,
+    causal: bool = False,
+) -> FloatArray:
+    """``travel_directions`` of rows sorted by (track, time) (``index``), in that
+    order."""
+    behind, ahead = index.window((2.0 if causal else 1.0) * half_window_s)
+    d = np.take(points_en, behind, axis=0)  # rows: faster than points_en[behind]
     if causal:
-        ahead = np.arange(len(sc))
-    d = sp[ahead] - sp[behind]
+        np.subtract(points_en, d, out=d)
+    else:
+        np.subtract(np.take(points_en, ahead, axis=0), d, out=d)
     with np.errstate(invalid="ignore"):
         moved = np.hypot(d[:, 0], d[:, 1]) >= min_move_m
-    out = np.empty(len(sc))
-    out[order] = np.where(moved, np.degrees(np.arctan2(d[:, 0], d[:, 1])), np.nan)
-    return out
+    return np.where(moved, np.degrees(np.arctan2(d[:, 0], d[:, 1])), np.nan)
 
 
 def track_headings(
@@ -282,22 +436,44 @@ def track_headings(
     is made to orient it. ``causal``: from the rows before only (the displacement over
     the last two half windows, the heading the vehicle last moved with; no track axis).
     """
-    order, sc, st, lo_i, hi_i = _by_track(track_ids, times)
-    sp = points_en[order]
-    behind, ahead = _window(sc, st, (2.0 if causal else 1.0) * half_window_s)
+    return TrackRows(track_ids, times).headings(
+        points_en,
+        default_deg,
+        half_window_s=half_window_s,
+        min_move_m=min_move_m,
+        flow_cell_m=flow_cell_m,
+        causal=causal,
+    )
+
+
+def track_headings_sorted(
+    index: TrackIndex,
+    points_en: FloatArray,
+    default_deg: float,
+    *,
+    half_window_s: float = 1.5,
+    min_move_m: float = 5.0,
+    flow_cell_m: float = 4.0,
+    causal: bool = False,
+) -> FloatArray:
+    """``track_headings`` of rows sorted by (track, time) (``index``), in that order."""
+    sp, sc = points_en, index.codes
+    behind, ahead = index.window((2.0 if causal else 1.0) * half_window_s)
+    d = np.take(sp, behind, axis=0)  # rows: faster than sp[behind]
     if causal:
-        ahead = np.arange(len(sc))
-    d = sp[ahead] - sp[behind]
+        np.subtract(sp, d, out=d)
+    else:
+        np.subtract(np.take(sp, ahead, axis=0), d, out=d)
     local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
     moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
     # a standing vehicle keeps the heading it had when it last moved (or will have when
     # it moves off): queued vehicles stand along their lane, whatever they do later
     if causal:
-        prev, has_prev, _, _ = _nearest_valid(moved, lo_i, hi_i)
+        prev, has_prev, _, _ = _nearest_valid(moved, index.lo, index.hi)
         filled = np.where(has_prev, local[prev], np.nan)
         standing = filled
     else:
-        filled = _fill_within(np.where(moved, local, np.nan), lo_i, hi_i)
+        filled = _fill_within(np.where(moved, local, np.nan), index.lo, index.hi)
         straight = _straight_headings(sc, sp, min_move_m)[sc]
         standing = np.where(np.isfinite(straight), straight, filled)
     best = np.where(moved, local, standing)
@@ -305,10 +481,13 @@ def track_headings(
     # stands in a lane: take the way the other vehicles drive there
     alone = ~np.isfinite(best)
     if alone.any() and moved.any():
-        best[alone] = _flow_headings(sp[moved], local[moved], sp[alone], flow_cell_m)
-    out = np.empty(len(sc))
-    out[order] = np.where(np.isfinite(best), best, float(default_deg))
-    return out
+        best[alone] = _flow_headings(
+            np.compress(moved, sp, axis=0),
+            local[moved],
+            np.compress(alone, sp, axis=0),
+            flow_cell_m,
+        )
+    return np.where(np.isfinite(best), best, float(default_deg))
 
 
 def bridge_weak_rows(
@@ -329,35 +508,65 @@ def bridge_weak_rows(
     velocity of the reliable rows there (over ``velocity_window_s`` either side). Other
     rows keep their own position.
     """
+    return TrackRows(track_ids, times).bridge(
+        points_en,
+        reliable,
+        max_interp_s=max_interp_s,
+        max_extrap_s=max_extrap_s,
+        velocity_window_s=velocity_window_s,
+    )
+
+
+def bridge_weak_rows_sorted(
+    index: TrackIndex,
+    points_en: FloatArray,
+    reliable: NDArray[np.bool_],
+    *,
+    max_interp_s: float = 2.0,
+    max_extrap_s: float = 1.0,
+    velocity_window_s: float = 0.5,
+) -> FloatArray:
+    """``bridge_weak_rows`` of rows sorted by (track, time) (``index``), in that order."""
     out = np.array(points_en, dtype=float, copy=True)
-    good = np.asarray(reliable, dtype=bool) & np.isfinite(out).all(axis=1)
+    good = np.asarray(reliable, dtype=bool) & finite_rows(out)
     if good.all() or not good.any():
         return out
-    order, sc, st, lo, hi = _by_track(track_ids, times)
-    sp, sg = out[order], good[order]
-    p_i, has_prev, n_i, has_next = _nearest_valid(sg, lo, hi)
+    return _bridge_sorted(index, out, good, max_interp_s, max_extrap_s, velocity_window_s)
+
+
+def _bridge_sorted(
+    index: TrackIndex,
+    sp: FloatArray,
+    sg: NDArray[np.bool_],
+    max_interp_s: float,
+    max_extrap_s: float,
+    velocity_window_s: float,
+) -> FloatArray:
+    """The bridged positions of sorted rows (some reliable, some not)."""
+    sc, st = index.codes, index.times
+    p_i, has_prev, n_i, has_next = _nearest_valid(sg, index.lo, index.hi)
     has_prev &= st - st[p_i] <= max_interp_s
     has_next &= st[n_i] - st <= max_interp_s
     # velocity of each reliable row from the reliable rows of its track around it
     g_idx = np.flatnonzero(sg)
-    gt, gp = st[g_idx], sp[g_idx]
+    gt, gp = st[g_idx], np.take(sp, g_idx, axis=0)
     behind, ahead = _window(sc[g_idx], gt, velocity_window_s)
     dt = gt[ahead] - gt[behind]
     vel = np.full((len(sc), 2), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
-        vel[g_idx] = np.where((dt > 0.2)[:, None], (gp[ahead] - gp[behind]) / dt[:, None], np.nan)
+        step = np.take(gp, ahead, axis=0) - np.take(gp, behind, axis=0)
+        vel[g_idx] = np.where((dt > 0.2)[:, None], step / dt[:, None], np.nan)
     fix = ~sg
     both = fix & has_prev & has_next
     w = np.where(both, (st - st[p_i]) / np.maximum(st[n_i] - st[p_i], 1e-9), 0.0)[:, None]
-    inter = sp[p_i] + w * (sp[n_i] - sp[p_i])
-    back = sp[p_i] + vel[p_i] * (st - st[p_i])[:, None]
-    fwd = sp[n_i] + vel[n_i] * (st - st[n_i])[:, None]
+    sp_p, sp_n = np.take(sp, p_i, axis=0), np.take(sp, n_i, axis=0)
+    inter = sp_p + w * (sp_n - sp_p)
+    back = sp_p + np.take(vel, p_i, axis=0) * (st - st[p_i])[:, None]
+    fwd = sp_n + np.take(vel, n_i, axis=0) * (st - st[n_i])[:, None]
     only_prev = fix & has_prev & ~has_next & (st - st[p_i] <= max_extrap_s)
     only_next = fix & has_next & ~has_prev & (st[n_i] - st <= max_extrap_s)
     new = sp.copy()
     new[both] = inter[both]
     new[only_prev] = back[only_prev]
     new[only_next] = fwd[only_next]
-    new = np.where(np.isfinite(new), new, sp)
-    out[order] = new
-    return out
+    return np.where(np.isfinite(new), new, sp)

@@ -26,13 +26,16 @@ from numpy.typing import NDArray
 
 from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.camera import PinholeCamera, ideal_boxes
+from roadsync.localize.motion import finite_rows, sort_by_track
 from roadsync.localize.priors import SIZE_PRIOR_SD, SIZE_PRIORS
 
 __all__ = [
     "GENERIC_SIZE",
     "GENERIC_SIZE_SD",
     "estimate_track_sizes",
+    "known_class",
     "track_sizes",
+    "track_sizes_of",
     "unknown_class",
 ]
 
@@ -203,7 +206,7 @@ def _spread_rows(codes: NDArray, times: FloatArray, usable: NDArray[np.bool_]) -
     rows = np.flatnonzero(usable)
     if len(rows) == 0:
         return rows
-    order = rows[np.lexsort((times[rows], codes[rows]))]
+    order = rows[sort_by_track(codes[rows], times[rows])]  # the identity when sorted
     k = codes[order]
     first = np.r_[0, np.flatnonzero(k[1:] != k[:-1]) + 1]
     count = np.diff(np.r_[first, len(k)])
@@ -242,11 +245,41 @@ def track_sizes(
     fitted 6.9 m long against its 6.1 m: 0.93 m against 0.50 m for the van's typical
     size; the camera within 60 m 0.62 m against 0.53 m), so the typical size is the
     default."""
-    from roadsync.localize.footprint import BORDER_MARGIN_PX
-
     codes, _ = pd.factorize(tracks["track_id"].to_numpy())
     n = int(codes.max()) + 1
     times = tracks["timestamp"].to_numpy(float)
+    known = np.full(n, "", dtype=object)
+    if "class" in tracks.columns:
+        first = np.full(n, -1)
+        first[codes[::-1]] = np.arange(len(codes))[::-1]
+        names = tracks["class"].to_numpy()[first].astype(str)
+        known = np.array([known_class(x) for x in names], object)
+    size, sd = track_sizes_of(cam, codes, times, known, boxes, heading, moving, fitted=fitted)
+    return codes, size, sd
+
+
+def known_class(name: str) -> str:
+    """A class name as ``SIZE_PRIORS`` knows it (lower case), or "" for another."""
+    return name.lower() if name.lower() in SIZE_PRIORS else ""
+
+
+def track_sizes_of(
+    cam: PinholeCamera,
+    codes: NDArray,
+    times: FloatArray,
+    known: NDArray,
+    boxes: FloatArray,
+    heading: FloatArray,
+    moving: NDArray[np.bool_] | None = None,
+    *,
+    fitted: bool = False,
+) -> tuple[FloatArray, FloatArray]:
+    """``track_sizes`` from arrays: ``codes`` (rows, 0..n-1, every track with a row),
+    ``times`` (rows) and ``known`` (n: each track's known class, ``known_class``, or "");
+    each track's size and its spread."""
+    from roadsync.localize.footprint import BORDER_MARGIN_PX
+
+    n = int(codes.max()) + 1
     b = np.asarray(boxes, dtype=float)
     m = BORDER_MARGIN_PX
     whole = (b[:, 0] > m) & (b[:, 1] > m) & (b[:, 2] < cam.width - m) & (b[:, 3] < cam.height - m)
@@ -254,19 +287,13 @@ def track_sizes(
     # explained by almost any size (measured: letting a track seen only cut choose its
     # kind from its cut boxes placed cars of the real site as trucks, metres off), so a
     # vehicle cut for its whole track keeps the car's size
-    usable = np.isfinite(heading) & np.isfinite(b).all(axis=1)
+    usable = np.isfinite(heading) & finite_rows(b)
     turn_sd = np.full(n, HEADING_SD_DEG)
     if moving is not None:
         seen_moving = np.zeros(n, bool)
         seen_moving[codes[np.asarray(moving, bool)]] = True
         turn_sd[~seen_moving] = STANDING_HEADING_SD_DEG
     rows = _spread_rows(codes, times, usable & whole)
-    known = np.full(n, "", dtype=object)
-    if "class" in tracks.columns:
-        first = np.full(n, -1)
-        first[codes[::-1]] = np.arange(len(codes))[::-1]
-        names = tracks["class"].to_numpy()[first].astype(str)
-        known = np.array([x.lower() if x.lower() in SIZE_PRIORS else "" for x in names], object)
     best_size = np.tile(np.array(GENERIC_SIZE), (n, 1))
     best_sd = np.tile(np.array(GENERIC_SIZE_SD), (n, 1))
     best = np.full(n, np.inf)
@@ -300,4 +327,4 @@ def track_sizes(
     unseen = ~np.isin(np.arange(n), sub_codes) & (known == "")
     best_size[unseen] = SIZE_PRIORS["car"]
     best_sd[unseen] = SIZE_PRIOR_SD["car"]
-    return codes, best_size, best_sd
+    return best_size, best_sd

@@ -37,11 +37,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
-from roadsync.localize.motion import sort_by_track
+from roadsync.localize.motion import _in_track_order, factorize_ids, finite_rows, sort_by_track
 
 __all__ = ["Smoothed", "noise_scale", "smooth_tracks"]
 
@@ -193,31 +192,41 @@ def _inverse_band(u: FloatArray, seg: NDArray) -> tuple[FloatArray, FloatArray]:
     lengths = np.diff(np.r_[starts, n])
     lanes = np.argsort(-lengths, kind="stable")
     last, lane_len = starts[lanes] + lengths[lanes] - 1, lengths[lanes]
-    # window[k] = Sigma over the b rows after the current one (zero past the segment)
+    # the lanes still running at step j: those longer than j (lengths descending)
+    running = np.searchsorted(-lane_len, -np.arange(int(lane_len.max())), side="left")
+    # window[k] = Sigma over the b rows after the current one (zero past the segment);
+    # two buffers, each step's written from the other's
     window = np.zeros((len(lanes), b, b))
+    spare = np.empty_like(window)
     diag = np.empty(n)
     band = np.zeros((n, b))
     cols = np.arange(1, b + 1)
-    for j in range(int(lane_len.max())):
-        k = int(np.count_nonzero(lane_len > j))
+    flat = u.reshape(-1)
+    # U[i, i + m] = u[b - m, i + m], m = 1..b: at i * 1 + m * (1 - n) + b * n, flat
+    step_m = cols * (1 - n) + b * n
+    for j in range(len(running)):
+        k = int(running[j])
         i = last[:k] - j
         window = window[:k]
         uii = u[b, i]
         # U[i, i + m], m = 1..b (zero past the segment: rows beyond its end are in the
         # window as zeros, and U is block diagonal)
-        jj = i[:, None] + cols[None, :]
-        inside = cols[None, :] <= j
-        uim = np.where(inside, u[b - cols[None, :], np.minimum(jj, n - 1)], 0.0)
+        if j >= b:  # every m inside the segment
+            uim = flat[i[:, None] + step_m[None, :]]
+        else:
+            jj = i[:, None] + cols[None, :]
+            inside = cols[None, :] <= j
+            uim = np.where(inside, u[b - cols[None, :], np.minimum(jj, n - 1)], 0.0)
         row = -np.einsum("km,kmc->kc", uim, window) / uii[:, None]
         sii = 1.0 / (uii * uii) - np.einsum("km,km->k", uim, row) / uii
         diag[i] = sii
         band[i] = row
-        shifted = np.empty_like(window)
+        shifted = spare[:k]
         shifted[:, 0, 0] = sii
         shifted[:, 0, 1:] = row[:, :-1]
         shifted[:, 1:, 0] = row[:, :-1]
         shifted[:, 1:, 1:] = window[:, :-1, :-1]
-        window = shifted
+        spare, window = window, shifted
     return np.clip(diag, 0.0, None), band
 
 
@@ -230,13 +239,18 @@ def _velocity(
     if n < 2:
         return np.zeros((n, 2)), np.full(n, np.inf)
     idx = np.arange(n)
-    prev = np.where((idx > 0) & (np.r_[-1, seg[:-1]] == seg), idx - 1, idx)
-    nxt = np.where((idx < n - 1) & (np.r_[seg[1:], -1] == seg), idx + 1, idx)
+    same = seg[1:] == seg[:-1]  # row i + 1 in row i's segment
+    prev = idx.copy()
+    prev[1:] -= same
+    nxt = idx.copy()
+    nxt[:-1] += same
     dt = t[nxt] - t[prev]
     lag = nxt - prev  # 0, 1 or 2
-    cov = np.where(lag > 0, band[prev, np.clip(lag - 1, 0, band.shape[1] - 1)], var[prev])
+    b = band.shape[1]
+    at = prev * b + np.clip(lag - 1, 0, b - 1)
+    cov = np.where(lag > 0, band.reshape(-1)[at], var[prev])
     with np.errstate(divide="ignore", invalid="ignore"):
-        v = (p[nxt] - p[prev]) / dt[:, None]
+        v = (np.take(p, nxt, axis=0) - np.take(p, prev, axis=0)) / dt[:, None]
         v_var = np.clip(var[prev] + var[nxt] - 2.0 * cov, 0.0, None) / (dt * dt)
     moved = dt > 1e-9
     return np.where(moved[:, None], v, 0.0), np.where(moved, v_var, np.inf)
@@ -275,15 +289,8 @@ def smooth_tracks(
         ax_all = np.arctan2(p_all[:, 0], p_all[:, 1])
     else:
         ax_all = np.radians(np.broadcast_to(np.asarray(axis_deg, float), (n,)))
-    out_p = np.full((n, 2), np.nan)
-    out_v = np.full((n, 2), np.nan)
-    out_sd = np.full((n, 2), np.nan)
-    out_vsd = np.full((n, 2), np.nan)
-    out_ax = np.full((n, 2), np.nan)
-    out_z = np.full(n, np.nan)
-    out_seg = np.full(n, -1, np.int64)
     ok = (
-        np.isfinite(p_all).all(axis=1)
+        finite_rows(p_all)
         & np.isfinite(t_all)
         & np.isfinite(s_all)
         & np.isfinite(lat_all)
@@ -291,16 +298,23 @@ def smooth_tracks(
         & (s_all <= MAX_NOISE_M)
     )
     if not ok.any():
-        return Smoothed(out_p, out_v, out_sd, out_vsd, out_ax, out_z, out_seg)
-    rows = np.flatnonzero(ok)
-    codes = pd.factorize(ids[rows])[0]
-    order = sort_by_track(codes, t_all[rows])
-    r = rows[order]
-    t, p = t_all[r], p_all[r]
-    s = np.maximum(s_all[r], 1e-3)
-    lat = np.clip(lat_all[r], 1e-3, None)
-    u = _along(ax_all[r])
-    seg = _segments(codes[order], t, p, s, max_gap_s, max_speed_mps)
+        return _unsmoothed(n)
+    every = bool(ok.all())
+    if every and _in_track_order(codes := factorize_ids(ids), t_all):
+        # every row, in (track, time) order already (the localiser's): no copies
+        r = None
+        t, p, s, lat, ax = t_all, p_all, s_all, lat_all, ax_all
+    else:
+        rows = np.arange(n) if every else np.flatnonzero(ok)
+        codes = factorize_ids(ids[rows])
+        order = sort_by_track(codes, t_all[rows])
+        r = rows[order]
+        codes = codes[order]
+        t, p, s, lat, ax = t_all[r], p_all[r], s_all[r], lat_all[r], ax_all[r]
+    s = np.maximum(s, 1e-3)
+    lat = np.clip(lat, 1e-3, None)
+    u = _along(ax)
+    seg = _segments(codes, t, p, s, max_gap_s, max_speed_mps)
     if causal:
         sp, v, sd, v_sd, z2 = _filter(t, p, s, lat, u, seg, jerk * jerk)
     else:
@@ -309,10 +323,21 @@ def smooth_tracks(
         except np.linalg.LinAlgError as exc:  # ill-conditioned: the filter does not factor
             log.warning("track smoother: %s; the Kalman filter's estimates instead", exc)
             sp, v, sd, v_sd, z2 = _filter(t, p, s, lat, u, seg, jerk * jerk)
-    out_p[r], out_v[r], out_sd[r], out_vsd[r], out_z[r] = sp, v, sd, v_sd, z2
-    out_seg[r] = seg
-    out_ax[r] = u
-    return Smoothed(out_p, out_v, out_sd, out_vsd, out_ax, out_z, out_seg)
+    if r is None:
+        return Smoothed(sp, v, sd, v_sd, u, z2, seg)
+    out = _unsmoothed(n)
+    out.position_en[r], out.velocity_en[r], out.sd_m[r] = sp, v, sd
+    out.velocity_sd_mps[r], out.z2[r], out.segment[r], out.axis_en[r] = v_sd, z2, seg, u
+    return out
+
+
+def _unsmoothed(n: int) -> Smoothed:
+    """``n`` rows without a position (NaN, segment -1)."""
+
+    def nan2() -> FloatArray:
+        return np.full((n, 2), np.nan)
+
+    return Smoothed(nan2(), nan2(), nan2(), nan2(), nan2(), np.full(n, np.nan), np.full(n, -1))
 
 
 def _smooth(

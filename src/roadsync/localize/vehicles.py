@@ -28,22 +28,21 @@ from roadsync.localize.footprint import (
     remove_box_bias,
 )
 from roadsync.localize.motion import (
-    bridge_weak_rows,
-    fill_forward,
+    TrackRows,
+    _in_track_order,
+    finite_rows,
     lane_directions,
-    near_reliable,
-    sort_by_track,
-    track_headings,
-    travel_directions,
+    segments,
 )
 from roadsync.localize.priors import (
     IDEAL_COLUMNS,
     PRIOR_COLUMNS,
     PRIOR_SD_COLUMNS,
+    SIZE_PRIOR_SD,
+    SIZE_PRIORS,
     with_size_prior,
 )
-from roadsync.localize.size import track_sizes as estimate_sizes
-from roadsync.localize.size import unknown_class
+from roadsync.localize.size import known_class, track_sizes_of
 from roadsync.localize.smooth import JERK, Smoothed, noise_scale, smooth_tracks
 
 __all__ = ["VehicleEstimate", "estimate_vehicles", "localize_tracks", "track_footprints"]
@@ -77,20 +76,46 @@ def track_footprints(
     ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
     with_prior = with_size_prior(tracks)
     length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
-    spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
+    sd_l, sd_w, sd_h = (with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
     ideal = _ideal(cam, tracks, boxes) if ideal_px is None else ideal_px
-    points = bottom_centres(
-        cam.without_distortion(),
-        remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
+    return _footprints(
+        cam,
+        boxes,
+        TrackRows(ids, times),
+        (length, width, height),
+        (sd_l, sd_w, sd_h),
+        ideal,
+        box_bias=box_bias,
+        lens_passes=lens_passes,
     )
-    heading = track_headings(ids, times, points, cam.heading_deg)
+
+
+def _footprints(
+    cam: PinholeCamera,
+    boxes: FloatArray,
+    tracks: TrackRows,
+    size: tuple[FloatArray, FloatArray, FloatArray],
+    spread: tuple[FloatArray, FloatArray, FloatArray],
+    ideal: FloatArray,
+    *,
+    box_bias: tuple[float, ...],
+    lens_passes: int,
+    bottom: FloatArray | None = None,
+) -> FloatArray:
+    """``track_footprints`` of arrays (``tracks``: the rows' tracks and times; ``bottom``:
+    the ground points under the boxes' bottom centres, when the caller has them)."""
+    points = bottom
+    if points is None:
+        points = bottom_centres(
+            cam.without_distortion(),
+            remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
+        )
+    heading = tracks.headings(points, cam.heading_deg)
     points = footprint_centres(
         cam,
         boxes,
         heading,
-        length,
-        width,
-        height,
+        *size,
         size_sd_m=spread,
         ideal_px=ideal,
         box_bias=box_bias,
@@ -101,13 +126,18 @@ def track_footprints(
     # same track has whole boxes a moment before or after, its motion places it better
     # (twice the margin at the bottom: a noisy clipped edge that lands just inside must
     # not anchor its neighbours)
+    weak = _weak_rows(cam, boxes)
+    if weak.any():
+        points = tracks.bridge(points, ~weak)
+    return points
+
+
+def _weak_rows(cam: PinholeCamera, boxes: FloatArray) -> NDArray[np.bool_]:
+    """The boxes cut by the image's bottom (within twice the margin) or wider than it."""
     m = BORDER_MARGIN_PX
-    weak = (boxes[:, 3] >= cam.height - 2.0 * m) | (
+    return (boxes[:, 3] >= cam.height - 2.0 * m) | (
         (boxes[:, 0] <= m) & (boxes[:, 2] >= cam.width - m)
     )
-    if weak.any():
-        points = bridge_weak_rows(ids, times, points, ~weak)
-    return points
 
 
 # the contract's optional output columns, in this order
@@ -197,6 +227,9 @@ def _travel_heading(
     default_deg: float,
     causal: bool,
     weak: NDArray[np.bool_],
+    *,
+    tracks: TrackRows | None = None,
+    heading_sd_deg: FloatArray | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Heading of travel, and where it is the vehicle's own (its velocity's): the
     smoothed velocity's where the vehicle moves fast enough for it to be sure;
@@ -206,15 +239,19 @@ def _travel_heading(
     vehicle goes (``_travel_sign``). A sure velocity that goes against that way (a box
     cut by the border, placed from a size it does not show, can run backwards) takes
     the axis too. ``weak``: the rows whose box the image border cuts. ``causal``: from
-    the rows before only."""
+    the rows before only. ``tracks``: the rows' ``TrackRows`` (of ``ids`` and ``times``)
+    and ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them."""
+    if tracks is None:
+        tracks = TrackRows(ids, times)
     v = smoothed.velocity_en
+    speed = smoothed.speed_mps
+    if heading_sd_deg is None:
+        heading_sd_deg = smoothed.heading_sd_deg()
     with np.errstate(invalid="ignore"):
-        sure = (smoothed.heading_sd_deg() <= HEADING_SD_DEG) & (
-            smoothed.speed_mps >= MIN_HEADING_SPEED_MPS
-        )
+        sure = (heading_sd_deg <= HEADING_SD_DEG) & (speed >= MIN_HEADING_SPEED_MPS)
     own = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0
-    axis = track_headings(ids, times, smoothed.position_en, default_deg, causal=causal)
-    towards = _travel_sign(ids, times, smoothed, causal, weak)
+    axis = tracks.headings(smoothed.position_en, default_deg, causal=causal)
+    towards = _travel_sign(tracks, smoothed, causal, weak, speed)
     known = np.isfinite(towards)
     flip = known & (np.cos(np.radians(axis - towards)) < 0.0)
     axis = np.where(flip, axis + 180.0, axis) % 360.0
@@ -229,11 +266,11 @@ LANE_AGREEMENT = 0.8
 
 
 def _travel_sign(
-    ids: NDArray,
-    times: FloatArray,
+    tracks: TrackRows,
     smoothed: Smoothed,
     causal: bool,
     weak: NDArray[np.bool_],
+    speed: FloatArray,
 ) -> FloatArray:
     """Which way each row's vehicle goes (degrees, signed; NaN where nothing tells), from
     the best evidence its track has, each row taking its track's nearest row with it:
@@ -255,22 +292,21 @@ def _travel_sign(
     still without one (where the traffic goes several ways): its velocity where the
     speed is at least its error (the likelier way); (6) else its velocity's whatever its
     error. ``causal``: rows before only (the lanes from the whole call), and the lane
-    after (3), (4) and (5)."""
+    after (3), (4) and (5). ``tracks``: the rows' tracks and times; ``speed``:
+    ``smoothed.speed_mps``."""
     v = smoothed.velocity_en
     vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
     vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
-    speed = smoothed.speed_mps
     with np.errstate(invalid="ignore"):
         signed = speed >= 2.0 * vsd
         likelier = (speed >= vsd) & (speed > 0.0)
         some = np.isfinite(vdir) & (speed > 0.0)
     whole = ~np.asarray(weak, bool)
-    path = np.full(len(ids), np.nan)
+    path = np.full(len(tracks), np.nan)
     if whole.any():
-        path[whole] = travel_directions(
-            ids[whole], times[whole], smoothed.position_en[whole], causal=causal
-        )
-    towards = fill_forward(ids, times, path, backward=not causal)
+        pos_whole = np.compress(whole, smoothed.position_en, axis=0)
+        path[whole] = tracks.subset(whole).directions(pos_whole, causal=causal)
+    towards = tracks.fill_forward(path, backward=not causal)
     # causal: a row's path is known only once its vehicle went a few metres, so where
     # vehicles enter the view the lanes hold mostly the traffic leaving it (the likely
     # cause; measured: with the lane first, causal heading up to 30.7 deg RMS against
@@ -285,10 +321,14 @@ def _travel_sign(
             if placed.any():
                 pos = smoothed.position_en
                 towards[rest] = lane_directions(
-                    pos[placed], path[placed], pos[rest], LANE_CELL_M, LANE_AGREEMENT
+                    np.compress(placed, pos, axis=0),
+                    path[placed],
+                    np.compress(rest, pos, axis=0),
+                    LANE_CELL_M,
+                    LANE_AGREEMENT,
                 )
             continue
-        more = fill_forward(ids, times, np.where(use, vdir, np.nan), backward=not causal)
+        more = tracks.fill_forward(np.where(use, vdir, np.nan), backward=not causal)
         towards = np.where(rest, more, towards)
     return towards
 
@@ -327,17 +367,10 @@ def estimate_vehicles(
     """
     if sizes not in ("kind", "fitted", "none"):
         raise ValueError(f"sizes: expected 'kind', 'fitted' or 'none', got {sizes!r}")
-    keep = ["x1", "y1", "x2", "y2", "timestamp", "class", *IDEAL_COLUMNS]
-    keep += [*PRIOR_COLUMNS, *PRIOR_SD_COLUMNS]
-    codes = pd.factorize(tracks["track_id"].to_numpy())[0]
-    times = tracks["timestamp"].to_numpy(float)
-    order = sort_by_track(codes, times)
-    inner = pd.DataFrame(
-        {c: tracks[c].to_numpy()[order] for c in keep if c in tracks.columns}
-    ).assign(track_id=codes[order])
+    order, rows = _sorted_rows(tracks)
     est = _estimate_sorted(
         cam,
-        inner,
+        rows,
         box_bias=box_bias,
         smooth=smooth,
         causal=causal,
@@ -345,14 +378,109 @@ def estimate_vehicles(
         jerk=jerk,
         sizes=sizes,
     )
+    if order is None:  # fresh arrays, as the sorted rows' would be
+        return VehicleEstimate(*(np.array(getattr(est, f.name)) for f in fields(est)))
+    return _unsorted(est, order)
+
+
+def _unsorted(est: VehicleEstimate, order: NDArray | None) -> VehicleEstimate:
+    """An estimate of rows sorted by ``order`` (None: the identity) in their own order."""
+    if order is None:
+        return est
     back = np.empty(len(order), np.int64)
     back[order] = np.arange(len(order))
-    return VehicleEstimate(*(np.asarray(getattr(est, f.name))[back] for f in fields(est)))
+    return VehicleEstimate(*(np.take(getattr(est, f.name), back, axis=0) for f in fields(est)))
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """The estimator's rows, sorted by (track, time): boxes (n, 4), their tracks and
+    times, the size prior and its spread (the class's, or the input's prior columns),
+    the boxes without the lens where the input had them (its ideal columns), the rows
+    without a known class (``size.unknown_class``) and each track's known class (its
+    first row's, ``size.known_class``; "" for none)."""
+
+    boxes: FloatArray
+    tracks: TrackRows
+    prior: tuple[FloatArray, FloatArray, FloatArray]
+    spread: tuple[FloatArray, FloatArray, FloatArray]
+    ideal: FloatArray | None
+    unknown: NDArray[np.bool_]
+    known: NDArray[np.object_]
+
+
+def _sorted_rows(
+    tracks: pd.DataFrame, ok: NDArray[np.bool_] | None = None, boxes: FloatArray | None = None
+) -> tuple[NDArray | None, _Rows]:
+    """The rows ``ok`` (default: all) of ``tracks`` as the estimator takes them, and
+    their order (None: in order already): tracks numbered by first appearance among those
+    rows, each column read once (``boxes``: the tracks' boxes, when the caller has them).
+    The same as ``estimate_vehicles`` on ``tracks[ok]`` sorting its rows and reading its
+    columns, its priors and its classes (``with_size_prior``, ``size.unknown_class``,
+    ``size.track_sizes``)."""
+    sel = None if ok is None or ok.all() else np.flatnonzero(ok)
+
+    def take(x: NDArray) -> NDArray:
+        return x if sel is None else np.take(x, sel, axis=0)
+
+    if boxes is None:
+        boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    boxes = take(boxes)
+    codes = np.asarray(pd.factorize(tracks["track_id"])[0])
+    if sel is not None:  # numbered again by first appearance among the rows kept
+        sub, codes = codes[sel], np.full(len(sel), -1, np.int64)
+        codes[sub >= 0] = pd.factorize(sub[sub >= 0])[0]
+    times = take(tracks["timestamp"].to_numpy(float))
+    order = None if _in_track_order(codes, times) else np.lexsort((times, codes))
+
+    def sort(x: NDArray) -> NDArray:
+        return take(x) if order is None else np.take(take(x), order, axis=0)
+
+    if order is not None:
+        boxes, codes, times = np.take(boxes, order, axis=0), codes[order], times[order]
+    n = len(codes)
+    ideal = None
+    if all(c in tracks.columns for c in IDEAL_COLUMNS):
+        ideal = sort(tracks[list(IDEAL_COLUMNS)].to_numpy(float))
+    # classes: each distinct name looked up once
+    if "class" in tracks.columns:
+        cls, names = pd.factorize(tracks["class"])
+        cls = sort(np.asarray(cls))
+        names_obj = np.asarray(names, dtype=object)
+        # as unknown_class reads them (the column as the estimator's frame infers it)
+        lower = pd.Series(names_obj).astype(str).str.lower()
+        known_u = np.r_[lower.isin(list(SIZE_PRIORS)).to_numpy(bool), False]
+        unknown = ~known_u[cls]  # a missing class (-1): unknown
+        first_known = np.array([known_class(str(x)) for x in names_obj] + [""], object)
+    else:
+        cls, names_obj = np.full(n, -1), np.zeros(0, object)
+        unknown = np.ones(n, bool)
+        first_known = np.array([""], object)
+    tr = TrackRows(codes, times)
+    known = first_known[cls[segments(tr.codes)[0]]]
+    if all(c in tracks.columns for c in (*PRIOR_COLUMNS, *PRIOR_SD_COLUMNS)):
+        prior = tuple(sort(tracks[c].to_numpy(float)) for c in PRIOR_COLUMNS)
+        spread = tuple(sort(tracks[c].to_numpy(float)) for c in PRIOR_SD_COLUMNS)
+    else:
+        prior = _class_table(SIZE_PRIORS, names_obj, cls)
+        spread = _class_table(SIZE_PRIOR_SD, names_obj, cls)
+    return order, _Rows(boxes, tr, prior, spread, ideal, unknown, known)  # type: ignore[arg-type]
+
+
+def _class_table(
+    table: dict[str, tuple[float, float, float]], names: NDArray, cls: NDArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``priors.size_prior`` of rows with class codes ``cls`` into ``names`` (-1: none, a
+    car's)."""
+    car = table["car"]
+    per_name = np.array([table.get(str(x).lower(), car) for x in names] + [car], dtype=float)
+    rows = per_name.reshape(-1, 3)[cls]
+    return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy()
 
 
 def _estimate_sorted(
     cam: PinholeCamera,
-    tracks: pd.DataFrame,
+    rows: _Rows,
     *,
     box_bias: tuple[float, ...],
     smooth: bool,
@@ -361,19 +489,18 @@ def _estimate_sorted(
     jerk: float,
     sizes: str,
 ) -> VehicleEstimate:
-    """``estimate_vehicles`` on rows sorted by (track, time) with integer track ids."""
-    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
-    ids, times = tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float)
+    """``estimate_vehicles`` on rows sorted by (track, time) (``_sorted_rows``)."""
+    boxes, tracks = rows.boxes, rows.tracks
+    ids, times = tracks.codes, tracks.times
     n = len(boxes)
-    with_prior = with_size_prior(tracks)
-    length, width, height = (with_prior[c].to_numpy(float) for c in PRIOR_COLUMNS)
-    spread = tuple(with_prior[c].to_numpy(float) for c in PRIOR_SD_COLUMNS)
-    ideal = _ideal(cam, tracks, boxes)
+    length, width, height = rows.prior
+    spread = rows.spread
+    if not cam.dist:
+        ideal = boxes
+    else:
+        ideal = rows.ideal if rows.ideal is not None else ideal_boxes(cam, boxes)
     plain = remove_box_bias(boxes, box_bias, cam.width, cam.height) if any(box_bias) else boxes
-    m = BORDER_MARGIN_PX
-    weak = (boxes[:, 3] >= cam.height - 2.0 * m) | (
-        (boxes[:, 0] <= m) & (boxes[:, 2] >= cam.width - m)
-    )
+    weak = _weak_rows(cam, boxes)
 
     def place(heading: FloatArray) -> FloatArray:
         return footprint_centres(
@@ -392,24 +519,33 @@ def _estimate_sorted(
         cam.without_distortion(),
         remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal,
     )
+    px = pixel_sigma_px if pixel_sigma_px and np.isfinite(pixel_sigma_px) else EDGE_SIGMA_PX
     if not smooth:
-        points = track_footprints(cam, with_prior, box_bias=box_bias)
-        heading = track_headings(ids, times, points, cam.heading_deg)
+        points = _footprints(
+            cam,
+            boxes,
+            tracks,
+            (length, width, height),
+            spread,
+            ideal,
+            box_bias=box_bias,
+            lens_passes=2,
+            bottom=points,
+        )
+        heading = tracks.headings(points, cam.heading_deg)
         nan2 = np.full((n, 2), np.nan)
-        px = pixel_sigma_px if pixel_sigma_px and np.isfinite(pixel_sigma_px) else EDGE_SIGMA_PX
         along, across = _row_noise(cam, plain, points, weak, px)
         return VehicleEstimate(
             points, nan2, heading, length, width, height, np.hypot(along, across)
         )
-    px = pixel_sigma_px if pixel_sigma_px and np.isfinite(pixel_sigma_px) else EDGE_SIGMA_PX
     if causal:
         # a first heading from the past motion of the box bottoms
         along, across = _row_noise(cam, plain, points, weak, px)
         first = smooth_tracks(ids, times, points, along, lateral_m=across, causal=True, jerk=jerk)
-        heading, _ = _travel_heading(ids, times, first, cam.heading_deg, True, weak)
+        heading, _ = _travel_heading(ids, times, first, cam.heading_deg, True, weak, tracks=tracks)
     else:
-        heading = track_headings(ids, times, points, cam.heading_deg)
-    bridged = weak & near_reliable(ids, times, ~weak, BRIDGE_S, after=not causal)
+        heading = tracks.headings(points, cam.heading_deg)
+    bridged = weak & tracks.near_reliable(~weak, BRIDGE_S, after=not causal)
     points = place(heading)
     along, across = _row_noise(cam, plain, points, weak, px, bridged)
     smoothed = smooth_tracks(ids, times, points, along, lateral_m=across, causal=causal, jerk=jerk)
@@ -418,32 +554,47 @@ def _estimate_sorted(
     # residuals of the whole call (causal: none, a live row cannot wait for the others;
     # the fit's own pixel noise sets the level)
     scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
-    heading, moving = _travel_heading(ids, times, smoothed, cam.heading_deg, causal, weak)
-    estimate = unknown_class(tracks) if sizes != "none" else np.zeros(n, bool)
+    heading, moving = _travel_heading(
+        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks
+    )
+    estimate = rows.unknown if sizes != "none" else np.zeros(n, bool)
     if estimate.any() and causal:
         size_rows, sd_rows = _causal_sizes(
-            cam, tracks, plain, heading, moving, np.column_stack([length, width, height]),
-            np.column_stack(spread), fitted=sizes == "fitted",
+            cam, tracks, rows.known, plain, heading, moving,
+            np.column_stack([length, width, height]), np.column_stack(spread),
+            fitted=sizes == "fitted",
         )  # fmt: skip
         length, width, height = (
             np.where(estimate, size_rows[:, k], x) for k, x in enumerate((length, width, height))
         )
-        spread = tuple(np.where(estimate, sd_rows[:, k], x) for k, x in enumerate(spread))
+        sd_l, sd_w, sd_h = (np.where(estimate, sd_rows[:, k], x) for k, x in enumerate(spread))
+        spread = (sd_l, sd_w, sd_h)
     elif estimate.any():
-        codes, size, sd = estimate_sizes(
-            cam, tracks, plain, heading, moving, fitted=sizes == "fitted"
+        size, sd = track_sizes_of(
+            cam, ids, times, rows.known, plain, heading, moving, fitted=sizes == "fitted"
         )
         length, width, height = (
-            np.where(estimate, size[codes, k], x) for k, x in enumerate((length, width, height))
+            np.where(estimate, size[ids, k], x) for k, x in enumerate((length, width, height))
         )
-        spread = tuple(np.where(estimate, sd[codes, k], x) for k, x in enumerate(spread))
+        sd_l, sd_w, sd_h = (np.where(estimate, sd[ids, k], x) for k, x in enumerate(spread))
+        spread = (sd_l, sd_w, sd_h)
     points = place(heading)
     along, across = _row_noise(cam, plain, points, weak, px, bridged)
     smoothed = smooth_tracks(
         ids, times, points, scale * along, lateral_m=scale * across, causal=causal, jerk=jerk
     )
-    heading, _ = _travel_heading(ids, times, smoothed, cam.heading_deg, causal, weak)
-    heading_sd = np.clip(smoothed.heading_sd_deg(), 0.0, HEADING_SIGMA_DEG)
+    heading_sd = smoothed.heading_sd_deg()
+    heading, _ = _travel_heading(
+        ids,
+        times,
+        smoothed,
+        cam.heading_deg,
+        causal,
+        weak,
+        tracks=tracks,
+        heading_sd_deg=heading_sd,
+    )
+    heading_sd = np.clip(heading_sd, 0.0, HEADING_SIGMA_DEG)
     systematic = _systematic_sigma(length, spread, np.where(weak, 0.0, heading_sd))
     return VehicleEstimate(
         smoothed.position_en,
@@ -463,7 +614,8 @@ CAUSAL_SIZE_AGES_S = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
 
 def _causal_sizes(
     cam: PinholeCamera,
-    tracks: pd.DataFrame,
+    tracks: TrackRows,
+    known: NDArray[np.object_],
     boxes: FloatArray,
     heading: FloatArray,
     moving: NDArray[np.bool_],
@@ -475,19 +627,23 @@ def _causal_sizes(
     """Each row's size (n, 3) and spread from its track's rows up to it only (a live
     feed): ``size.track_sizes`` on the rows each track had at the ages of
     ``CAUSAL_SIZE_AGES_S``; before the first age, ``prior``. Rows sorted by (track,
-    time)."""
-    ids = tracks["track_id"].to_numpy()
-    times = tracks["timestamp"].to_numpy(float)
-    first = np.r_[True, ids[1:] != ids[:-1]] if len(ids) else np.zeros(0, bool)
-    start = np.maximum.accumulate(np.where(first, np.arange(len(ids)), 0))
-    age = times - times[start]
+    time) (``tracks``); ``known``: each track's known class (``size.known_class``)."""
+    codes, times = tracks.codes, tracks.times
+    age = times - times[tracks.index.lo]
     size, sd = prior.copy(), prior_sd.copy()
     for limit in CAUSAL_SIZE_AGES_S:
         if not (age >= limit).any():
             break
         seen = age <= limit
-        codes, s, d = estimate_sizes(
-            cam, tracks, boxes, np.where(seen, heading, np.nan), moving & seen, fitted=fitted
+        s, d = track_sizes_of(
+            cam,
+            codes,
+            times,
+            known,
+            boxes,
+            np.where(seen, heading, np.nan),
+            moving & seen,
+            fitted=fitted,
         )
         later = age >= limit
         size[later], sd[later] = s[codes[later]], d[codes[later]]
@@ -564,7 +720,7 @@ def localize_tracks(
     """
     boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
     n = len(boxes)
-    finite = np.isfinite(boxes).all(axis=1)
+    finite = finite_rows(boxes)
     with np.errstate(invalid="ignore"):
         empty = ~finite | (boxes[:, 0] >= boxes[:, 2]) | (boxes[:, 1] >= boxes[:, 3])
         outside = ~empty & (
@@ -588,16 +744,24 @@ def localize_tracks(
     elif ok.any():
         unc = camera.fit.get("uncertainty") if isinstance(camera.fit, dict) else None
         px = unc.get("pixel_sigma") if isinstance(unc, dict) else None
-        est = estimate_vehicles(
+        if sizes not in ("kind", "fitted", "none"):
+            raise ValueError(f"sizes: expected 'kind', 'fitted' or 'none', got {sizes!r}")
+        order, rows = _sorted_rows(tracks, ok, boxes)  # estimate_vehicles on tracks[ok]
+        est = _estimate_sorted(
             cam,
-            tracks[ok],
+            rows,
             box_bias=camera.box_bias,
             smooth=smooth,
             causal=causal,
             pixel_sigma_px=float(px) if isinstance(px, int | float) else None,
+            jerk=JERK,
             sizes=sizes,
         )
-        en[ok] = est.position_en
+        # each estimated (sorted) row's place in the output
+        at = None if ok.all() else np.flatnonzero(ok)
+        if order is not None:
+            at = order if at is None else at[order]
+        _put_rows(en, at, est.position_en)
         dist = np.hypot(est.position_en[:, 0], est.position_en[:, 1])
         sigma = np.hypot(est.sigma_m, _calibration_rms(camera, dist))
         if smooth:
@@ -613,22 +777,65 @@ def localize_tracks(
             ("height_m", est.height_m),
             ("sigma_m", sigma),
         ):
-            extra[name][ok] = values
+            _put_rows(extra[name], at, values)
     lat, lon = plane.geodetic(en[:, 0], en[:, 1])
-    flag = np.where(empty, "empty_box", np.where(outside, "outside_image", ""))
-    placed = np.isfinite(en).all(axis=1)
-    flag = np.where(ok & ~placed, "above_horizon", flag)
+    placed = finite_rows(en)
+    flag = np.where(empty, 1, np.where(outside, 2, 0)).astype(np.int8)
+    flag[ok & ~placed] = 3
     for values in extra.values():
         values[~placed] = np.nan
     return pd.DataFrame(
         {
             "timestamp": tracks["timestamp"].to_numpy(float) - camera.time_offset_s,
-            "track_id": tracks["track_id"].to_numpy(),
+            "track_id": _as_column(tracks["track_id"]),
             "lat": lat,
             "lon": lon,
             "east_m": en[:, 0],
             "north_m": en[:, 1],
-            "flag": flag,
+            "flag": _flag_column(flag),
             **extra,
         }
     )
+
+
+FLAGS = ("", "empty_box", "outside_image", "above_horizon")
+
+
+def _put_rows(out: NDArray, at: NDArray | None, values: NDArray) -> None:
+    """``out[at] = values`` (``at`` None: every row), column by column for rows of
+    several (faster than a row at a time)."""
+    if at is None:
+        out[...] = values
+    elif out.ndim == 1:
+        out[at] = values
+    else:
+        for k in range(out.shape[1]):
+            out[at, k] = values[:, k]
+
+
+def _inferred_str_dtype() -> object:
+    """The dtype a frame gives a column of Python strings (pandas' ``str``)."""
+    return pd.Series(["a"]).dtype
+
+
+def _as_column(column: pd.Series) -> object:
+    """A column's values for a new frame, as ``column.to_numpy()`` would give them
+    there: the column's own (arrow) array where that is what the frame would infer
+    anyway (no round trip through Python objects)."""
+    if column.dtype == _inferred_str_dtype() and column.dtype != object:
+        return column.array
+    return column.to_numpy()
+
+
+def _flag_column(codes: NDArray[np.int8]) -> object:
+    """The ``flag`` column of codes into ``FLAGS``: the strings, as a frame infers
+    them from an array of them (built in arrow, not one Python string a row, where
+    that is pandas' string type)."""
+    dtype = _inferred_str_dtype()
+    if isinstance(dtype, pd.StringDtype) and dtype.storage == "pyarrow":
+        import pyarrow as pa
+
+        names = pa.array(FLAGS, pa.large_string())
+        arr = pa.DictionaryArray.from_arrays(pa.array(codes), names).cast(pa.large_string())
+        return pd.array(arr, dtype=dtype)
+    return np.array(FLAGS)[codes]
