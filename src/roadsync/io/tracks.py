@@ -173,7 +173,8 @@ def table_columns(path: str | Path) -> list[str]:
             import pyarrow.parquet as pq
 
             return [str(n).strip() for n in pq.read_schema(path).names]
-        return _csv_header(path)
+        # pandas reads the header as it reads the file (compressed ones too)
+        return [str(c).strip() for c in pd.read_csv(path, nrows=0, index_col=False).columns]
     except Exception:  # missing, unreadable or malformed: no columns to tell
         return []
 

@@ -251,6 +251,10 @@ def sync_child(
             None,
             {"status": "failed", "reason": f"parent {parent.id}: {exc}", "method": cfg.method},
         )
+    # the parent's pseudo-LiDAR is no probe's fixes, whatever the site's reference is: its
+    # headings are its positions' (not a receiver's velocity) and it is not smoothed again
+    # (it is still taken with the site's reference kind: not measured against probes)
+    cfg = cfg.with_(smooth_probes=False)
     return sync_camera(site, entry, ref, cfg, detector, network, strict, geometric)
 
 

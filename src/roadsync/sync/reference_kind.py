@@ -355,18 +355,49 @@ def sample_noise_m(
     return math.sqrt(white_m**2 * per_fix + drift_var * per_piece)
 
 
-def _measured_motion(site: Site, ref: pd.DataFrame) -> NDArray[np.bool_]:
+def _entry_of_rows(site: Site, ref: pd.DataFrame) -> NDArray[np.int64]:
     """Per row of ``ref`` (``pipeline.load_reference``'s table: track ids prefixed by the
-    entry's id where the site has several): whether its heading and speed are its file's
-    own columns (a receiver's), not derived from the trace on reading (``io.trace``)."""
-    own = {
-        r.id: all(c in table_columns(site.path(r.tracks)) for c in MOTION_COLUMNS)
-        for r in site.reference
-    }
+    entry's id and ':' where the site has several entries) the index of its entry in
+    ``site.reference`` (-1: none)."""
     if len(site.reference) == 1:
-        return np.full(len(ref), own[site.reference[0].id])
-    entry = ref["track_id"].astype(str).str.split(":", n=1).str[0]
-    return entry.map(own).fillna(False).to_numpy(bool)
+        return np.zeros(len(ref), np.int64)
+    ids = ref["track_id"].astype(str)
+    out = np.full(len(ref), -1, np.int64)
+    # the longest id first: an entry's id may itself hold a ':' or begin another's
+    for k in sorted(range(len(site.reference)), key=lambda k: -len(site.reference[k].id)):
+        mine = (out < 0) & ids.str.startswith(site.reference[k].id + ":").to_numpy(bool)
+        out[mine] = k
+    return out
+
+
+def _own_motion(site: Site, entry: int) -> bool:
+    """Whether the reference entry's file has heading and speed columns of its own (a
+    receiver's), not derived from its trace on reading (``io.trace``)."""
+    names = table_columns(site.path(site.reference[entry].tracks))
+    return all(c in names for c in MOTION_COLUMNS)
+
+
+def smooth_sparse_entries(site: Site, ref: pd.DataFrame) -> pd.DataFrame:
+    """``ref`` with the fixes of the site's sparse entries (probe GNSS) smoothed along
+    each pass (``probe_smooth.smooth_probe_fixes``), each entry with the fix-to-fix noise
+    measured on its own fixes and its receiver's velocity where its file has one; the
+    rows of other entries (a LiDAR, a radar beside the probes) as they are."""
+    entry = _entry_of_rows(site, ref)
+    out = ref
+    for k, r in enumerate(site.reference):
+        rows = entry == k
+        if r.kind not in SPARSE_KINDS or not rows.any():
+            continue
+        part = ref[rows]
+        white = white_noise_m(part, r.sigma_m or DEFAULT_SIGMA_M[r.kind])
+        smoothed = smooth_probe_fixes(part, white, _own_motion(site, k))
+        if smoothed is part:
+            continue
+        if out is ref:
+            out = ref.copy()
+        out.loc[rows, "lat"] = smoothed["lat"].to_numpy()
+        out.loc[rows, "lon"] = smoothed["lon"].to_numpy()
+    return out
 
 
 def for_reference(
@@ -382,7 +413,7 @@ def for_reference(
     sparse = not prof.dense
     white = white_noise_m(ref, sigma)
     if sparse and cfg.smooth_probes:
-        ref = smooth_probe_fixes(ref, white, rate, _measured_motion(site, ref))
+        ref = smooth_sparse_entries(site, ref)
     tracks = resample_reference(ref, rate)
     if sparse:
         segment = max(prof.tau_s / SEGMENTS_PER_TAU, 2.0 / rate)
