@@ -133,7 +133,7 @@ def white_noise_left(folder: Path, sigma_m: float, motion: str) -> dict[str, flo
     where the file has it; ``motion: trace``: the positions alone)."""
     from roadsync.geometry.geodesy import TangentPlane
     from roadsync.sync.probe_smooth import smooth_probe_fixes
-    from roadsync.sync.reference_kind import fix_rate_hz, white_noise_m
+    from roadsync.sync.reference_kind import white_noise_m
 
     fixes = pd.read_csv(folder / "probes-1.csv", dtype={"track_id": str})
     truth = pd.read_csv(folder / "truth" / "probes.csv", dtype={"track_id": str})
@@ -149,7 +149,7 @@ def white_noise_left(folder: Path, sigma_m: float, motion: str) -> dict[str, flo
 
     white = white_noise_m(fixes, sigma_m)
     measured = np.full(len(fixes), motion == "receiver")
-    smoothed = smooth_probe_fixes(fixes, white, fix_rate_hz(fixes), measured)
+    smoothed = smooth_probe_fixes(fixes, white, measured)
     return {"reported_m": rms(fixes), "smoothed_m": rms(smoothed), "measured_m": white}
 
 
