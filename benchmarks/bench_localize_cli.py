@@ -378,6 +378,12 @@ def main() -> None:
     ap.add_argument("--chunk-rows", type=int, default=None, help="default: the command's")
     ap.add_argument("--baseline", default=None, help="commit (default: before streaming)")
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument(
+        "--library-baseline",
+        default=None,
+        help="commit whose localize_tracks is timed too, in the same run (each mode, "
+        "alternating with this tree's, twice): the library call's speed-up",
+    )
     ap.add_argument("--no-whole-file", action="store_true")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--accuracy-s", type=float, default=180.0, help="scene length")
@@ -435,6 +441,25 @@ def main() -> None:
             modes[name] = json.loads(lib_mode["stdout"])
             print("library", name, modes[name], flush=True)
         result["library_other_modes"] = modes
+        if args.library_baseline:
+            src = baseline_tree(work, args.library_baseline)
+            compare: dict[str, Any] = {"commit": args.library_baseline}
+            for name, opts in (("smoothed", {}), ("per_box", {"smooth": False}),
+                               ("causal", {"causal": True})):  # fmt: skip
+                call = [py, me, "--child", "library", json.dumps(data), str(chunk_rows)]
+                call += [json.dumps(opts)]
+                pairs = [
+                    (json.loads(run(call, env_path=str(src))["stdout"])["seconds"],
+                     json.loads(run(call)["stdout"])["seconds"])
+                    for _ in range(2)
+                ]  # fmt: skip
+                compare[name] = {
+                    "baseline_s": [b for b, _ in pairs],
+                    "this_tree_s": [t for _, t in pairs],
+                    "speedup": [round(b / t, 2) for b, t in pairs],
+                }
+                print("library vs", args.library_baseline, name, compare[name], flush=True)
+            result["library_vs_baseline"] = compare
         lib_s = result["library"]["seconds"]
         result["command_minus_library_s"] = {
             k: round(v["wall_s"] - lib_s, 2) for k, v in e2e.items()
