@@ -58,22 +58,32 @@ NO_BIAS = (0.0, 0.0, 0.0, 0.0)
 _CORNERS = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (0, 1)])
 
 
+def _corner_offsets(heading_deg: FloatArray, size_m: FloatArray) -> tuple[FloatArray, ...]:
+    """The camera-free terms of ``_corners_rel`` (8, n each), for a caller that projects
+    the same vehicles through many cameras (a solver): the length's and the width's
+    east and north parts, and the corners' heights above the road."""
+    psi = np.radians(heading_deg)[None, :]
+    s, c = np.sin(psi), np.cos(psi)
+    lx = _CORNERS[:, 0:1] * size_m[:, 0][None, :]  # (8, n)
+    wy = _CORNERS[:, 1:2] * size_m[:, 1][None, :]
+    return lx * s, wy * c, lx * c, wy * s, _CORNERS[:, 2:3] * size_m[:, 2][None, :]
+
+
 def _corners_rel(
     cam: PinholeCamera,
     centre_en: FloatArray,
     heading_deg: FloatArray,
     size_m: FloatArray,
     ground_z_m: FloatArray | None = None,
+    offsets: tuple[FloatArray, ...] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """East, north, up (8, n each: corner by vehicle, so that the reductions over the
-    corners run along whole rows) of the box corners relative to the optical centre."""
-    psi = np.radians(heading_deg)[None, :]
-    s, c = np.sin(psi), np.cos(psi)
-    lx = _CORNERS[:, 0:1] * size_m[:, 0][None, :]  # (8, n)
-    wy = _CORNERS[:, 1:2] * size_m[:, 1][None, :]
-    e = (centre_en[:, 0] - cam.east_m)[None, :] + lx * s + wy * c
-    n = (centre_en[:, 1] - cam.north_m)[None, :] + lx * c - wy * s
-    up = _CORNERS[:, 2:3] * size_m[:, 2][None, :] - cam.height_m
+    corners run along whole rows) of the box corners relative to the optical centre
+    (``offsets``: ``_corner_offsets(heading_deg, size_m)``, when the caller keeps them)."""
+    ls, wc, lc, ws, hz = _corner_offsets(heading_deg, size_m) if offsets is None else offsets
+    e = (centre_en[:, 0] - cam.east_m)[None, :] + ls + wc
+    n = (centre_en[:, 1] - cam.north_m)[None, :] + lc - ws
+    up = hz - cam.height_m
     if ground_z_m is not None:
         up = up + np.asarray(ground_z_m, dtype=float)[None, :]
     return e, n, up
@@ -190,9 +200,11 @@ def _project(
     heading_deg: FloatArray,
     size_m: FloatArray,
     ground_z_m: FloatArray | None = None,
+    offsets: tuple[FloatArray, ...] | None = None,
 ) -> _Projection:
-    """The corners through the camera and its lens, and their bounding boxes (n, 4)."""
-    e, n, up = _corners_rel(cam, centre_en, heading_deg, size_m, ground_z_m)
+    """The corners through the camera and its lens, and their bounding boxes (n, 4)
+    (``offsets``: see ``_corners_rel``)."""
+    e, n, up = _corners_rel(cam, centre_en, heading_deg, size_m, ground_z_m, offsets)
     r = rotation_enu_to_cam(cam.heading_deg, cam.pitch_deg, cam.roll_deg)
     xc = r[0, 0] * e + r[0, 1] * n + r[0, 2] * up
     yc = r[1, 0] * e + r[1, 1] * n + r[1, 2] * up

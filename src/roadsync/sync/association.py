@@ -104,8 +104,18 @@ class ReferenceTable:
     ) -> pd.DataFrame:
         """Values of track ``track_ids[k]`` at ``times[k]`` (NaN where absent), linearly
         interpolated (angles on the circle)."""
-        codes, t = self.codes, self.t
         q = self.index.get_indexer(np.asarray(track_ids).astype(str))
+        return pd.DataFrame(self.at_codes(q, times, max_gap_s, columns))
+
+    def at_codes(
+        self,
+        q: NDArray,
+        times: NDArray,
+        max_gap_s: float = 0.5,
+        columns: tuple[str, ...] = _STATE,
+    ) -> dict[str, NDArray]:
+        """``at`` of the tracks' positions in ``index`` (``q``, -1 for none), as arrays."""
+        codes, t = self.codes, self.t
         qt = np.asarray(times, dtype=float)
         qkey = np.where(q >= 0, q, 0) * self.span + (qt - self.t_lo)
         k = np.clip(np.searchsorted(self.key, qkey, side="right"), 1, max(1, len(self.key) - 1))
@@ -126,7 +136,7 @@ class ReferenceTable:
             else:
                 res = v[a] + w * (v[b] - v[a])
             out[name] = np.where(ok, res, np.nan)
-        return pd.DataFrame(out)
+        return out
 
 
 def reference_at(
@@ -335,13 +345,52 @@ def associate_trajectories(
         raise ValueError("pair_distance needs cam_ids=None (rows index cam_ground)")
     if cam.empty or ref.empty:
         return Association(camera_ids=list(cam_ids or []), reference_ids=list(ref_ids or []))
-    t0, step, pe, pn, pid, rids, first, last = grid if grid is not None else _bucket_grid(ref)
     ccodes, cids_idx = pd.factorize(cam["track_id"], sort=True)
-    cids = [str(x) for x in cids_idx]
-    ct = cam["timestamp"].to_numpy(float)
+    return _associate_arrays(
+        grid if grid is not None else _bucket_grid(ref),
+        ccodes,
+        [str(x) for x in cids_idx],
+        cam["timestamp"].to_numpy(float),
+        cam["east_m"].to_numpy(float),
+        cam["north_m"].to_numpy(float),
+        cam_index,
+        gate_m=gate_m,
+        min_common=min_common,
+        min_near_fraction=min_near_fraction,
+        origin_en=origin_en,
+        range_scale_m=range_scale_m,
+        max_range_scale=max_range_scale,
+        pair_distance=pair_distance,
+        strict_min_common=strict_min_common,
+        distinct_ratio=distinct_ratio,
+    )
+
+
+def _associate_arrays(
+    grid: tuple,
+    ccodes: NDArray,
+    cids: list[str],
+    ct: NDArray,
+    ce: NDArray,
+    cn: NDArray,
+    cam_index: NDArray,
+    *,
+    gate_m: float,
+    min_common: int,
+    min_near_fraction: float,
+    origin_en: tuple[float, float],
+    range_scale_m: float,
+    max_range_scale: float,
+    pair_distance: Callable[[NDArray, NDArray], NDArray] | None,
+    strict_min_common: bool,
+    distinct_ratio: float | None,
+) -> Association:
+    """``associate_trajectories`` of arrays: the camera rows with finite footprints, their
+    track codes (``cids``'s positions, ids sorted), site times, east and north, and their
+    rows in the caller's ``cam_ground`` (``pair_distance``'s row index)."""
+    t0, step, pe, pn, pid, rids, first, last = grid
     b = np.rint((ct - t0) / step).astype(np.int64)
     inside = (b >= 0) & (b < pe.shape[0])
-    ce, cn = cam["east_m"].to_numpy(float), cam["north_m"].to_numpy(float)
     s = np.flatnonzero(inside)
     if pair_distance is None:
         dist = scaled_distance(
@@ -379,11 +428,8 @@ def associate_trajectories(
     t_last = np.full(len(cids), -np.inf)
     np.minimum.at(t_first, ccodes, ct)
     np.maximum.at(t_last, ccodes, ct)
-    spans = {
-        cid: (float(t_first[k]), float(t_last[k]))
-        for k, cid in enumerate(cids)
-        if np.isfinite(cost[k]).any()
-    }
+    lo_t, hi_t = t_first.tolist(), t_last.tolist()
+    spans = {cids[k]: (lo_t[k], hi_t[k]) for k in np.flatnonzero(np.isfinite(cost).any(axis=1))}
     if distinct_ratio is None:
         _match_fragments(assoc, cost, gate_m, cids, rids, spans)
     else:  # few reference vehicles: a fragment near one whose own track is hidden is
@@ -431,14 +477,25 @@ def _match_fragments(
     taken: dict[str, list[tuple[float, float]]] = {}
     for cid, rid in assoc.pairs.items():
         taken.setdefault(rid, []).append(spans.get(cid, (np.inf, -np.inf)))
-    for r, cid in enumerate(cam_ids):
-        if cid in assoc.pairs or cid not in spans or not np.isfinite(cost[r]).any():
-            continue
-        c = int(np.nanargmin(np.where(np.isfinite(cost[r]), cost[r], np.inf)))
+    finite = np.isfinite(cost)
+    seen = finite.any(axis=1)
+    rows = np.array(
+        [r for r, cid in enumerate(cam_ids) if seen[r] and cid not in assoc.pairs and cid in spans],
+        dtype=np.intp,
+    )
+    if len(rows) == 0:
+        return
+    # each candidate's best reference track and its two smallest finite costs (the
+    # infinite ones sort last), all candidates at once; the clashes in time in turn
+    masked = np.where(finite[rows], cost[rows], np.inf)
+    best = np.argmin(masked, axis=1)
+    two = np.sort(masked, axis=1)[:, :2]
+    several = finite[rows].sum(axis=1) > 1
+    for k, r in enumerate(rows):
+        cid, c = cam_ids[r], int(best[k])
         if cost[r, c] > gate:
             continue
-        row = np.sort(cost[r][np.isfinite(cost[r])])
-        if len(row) > 1 and row[1] < 1.5 * row[0]:
+        if several[k] and two[k, 1] < 1.5 * two[k, 0]:
             continue  # ambiguous
         lo, hi = spans[cid]
         if any(lo <= end and begin <= hi for begin, end in taken.get(ref_ids[c], [])):

@@ -23,6 +23,7 @@ from roadsync.geometry.boxes import (
     PARAMS,
     _biased,
     _boxes_and_jacobian,
+    _corner_offsets,
     _jacobian,
     _project,
     _Projection,
@@ -337,14 +338,16 @@ def fit_camera(
     w = EDGE_WEIGHTS[None, :] / data.sigma_px[:, None]
     free = np.flatnonzero(space.free)
     mask = data.edge_ok
-    w_by_edge = np.ascontiguousarray(w.T)  # (4, n), as the Jacobian by parameter
     box, edge = np.nonzero(mask)
     at_edge = edge * len(mask) + box
+    # the weights at the unclipped edges, in (box, edge) order (the Jacobian's rows)
+    w_at_edge = np.ascontiguousarray(w.T).reshape(-1)[at_edge]
     n_data = int(mask.sum())
     k_prior, _, sd_prior = space.priors()
     prior_jac = space.prior_jacobian(len(x0))
 
     last: dict[str, Any] = {}
+    offsets = _corner_offsets(data.heading_deg, data.size_m)  # the same in every step
 
     def projected(x: FloatArray) -> _Projection:
         # the solver asks for the Jacobian at the point whose residuals it has just
@@ -353,7 +356,7 @@ def fit_camera(
         if last.get("key") != key:
             cam, dt = space.unpack(x, start, start_offset_s)
             centre = data.centre_en - data.velocity_en * dt
-            p = _project(cam, centre, data.heading_deg, data.size_m, data.ground_z_m)
+            p = _project(cam, centre, data.heading_deg, data.size_m, data.ground_z_m, offsets)
             last["key"], last["value"] = key, p
         return last["value"]
 
@@ -369,8 +372,12 @@ def fit_camera(
         )
         assert j is not None
         # the free parameters' rows, weighted, at the unclipped edges in (box, edge) order
-        j = (j[free] * w_by_edge).reshape(len(free), -1)[:, at_edge].T
-        return np.vstack([np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0), prior_jac])
+        j = j.reshape(len(j), -1)[free[:, None], at_edge] * w_at_edge
+        out = np.empty((len(at_edge) + len(prior_jac), len(free)))
+        out[: len(at_edge)] = j.T
+        np.nan_to_num(out[: len(at_edge)], copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        out[len(at_edge) :] = prior_jac
+        return out
 
     sol = least_squares(
         fun,

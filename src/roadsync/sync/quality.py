@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from roadsync.geometry.boxes import BIAS_NAMES, LENS_NAMES, project_boxes
-from roadsync.geometry.camera import PinholeCamera
+from roadsync.geometry.camera import PinholeCamera, ideal_boxes
 from roadsync.localize import SIZE_PRIORS, footprint_centres
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit
@@ -39,8 +39,25 @@ SIZE_SIGMA_M = np.array([0.45, 0.12, 0.12])  # spread of car length, width, heig
 DISTANCES_M = np.array([10.0, 20.0, 30.0, 45.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0])
 
 
-def _centre(cam: PinholeCamera, boxes: NDArray, psi: NDArray, size: NDArray) -> NDArray:
-    return footprint_centres(cam, boxes, psi, size[:, 0], size[:, 1], size[:, 2])
+def _centre(
+    cam: PinholeCamera,
+    boxes: NDArray,
+    psi: NDArray,
+    size: NDArray,
+    ideal_px: NDArray | None = None,
+) -> NDArray:
+    return footprint_centres(cam, boxes, psi, size[:, 0], size[:, 1], size[:, 2], ideal_px=ideal_px)
+
+
+def _same_lens(a: PinholeCamera, b: PinholeCamera) -> bool:
+    """Whether two cameras take the lens out of pixels alike (``ideal_boxes``: the same
+    focal lengths, principal point and distortion)."""
+    return (
+        a.fx == b.fx
+        and a.fy == b.fy
+        and a.principal_point == b.principal_point
+        and tuple(a.dist) == tuple(b.dist)
+    )
 
 
 def _empirical(dist_m: NDArray, err_m: NDArray, min_rows: int = 30) -> tuple[NDArray, NDArray]:
@@ -144,7 +161,8 @@ def error_terms(fit: LsqFit, pixel_sigma_px: float | None = None) -> dict[str, A
     psi = np.full(len(DISTANCES_M), cam.heading_deg)
     size = np.tile(np.array(SIZE_PRIORS["car"]), (len(DISTANCES_M), 1))
     boxes = project_boxes(cam, centres, psi, size, lens=True)
-    base = _centre(cam, boxes, psi, size)
+    ideal = ideal_boxes(cam, boxes)  # the same for every camera with this lens
+    base = _centre(cam, boxes, psi, size, ideal)
     free = [n for n in fit.free_names if n != "time_offset_s" and n not in BIAS_NAMES]
     idx = [fit.free_names.index(n) for n in free]
     cov_p = fit.covariance[np.ix_(idx, idx)]
@@ -158,7 +176,8 @@ def error_terms(fit: LsqFit, pixel_sigma_px: float | None = None) -> dict[str, A
         j = NAMES.index(name)
         step = 1e-3 * max(1.0, abs(v[j])) if name not in LENS_NAMES else 1e-3
         v[j] += step
-        moved = _centre(every.unpack(v, cam, 0.0)[0], boxes, psi, size)
+        moved_cam = every.unpack(v, cam, 0.0)[0]
+        moved = _centre(moved_cam, boxes, psi, size, ideal if _same_lens(moved_cam, cam) else None)
         jac[:, :, k] = (moved - base) / step
     cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
     cov = np.zeros_like(cov_cal)

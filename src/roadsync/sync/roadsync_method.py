@@ -38,18 +38,21 @@ from roadsync.localize import (
     BORDER_MARGIN_PX,
     IDEAL_COLUMNS,
     PRIOR_COLUMNS,
+    PRIOR_SD_COLUMNS,
     estimate_vehicles,
     footprint_centres,
     track_footprints,
     with_ideal_boxes,
     with_size_prior,
 )
+from roadsync.localize.motion import TrackRows
+from roadsync.localize.vehicles import _footprints
 from roadsync.sync.association import (
     Association,
     ReferenceTable,
+    _associate_arrays,
     _bucket_grid,
     _bucket_slots,
-    associate_trajectories,
     bucket_values,
     reference_at,
     scaled_distance,
@@ -91,9 +94,11 @@ from roadsync.sync.reference_kind import (
 )
 from roadsync.sync.sampling import (
     _cap,
+    cap_standing_positions,
     cap_standing_tracks,
     sample_in_time,
-    standing_tracks,
+    sample_positions,
+    standing_codes,
     track_durations,
 )
 from roadsync.sync.search import coarse_search, estimate_narrowing, search_rows
@@ -133,6 +138,42 @@ def camera_ground(
     )
 
 
+_NO_SIZE = (np.zeros(0), np.zeros(0), np.zeros(0))
+
+
+def _columns3(
+    frame: pd.DataFrame, names: tuple[str, ...]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Three float columns of a frame as arrays (a size prior's, its spread's)."""
+    a, b, c = (frame[n].to_numpy(float) for n in names)
+    return a, b, c
+
+
+def _placer(
+    tracks: pd.DataFrame,
+) -> Callable[[PinholeCamera, tuple[float, ...]], FloatArray]:
+    """``camera_ground``'s footprints (east, north) of ``tracks`` through a camera with a
+    box bias, the rows' arrays and tracks read once for several cameras."""
+    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    rows = TrackRows(tracks["track_id"].to_numpy(), tracks["timestamp"].to_numpy(float))
+    with_prior = with_size_prior(tracks)
+    size = _columns3(with_prior, PRIOR_COLUMNS)
+    spread = _columns3(with_prior, PRIOR_SD_COLUMNS)
+    cached = all(c in tracks.columns for c in IDEAL_COLUMNS)
+    ideal_read = tracks[list(IDEAL_COLUMNS)].to_numpy(float) if cached else None
+
+    def place(cam: PinholeCamera, box_bias: tuple[float, ...]) -> FloatArray:
+        # as track_footprints (lens_passes 2, the ideal boxes as its _ideal takes them)
+        if not cam.dist:
+            ideal = boxes
+        else:
+            ideal = ideal_read if ideal_read is not None else ideal_boxes(cam, boxes)
+        en = _footprints(cam, boxes, rows, size, spread, ideal, box_bias=box_bias, lens_passes=2)
+        return np.column_stack([en[:, 0], en[:, 1]])
+
+    return place
+
+
 def _box_data(
     cam_rows: pd.DataFrame,
     ref_local: pd.DataFrame | ReferenceTable,
@@ -141,16 +182,76 @@ def _box_data(
     camera: PinholeCamera,
     cfg: SyncConfig,
 ) -> BoxData:
-    # plain arrays: masking a frame with string columns costs more than the fit
-    ids = cam_rows["track_id"].to_numpy()
-    sel = np.flatnonzero(pd.Index(list(pairs)).get_indexer(ids) >= 0)
-    ids = ids[sel]
-    t_site = cam_rows["timestamp"].to_numpy(float)[sel] - offset_s
-    names = ref_local.values if isinstance(ref_local, ReferenceTable) else ref_local.columns
-    has_z = "ground_z_m" in names
+    """The matched samples of ``cam_rows`` (the tracks of ``pairs``) against the
+    reference at site time (camera time - ``offset_s``), boxes as detected."""
+    rows = _Rows(cam_rows)
+    table = ref_local if isinstance(ref_local, ReferenceTable) else ReferenceTable(ref_local)
+    idx = np.arange(len(rows))
+    return _box_data_at(rows, idx, table, pairs, rows.in_pairs(pairs), offset_s, camera, cfg)
+
+
+class _Rows:
+    """The columns of a frame of camera rows as arrays, read once (a solve takes subsets of
+    the same rows in every round): track ids as read, their codes (``pd.factorize``'s, by
+    first appearance) and the distinct ids, times, boxes and class size priors."""
+
+    def __init__(self, frame: pd.DataFrame) -> None:
+        self.ids = frame["track_id"].to_numpy()
+        self.codes, self.uniques = pd.factorize(self.ids, use_na_sentinel=False)
+        self.t = frame["timestamp"].to_numpy(float)
+        self.boxes = frame[["x1", "y1", "x2", "y2"]].to_numpy(float)
+        self.prior = with_size_prior(frame)[list(PRIOR_COLUMNS)].to_numpy(float)
+        self.standing: NDArray[np.bool_] | None = None  # per distinct id (_cap_standing_at)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def subset(self, pos: NDArray) -> _Rows:
+        """The rows at ``pos`` (ascending) alone, as if read from their own frame."""
+        out = _Rows.__new__(_Rows)
+        out.ids, out.t, out.boxes, out.prior = (
+            self.ids[pos],
+            self.t[pos],
+            self.boxes[pos],
+            self.prior[pos],
+        )
+        codes, first = pd.factorize(self.codes[pos])
+        out.codes, out.uniques = codes, self.uniques[first]
+        out.standing = None
+        return out
+
+    def in_pairs(self, pairs: dict[str, str]) -> NDArray[np.bool_]:
+        """Per distinct id: whether it is a camera track of ``pairs`` (``isin``)."""
+        return np.fromiter((u in pairs for u in self.uniques), bool, len(self.uniques))
+
+
+def _box_data_at(
+    rows: _Rows,
+    idx: NDArray,
+    table: ReferenceTable,
+    pairs: dict[str, str],
+    matched: NDArray[np.bool_],
+    offset_s: float,
+    camera: PinholeCamera,
+    cfg: SyncConfig,
+) -> BoxData:
+    """``_box_data`` of the rows ``rows[idx]`` (positions, ascending), on their arrays
+    (``matched``: ``rows.in_pairs(pairs)``)."""
+    codes = rows.codes[idx]
+    sel = np.flatnonzero(matched[codes])
+    ids = rows.ids[idx][sel]
+    t_site = rows.t[idx][sel] - offset_s
+    has_z = "ground_z_m" in table.values
     columns = REFERENCE_STATE + (("ground_z_m",) if has_z else ())
-    vals = reference_at(ref_local, pd.Series(ids).map(pairs).to_numpy(), t_site, columns=columns)
-    ref = {c: vals[c].to_numpy(float) for c in vals.columns}
+    # the reference track of each distinct camera id, looked up once
+    uniq = np.unique(codes[sel])
+    q_of = np.full(len(rows.uniques), -1, np.intp)
+    if len(uniq):
+        mapped = np.array([pairs[rows.uniques[k]] for k in uniq], dtype=object)
+        q_of[uniq] = table.index.get_indexer(mapped.astype(str))
+    # plain arrays: masking a frame with string columns costs more than the fit
+    vals = table.at_codes(q_of[codes[sel]], t_site, columns=columns)
+    ref = {c: np.asarray(v, dtype=float) for c, v in vals.items()}
     ok = np.isfinite(ref["east_m"])
     sel, ids = sel[ok], ids[ok]
     ref = {c: v[ok] for c, v in ref.items()}
@@ -159,13 +260,13 @@ def _box_data(
     # the velocity is used relative to offset_s: centre(dt) = centre - v (dt - offset)
     vel = np.stack([speed * np.sin(psi), speed * np.cos(psi)], axis=1)
     centre = np.stack([ref["east_m"], ref["north_m"]], axis=1) + vel * offset_s
-    prior = with_size_prior(cam_rows)[list(PRIOR_COLUMNS)].to_numpy(float)[sel]
+    prior = rows.prior[idx][sel]
     nan = np.full(len(sel), np.nan)
     size = np.stack([ref.get(c, nan) for c in ("length_m", "width_m", "height_m")], axis=1)
     size = np.where(np.isfinite(size) & (size > 0), size, prior)
     # as detected: the solver projects through the camera's lens (the bounding box of
     # the distorted corners, as a detector draws it)
-    raw = cam_rows[["x1", "y1", "x2", "y2"]].to_numpy(float)[sel]
+    raw = rows.boxes[idx][sel]
     boxes = raw
     m = BORDER_MARGIN_PX
     edge_ok = np.stack(
@@ -449,26 +550,58 @@ class _Context:
     ref_size: tuple[FloatArray, ...] = ()
     table: ReferenceTable | None = None
     standing: pd.Index | None = None  # camera tracks that stand (one box repeated)
-    early_rows: pd.DataFrame | None = None  # thinner rows for the rough first fits
     sized: bool = True  # the reference reports vehicle sizes (length_m, width_m, height_m)
     # footprints and pair distances per camera (see _associate)
     memo: dict[tuple, Any] = field(default_factory=dict)
     slots: tuple | None = None  # _bucket_slots(ref_local), the grid's layout
+    # the fit rows and the thinner rows for the rough first fits, as arrays (see _Rows)
+    fit_arrays: _Rows | None = None
+    early_arrays: _Rows | None = None
+    rid_index: dict[str, int] | None = None  # the grid's reference ids by position
+    # the association rows' times, tracks (for their headings), class size priors and
+    # their spreads, and track codes among their distinct ids (sorted)
+    assoc_t: FloatArray = field(default_factory=lambda: np.zeros(0))
+    assoc_tracks: TrackRows | None = None
+    assoc_size: tuple[FloatArray, FloatArray, FloatArray] = field(default_factory=lambda: _NO_SIZE)
+    assoc_spread: tuple[FloatArray, FloatArray, FloatArray] = field(
+        default_factory=lambda: _NO_SIZE
+    )
+    assoc_codes: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp))
+    assoc_ids: NDArray = field(default_factory=lambda: np.zeros(0, object))
 
     def __post_init__(self) -> None:
         rows = self.assoc_rows
-        self.assoc_boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
+        assoc = _Rows(rows)
+        self.assoc_boxes = assoc.boxes
         self.assoc_ideal = (
             rows[list(IDEAL_COLUMNS)].to_numpy(float)
             if all(c in rows.columns for c in IDEAL_COLUMNS)
             else self.assoc_boxes
         )
-        self.assoc_prior = with_size_prior(rows)[list(PRIOR_COLUMNS)].to_numpy(float)
+        with_prior = with_size_prior(rows)
+        self.assoc_prior = assoc.prior
+        ids = assoc.ids
+        self.assoc_t = assoc.t
+        self.assoc_tracks = TrackRows(ids, self.assoc_t)
+        self.assoc_size = _columns3(with_prior, PRIOR_COLUMNS)
+        self.assoc_spread = _columns3(with_prior, PRIOR_SD_COLUMNS)
+        codes, uniq = pd.factorize(pd.Series(ids), sort=True)
+        self.assoc_codes, self.assoc_ids = np.asarray(codes, np.intp), np.asarray(uniq)
         self.table = ReferenceTable(self.ref_local)
-        self.standing = standing_tracks(self.fit_rows)
-        self.early_rows = cap_standing_tracks(
-            sample_in_time(rows, self.cfg.early_fit_step_s), self.cfg.early_fit_max_per_track
-        )
+        # standing_tracks(fit_rows), and the early rows: cap_standing_tracks(
+        # sample_in_time(rows, early_fit_step_s), early_fit_max_per_track), on arrays
+        self.fit_arrays = fit = _Rows(self.fit_rows)
+        stands = standing_codes(fit.codes, fit.boxes)
+        fit.standing = np.zeros(len(fit.uniques), bool)
+        fit.standing[fit.codes[stands]] = True
+        self.standing = pd.Index(fit.uniques[fit.standing])
+        pos = sample_positions(assoc.t, assoc.codes, self.cfg.early_fit_step_s)
+        pos = pos[
+            cap_standing_positions(
+                assoc.codes[pos], assoc.t[pos], assoc.boxes[pos], self.cfg.early_fit_max_per_track
+            )
+        ]
+        self.early_arrays = assoc.subset(pos)
         self.sized = all(
             c in self.ref_local.columns and self.ref_local[c].notna().any()
             for c in ("length_m", "width_m", "height_m")
@@ -499,7 +632,7 @@ class _Solved:
 
 def _ground_rows(
     ctx: _Context, camera: PinholeCamera, offset: float, bias: tuple[float, ...]
-) -> tuple[pd.DataFrame, FloatArray, FloatArray, FloatArray]:
+) -> tuple[_Ground, FloatArray, FloatArray, FloatArray]:
     """The association rows' footprints (class priors) where the reference could see
     them, with their boxes, ideal boxes and size priors (kept per camera in ctx.memo)."""
     key = ("ground", camera, offset, bias)
@@ -509,20 +642,50 @@ def _ground_rows(
     # the lens of this camera (its k1 may have been solved since the rows were read)
     ideal = ideal_boxes(camera, ctx.assoc_boxes) if camera.dist else ctx.assoc_boxes
     cached = all(c in rows.columns for c in IDEAL_COLUMNS)  # the site's lens, as read
-    ground = camera_ground(
-        camera, rows, offset, bias, lens_passes=0, ideal_px=None if cached else ideal
+    # camera_ground(camera, rows, offset, bias, lens_passes=0, ideal_px=None if cached
+    # else ideal) on the rows' arrays, read once (see _Context.__post_init__)
+    if not cached:
+        used = ideal
+    else:
+        used = ctx.assoc_ideal if camera.dist else ctx.assoc_boxes
+    assert ctx.assoc_tracks is not None
+    en = _footprints(
+        camera,
+        ctx.assoc_boxes,
+        ctx.assoc_tracks,
+        ctx.assoc_size,
+        ctx.assoc_spread,
+        used,
+        box_bias=bias,
+        lens_passes=0,
     )
     origin = (camera.east_m, camera.north_m)
-    rng = np.hypot(ground["east_m"] - origin[0], ground["north_m"] - origin[1]).to_numpy()
+    rng = np.hypot(en[:, 0] - origin[0], en[:, 1] - origin[1])
     sel = rng <= 1.2 * ctx.max_range_m + 10.0
-    out = (
-        ground[sel].reset_index(drop=True),
-        ctx.assoc_boxes[sel],
-        ideal[sel],
-        ctx.assoc_prior[sel],
+    ground = _Ground(
+        ctx.assoc_t[sel] - offset, en[sel, 0], en[sel, 1], ctx.assoc_codes[sel], ctx.assoc_ids
     )
+    out = (ground, ctx.assoc_boxes[sel], ideal[sel], ctx.assoc_prior[sel])
     _remember(ctx, key, out)
     return out
+
+
+class _Ground:
+    """Footprints of camera rows (``camera_ground``'s columns as arrays): site times,
+    east, north and track codes (positions in ``ids``, the distinct ids sorted); ``keep``:
+    the rows with a finite footprint, ``keep_codes`` their track codes numbered again
+    over those rows as ``pd.factorize(..., sort=True)`` numbers them, ``keep_ids`` the
+    ids of those codes (what ``associate_trajectories`` reads of a frame)."""
+
+    def __init__(
+        self, t: FloatArray, east_m: FloatArray, north_m: FloatArray, codes: NDArray, ids: NDArray
+    ) -> None:
+        self.t, self.east_m, self.north_m = t, east_m, north_m
+        self.keep = np.flatnonzero(np.isfinite(east_m))
+        kept = codes[self.keep]
+        present = np.unique(kept)
+        self.keep_codes = np.searchsorted(present, kept)
+        self.keep_ids = [str(x) for x in ids[present]]
 
 
 def _remember(ctx: _Context, key: tuple, value: Any) -> None:
@@ -533,7 +696,7 @@ def _remember(ctx: _Context, key: tuple, value: Any) -> None:
 
 def _pair_distances(
     ctx: _Context, camera: PinholeCamera, offset: float, bias: tuple[float, ...], gate: float
-) -> tuple[pd.DataFrame, Callable[[NDArray, NDArray], NDArray]]:
+) -> tuple[_Ground, Callable[[NDArray, NDArray], NDArray]]:
     """The rows' footprints and ``associate_trajectories``'s ``pair_distance`` of a
     camera (computed once per camera and gate, then kept)."""
     key = ("pairs", camera, offset, bias, gate)
@@ -542,7 +705,7 @@ def _pair_distances(
     cfg = ctx.cfg
     ground, boxes, ideal, prior = _ground_rows(ctx, camera, offset, bias)
     origin = (camera.east_m, camera.north_m)
-    est_e, est_n = ground["east_m"].to_numpy(), ground["north_m"].to_numpy()
+    est_e, est_n = ground.east_m, ground.north_m
     g = ctx.grid
     done: dict[tuple[bytes, bytes], NDArray] = {}
 
@@ -614,12 +777,21 @@ def _associate(
     camera of the first stage), and only the matching itself is redone."""
     cfg = ctx.cfg
     ground, pair_distance = _pair_distances(ctx, camera, float(offset), tuple(bias), gate)
-    return associate_trajectories(
-        ground,
-        ctx.ref_local,
+    # associate_trajectories(ground as a frame, ctx.ref_local, ...) on the arrays
+    keep = ground.keep
+    if len(keep) == 0 or len(ctx.ref_local) == 0:
+        return Association()
+    return _associate_arrays(
+        ctx.grid,
+        ground.keep_codes,
+        ground.keep_ids,
+        ground.t[keep],
+        ground.east_m[keep],
+        ground.north_m[keep],
+        keep,
         gate_m=gate,
         min_common=max(2, round(overlap_s / cfg.association_step_s)),
-        grid=ctx.grid,
+        min_near_fraction=0.5,
         origin_en=(camera.east_m, camera.north_m),
         range_scale_m=cfg.range_scale_m,
         max_range_scale=cfg.max_range_scale,
@@ -646,7 +818,7 @@ def consensus(assoc: Association, gate: float, cap: float = 10.0) -> float:
 
 def _fit(
     ctx: _Context,
-    rows: pd.DataFrame,
+    rows: _Rows,
     pairs: dict[str, str],
     cam: PinholeCamera,
     off: float,
@@ -660,11 +832,14 @@ def _fit(
     reference track's time span, a standing track's at most ``fit_max_per_track``, are
     thinned in time to about that many boxes (few vehicles keep every sample, many share
     the budget)."""
+    idx = np.arange(len(rows))
+    matched = rows.in_pairs(pairs)
     if max_boxes is not None:
-        rows = _matched_rows(ctx, rows, pairs, off)
-        rows = _cap_standing_vehicles(ctx, rows, pairs)
-        rows = _thin_to(rows, max_boxes)
-    data = _box_data(rows, ctx.table, pairs, off, cam, ctx.cfg)
+        idx = _matched_at(ctx, rows, idx, pairs, matched, off)
+        idx = _cap_standing_at(ctx, rows, idx, pairs)
+        idx = _thin_at(rows, idx, max_boxes)
+    assert ctx.table is not None
+    data = _box_data_at(rows, idx, ctx.table, pairs, matched, off, cam, ctx.cfg)
     if len(data) < 4:
         return None
     if ctx.cfg.reference_bias_sigma_m > 0 and ctx.cfg.reference_sparse:
@@ -696,33 +871,66 @@ def _fit(
     return fit, data
 
 
-def _cap_standing_vehicles(
-    ctx: _Context, rows: pd.DataFrame, pairs: dict[str, str]
-) -> pd.DataFrame:
-    """At most ``fit_max_per_track`` rows of each standing vehicle (its camera tracks that
-    stand, all fragments of it together), evenly spread in time."""
-    standing = rows["track_id"].isin(ctx.standing).to_numpy()
+def _cap_standing_at(ctx: _Context, rows: _Rows, idx: NDArray, pairs: dict[str, str]) -> NDArray:
+    """At most ``fit_max_per_track`` of the rows ``rows[idx]`` of each standing vehicle
+    (its camera tracks that stand, all fragments of it together), evenly spread in time:
+    the positions kept."""
+    assert ctx.standing is not None
+    codes = rows.codes[idx]
+    if rows.standing is None:
+        rows.standing = np.asarray(pd.Index(rows.uniques).isin(ctx.standing), dtype=bool)
+    standing = rows.standing[codes]
     if not standing.any():
-        return rows
-    idx = np.flatnonzero(standing)
-    vehicle = pd.factorize(pd.Series(rows["track_id"].to_numpy()[idx]).map(pairs))[0]
-    t = rows["timestamp"].to_numpy(float)[idx]
-    kept = _cap(np.arange(len(idx)), vehicle, t, ctx.cfg.fit_max_per_track)
+        return idx
+    at = np.flatnonzero(standing)
+    # the reference vehicle of each row, numbered by first appearance (as factorize
+    # numbers the reference ids)
+    number = {r: k for k, r in enumerate(dict.fromkeys(pairs.values()))}
+    ref_of = np.array([number.get(pairs.get(u, ""), -1) for u in rows.uniques], dtype=np.int64)
+    vehicle = pd.factorize(ref_of[codes[at]])[0]
+    t = rows.t[idx][at]
+    kept = _cap(np.arange(len(at)), vehicle, t, ctx.cfg.fit_max_per_track)
     keep = ~standing
-    keep[idx[kept]] = True
-    return rows[keep]
+    keep[at[kept]] = True
+    return idx[keep]
 
 
-def _matched_rows(
-    ctx: _Context, rows: pd.DataFrame, pairs: dict[str, str], offset: float
-) -> pd.DataFrame:
-    """The rows of matched camera tracks at times their reference track exists."""
-    rows = rows[rows["track_id"].isin(list(pairs))]
+def _matched_at(
+    ctx: _Context,
+    rows: _Rows,
+    idx: NDArray,
+    pairs: dict[str, str],
+    matched: NDArray[np.bool_],
+    offset: float,
+) -> NDArray:
+    """The rows ``rows[idx]`` of matched camera tracks (``matched``:
+    ``rows.in_pairs(pairs)``) at times their reference track exists: the positions kept."""
+    idx = idx[matched[rows.codes[idx]]]
     _, _, _, _, _, rids, first, last = ctx.grid
-    k = pd.Index(rids).get_indexer(rows["track_id"].map(pairs).to_numpy())
-    t = rows["timestamp"].to_numpy(float) - offset
+    if ctx.rid_index is None:
+        ctx.rid_index = {r: k for k, r in enumerate(rids)}
+    ref_k = np.full(len(rows.uniques), -1, np.intp)
+    for k in np.flatnonzero(matched):
+        ref_k[k] = ctx.rid_index.get(pairs[rows.uniques[k]], -1)
+    k = ref_k[rows.codes[idx]]
+    t = rows.t[idx] - offset
     ok = (k >= 0) & (t >= first[np.maximum(k, 0)] - 0.5) & (t <= last[np.maximum(k, 0)] + 0.5)
-    return rows[ok]
+    return idx[ok]
+
+
+def _thin_at(rows: _Rows, idx: NDArray, max_boxes: int) -> NDArray:
+    """``_thin_to`` of the rows ``rows[idx]`` (on their arrays): the positions kept."""
+    if len(idx) <= max_boxes:
+        return idx
+    t = rows.t[idx]
+    codes = pd.factorize(rows.codes[idx])[0]
+    n = int(codes.max()) + 1
+    t_hi = np.full(n, -np.inf)
+    t_lo = np.full(n, np.inf)
+    np.maximum.at(t_hi, codes, t)
+    np.minimum.at(t_lo, codes, t)
+    seconds = float(pd.Series(t_hi - t_lo).clip(lower=0.1).sum())
+    return idx[sample_positions(t, codes, max(seconds / max_boxes, 1e-3))]
 
 
 def _thin_to(rows: pd.DataFrame, max_boxes: int) -> pd.DataFrame:
@@ -743,6 +951,8 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     principal point free, re-associated once more, then contradicted matches dropped."""
     cfg = ctx.cfg
     gate, first_s, later_s = cfg.gate_m, cfg.first_stage_overlap_s, cfg.later_stage_overlap_s
+    early_rows, fit_rows = ctx.early_arrays, ctx.fit_arrays
+    assert early_rows is not None and fit_rows is not None
     camera, offset, fit = start, 0.0, None
     assoc = _associate(ctx, camera, offset, 2.0 * gate, first_s)
     start_assoc = _associate(ctx, camera, offset, gate, first_s)
@@ -759,7 +969,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
         pairs = assoc.pairs
         if stable and fit is not None:
             break
-        out = _fit(ctx, ctx.early_rows, pairs, camera, offset, ctx.early, cfg.early_loss, 30)
+        out = _fit(ctx, early_rows, pairs, camera, offset, ctx.early, cfg.early_loss, 30)
         if out is None:
             break
         fit = out[0]
@@ -783,7 +993,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     budget = cfg.fit_max_boxes
     out = _fit(
         ctx,
-        ctx.fit_rows,
+        fit_rows,
         assoc.pairs,
         camera,
         offset,
@@ -798,7 +1008,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
     camera, offset, bias = out[0].camera, out[0].time_offset_s, out[0].box_bias
     pairs = _associate(ctx, camera, offset, gate, later_s, bias).pairs or assoc.pairs
     gates.append(gate)
-    out = _fit(ctx, ctx.fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50, bias, budget)
+    out = _fit(ctx, fit_rows, pairs, camera, offset, full, cfg.robust_loss, 50, bias, budget)
     if out is None:
         raise CameraFitError("too few matched boxes to solve the camera")
     fit, data = out
@@ -808,7 +1018,7 @@ def _solve(ctx: _Context, start: PinholeCamera) -> _Solved:
         pairs = {c: r for c, r in pairs.items() if c not in bad}
         out = _fit(
             ctx,
-            ctx.fit_rows,
+            fit_rows,
             pairs,
             fit.camera,
             fit.time_offset_s,
@@ -1179,13 +1389,9 @@ def sync_camera_roadsync(
         ),
         plane,
     )
-    before = errors_summary(
-        camera_ground(start_cam, rows, 0.0)[["east_m", "north_m"]].to_numpy(),
-        ref_before[["east_m", "north_m"]].to_numpy(),
-    )
-    pred_after = camera_ground(fit.camera, rows, fit.time_offset_s, fit.box_bias)[
-        ["east_m", "north_m"]
-    ].to_numpy()
+    place = _placer(rows)  # camera_ground's footprints of these rows
+    before = errors_summary(place(start_cam, NO_BIAS), ref_before[["east_m", "north_m"]].to_numpy())
+    pred_after = place(fit.camera, fit.box_bias)
     ref_en = ref_after[["east_m", "north_m"]].to_numpy()
     after = errors_summary(pred_after, ref_en)
     residual_m = np.hypot(*(pred_after - ref_en).T)

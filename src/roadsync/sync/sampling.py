@@ -36,11 +36,35 @@ def sample_in_time(
     spread evenly over the track's kept rows. Row order is kept."""
     if step_s <= 0:
         raise ValueError(f"step_s: expected > 0, got {step_s}")
-    t = tracks["timestamp"].to_numpy(float)
+    kept = sample_positions(
+        tracks["timestamp"].to_numpy(float),
+        tracks["track_id"].to_numpy(),
+        step_s,
+        t_min=t_min,
+        t_max=t_max,
+        max_per_track=max_per_track,
+    )
+    return tracks.iloc[0:0] if len(kept) == 0 else tracks.iloc[kept]
+
+
+def sample_positions(
+    t: NDArray,
+    ids: NDArray,
+    step_s: float,
+    *,
+    t_min: float = -np.inf,
+    t_max: float = np.inf,
+    max_per_track: int | None = None,
+) -> NDArray:
+    """``sample_in_time`` of arrays: the positions (ascending) of the rows it keeps, from
+    the rows' times and track ids (any values that tell the tracks apart, e.g. integer
+    codes of the ids)."""
+    if step_s <= 0:
+        raise ValueError(f"step_s: expected > 0, got {step_s}")
     inside = np.flatnonzero((t >= t_min) & (t <= t_max))
     if len(inside) == 0:
-        return tracks.iloc[0:0]
-    codes = pd.factorize(tracks["track_id"].to_numpy()[inside])[0]
+        return inside
+    codes = pd.factorize(np.asarray(ids)[inside])[0]
     ti = t[inside]
     first = np.full(codes.max() + 1, np.inf)
     np.minimum.at(first, codes, ti)
@@ -53,7 +77,7 @@ def sample_in_time(
     kept = order[new]
     if max_per_track is not None:
         kept = _cap(kept, codes[kept], ti[kept], max_per_track)
-    return tracks.iloc[np.sort(inside[kept])]
+    return np.sort(inside[kept])
 
 
 def _cap(rows: NDArray, codes: NDArray, t: NDArray, cap: int) -> NDArray:
@@ -132,6 +156,31 @@ def cap_standing_tracks(
     keep = ~sel
     keep[idx[kept]] = True
     return tracks[keep]
+
+
+def standing_codes(codes: NDArray, boxes_px: NDArray, min_move: float = 0.5) -> NDArray:
+    """``standing_tracks`` of arrays: per row, whether its track stands (``codes``: the
+    rows' track codes, any values that tell the tracks apart)."""
+    if len(codes) == 0:
+        return np.zeros(0, bool)
+    _, row_codes, moves, heights = track_motion(codes, boxes_px)
+    stands = np.append(moves < min_move * heights, False)  # code -1: no track
+    return stands[row_codes]
+
+
+def cap_standing_positions(
+    codes: NDArray, t: NDArray, boxes_px: NDArray, max_per_track: int
+) -> NDArray:
+    """``cap_standing_tracks`` of arrays (the rows' track codes, times and boxes): the
+    positions (ascending) of the rows it keeps."""
+    sel = standing_codes(codes, boxes_px)
+    if not sel.any():
+        return np.arange(len(codes))
+    idx = np.flatnonzero(sel)
+    kept = _cap(np.arange(len(idx)), pd.factorize(codes[idx])[0], t[idx], max_per_track)
+    keep = ~sel
+    keep[idx[kept]] = True
+    return np.flatnonzero(keep)
 
 
 def track_durations(tracks: pd.DataFrame) -> pd.Series:
