@@ -392,6 +392,21 @@ def travel_directions(
     )
 
 
+def _displacement(
+    index: TrackIndex, points_en: FloatArray, half_window_s: float, causal: bool
+) -> FloatArray:
+    """Each row's displacement (n, 2) along its track between the rows ``half_window_s``
+    before and after it (``causal``: from the row two half windows before to it), rows
+    sorted by (track, time) (``index``)."""
+    behind, ahead = index.window((2.0 if causal else 1.0) * half_window_s)
+    d = np.take(points_en, behind, axis=0)  # rows: faster than points_en[behind]
+    if causal:
+        np.subtract(points_en, d, out=d)
+    else:
+        np.subtract(np.take(points_en, ahead, axis=0), d, out=d)
+    return d
+
+
 def travel_directions_sorted(
     index: TrackIndex,
     points_en: FloatArray,
@@ -402,12 +417,7 @@ def travel_directions_sorted(
 ) -> FloatArray:
     """``travel_directions`` of rows sorted by (track, time) (``index``), in that
     order."""
-    behind, ahead = index.window((2.0 if causal else 1.0) * half_window_s)
-    d = np.take(points_en, behind, axis=0)  # rows: faster than points_en[behind]
-    if causal:
-        np.subtract(points_en, d, out=d)
-    else:
-        np.subtract(np.take(points_en, ahead, axis=0), d, out=d)
+    d = _displacement(index, points_en, half_window_s, causal)
     with np.errstate(invalid="ignore"):
         moved = np.hypot(d[:, 0], d[:, 1]) >= min_move_m
     return np.where(moved, np.degrees(np.arctan2(d[:, 0], d[:, 1])), np.nan)
@@ -458,12 +468,7 @@ def track_headings_sorted(
 ) -> FloatArray:
     """``track_headings`` of rows sorted by (track, time) (``index``), in that order."""
     sp, sc = points_en, index.codes
-    behind, ahead = index.window((2.0 if causal else 1.0) * half_window_s)
-    d = np.take(sp, behind, axis=0)  # rows: faster than sp[behind]
-    if causal:
-        np.subtract(sp, d, out=d)
-    else:
-        np.subtract(np.take(sp, ahead, axis=0), d, out=d)
+    d = _displacement(index, sp, half_window_s, causal)
     local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
     moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
     # a standing vehicle keeps the heading it had when it last moved (or will have when
