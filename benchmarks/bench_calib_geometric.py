@@ -3,7 +3,7 @@ the three real TUMTraf frames and transformed copies of them.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_calib_geometric.py [--no-network]
+    .venv/bin/python benchmarks/bench_calib_geometric.py [--no-network] [--no-renders]
 
 Writes benchmarks/results/calib_geometric.json: per frame the truth (from the frame's
 calibration file and the LiDAR-to-base transform, :func:`roadsync.calib.reference.tumtraf_truth`),
@@ -27,6 +27,18 @@ refused as contested (``refused``: the fitted camera explains under half the lin
 support) counts as neither met nor wrong; ``zoom_2x`` also gives the pitch's move over
 both sigmas. ``geometric_undistorted`` is a diagnostic (the frame undistorted with the
 dataset's own lens first), not the method.
+
+``geometric_lens``: the same frames and transforms with ``GeometricConfig(lens="estimate")``
+(a one-parameter division-model lens estimated from the segments' vanishing points and
+taken out first), with the lens estimate; ``lens_probe``: that estimate on the frame
+undistorted with the dataset's lens, and on the frame with a known synthetic barrel
+(OpenCV k1 = -0.1 at f = 1400 px, about the centre) added on top of its own lens.
+
+``renders`` (skipped with ``--no-renders``): synthetic road scenes
+(:func:`roadsync.calib.render.render_scene`, 960 x 600) of known pitch, roll and vfov seen
+through no lens and through OpenCV k1 = -0.08 and -0.16, each estimated without and with
+the lens estimate: errors per scene, the k1 recovered (the OpenCV k1 that moves the
+image's points as the fitted division lens does, at the true focal) and medians per lens.
 """
 
 from __future__ import annotations
@@ -44,7 +56,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result
-from roadsync.calib.geometric import estimate_geometric
+from roadsync.calib.geometric import GeometricConfig, _k1_equivalent, estimate_geometric
 from roadsync.calib.reference import tumtraf_truth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,12 +99,16 @@ def transforms(rgb: np.ndarray) -> dict[str, tuple[np.ndarray, float]]:
     }
 
 
+LENS = GeometricConfig(lens="estimate")
+
+
 def centre_horizon_row(est: Any, offset: float) -> float | None:
-    hz = est.horizon_px() if hasattr(est, "horizon_px") else None
-    if hz is None:
+    """The image's own row of the horizon at its centre column (through the lens where
+    one was estimated), plus the crop's offset."""
+    if not hasattr(est, "image_row_of_horizon"):
         return None
-    (_, y0), (_, y1) = hz
-    return float(0.5 * (y0 + y1)) + offset
+    row = est.image_row_of_horizon(0.5 * est.width)
+    return None if row is None else float(row) + offset
 
 
 def summary(est: Any) -> dict[str, Any]:
@@ -111,7 +127,10 @@ def summary(est: Any) -> dict[str, Any]:
         "vertical_disagreement_deg",
     )
     out = {k: getattr(est, k, None) for k in keys}
-    return {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}
+    out = {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}
+    if getattr(est, "lens", None) is not None:
+        out["lens"] = est.lens
+    return out
 
 
 def errors(est: Any, truth: dict[str, float]) -> dict[str, Any]:
@@ -182,37 +201,48 @@ def network_estimate(rgb: np.ndarray) -> Any:
     return estimate_from_image(rgb)
 
 
-def run_frame(image: Path, calib: Path, with_network: bool) -> dict[str, Any]:
-    truth = tumtraf_truth(calib, TUMTRAF / "s110_lidar_ouster_south.json")
-    rgb = np.ascontiguousarray(cv2.imread(str(image))[..., ::-1])
+def geometric_run(
+    rgb: np.ndarray, truth: dict[str, float], config: GeometricConfig | None = None
+) -> dict[str, Any]:
+    """One frame and its transforms with one configuration of the geometric method."""
     t0 = time.perf_counter()
-    base = estimate_geometric(rgb)
-    geo_s = time.perf_counter() - t0
-    row: dict[str, Any] = {
-        "calibration": calib.name,
-        "truth": {k: round(v, 3) for k, v in truth.items()},
-        "geometric": {
-            "estimate": summary(base),
-            "error": errors(base, truth),
-            "reason": base.reason,
-            "run_s": round(geo_s, 3),
-            "vanishing_points": base.vanishing_points,
-        },
-        "equivariance": {},
+    base = estimate_geometric(rgb, config=config)
+    out: dict[str, Any] = {
+        "estimate": summary(base),
+        "error": errors(base, truth),
+        "reason": base.reason,
+        "run_s": round(time.perf_counter() - t0, 3),
+        "vanishing_points": base.vanishing_points,
     }
-    row["geometric"]["within_targets"] = _within(row["geometric"]["error"])
-    row["geometric"]["error_over_sigma"] = {
-        k: round(row["geometric"]["error"][f"{k}_deg"] / getattr(base, f"{k}_sigma_deg"), 2)
+    out["within_targets"] = _within(out["error"])
+    out["error_over_sigma"] = {
+        k: round(out["error"][f"{k}_deg"] / getattr(base, f"{k}_sigma_deg"), 2)
         for k in ("pitch", "roll")
         if base.pitch_deg is not None
     }
-    row["geometric_undistorted"] = undistorted(rgb, calib, truth)
+    equi = {}
     for name, (img, offset) in transforms(rgb).items():
         t1 = time.perf_counter()
-        est = estimate_geometric(img)
+        est = estimate_geometric(img, config=config)
         entry = equivariance(name, base, est, offset, rgb.shape[1])
         entry["run_s"] = round(time.perf_counter() - t1, 3)
-        row["equivariance"][name] = entry
+        equi[name] = entry
+    return out | {"equivariance": equi}
+
+
+def run_frame(image: Path, calib: Path, with_network: bool) -> dict[str, Any]:
+    truth = tumtraf_truth(calib, TUMTRAF / "s110_lidar_ouster_south.json")
+    rgb = np.ascontiguousarray(cv2.imread(str(image))[..., ::-1])
+    geo = geometric_run(rgb, truth)
+    row: dict[str, Any] = {
+        "calibration": calib.name,
+        "truth": {k: round(v, 3) for k, v in truth.items()},
+        "geometric": {k: v for k, v in geo.items() if k != "equivariance"},
+        "equivariance": geo["equivariance"],
+    }
+    row["geometric_undistorted"] = undistorted(rgb, calib, truth)
+    row["geometric_lens"] = geometric_run(rgb, truth, LENS)
+    row["lens_probe"] = lens_probe(rgb, calib)
     if with_network:
         t2 = time.perf_counter()
         net = network_estimate(rgb)
@@ -228,6 +258,119 @@ def run_frame(image: Path, calib: Path, with_network: bool) -> dict[str, Any]:
                 rolls[name] = round(network_estimate(img).roll_deg - net.roll_deg, 3)
         row["network"]["roll_moved_deg"] = rolls
     return row
+
+
+def add_barrel(rgb: np.ndarray, k1: float, focal_px: float) -> np.ndarray:
+    """The image seen once more through OpenCV's one-term radial lens ``k1`` about its
+    centre (edges replicated where the lens looks beyond the frame)."""
+    from roadsync.calib.render import _lens_map
+
+    h, w = rgb.shape[:2]
+    map_x, map_y, pad = _lens_map(k1, focal_px, w, h)
+    return np.ascontiguousarray(
+        cv2.remap(rgb, map_x - pad[0], map_y - pad[1], cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_REPLICATE)
+    )  # fmt: skip
+
+
+def lens_probe(rgb: np.ndarray, calib: Path) -> dict[str, Any]:
+    """The lens estimate on the frame undistorted with the dataset's lens (a lens the
+    segments still see there is one the dataset's model over- or under-corrects), and on
+    the frame with a known barrel (k1 = -0.1 at f = 1400 px) added: the estimate should
+    move by about -0.1."""
+    cam = json.loads(calib.read_text(encoding="utf-8"))
+    k = np.asarray(cam["intrinsic_camera_matrix"], float)
+    und = cv2.undistort(rgb, k, np.asarray(cam["dist_coefficients"], float))
+    pp = (float(k[0, 2]), float(k[1, 2]))
+    out = {}
+    for name, img, centre in (
+        ("raw", rgb, None),
+        ("undistorted_with_dataset_lens", und, pp),
+        ("raw_plus_k1_-0.1", add_barrel(rgb, -0.1, 1400.0), None),
+    ):
+        est = estimate_geometric(img, principal_point_px=centre, config=LENS)
+        lens = est.lens or {}
+        out[name] = {
+            "status": lens.get("status"),
+            "k1_equivalent": lens.get("k1_equivalent"),
+            "k1_equivalent_sigma": lens.get("k1_equivalent_sigma"),
+            "corner_shift": lens.get("corner_shift_fitted"),
+            "corner_shift_sigma": lens.get("corner_shift_sigma"),
+        }
+    return out
+
+
+def run_renders(n_scenes: int = 16, size: tuple[int, int] = (960, 600)) -> dict[str, Any]:
+    """Synthetic scenes through known lenses, estimated without and with the lens estimate."""
+    from roadsync.calib.render import SceneParams, render_scene
+
+    rng = np.random.default_rng(13)
+    w, h = size
+    rows = []
+    for i in range(n_scenes):
+        p = {
+            "pitch_deg": float(rng.uniform(8, 30)),
+            "roll_deg": float(rng.normal(0, 3)),
+            "vfov_deg": float(rng.uniform(30, 50)),
+            "height_m": float(rng.uniform(5, 15)),
+            "road_angle_deg": float(rng.uniform(-60, 60)),
+            "seed": int(rng.integers(2**31)),
+        }
+        f_s = h / 2 / math.tan(math.radians(p["vfov_deg"] / 2)) / max(w, h)
+        for k1 in (0.0, -0.08, -0.16):
+            img = render_scene(SceneParams(**p, k1=k1), w, h)
+            row: dict[str, Any] = {"scene": i, "k1": k1, **{k: round(v, 3) for k, v in p.items()}}
+            for label, cfg in (("pinhole", None), ("lens", LENS)):
+                est = estimate_geometric(img, config=cfg)
+                r: dict[str, Any] = {"status": est.status}
+                if est.pitch_deg is not None:
+                    r["pitch_err"] = round(est.pitch_deg - p["pitch_deg"], 3)
+                    r["roll_err"] = round(est.roll_deg - p["roll_deg"], 3)
+                    r["vfov_rel"] = (
+                        None if est.vfov_deg is None else round(est.vfov_deg / p["vfov_deg"] - 1, 4)
+                    )
+                if est.lens is not None:
+                    lam = est.lens.get("lambda_fitted")
+                    r["lens_status"] = est.lens["status"]
+                    if lam is not None:
+                        sig = est.lens["lambda_sigma"]
+                        k1s = [_k1_equivalent(v, f_s, w, h, (w / 2, h / 2))
+                               for v in (lam, lam - sig, lam + sig)]  # fmt: skip
+                        r["k1_recovered"] = round(k1s[0], 4)
+                        r["k1_sigma"] = round(0.5 * abs(k1s[2] - k1s[1]), 4)
+                row[label] = r
+            rows.append(row)
+    return {"scenes": rows, "summary": _render_summary(rows)}
+
+
+def _render_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k1 in sorted({r["k1"] for r in rows}, reverse=True):
+        sel = [r for r in rows if r["k1"] == k1]
+        entry: dict[str, Any] = {"scenes": len(sel)}
+        for label in ("pinhole", "lens"):
+            ok = [r[label] for r in sel if "pitch_err" in r[label]]
+            stats: dict[str, Any] = {"answered": len(ok)}
+            for key in ("pitch_err", "roll_err", "vfov_rel"):
+                v = np.abs([o[key] for o in ok if o.get(key) is not None])
+                if len(v):
+                    stats[f"{key}_median_abs"] = round(float(np.median(v)), 4)
+                    stats[f"{key}_within_target"] = (
+                        f"{int(np.sum(v <= (0.15 if key == 'vfov_rel' else 2.0)))} of {len(v)}"
+                    )
+            if label == "lens":
+                k = [
+                    r[label]["k1_recovered"]
+                    for r in sel
+                    if r[label].get("lens_status") == "estimated"
+                ]
+                stats["lens_estimated"] = len(k)
+                if k:
+                    stats["k1_recovered_median"] = round(float(np.median(k)), 4)
+                    stats["k1_recovered_range"] = [round(min(k), 4), round(max(k), 4)]
+            entry[label] = stats
+        out[f"k1={k1}"] = entry
+    return out
 
 
 def undistorted(rgb: np.ndarray, calib: Path, truth: dict[str, float]) -> dict[str, Any]:
@@ -249,9 +392,36 @@ def _within(err: dict[str, Any]) -> dict[str, bool | None]:
     }
 
 
+def _targets(frames: dict[str, Any], key: str) -> dict[str, Any]:
+    """Issue 13's targets met by one method (``geometric``: the default configuration,
+    whose equivariance is kept at the frame's top level)."""
+    equi = {n: (f["equivariance"] if key == "geometric" else f[key]["equivariance"])
+            for n, f in frames.items()}  # fmt: skip
+    checks = [e.get("ok") for eq in equi.values() for e in eq.values()]
+    within = [v for f in frames.values() for v in f[key]["within_targets"].values()]
+    return {
+        "accuracy_met": f"{sum(v is True for v in within)} of {len(within)}",
+        "equivariance_met": f"{sum(c is True for c in checks)} of {len(checks)} "
+        f"({sum(c is None for c in checks)} undetermined or refused, "
+        f"{sum(c is False for c in checks)} wrong)",
+        "refused": [
+            f"{name[:24]} {t}"
+            for name, eq in equi.items()
+            for t, e in eq.items()
+            if e.get("refused")
+        ],
+        "explained_share": {
+            f"{name[:24]} {t}": e["estimate"]["explained_share"]
+            for name, eq in equi.items()
+            for t, e in eq.items()
+        },
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-network", action="store_true", help="skip the shipped network")
+    ap.add_argument("--no-renders", action="store_true", help="skip the synthetic lens renders")
     args = ap.parse_args()
     if not TUMTRAF.is_dir():
         print(f"skipped: {TUMTRAF} not found")
@@ -264,22 +434,10 @@ def main() -> None:
     frames = {
         img: run_frame(TUMTRAF / img, TUMTRAF / cal, with_network) for img, cal in FRAMES.items()
     }
-    checks = [e.get("ok") for f in frames.values() for e in f["equivariance"].values()]
-    within = [v for f in frames.values() for v in f["geometric"]["within_targets"].values()]
-    result = {
+    result: dict[str, Any] = {
         "frames": frames,
-        "targets": {
-            "accuracy_met": f"{sum(v is True for v in within)} of {len(within)}",
-            "equivariance_met": f"{sum(c is True for c in checks)} of {len(checks)} "
-            f"({sum(c is None for c in checks)} undetermined or refused, "
-            f"{sum(c is False for c in checks)} wrong)",
-            "refused": [
-                f"{name[:24]} {t}"
-                for name, f in frames.items()
-                for t, e in f["equivariance"].items()
-                if e.get("refused")
-            ],
-        },
+        "targets": _targets(frames, "geometric"),
+        "targets_lens": _targets(frames, "geometric_lens"),
         "notes": [
             "the 1651673053 and 1651673069 frames carry drawn labels (boxes, text, LiDAR "
             "points, tracks) from the dataset's visualisation; their lines are detected too",
@@ -307,8 +465,20 @@ def main() -> None:
             "agree on the low pitch; the lens is part of the cause: undistorted with the "
             "dataset's own lens (geometric_undistorted, a diagnostic: the method assumes no "
             "lens) its pitch error is about half, while south2's grows",
+            "geometric_lens (GeometricConfig(lens='estimate'), an option, not the default): "
+            "the lens each frame's own segments tell is slight (OpenCV k1 about +0.01, -0.01, "
+            "-0.03, 1-sigma about 0.01), far from the dataset's coefficients: undistorted "
+            "with those the segments still see a lens, of the opposite sign (lens_probe), so "
+            "the dataset's lens over-corrects these frames; a known barrel added on top "
+            "(k1 -0.1) is recovered within about 0.02 (lens_probe raw_plus_k1_-0.1)",
+            "lens status 'contradicted': the lens straightened the segments but the camera "
+            "fitted through it explained more than 5 points of the line support less than "
+            "the pinhole's (e.g. south2's zoom_2x: 23 % against 53 %); then no distortion is "
+            "assumed",
         ],
     }
+    if not args.no_renders:
+        result["renders"] = run_renders()
     print(f"wrote {write_result('calib_geometric', result)}")
 
 

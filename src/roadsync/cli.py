@@ -156,6 +156,12 @@ def calibrate_image(
     focal_px: float | None = typer.Option(
         None, "--focal-px", help="A known focal length in pixels to hold fixed (geometric)."
     ),
+    lens: str = typer.Option(
+        "none",
+        "--lens",
+        help="geometric: none (a pinhole) or estimate (one radial lens parameter from the "
+        "segments first; reported under 'lens').",
+    ),
 ) -> None:
     import json
 
@@ -167,16 +173,21 @@ def calibrate_image(
         )
     if method == "geometric" and model is not None:
         raise typer.BadParameter("--model needs --method network", param_hint="--model")
-    if method == "network" and (principal_point is not None or focal_px is not None):
+    if lens not in ("none", "estimate"):
+        raise typer.BadParameter(f"expected none or estimate, got {lens!r}", param_hint="--lens")
+    if method == "network" and (
+        principal_point is not None or focal_px is not None or lens != "none"
+    ):
         raise typer.BadParameter(
-            "--principal-point and --focal-px are for --method geometric", param_hint="--method"
+            "--principal-point, --focal-px and --lens are for --method geometric",
+            param_hint="--method",
         )
     pp = _principal_point(principal_point)
     _need_calib_extra(("cv2",) if method == "geometric" else ("torch", "torchvision", "cv2"))
     try:
         rgb = _read_calib_image(image)
         if method == "geometric":
-            result, drawn = _calibrate_geometric(rgb, pp, focal_px, draw is not None)
+            result, drawn = _calibrate_geometric(rgb, pp, focal_px, draw is not None, lens)
         else:
             result, drawn = _calibrate_network(rgb, model, draw is not None)
         if draw is not None and drawn is not None:
@@ -224,9 +235,13 @@ def _read_calib_image(image: str) -> Any:
 
 
 def _calibrate_geometric(
-    rgb: Any, pp: tuple[float, float] | None, focal_px: float | None, want_drawing: bool
+    rgb: Any,
+    pp: tuple[float, float] | None,
+    focal_px: float | None,
+    want_drawing: bool,
+    lens: str = "none",
 ) -> tuple[dict[str, Any], Any]:
-    from roadsync.calib.geometric import draw_geometric, estimate_geometric
+    from roadsync.calib.geometric import GeometricConfig, draw_geometric, estimate_geometric
     from roadsync.errors import InputError
 
     h, w = rgb.shape[:2]
@@ -235,7 +250,9 @@ def _calibrate_geometric(
             f"expected a point inside the {w}x{h} image, got {pp}", column="--principal-point"
         )
     try:
-        est = estimate_geometric(rgb, principal_point_px=pp, focal_px=focal_px)
+        est = estimate_geometric(
+            rgb, principal_point_px=pp, focal_px=focal_px, config=GeometricConfig(lens=lens)
+        )
     except ValueError as exc:
         raise InputError(str(exc), column="--focal-px") from None
     return est.to_dict(), draw_geometric(rgb, est) if want_drawing else None

@@ -30,6 +30,25 @@ and labels, exactly image-aligned) make a level camera of their own, or too few 
 are left. Then the estimate is refused (``status`` ``failed``, ``reason`` "contested")
 rather than given with a sigma that only measures its own segments.
 
+**Lens** (``GeometricConfig.lens = "estimate"``; off by default). One radial parameter,
+the division model's lambda about the principal point (an image point p, centred and
+scaled by the long side, is seen at p / (1 + lambda |p|^2) undistorted), is estimated from
+the segments alone before the camera: the vanishing points are found, lambda and all of
+them are fitted together to the segments' angles (:func:`roadsync.calib.vanishing.
+fit_division_lens`: straight 3D lines are straight once undistorted, so the segments of one
+vanishing point must meet in one point), the points are found again on the undistorted
+segments and the fit repeated. Its sigma is the fit's, a bootstrap over segments and
+leaving out one vanishing point's segments. Then the camera is fitted as above on the
+undistorted segments, and the lens's sigma carried into pitch, roll and focal (the fit
+redone at lambda -+ sigma). No distortion is assumed, and ``lens["status"]`` says why,
+where the segments cannot tell the lens (fewer than two vanishing points, a 1-sigma over
+``lens_max_sigma`` of the farthest corner's radius, or a fit at the bound
+``lens_max_corner``: "undetermined"), or where the camera fitted through the lens explains
+more than ``lens_max_share_loss`` less of the line support than the pinhole camera does
+("contradicted": one bent family, a curved kerb, not the lens). ``lens["k1_equivalent"]``
+is the OpenCV k1 that moves the image's points as the fitted lens does (least squares over
+the image, at the fitted focal).
+
 Conventions are roadsync's (:class:`roadsync.geometry.camera.PinholeCamera`): pitch
 positive looking down, roll positive when the image appears rotated clockwise, both
 against gravity (the vertical), vfov from the focal length and the image height.
@@ -58,9 +77,13 @@ from scipy.optimize import least_squares
 
 from roadsync.calib.segments import detect_segments
 from roadsync.calib.vanishing import (
+    LensFit,
     Segments,
     VanishingPoint,
+    division_distort,
+    division_undistort,
     find_vanishing_points,
+    fit_division_lens,
     sin_angle_to_vp,
 )
 from roadsync.geometry.camera import (
@@ -109,6 +132,15 @@ class GeometricConfig:
     # while the data's sigmas alone were 0.1-0.2 deg (1-17 x too small)
     model_sigma_deg: float = 1.2
     model_focal_rel: float = 0.02
+    # the lens: "none" (a pinhole) or "estimate" (one radial parameter of the division
+    # model from the segments' vanishing points, taken out before the camera is fitted)
+    lens: str = "none"
+    lens_max_corner: float = 0.25  # the lens moves the farthest corner by at most this share
+    lens_max_sigma: float = 0.02  # above this 1-sigma share at that corner: not told
+    lens_rounds: int = 2  # vanishing points found anew at the last estimate, lam refitted
+    # the lens is contradicted (not taken) where the camera fitted through it explains
+    # more than this share of the line support less than the pinhole camera does
+    lens_max_share_loss: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -139,6 +171,13 @@ class GeometricEstimate:
     explained_share: float | None = None
     # degrees between the fitted vertical and the one the posts alone give
     vertical_disagreement_deg: float | None = None
+    # the lens (``GeometricConfig.lens`` "estimate"; None: no lens considered): model,
+    # status (estimated | undetermined, with the reason), lambda of the division model in
+    # coordinates scaled by the image's long side, about the principal point, with its
+    # sigma, the corner's shift, the OpenCV k1 it is to first order, and what its sigma
+    # adds to pitch, roll and focal; angles, focal, vanishing points and horizon are then
+    # those of the undistorted image (``image_row_of_horizon`` maps through the lens)
+    lens: dict[str, Any] | None = None
     segments_px: FloatArray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
     labels: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp), repr=False)
 
@@ -166,6 +205,29 @@ class GeometricEstimate:
         v = cam.horizon_row(np.array([0.0, float(self.width)]))
         return (0.0, float(v[0])), (float(self.width), float(v[1]))
 
+    def image_row_of_horizon(self, x_px: float) -> float | None:
+        """The row at which the horizon crosses column ``x_px`` of the image itself: the
+        straight horizon of :meth:`horizon_px`, or, where a lens was estimated, that line
+        of the undistorted image carried through the lens (a curve)."""
+        hz = self.horizon_px()
+        if hz is None:
+            return None
+        (x0, y0), (x1, y1) = hz
+        lam = None if self.lens is None else self.lens.get("lambda")
+        if not lam:
+            return float(y0 + (y1 - y0) * (x_px - x0) / (x1 - x0))
+        scale = float(max(self.width, self.height))
+        c = np.array(self.principal_point_px, dtype=float)
+        t = np.linspace(-3.0, 4.0, 14001)[:, None]  # along the line, image widths
+        line = (np.array([x0, y0]) + t * np.array([x1 - x0, y1 - y0]) - c) / scale
+        seen = division_distort(line, float(lam)) * scale + c
+        ok = np.isfinite(seen).all(axis=1)
+        xs, ys = seen[ok, 0], seen[ok, 1]
+        if len(xs) < 2 or not xs.min() <= x_px <= xs.max():
+            return None
+        order = np.argsort(xs)
+        return float(np.interp(x_px, xs[order], ys[order]))
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON-able summary (no segment arrays), figures rounded."""
         out = {
@@ -174,6 +236,8 @@ class GeometricEstimate:
             if k not in ("segments_px", "labels", "principal_point_px")
         }
         out = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in out.items()}
+        if out["lens"] is None:  # no lens considered: the output as before
+            del out["lens"]
         out["method"] = "geometric"
         out["principal_point_px"] = [round(c, 2) for c in self.principal_point_px]
         hz = self.horizon_px()
@@ -522,28 +586,53 @@ def estimate_from_segments(
 ) -> GeometricEstimate:
     """Pitch, roll, focal length and their sigmas from line segments (n, 4: x1 y1 x2 y2,
     pixels) of a ``width`` x ``height`` image. ``principal_point_px``: (cx, cy), default
-    the image centre; ``focal_px``: a known focal length to hold fixed."""
+    the image centre; ``focal_px``: a known focal length to hold fixed. With
+    ``config.lens == "estimate"`` a one-parameter radial lens is estimated from the
+    segments first (see the module's docstring)."""
     cfg = config or GeometricConfig()
     if int(width) <= 0 or int(height) <= 0:
         raise ValueError(f"width, height: expected a positive image size, got {width}x{height}")
     if focal_px is not None and not (math.isfinite(focal_px) and focal_px > 0):
         raise ValueError(f"focal_px: expected a focal length > 0 in pixels, got {focal_px}")
+    if cfg.lens not in ("none", "estimate"):
+        raise ValueError(f"lens: expected 'none' or 'estimate', got {cfg.lens!r}")
     pp = principal_point_px or (width / 2.0, height / 2.0)
+    seg = np.asarray(segments_px, dtype=float).reshape(-1, 4)
+    if cfg.lens == "none":
+        return _pinhole(seg, int(width), int(height), pp, focal_px, cfg)[0]
+    return _with_lens(seg, int(width), int(height), pp, focal_px, cfg)
+
+
+@dataclass
+class _Context:
+    segs: Segments
+    scale: float
+    f_bounds: tuple[float, float]
+    sin_thr: float
+    fit: _Fit | None = None
+
+
+def _pinhole(
+    segments_px: FloatArray, width: int, height: int, pp: tuple[float, float],
+    focal_px: float | None, cfg: GeometricConfig,
+) -> tuple[GeometricEstimate, _Context]:  # fmt: skip
+    """The estimate of a pinhole camera (segments already free of any lens)."""
     scale = float(max(width, height))
-    segs = Segments.from_pixels(np.asarray(segments_px, dtype=float), pp, scale)
+    segs = Segments.from_pixels(segments_px, pp, scale)
     lo, hi = (float(focal_from_vfov(v, height)) / scale for v in sorted(cfg.vfov_range_deg)[::-1])
     f_bounds = (lo, hi)
     f_nominal = float(focal_from_vfov(cfg.nominal_vfov_deg, height)) / scale
     fixed = None if focal_px is None else focal_px / scale
     sin_thr = math.sin(math.radians(cfg.inlier_deg))
+    ctx = _Context(segs, scale, f_bounds, sin_thr)
     vps = _candidates(segs, cfg, sin_thr)
     choices = _choose(
         vps, cfg, f_bounds, fixed if fixed is not None else f_nominal, cfg.hypotheses_fitted
     )
-    base = {"width": int(width), "height": int(height), "principal_point_px": pp}
+    base = {"width": width, "height": height, "principal_point_px": pp}
     if not choices:
         why = f"{len(vps)} vanishing points among {len(segs)} segments"
-        return _failed(base, len(segs), f"no vertical vanishing point that explains ({why})")
+        return _failed(base, len(segs), f"no vertical vanishing point that explains ({why})"), ctx
     # the strongest hypotheses fitted in turn until one agrees with its own posts; then
     # how much of all the line support that camera explains
     fit, disagreement = _first_consistent(vps, choices, segs, f_bounds, sin_thr, fixed, cfg)
@@ -556,7 +645,7 @@ def estimate_from_segments(
             f"(under {100 * cfg.min_explained_share:.0f} %); the strongest line families "
             f"agree with neither its vertical nor its horizon (drawn overlays, a view "
             f"without posts)",
-        )  # fmt: skip
+        ), ctx  # fmt: skip
     focal_status, reason, spread = ("given" if fixed is not None else "estimated"), "", 0.0
     if fixed is None:
         reason = _focal_determined(fit, f_bounds, cfg)
@@ -565,11 +654,171 @@ def estimate_from_segments(
             ends = [_fit_all(_with_focal(fit, f), segs, f_bounds, sin_thr) for f in f_bounds]
             spread = 0.5 * abs(float(ends[0].params[0] - ends[1].params[0]))
             fit = _fit_all(_with_focal(fit, f_nominal), segs, f_bounds, sin_thr)
+    ctx.fit = fit
     boot = _bootstrap(fit, segs, f_bounds, cfg.n_bootstrap, cfg.seed) if cfg.n_bootstrap else None
     spreads = (boot, _leave_one_direction_out(fit, segs, f_bounds, cfg))
-    return _estimate(
-        base, fit, segs, scale, focal_status, reason, spread, spreads, segments_px, cfg
+    est = _estimate(base, fit, segs, scale, focal_status, reason, spread, spreads, segments_px, cfg)
+    return est, ctx
+
+
+# ----------------------------------------------------------------------------- lens
+
+
+def _corner_r2(width: int, height: int, pp: tuple[float, float], scale: float) -> float:
+    """Squared distance (scaled units) of the farthest image corner from ``pp``."""
+    cx, cy = pp
+    return max((x - cx) ** 2 + (y - cy) ** 2 for x in (0, width) for y in (0, height)) / scale**2
+
+
+def _undistort_px(seg: FloatArray, lam: float, pp: tuple[float, float], scale: float) -> FloatArray:
+    """Segments (n, 4, pixels) with the division-model lens ``lam`` taken out."""
+    c = np.array(pp, dtype=float)
+    ends = (seg.reshape(-1, 2, 2) - c) / scale
+    return np.asarray((division_undistort(ends, lam) * scale + c).reshape(-1, 4))
+
+
+def _lens_labels(vps: list[VanishingPoint], n: int) -> NDArray[np.intp]:
+    """Per segment the first vanishing point that has it among its inliers (-1: none)."""
+    labels = np.full(n, -1, dtype=np.intp)
+    for k, vp in enumerate(vps):
+        labels[vp.inliers & (labels < 0)] = k
+    return labels
+
+
+def _fit_lens(
+    seg: FloatArray, width: int, height: int, pp: tuple[float, float], cfg: GeometricConfig
+) -> tuple[LensFit | None, str]:
+    """The division-model lens of the segments: the vanishing points found (at no lens,
+    then again at the first estimate's) and lam fitted with them; (None, why) where fewer
+    than two vanishing points are found."""
+    scale = float(max(width, height))
+    rc2 = _corner_r2(width, height, pp, scale)
+    bound = cfg.lens_max_corner / rc2
+    c = np.array(pp, dtype=float)
+    ends = (seg.reshape(-1, 2, 2) - c) / scale
+    sin_thr = math.sin(math.radians(cfg.inlier_deg))
+    lam, found = 0.0, None
+    for i in range(cfg.lens_rounds):
+        segs = Segments.from_pixels(_undistort_px(seg, lam, pp, scale), pp, scale)
+        vps = _candidates(segs, cfg, sin_thr)
+        if len(vps) < 2:
+            return None, f"{len(vps)} vanishing points among {len(seg)} segments (2 needed)"
+        last = i == cfg.lens_rounds - 1
+        found = fit_division_lens(
+            ends[:, 0], ends[:, 1], _lens_labels(vps, len(seg)),
+            np.array([v.point for v in vps]), lam0=lam, lam_bounds=(-bound, bound),
+            sin_thr=sin_thr, n_bootstrap=cfg.n_bootstrap if last else 0, leave_one_out=last,
+            seed=cfg.seed,
+        )  # fmt: skip
+        lam = found.lam
+    return found, ""
+
+
+def _with_lens(
+    seg: FloatArray, width: int, height: int, pp: tuple[float, float], focal_px: float | None,
+    cfg: GeometricConfig,
+) -> GeometricEstimate:  # fmt: skip
+    """The estimate with the lens that the segments tell taken out first; where they
+    cannot tell it, the pinhole's, saying so (``lens`` ``status`` undetermined)."""
+    scale = float(max(width, height))
+    rc2 = _corner_r2(width, height, pp, scale)
+    lens, why = _fit_lens(seg, width, height, pp, cfg)
+    info: dict[str, Any] = {"model": "division", "status": "undetermined", "lambda": None}
+    if lens is not None:
+        info.update(
+            lambda_fitted=lens.lam,
+            lambda_sigma=lens.sigma,
+            corner_shift_fitted=lens.lam * rc2,
+            corner_shift_sigma=lens.sigma * rc2,
+            sigma_parts={
+                "fit": lens.sigma_fit,
+                "bootstrap": lens.sigma_bootstrap,
+                "leave_one_point_out": lens.sigma_leave_one_out,
+            },
+            n_vanishing_points=lens.n_points,
+            n_segments=lens.n_segments,
+        )
+        if lens.at_bound:
+            bound_pct = 100 * cfg.lens_max_corner
+            why = f"the fitted lens runs to the bound ({bound_pct:.0f} % at the corner)"
+        elif lens.sigma * rc2 > cfg.lens_max_sigma:
+            why = (
+                f"the segments cannot tell the lens: 1-sigma {100 * lens.sigma * rc2:.1f} % "
+                f"at the image corner (over {100 * cfg.lens_max_sigma:.1f} %)"
+            )
+    pinhole = _pinhole(seg, width, height, pp, focal_px, cfg)[0]
+    if lens is None or why:
+        info["reason"] = f"no distortion assumed: {why}"
+        return replace(pinhole, lens=_rounded(info))
+    lam = lens.lam
+    est, ctx = _pinhole(_undistort_px(seg, lam, pp, scale), width, height, pp, focal_px, cfg)
+    with_lens, without = est.explained_share or 0.0, pinhole.explained_share or 0.0
+    info.update(explained_share_with=with_lens, explained_share_without=without)
+    if with_lens < without - cfg.lens_max_share_loss:
+        # the lens straightens the segments' families but the one camera fitted through
+        # it explains less of them than without: a bent family (a curved kerb, a lane
+        # that turns), not the lens, made it; the camera contradicts it
+        info.update(
+            status="contradicted",
+            reason=f"no distortion assumed: the camera fitted through this lens explains "
+            f"{100 * with_lens:.0f} % of the line support, without it {100 * without:.0f} %",
+        )
+        return replace(pinhole, lens=_rounded(info))
+    info.update(status="estimated", **{"lambda": lam}, reason="")
+    if est.status != "ok" or ctx.fit is None:
+        return replace(est, lens=_rounded(info), segments_px=seg)
+    # the lens's own uncertainty carried into pitch, roll and focal: the final fit redone
+    # (same labels) on the segments undistorted at lam -+ its sigma
+    ends = []
+    for sign in (-1.0, 1.0):
+        shifted = _undistort_px(seg, lam + sign * lens.sigma, pp, scale)
+        moved = Segments.from_pixels(shifted, pp, scale)
+        ends.append(_solve(replace(ctx.fit, params=ctx.fit.params.copy()), moved, ctx.f_bounds))
+    d_pitch = 0.5 * math.degrees(abs(ends[1].params[0] - ends[0].params[0]))
+    d_roll = 0.5 * math.degrees(abs(ends[1].params[1] - ends[0].params[1]))
+    d_focal = 0.5 * abs(ends[1].focal - ends[0].focal) * scale
+    info["sigma_carried"] = {"pitch_deg": d_pitch, "roll_deg": d_roll, "focal_px": d_focal}
+    if est.focal_px is not None:
+        f_s = est.focal_px / scale
+        k1 = [
+            _k1_equivalent(v, f_s, width, height, pp)
+            for v in (lam, lam - lens.sigma, lam + lens.sigma)
+        ]
+        info.update(k1_equivalent=k1[0], k1_equivalent_sigma=0.5 * abs(k1[2] - k1[1]))
+    out = replace(
+        est,
+        pitch_sigma_deg=math.hypot(est.pitch_sigma_deg or 0.0, d_pitch),
+        roll_sigma_deg=math.hypot(est.roll_sigma_deg or 0.0, d_roll),
+        lens=_rounded(info),
+        segments_px=seg,
     )
+    if est.focal_px is not None and est.focal_sigma_px is not None:
+        focal_sigma = math.hypot(est.focal_sigma_px, d_focal)
+        vfov_sigma = math.degrees(4.0 * height / (4.0 * est.focal_px**2 + height**2)) * focal_sigma
+        out = replace(out, focal_sigma_px=focal_sigma, vfov_sigma_deg=vfov_sigma)
+    return out
+
+
+def _k1_equivalent(
+    lam: float, focal_s: float, width: int, height: int, pp: tuple[float, float]
+) -> float:
+    """The OpenCV k1 (normalised by the focal length) whose lens moves the image's points
+    as the division lens ``lam`` does, least squares over a grid of the image: the two
+    models agree to first order only (lam = k1 / (1 + k1 r^2)^2 at radius r)."""
+    scale = float(max(width, height))
+    xs, ys = np.meshgrid(np.linspace(0, width, 33), np.linspace(0, height, 21))
+    r_d = np.hypot(xs - pp[0], ys - pp[1]).ravel() / scale
+    r_u = r_d / (1.0 + lam * r_d**2)
+    # in focal units: r_d = r_u (1 + k1 r_u^2)
+    a, b = r_u / focal_s, r_d / focal_s
+    return float(np.sum(a**3 * (b - a)) / max(np.sum(a**6), 1e-300))
+
+
+def _rounded(d: dict[str, Any]) -> dict[str, Any]:
+    return {
+        k: _rounded(v) if isinstance(v, dict) else (round(v, 5) if isinstance(v, float) else v)
+        for k, v in d.items()
+    }
 
 
 def _candidates(segs: Segments, cfg: GeometricConfig, sin_thr: float) -> list[VanishingPoint]:

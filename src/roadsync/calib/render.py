@@ -6,6 +6,13 @@ roll positive = image rotated clockwise to the viewer). The ground is ray-cast p
 (asphalt texture, lane lines with dashes, kerbs, grass, a crosswalk), the sky is a
 gradient above the true horizon, and boxes (buildings, vehicles, poles) are projected
 faces drawn far to near. Lighting, colour, blur and noise are randomised.
+
+**Lens.** ``SceneParams.k1`` (default 0: a pinhole) puts OpenCV's one-term radial
+distortion in front of the camera: the scene is rendered as a pinhole on a canvas large
+enough for every pixel the lens sees, then resampled (``cv2.remap``) so that an ideal pixel
+at normalised radius r lands at r (1 + k1 r^2) about the image centre (``vfov_deg`` is the
+pinhole's, K's). Straight 3D lines come out curved, as through a real wide lens; with
+k1 = 0 nothing is resampled and the image is the pinhole render, bit for bit.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ class SceneParams:
     height_m: float
     road_angle_deg: float  # road direction relative to the camera heading
     seed: int
+    k1: float = 0.0  # OpenCV's radial distortion coefficient (< 0: barrel), 0: a pinhole
 
 
 def sample_params(rng: np.random.Generator) -> SceneParams:
@@ -52,22 +60,55 @@ def sample_params(rng: np.random.Generator) -> SceneParams:
 
 
 def render_scene(p: SceneParams, width: int, height: int) -> UInt8Image:
-    """An RGB uint8 image (height, width, 3) of a road scene seen by the camera ``p``."""
+    """An RGB uint8 image (height, width, 3) of a road scene seen by the camera ``p``
+    (through its lens ``p.k1``, see the module's docstring)."""
     rng = np.random.default_rng(p.seed)
     focal = float(focal_from_vfov(p.vfov_deg, height))
+    lens = None if p.k1 == 0.0 else _lens_map(p.k1, focal, width, height)
+    pad = (0, 0) if lens is None else lens[2]
     cam = PinholeCamera(
-        width=width,
-        height=height,
+        width=width + 2 * pad[0],
+        height=height + 2 * pad[1],
         focal_px=focal,
         heading_deg=0.0,
         pitch_deg=p.pitch_deg,
         roll_deg=p.roll_deg,
         height_m=p.height_m,
+        cx=width / 2.0 + pad[0],
+        cy=height / 2.0 + pad[1],
     )
     img = _sky(cam, rng)
     _ground(img, cam, p, rng)
     _boxes(img, cam, p, rng)
+    if lens is not None:
+        img = np.asarray(
+            cv2.remap(img, lens[0], lens[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+            dtype=np.float32,
+        )
     return _post(img, rng)
+
+
+def _lens_map(
+    k1: float, focal: float, width: int, height: int
+) -> tuple[NDArray[np.float32], NDArray[np.float32], tuple[int, int]]:
+    """cv2.remap maps (x, y) from each output (distorted) pixel to the pinhole canvas, and
+    the canvas's padding (x, y) beyond the output on each side."""
+    from roadsync.geometry.distortion import undistort_xy
+
+    if not math.isfinite(k1):
+        raise ValueError(f"k1: expected a finite distortion coefficient, got {k1}")
+    grid = _pixel_grid(width, height)
+    cx, cy = width / 2.0, height / 2.0
+    xn, yn = undistort_xy((grid[..., 0] - cx) / focal, (grid[..., 1] - cy) / focal, (k1, 0, 0, 0))
+    if not (np.isfinite(xn).all() and np.isfinite(yn).all()):
+        raise ValueError(f"k1: {k1} turns the lens back inside the image (no such lens)")
+    u, v = xn * focal + cx, yn * focal + cy
+    pad_x = max(0, math.ceil(float(max(-u.min(), u.max() - width))) + 2)
+    pad_y = max(0, math.ceil(float(max(-v.min(), v.max() - height))) + 2)
+    # the canvas's pixel (i, j) has its centre at (i + 0.5, j + 0.5): remap's index is - 0.5
+    map_x = (u + pad_x - 0.5).astype(np.float32)
+    map_y = (v + pad_y - 0.5).astype(np.float32)
+    return map_x, map_y, (pad_x, pad_y)
 
 
 def _sky(cam: PinholeCamera, rng: np.random.Generator) -> NDArray[np.float32]:
