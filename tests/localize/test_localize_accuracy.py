@@ -187,18 +187,20 @@ def _motion_errors(s: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 def test_speed_and_heading_of_moving_vehicles(class_free: Scene) -> None:
     """Moving vehicles (true speed > 1 m/s) within 60 m, smoothed. Measured: speed
-    0.21-0.40 m/s RMS, heading 2.4-3.5 deg RMS with a median error of 0.3-0.7 deg, 0-2
-    rows in 10,000 turned the wrong way (before the way of travel came from the path
-    over metres and a fragment's own velocity: 5.6 deg on cam-north, 8 rows in 10,000
-    turned, `motion.travel_directions`). Bands: speed < 0.5 m/s (issue 12's target),
-    heading RMS < 5 deg, median < 1 deg, at most 1 row in 2,000 turned by over 90 deg."""
+    0.21-0.40 m/s RMS, heading 2.3-3.5 deg RMS with a median error of 0.07-0.10 deg, 0-2
+    rows in 10,000 turned the wrong way (before a straight track's rows on its line took
+    its axis rather than their velocity: median 0.34-0.66 deg; before the way of travel
+    came from the path over metres and a fragment's own velocity: 5.6 deg on cam-north,
+    8 rows in 10,000 turned, `motion.travel_directions`). Bands: speed < 0.5 m/s (issue
+    12's target), heading RMS < 5 deg, median < 0.3 deg, at most 1 row in 2,000 turned
+    by over 90 deg."""
     for c in class_free.cams:
         d_speed, d_head = _motion_errors(class_free.scored(c, "smoothed"))
         assert len(d_speed) > 1000, c
         assert np.isfinite(d_speed).all() and np.isfinite(d_head).all(), c
         assert _rmse(d_speed) < 0.5, c
         assert _rmse(d_head) < 5.0, c
-        assert np.median(np.abs(d_head)) < 1.0, c
+        assert np.median(np.abs(d_head)) < 0.3, c
         assert np.mean(np.abs(d_head) > 90.0) <= 5e-4, c
 
 

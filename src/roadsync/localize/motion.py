@@ -20,6 +20,7 @@ __all__ = [
     "lane_directions",
     "lane_headings",
     "near_reliable",
+    "nearest_directions",
     "segments",
     "sort_by_track",
     "track_headings",
@@ -27,6 +28,17 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+# a straight track's axis is a standing row's heading only where it is within this
+# (degrees, sign-free) of the heading the vehicle had when it last moved (or will have
+# when it moves off): the test of a straight track (a minor axis a tenth of the major)
+# lets a queued bus's 190 m track pass with the 12 m of its turn at one end, whose axis
+# was 90 degrees off while it stood (the default scene, seed 0, cam-south: 73 % of the
+# camera's squared heading error); a noisy straight track's two agree within degrees
+STRAIGHT_AGREE_DEG = 30.0
+# a smoothed track keeps to its line where its rows are within this of its axis (RMS,
+# metres): a vehicle keeping its lane; a turn or a lane change takes it metres off
+STRAIGHT_SD_M = 0.5
 
 
 def finite_rows(a: FloatArray) -> NDArray[np.bool_]:
@@ -50,8 +62,11 @@ def segments(sorted_ids: NDArray | pd.Series) -> tuple[NDArray[np.int64], NDArra
     return starts, stops
 
 
-def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float) -> FloatArray:
-    """Per track: the principal axis (degrees) of tracks that run straight, else NaN."""
+def _straight_headings(
+    codes: NDArray, points_en: FloatArray, min_move_m: float, max_sd_m: float | None = None
+) -> FloatArray:
+    """Per track: the principal axis (degrees) of tracks that run straight, else NaN
+    (``max_sd_m``: and whose rows keep within it of the axis, RMS)."""
     ok = finite_rows(points_en)
     k = codes[ok]
     e, n = points_en[ok, 0], points_en[ok, 1]
@@ -70,7 +85,29 @@ def _straight_headings(codes: NDArray, points_en: FloatArray, min_move_m: float)
     root = np.sqrt(np.clip(half_tr**2 - det, 0, None))
     major, minor = half_tr + root, np.clip(half_tr - root, 0, None)
     straight = (cnt >= 2) & (4.0 * np.sqrt(major) >= min_move_m) & (minor <= 0.01 * major)
+    if max_sd_m is not None:
+        straight &= minor <= max_sd_m**2
     return np.where(straight, np.degrees(np.pi / 2.0 - theta), np.nan)
+
+
+def straight_axes_sorted(
+    index: TrackIndex, points_en: FloatArray, min_move_m: float = 5.0
+) -> tuple[FloatArray, FloatArray]:
+    """Per row (sorted by (track, time): ``index``): its track's axis (degrees, sign-free)
+    where the track runs straight and its rows keep within ``STRAIGHT_SD_M`` of the
+    axis (``_straight_headings``), else NaN; and the row's signed distance (metres) from
+    the axis's line through the track's mean point."""
+    sc = index.codes
+    axis = _straight_headings(sc, points_en, min_move_m, STRAIGHT_SD_M)[sc]
+    ok = finite_rows(points_en)
+    m = int(sc.max()) + 1 if len(sc) else 0
+    cnt = np.bincount(sc[ok], minlength=m).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        me = np.bincount(sc[ok], points_en[ok, 0], m) / cnt
+        mn = np.bincount(sc[ok], points_en[ok, 1], m) / cnt
+    r = np.radians(axis)
+    off = (points_en[:, 0] - me[sc]) * np.cos(r) - (points_en[:, 1] - mn[sc]) * np.sin(r)
+    return axis, off
 
 
 def _flow_headings(
@@ -157,6 +194,59 @@ def lane_directions(
     return _flow_headings(
         points_en, heading_deg, query_en, cell_m, signed=True, min_agreement=min_agreement
     )
+
+
+def nearest_directions(
+    points_en: FloatArray,
+    heading_deg: FloatArray,
+    query_en: FloatArray,
+    groups: NDArray | None = None,
+    *,
+    rows: int = 50,
+    within_m: float = 2.0,
+    min_rows: int = 5,
+    min_agreement: float = 0.8,
+) -> FloatArray:
+    """The direction (degrees, signed) the nearest rows with a ``heading_deg`` go around
+    the query points: the mean direction of the ``rows`` nearest each within
+    ``within_m``, pooled over each query point's group (``groups``, e.g. its track:
+    one way for all its rows, those without a point too; None: each point alone),
+    where there are at least ``min_rows`` of them and their mean unit vector is at least
+    ``min_agreement`` long (as ``lane_directions``); NaN elsewhere. Half a lane's width
+    keeps the opposite lane of a two-way road out, which the grid cells of
+    ``lane_directions`` (metres wide, to hold many vehicles) take in."""
+    from scipy.spatial import cKDTree
+
+    ok = finite_rows(points_en) & np.isfinite(heading_deg)
+    out = np.full(len(query_en), np.nan)
+    q_ok = finite_rows(query_en)
+    if ok.sum() < min_rows or not q_ok.any():
+        return out
+    pts = np.compress(ok, points_en, axis=0)
+    anchor = pts.min(axis=0)  # the same tree wherever the frame's origin is
+    tree = cKDTree(pts - anchor)
+    k = min(rows, len(pts))
+    _, idx = tree.query(
+        np.compress(q_ok, query_en, axis=0) - anchor, k=k, distance_upper_bound=within_m
+    )
+    idx = np.asarray(idx).reshape(-1, k)
+    hit = idx < len(pts)
+    h = np.radians(heading_deg[ok])
+    safe = np.where(hit, idx, 0)
+    c = np.where(hit, np.cos(h)[safe], 0.0).sum(axis=1)
+    s = np.where(hit, np.sin(h)[safe], 0.0).sum(axis=1)
+    count = hit.sum(axis=1).astype(float)
+    at: NDArray | slice = q_ok
+    if groups is not None:
+        _, inv = np.unique(np.asarray(groups), return_inverse=True)
+        c, s, count = (np.bincount(inv[q_ok], x, inv.max() + 1)[inv] for x in (c, s, count))
+        at = slice(None)
+    length = np.hypot(c, s)
+    good = (count >= min_rows) & (length > 1e-9) & (length >= min_agreement * count)
+    vals = np.full(len(count), np.nan)
+    vals[good] = np.degrees(np.arctan2(s[good], c[good]))
+    out[at] = vals
+    return out
 
 
 def sort_by_track(codes: NDArray, times: FloatArray) -> NDArray:
@@ -255,6 +345,12 @@ class TrackRows:
         """``track_headings`` of these rows."""
         sp = self.sort(points_en)
         return self.unsort(track_headings_sorted(self.index, sp, default_deg, **options))
+
+    def straight(self, points_en: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``straight_axes_sorted`` of these rows."""
+        sp = self.sort(np.asarray(points_en, dtype=float))
+        axis, off = straight_axes_sorted(self.index, sp)
+        return self.unsort(axis), self.unsort(off)
 
     def directions(self, points_en: FloatArray, **options: Any) -> FloatArray:
         """``travel_directions`` of these rows."""
@@ -438,10 +534,11 @@ def track_headings(
 
     The displacement between the rows ``half_window_s`` before and after (clamped to the
     track); where the vehicle moved less than ``min_move_m`` in that window, the principal
-    axis of the track if it runs straight, else the heading of the nearest row in time
-    where it moved; for a track that never moves, the mean axis of travel of the moving
-    rows within about ``flow_cell_m`` (the lane it stands in), and where nothing moved
-    nearby ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly
+    axis of the track if it runs straight and agrees (within ``STRAIGHT_AGREE_DEG``) with
+    the heading of the nearest row in time where it moved, else that heading; for a
+    track that never moves, the mean axis of travel of the moving rows within about
+    ``flow_cell_m`` (the lane it stands in), and where nothing moved nearby
+    ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly
     travel along its view). The sign is irrelevant to the footprint model, so no attempt
     is made to orient it. ``causal``: from the rows before only (the displacement over
     the last two half windows, the heading the vehicle last moved with; no track axis).
@@ -480,6 +577,12 @@ def track_headings_sorted(
     else:
         filled = _fill_within(np.where(moved, local, np.nan), index.lo, index.hi)
         straight = _straight_headings(sc, sp, min_move_m)[sc]
+        with np.errstate(invalid="ignore"):
+            bent = np.isfinite(filled) & (
+                np.abs(np.sin(np.radians(straight - filled)))
+                > np.sin(np.radians(STRAIGHT_AGREE_DEG))
+            )
+        straight = np.where(bent, np.nan, straight)
         standing = np.where(np.isfinite(straight), straight, filled)
     best = np.where(moved, local, standing)
     # a track that never moves (a parked or queued vehicle seen only while it stands)

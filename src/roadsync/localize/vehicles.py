@@ -28,10 +28,12 @@ from roadsync.localize.footprint import (
     remove_box_bias,
 )
 from roadsync.localize.motion import (
+    STRAIGHT_SD_M,
     TrackRows,
     _in_track_order,
     finite_rows,
     lane_directions,
+    nearest_directions,
     segments,
 )
 from roadsync.localize.priors import (
@@ -238,9 +240,11 @@ def _travel_heading(
     track, the heading it had when it last moved or its lane's), turned to the way the
     vehicle goes (``_travel_sign``). A sure velocity that goes against that way (a box
     cut by the border, placed from a size it does not show, can run backwards) takes
-    the axis too. ``weak``: the rows whose box the image border cuts. ``causal``: from
-    the rows before only. ``tracks``: the rows' ``TrackRows`` (of ``ids`` and ``times``)
-    and ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them."""
+    the axis too. On a straight track (``motion.straight_axes_sorted``) the rows that
+    keep to its line take its axis, surer than their velocity (not causally). ``weak``:
+    the rows whose box the image border cuts. ``causal``: from the rows before only.
+    ``tracks``: the rows' ``TrackRows`` (of ``ids`` and ``times``) and
+    ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them."""
     if tracks is None:
         tracks = TrackRows(ids, times)
     v = smoothed.velocity_en
@@ -257,6 +261,19 @@ def _travel_heading(
     axis = np.where(flip, axis + 180.0, axis) % 360.0
     with np.errstate(invalid="ignore"):
         own_ok = sure & (~known | (np.cos(np.radians(own - towards)) >= 0.0))
+    if not causal:
+        # a straight track's axis, from all its rows, is surer than the velocity of any
+        # one of them: at a track's ends (a box entering the view, the smoother's one
+        # side) the velocity can turn by 90 degrees and more while its error seems
+        # small (real-tracker preset, seed 0: the axis on the line took cam-east, south
+        # and west from 5.2-5.7 to 3.7-4.5 degrees RMS); rows off the line (a turn at
+        # the track's end) keep the velocity's. The rows stay the vehicle's own (their
+        # velocity is sure) for the sizes.
+        line, off = tracks.straight(smoothed.position_en)
+        line = np.where(np.cos(np.radians(line - axis)) < 0.0, line + 180.0, line) % 360.0
+        with np.errstate(invalid="ignore"):
+            on_line = np.isfinite(line) & (np.abs(off) <= 2.0 * STRAIGHT_SD_M)
+        return np.where(on_line, line, np.where(own_ok, own, axis)), own_ok
     return np.where(own_ok, own, axis), own_ok
 
 
@@ -284,16 +301,23 @@ def _travel_sign(
     than 90 degrees, 0.16 -> 0.08 %, heading RMSE 8.87 -> 7.52 degrees, where letting a
     velocity at four times its error come before the lane gave 9.05 degrees; the cost:
     a fragment of the lighter direction within about 8 m of a busy one-way flow takes
-    that flow's way, however sure its velocity);
+    that flow's way, however sure its velocity); (2b) where the lane's cells hold both
+    ways (a two-way road: the cells are metres wide), the way the oriented rows within
+    half a lane of its whole rows go, pooled over the track, where they agree as (2) asks
+    (``motion.nearest_directions``; with (7), on seed 0 of the class-free, default and
+    real-tracker presets: real-tracker cam-west 7.30 -> 5.47 degrees RMS, cam-south 6.04
+    -> 5.17, class-free cam-west 3.73 -> 3.02, default cam-north 3.50 -> 2.87, no camera
+    worse; most of it single boxes and fragments of a few rows turned by 180 degrees);
     (3) its whole boxes' velocity where the speed is twice its error (the smoother
     carries a cut box's error into its whole neighbours' velocity: measured on a trailer
     entering cut from the bottom, whose velocity ran backwards for 3 s, so the path over
     metres comes first); (4) its cut boxes' velocity, where twice its error; (5) a track
     still without one (where the traffic goes several ways): its velocity where the
     speed is at least its error (the likelier way); (6) else its velocity's whatever its
-    error. ``causal``: rows before only (the lanes from the whole call), and the lane
-    after (3), (4) and (5). ``tracks``: the rows' tracks and times; ``speed``:
-    ``smoothed.speed_mps``."""
+    error; (7) a track without a velocity (a single box) the way most of the nearest
+    oriented rows go, however few agree. ``causal``: rows before only (the lanes from the
+    whole call), and the lane and the nearest rows after (3), (4) and (5). ``tracks``:
+    the rows' tracks and times; ``speed``: ``smoothed.speed_mps``."""
     v = smoothed.velocity_en
     vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
     vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
@@ -311,22 +335,42 @@ def _travel_sign(
     # vehicles enter the view the lanes hold mostly the traffic leaving it (the likely
     # cause; measured: with the lane first, causal heading up to 30.7 deg RMS against
     # 26.6 on the generated intersections); the lane comes after the velocity there
-    lane_first = (None, signed & whole, signed, likelier, some)
-    for use in (signed & whole, signed, likelier, None, some) if causal else lane_first:
+    # the lane's way (None), the nearest oriented rows' ("near": (2b)) and, last, the
+    # way most of the nearest rows go, however few agree ("any": (7))
+    lane_first = (None, "near", signed & whole, signed, likelier, some, "any")
+    live = (signed & whole, signed, likelier, None, "near", some, "any")
+    for use in live if causal else lane_first:
         if np.isfinite(towards).all():
             break
         rest = ~np.isfinite(towards)
-        if use is None:  # the lane's traffic
+        if use is None or isinstance(use, str):  # the lane's traffic, the nearest rows'
             placed = np.isfinite(path)
             if placed.any():
                 pos = smoothed.position_en
-                towards[rest] = lane_directions(
-                    np.compress(placed, pos, axis=0),
-                    path[placed],
-                    np.compress(rest, pos, axis=0),
-                    LANE_CELL_M,
-                    LANE_AGREEMENT,
-                )
+                if use is None:
+                    towards[rest] = lane_directions(
+                        np.compress(placed, pos, axis=0),
+                        path[placed],
+                        np.compress(rest, pos, axis=0),
+                        LANE_CELL_M,
+                        LANE_AGREEMENT,
+                    )
+                else:
+                    # (2b) from the places of its whole boxes only (a cut box's can be
+                    # metres off: a trailer cut for its whole track took the opposite
+                    # lane's way, where its cut boxes' velocity, (4), had it right);
+                    # (7) a single box has nothing better than its own place
+                    near = use == "near"
+                    query = pos[rest]
+                    if near:
+                        query = np.where(whole[rest, None], query, np.nan)
+                    towards[rest] = nearest_directions(
+                        np.compress(placed, pos, axis=0),
+                        path[placed],
+                        query,
+                        tracks.codes[rest],
+                        min_agreement=LANE_AGREEMENT if near else 0.0,
+                    )
             continue
         more = tracks.fill_forward(np.where(use, vdir, np.nan), backward=not causal)
         towards = np.where(rest, more, towards)

@@ -1,0 +1,162 @@
+"""The heading of travel where the velocity of the moment does not tell it (issue 12's
+heading): a queued vehicle whose long track turns at one end, a lone box on a two-way
+road, and a straight track whose first rows' velocity turns while it seems sure. Tracks
+(and their smoothed states) are built by hand, as in ``test_travel``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from roadsync.localize.motion import lane_directions, nearest_directions, track_headings
+from roadsync.localize.smooth import Smoothed
+from roadsync.localize.vehicles import _travel_heading
+
+
+def _wrap(d: np.ndarray) -> np.ndarray:
+    return (np.asarray(d, float) + 180.0) % 360.0 - 180.0
+
+
+def _smoothed(pos: np.ndarray, vel: np.ndarray, vel_sd: np.ndarray) -> Smoothed:
+    n = len(pos)
+    return Smoothed(
+        position_en=pos,
+        velocity_en=vel,
+        sd_m=np.full((n, 2), 0.2),
+        velocity_sd_mps=np.column_stack([vel_sd, vel_sd]),
+        axis_en=np.tile([1.0, 0.0], (n, 1)),
+        z2=np.ones(n),
+        segment=np.zeros(n, np.int64),
+    )
+
+
+def _queued_bus(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A bus that comes in going west (270 degrees) at 3 m/s for 2 s, stands 28 s, moves
+    off west, turns right on a quarter circle of 8 m and drives 190 m north at 10 m/s
+    (10 Hz, 5 cm of noise): times, positions, true headings."""
+    t_in = np.arange(0.0, 2.0, 0.1)
+    come = np.stack([12.0 - 3.0 * t_in, np.zeros(len(t_in))], 1)
+    stand = np.tile(come[-1] + [-0.1, 0.0], (280, 1))
+    turn_s = np.arange(0.0, 0.5 * np.pi * 8.0, 0.5)  # 5 m/s along the arc
+    centre = stand[-1] + [0.0, 8.0]
+    ang = turn_s / 8.0
+    arc = centre + 8.0 * np.stack([-np.sin(ang), -np.cos(ang)], 1)
+    north = arc[-1] + np.stack([np.zeros(190), 1.0 + np.arange(190.0)], 1)
+    pos = np.concatenate([come, stand, arc, north])
+    heading = np.concatenate(
+        [np.full(len(come) + len(stand), 270.0), 270.0 + np.degrees(ang), np.zeros(len(north))]
+    )
+    t = np.arange(len(pos)) * 0.1
+    return t, pos + rng.normal(0.0, 0.05, pos.shape), heading % 360.0
+
+
+def test_a_queued_vehicle_stands_along_the_way_it_came() -> None:
+    """Its track runs 190 m straight north after a turn of 8 m at one end, so its axis
+    is long and its minor axis under a tenth of it: taken as a straight track's, the
+    standing bus pointed north, 90 degrees off (the default scene's queued bus, seed 0,
+    cam-south: 73 % of that camera's squared heading error). A straight track's axis
+    gives a standing row its heading only where it agrees with the heading the vehicle
+    had when it last moved (within ``STRAIGHT_AGREE_DEG``); here the standing rows take
+    the heading it came in with."""
+    t, pos, truth = _queued_bus(np.random.default_rng(0))
+    heading = track_headings(np.zeros(len(t)), t, pos, 0.0)
+    standing = (t >= 2.0) & (t < 28.5)  # the last 1.5 s see the turn ahead in their window
+    assert np.abs(_wrap(2.0 * (heading[standing] - truth[standing])) / 2.0).max() < 10.0
+    # a track that does run straight keeps its axis
+    rng = np.random.default_rng(1)
+    tt = np.arange(0.0, 30.0, 0.1)
+    x = np.where(tt < 5.0, 2.0 * tt, 10.0)  # moves 10 m east, then stands 25 s
+    line = np.stack([x, 0.3 * x], 1) + rng.normal(0.0, 0.05, (len(tt), 2))
+    h = track_headings(np.zeros(len(tt)), tt, line, 0.0)
+    axis = np.degrees(np.arctan2(1.0, 0.3))
+    assert np.abs(_wrap(2.0 * (h - axis)) / 2.0).max() < 2.0
+
+
+def _lanes(rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """A two-way road along east: eastbound at north 0, westbound at north 3.5, four
+    vehicles each at 8 m/s for 10 s (10 Hz, 0.2 m of noise): ids, times, positions,
+    velocities."""
+    t = np.arange(0.0, 10.0, 0.1)
+    ids, times, pos, vel = [], [], [], []
+    for way, north in ((1.0, 0.0), (-1.0, 3.5)):
+        for k in range(4):
+            x = way * (-40.0 + 8.0 * t) + 9.0 * k
+            pos.append(np.stack([x, np.full(len(t), north)], 1) + rng.normal(0, 0.2, (len(t), 2)))
+            vel.append(np.tile([8.0 * way, 0.0], (len(t), 1)))
+            ids += [f"{way:+.0f}-{k}"] * len(t)
+            times.append(t)
+    return np.array(ids), np.concatenate(times), np.concatenate(pos), np.concatenate(vel)
+
+
+def test_a_lone_box_on_a_two_way_road_goes_its_lane_way() -> None:
+    """The lane cells (metres wide, to hold many vehicles) take in both directions of a
+    two-way road, so they tell a lone box nothing, and its sign-free axis read east for
+    either lane (the class-free and default scenes' single boxes of seed 0: 31-34 % of
+    a camera's squared heading error, turned by 180 degrees). The rows within half a
+    lane of it say which way it goes; a fragment's rows vote together. A track whose
+    boxes are all cut by the border is placed metres off (here in the other lane): not
+    its place but its velocity tells its way (class-free seed 4, cam-east: a trailer cut
+    for its whole track took the other lane's way, 5.3 -> 7.2 degrees RMS)."""
+    ids, times, pos, vel = _lanes(np.random.default_rng(2))
+    lone = (np.array(["lone"]), np.array([4.0]), np.array([[3.0, 3.6]]), np.zeros((1, 2)))
+    tf = 4.0 + 0.1 * np.arange(3)
+    frag_pos = np.array([[-5.0, 0.1], [-4.9, -0.1], [-4.8, 0.0]])
+    frag = (np.array(["frag"] * 3), tf, frag_pos, np.zeros((3, 2)))  # no sure velocity
+    tc = 6.0 + 0.1 * np.arange(10)
+    cut_pos = np.stack([20.0 + 3.0 * (tc - 6.0), np.full(10, 3.5)], 1)  # in the other lane
+    cut = (np.array(["cut"] * 10), tc, cut_pos, np.tile([3.0, 0.0], (10, 1)))
+    ids = np.concatenate([ids, lone[0], frag[0], cut[0]])
+    times = np.concatenate([times, lone[1], frag[1], cut[1]])
+    pos = np.concatenate([pos, lone[2], frag[2], cut[2]])
+    vel = np.concatenate([vel, lone[3], frag[3], cut[3]])
+    vel_sd = np.where(np.isin(ids, ["lone", "frag"]), 50.0, 0.1)
+    road = ~np.isin(ids, ["lone", "frag", "cut"])
+    way = np.where(np.char.startswith(ids.astype(str), "+"), 90.0, 270.0)
+    assert np.isnan(lane_directions(pos[road], way[road], pos[~road])).all()
+    q = np.isin(ids, ["lone", "frag"])
+    near = nearest_directions(pos[road], way[road], pos[q], ids[q])
+    np.testing.assert_allclose(_wrap(near - np.array([270.0, 90.0, 90.0, 90.0])), 0.0, atol=1.0)
+    weak = ids == "cut"
+    heading, _ = _travel_heading(ids, times, _smoothed(pos, vel, vel_sd), 0.0, False, weak)
+    assert abs(_wrap(heading[ids == "lone"] - 270.0)[0]) < 5.0
+    assert np.abs(_wrap(heading[ids == "frag"] - 90.0)).max() < 5.0
+    assert np.abs(_wrap(heading[ids == "cut"] - 90.0)).max() < 5.0
+
+
+def test_a_straight_track_keeps_its_axis_where_its_first_velocity_turns() -> None:
+    """A vehicle drives 100 m east at 5 m/s; its first second's velocity turns up to 60
+    degrees north while its error is small (the real tracker's boxes entering the
+    view: 84-95 % of three cameras' squared heading error in a track's first or last
+    second, seed 0). Its rows keep to the line, so they take the track's axis. A
+    vehicle that turns at its track's start (a quarter circle of 10 m, then 100 m
+    north) keeps its velocity's heading through the turn."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 20.0, 0.1)
+    pos = np.stack([5.0 * t, np.zeros(len(t))], 1) + rng.normal(0.0, 0.05, (len(t), 2))
+    bend = np.radians(np.clip(60.0 * (1.0 - t), 0.0, None))  # 60 degrees at the start
+    vel = 5.0 * np.stack([np.cos(bend), np.sin(bend)], 1)
+    ang = np.arange(0.0, 0.5 * np.pi, 0.05)
+    arc = np.stack([10.0 * (1.0 - np.cos(ang)), 10.0 * np.sin(ang)], 1) + np.array([1000.0, 0.0])
+    arc_vel = 5.0 * np.stack([np.sin(ang), np.cos(ang)], 1)
+    north = arc[-1] + np.stack([np.zeros(200), 0.5 * (1.0 + np.arange(200.0))], 1)
+    turn_pos = np.concatenate([arc, north])
+    turn_vel = np.concatenate([arc_vel, np.tile([0.0, 5.0], (200, 1))])
+    turn_truth = np.concatenate([np.degrees(np.arctan2(arc_vel[:, 0], arc_vel[:, 1])),
+                                 np.zeros(200)])  # fmt: skip
+    tt = np.arange(len(turn_pos)) * 0.1
+    ids = np.array(["line"] * len(t) + ["turn"] * len(tt))
+    times = np.concatenate([t, tt])
+    heading, own = _travel_heading(
+        ids,
+        times,
+        _smoothed(np.concatenate([pos, turn_pos]), np.concatenate([vel, turn_vel]),
+                  np.full(len(ids), 0.05)),
+        0.0,
+        False,
+        np.zeros(len(ids), bool),
+    )  # fmt: skip
+    line = ids == "line"
+    assert np.abs(_wrap(heading[line] - 90.0)).max() < 1.0
+    assert own[line].all()  # its velocity is sure: the rows still size the vehicle
+    turning = ids == "turn"
+    assert np.abs(_wrap(heading[turning] - turn_truth)).max() < 1.0
