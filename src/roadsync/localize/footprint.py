@@ -34,6 +34,7 @@ __all__ = [
     "BORDER_MARGIN_PX",
     "bottom_centres",
     "footprint_centres",
+    "footprint_centres_cameras",
     "footprint_centres_many",
     "remove_box_bias",
 ]
@@ -223,8 +224,13 @@ def _footprint_chunk(
     ``_edge_terms`` and ``_row_depth``. ``left``, ``right``, ``cut``: the box's left,
     right or bottom edge is the image border's. ``cam``: one camera, or one per row."""
     fx, fy = cam.fx, cam.fy
-    cp, sp = _cos_sin(cam.pitch_deg)
-    cr, sr = _cos_sin(cam.roll_deg)
+    trig = cam.trig if isinstance(cam, _RowCameras) else None
+    if trig is not None:
+        cp, sp, cr, sr, ch, sh = trig
+    else:
+        cp, sp = _cos_sin(cam.pitch_deg)
+        cr, sr = _cos_sin(cam.roll_deg)
+        ch, sh = _cos_sin(cam.heading_deg)
     assert cam.cx is not None and cam.cy is not None
     n, hc = len(b), cam.height_m
     x1, y1, x2, y2 = (np.ascontiguousarray(b[:, k]) for k in range(4))
@@ -299,7 +305,6 @@ def _footprint_chunk(
     s_c = f_c * g
     s_c += hc * h
     s_c += k
-    ch, sh = _cos_sin(cam.heading_deg)
     out = np.empty((n, 2))
     e = s_c * ch
     e += cam.east_m
@@ -341,9 +346,43 @@ class _RowCameras:
     heading_deg: FloatArray
     east_m: FloatArray
     north_m: FloatArray
+    # cos and sin of pitch, roll and heading, each camera's as math gives them (None:
+    # numpy's of the angles, per row)
+    trig: tuple[FloatArray, ...] | None = None
 
     def rows(self, z: slice) -> _RowCameras:
-        return _RowCameras(*(getattr(self, f.name)[z] for f in fields(self)))
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        trig = values.pop("trig")
+        return _RowCameras(
+            **{k: v[z] for k, v in values.items()},
+            trig=None if trig is None else tuple(x[z] for x in trig),
+        )
+
+    @classmethod
+    def exact(cls, cams: list[PinholeCamera], n: int) -> _RowCameras:
+        """``n`` rows of each of ``cams`` (level cameras) in turn, with the trigonometry
+        each would have on its own (math's), so that the kernel's answers are bitwise
+        those of the cameras one by one."""
+        value = lambda f: np.repeat(np.array([f(c) for c in cams], dtype=float), n)  # noqa: E731
+        trig = [_cos_sin(float(a)) for c in cams for a in (c.pitch_deg, c.roll_deg, c.heading_deg)]
+        trig_rows = tuple(
+            np.repeat(np.array([t[j] for t in trig[i::3]], dtype=float), n)
+            for i in range(3)
+            for j in range(2)
+        )
+        return cls(
+            value(lambda c: c.fx),
+            value(lambda c: c.fy),
+            value(lambda c: c.principal_point[0]),
+            value(lambda c: c.principal_point[1]),
+            value(lambda c: c.pitch_deg),
+            value(lambda c: c.roll_deg),
+            value(lambda c: c.height_m),
+            value(lambda c: c.heading_deg),
+            value(lambda c: c.east_m),
+            value(lambda c: c.north_m),
+            trig=trig_rows,
+        )
 
 
 def footprint_centres_many(
@@ -399,6 +438,86 @@ def footprint_centres_many(
         z = slice(a, a + CHUNK_ROWS)
         out[z] = _footprint_chunk(rc.rows(z), ib[z], lt[z], rt[z], ct[z], *(x[z] for x in per_row))
     return out.reshape(k, n, 2)
+
+
+def footprint_centres_cameras(
+    cams: list[PinholeCamera],
+    boxes_px: ArrayLike,
+    heading_deg: ArrayLike,
+    length_m: ArrayLike,
+    width_m: ArrayLike,
+    height_m: ArrayLike,
+    *,
+    ideal_px: list[FloatArray | None] | None = None,
+    lens_passes: int = 2,
+) -> FloatArray:
+    """``footprint_centres`` of the same boxes (the same headings and sizes) through each
+    of several cameras (any road plane, lens and image size): (cameras, n, 2), bitwise
+    the answers camera by camera, in one pass of the kernel per lens pass (a caller that
+    moves one camera parameter after another, a finite-difference Jacobian, pays the
+    kernel's fixed cost once, not once per camera). ``ideal_px``: per camera, its boxes
+    without the lens when the caller has them (None: taken out here)."""
+    b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
+    n, k = len(b), len(cams)
+    if k == 0:
+        return np.zeros((0, n, 2))
+    sizes = [np.asarray(x, dtype=float) for x in (length_m, width_m, height_m)]
+    spread = [s * x for s, x in zip(DEFAULT_SIZE_SD, sizes, strict=True)]
+    per_row = [
+        np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (heading_deg, *sizes, *spread)
+    ]
+    m = BORDER_MARGIN_PX
+    levels, rots, ideals, flags, headings = [], [], [], [], []
+    for i, cam in enumerate(cams):
+        given = None if ideal_px is None else ideal_px[i]
+        ideals.append(
+            ideal_boxes(cam, b) if given is None else np.asarray(given, dtype=float).reshape(-1, 4)
+        )
+        flags.append(
+            (b[:, 0] <= m, b[:, 2] >= cam.width - m, (b[:, 3] >= cam.height - m) & (b[:, 1] > m))
+        )
+        level, q = cam.road_frame()
+        levels.append(level)
+        rots.append(q if cam.tilted else None)
+        headings.append(headings_in_frame(per_row[0], q) if cam.tilted else per_row[0])
+    left, right, cut = (np.concatenate([f[j] for f in flags]) for j in range(3))
+    rows = [np.concatenate(headings), *(np.tile(x, k) for x in per_row[1:])]
+    rc = _RowCameras.exact(levels, n)
+
+    def solve(boxes: list[FloatArray], which: list[int]) -> list[FloatArray]:
+        """The kernel on the rows of cameras ``which``, back in ENU per camera."""
+        at = np.concatenate([np.arange(i * n, (i + 1) * n) for i in which])
+        sub = rc if len(which) == k else _RowCameras.exact([levels[i] for i in which], n)
+        ib = np.concatenate(boxes)
+        out = np.empty((len(at), 2))
+        for a in range(0, len(at), CHUNK_ROWS):
+            z = slice(a, a + CHUNK_ROWS)
+            r = at[z]
+            out[z] = _footprint_chunk(
+                sub.rows(z), ib[z], left[r], right[r], cut[r], *(x[r] for x in rows)
+            )
+        parts = np.split(out, len(which))
+        return [
+            p if rots[i] is None else (np.column_stack([p, np.zeros(n)]) @ rots[i])[:, :2]
+            for p, i in zip(parts, which, strict=True)
+        ]
+
+    out = solve(ideals, list(range(k)))
+    lensed = [i for i, c in enumerate(cams) if c.dist and _lens_bow_px(c) > 0.05]
+    if lensed and lens_passes > 0:
+        size = np.stack(per_row[1:4], axis=1)
+        heading = np.asarray(np.broadcast_to(heading_deg, (n,)), dtype=float)
+    for _ in range(lens_passes if lensed else 0):
+        # as footprint_centres: each edge moved by what the lens does to the box of the
+        # vehicle where it now stands, and solved again
+        better = []
+        for i in lensed:
+            ideal_of, lens_of = project_boxes_both(cams[i], out[i], heading, size)
+            shift = ideal_of - lens_of
+            better.append(b + np.where(np.isfinite(shift), shift, ideals[i] - b))
+        for i, p in zip(lensed, solve(better, lensed), strict=True):
+            out[i] = p
+    return np.stack(out)
 
 
 def _edge_terms(

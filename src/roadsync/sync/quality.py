@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from roadsync.geometry.boxes import BIAS_NAMES, LENS_NAMES, project_boxes
 from roadsync.geometry.camera import PinholeCamera, ideal_boxes
 from roadsync.localize import SIZE_PRIORS, footprint_centres
+from roadsync.localize.footprint import footprint_centres_cameras
 from roadsync.sync.config import SyncConfig
 from roadsync.sync.lsq_fit import NAMES, BoxData, FitSpace, LsqFit
 
@@ -76,12 +77,18 @@ def _empirical(dist_m: NDArray, err_m: NDArray, min_rows: int = 30) -> tuple[NDA
 
 def _p90_of(cov: NDArray) -> NDArray:
     """90 % radius of 2D Gaussians with covariances (d, 2, 2)."""
-    z = np.random.default_rng(0).standard_normal((4000, 2))
-    out = []
-    for c in cov:
-        w, _ = np.linalg.eigh(c if np.isfinite(c).all() else np.eye(2) * 1e6)
-        out.append(float(np.quantile(np.hypot(*(z * np.sqrt(np.clip(w, 0, None))).T), 0.9)))
-    return np.asarray(out)
+    z = _P90_SAMPLES
+    if len(cov) == 0:
+        return np.zeros(0)
+    finite = np.isfinite(cov).all(axis=(1, 2))
+    w = np.linalg.eigh(np.where(finite[:, None, None], cov, np.eye(2) * 1e6))[0]
+    sd = np.sqrt(np.clip(w, 0, None))  # (d, 2)
+    # every distance's samples in one call (the same quantile of the same numbers)
+    return np.quantile(np.hypot(z[None, :, 0] * sd[:, :1], z[None, :, 1] * sd[:, 1:]), 0.9, axis=1)
+
+
+_P90_SAMPLES = np.random.default_rng(0).standard_normal((4000, 2))
+_P90_SAMPLES.flags.writeable = False
 
 
 def position_error_model(
@@ -162,23 +169,37 @@ def error_terms(fit: LsqFit, pixel_sigma_px: float | None = None) -> dict[str, A
     size = np.tile(np.array(SIZE_PRIORS["car"]), (len(DISTANCES_M), 1))
     boxes = project_boxes(cam, centres, psi, size, lens=True)
     ideal = ideal_boxes(cam, boxes)  # the same for every camera with this lens
-    base = _centre(cam, boxes, psi, size, ideal)
     free = [n for n in fit.free_names if n != "time_offset_s" and n not in BIAS_NAMES]
     idx = [fit.free_names.index(n) for n in free]
     cov_p = fit.covariance[np.ix_(idx, idx)]
-    jac = np.zeros((len(DISTANCES_M), 2, len(free)))
     values = FitSpace.pack_all(cam, 0.0)
     every = FitSpace(
         cam.width, cam.height, (True,) * len(NAMES), (-np.inf,) * len(NAMES), (np.inf,) * len(NAMES)
     )
-    for k, name in enumerate(free):
+    steps, moved_cams = [], []
+    for name in free:
         v = values.copy()
         j = NAMES.index(name)
         step = 1e-3 * max(1.0, abs(v[j])) if name not in LENS_NAMES else 1e-3
         v[j] += step
-        moved_cam = every.unpack(v, cam, 0.0)[0]
-        moved = _centre(moved_cam, boxes, psi, size, ideal if _same_lens(moved_cam, cam) else None)
-        jac[:, :, k] = (moved - base) / step
+        steps.append(step)
+        moved_cams.append(every.unpack(v, cam, 0.0)[0])
+    # the camera and each moved one localise the same boxes in one pass (bitwise the
+    # answers one camera at a time)
+    cams = [cam, *moved_cams]
+    centres = footprint_centres_cameras(
+        cams,
+        boxes,
+        psi,
+        size[:, 0],
+        size[:, 1],
+        size[:, 2],
+        ideal_px=[ideal if _same_lens(c, cam) else None for c in cams],
+    )
+    base = centres[0]
+    jac = np.zeros((len(DISTANCES_M), 2, len(free)))
+    for k, step in enumerate(steps):
+        jac[:, :, k] = (centres[k + 1] - base) / step
     cov_cal = np.einsum("dik,kl,djl->dij", jac, cov_p, jac)
     cov = np.zeros_like(cov_cal)
     s_px = robust_px(fit) if pixel_sigma_px is None else float(pixel_sigma_px)
