@@ -162,12 +162,17 @@ def _placer(
     cached = all(c in tracks.columns for c in IDEAL_COLUMNS)
     ideal_read = tracks[list(IDEAL_COLUMNS)].to_numpy(float) if cached else None
 
-    def place(cam: PinholeCamera, box_bias: tuple[float, ...]) -> FloatArray:
-        # as track_footprints (lens_passes 2, the ideal boxes as its _ideal takes them)
+    def place(
+        cam: PinholeCamera, box_bias: tuple[float, ...], ideal_px: FloatArray | None = None
+    ) -> FloatArray:
+        # as track_footprints (lens_passes 2, the ideal boxes as its _ideal takes them;
+        # ``ideal_px``: ideal_boxes(cam, the rows' boxes), when the caller has them)
         if not cam.dist:
             ideal = boxes
+        elif ideal_read is not None:
+            ideal = ideal_read
         else:
-            ideal = ideal_read if ideal_read is not None else ideal_boxes(cam, boxes)
+            ideal = ideal_boxes(cam, boxes) if ideal_px is None else ideal_px
         en = _footprints(cam, boxes, rows, size, spread, ideal, box_bias=box_bias, lens_passes=2)
         return np.column_stack([en[:, 0], en[:, 1]])
 
@@ -1391,7 +1396,13 @@ def sync_camera_roadsync(
     )
     place = _placer(rows)  # camera_ground's footprints of these rows
     before = errors_summary(place(start_cam, NO_BIAS), ref_before[["east_m", "north_m"]].to_numpy())
-    pred_after = place(fit.camera, fit.box_bias)
+    # the matched boxes without the fitted camera's lens, once for the three localisations
+    # below (where the rows carry none of their own)
+    boxes = rows[["x1", "y1", "x2", "y2"]].to_numpy(float)
+    ideal_fit = None
+    if fit.camera.dist and not all(c in rows.columns for c in IDEAL_COLUMNS):
+        ideal_fit = ideal_boxes(fit.camera, boxes)
+    pred_after = place(fit.camera, fit.box_bias, ideal_fit)
     ref_en = ref_after[["east_m", "north_m"]].to_numpy()
     after = errors_summary(pred_after, ref_en)
     residual_m = np.hypot(*(pred_after - ref_en).T)
@@ -1401,7 +1412,12 @@ def sync_camera_roadsync(
     # the same rows as localize places them by default (each track smoothed with its
     # motion, the likeliest kind's size where no class is given)
     smoothed_en = estimate_vehicles(
-        fit.camera, rows, box_bias=fit.box_bias, pixel_sigma_px=pixel_px
+        fit.camera,
+        rows
+        if ideal_fit is None
+        else rows.assign(**{c: ideal_fit[:, k] for k, c in enumerate(IDEAL_COLUMNS)}),
+        box_bias=fit.box_bias,
+        pixel_sigma_px=pixel_px,
     ).position_en
     model = position_error_model(
         fit,
@@ -1427,10 +1443,11 @@ def sync_camera_roadsync(
     )
     as_matched = footprint_centres(
         fit.camera,
-        rows[["x1", "y1", "x2", "y2"]].to_numpy(float),
+        boxes,
         ref_after["heading_deg"].to_numpy(float),
         *ref_size.T,
         box_bias=fit.box_bias,
+        ideal_px=ideal_fit,
     )
     calibration_model = position_error_model(
         fit,
