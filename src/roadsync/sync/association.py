@@ -239,7 +239,13 @@ def scaled_distance(
     de *= un
     de -= t
     along /= scale
-    return np.hypot(along, de, out=along)
+    # sqrt(a^2 + b^2), not np.hypot: libm's hypot guards against overflow that distances
+    # in metres never reach, at 40 times the cost (it was most of the coarse search's
+    # time); the two differ in the last bit at most
+    along *= along
+    de *= de
+    along += de
+    return np.sqrt(along, out=along)
 
 
 def _bucket_slots(

@@ -136,8 +136,8 @@ class _Scorer:
         d = scaled_distance(
             self.ref_e,
             self.ref_n,
-            en[None, :, 0],
-            en[None, :, 1],
+            np.ascontiguousarray(en[:, 0])[None, :],  # a contiguous row broadcasts faster
+            np.ascontiguousarray(en[:, 1])[None, :],
             (cam.east_m, cam.north_m),
             self.range_scale_m,
             self.max_range_scale,
