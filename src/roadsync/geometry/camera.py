@@ -58,14 +58,23 @@ def hfov_from_vfov(vfov_deg: ArrayLike, width_px: float, height_px: float) -> Fl
 def rotation_enu_to_cam(heading_deg: float, pitch_deg: float, roll_deg: float) -> FloatArray:
     """Rotation taking ENU vectors into the OpenCV camera frame (rows: right, down, forward)."""
     h, p, r = (math.radians(a) for a in (heading_deg, pitch_deg, roll_deg))
-    forward_level = np.array([math.sin(h), math.cos(h), 0.0])
-    right = np.array([math.cos(h), -math.sin(h), 0.0])
-    down = np.array([0.0, 0.0, -1.0])
-    forward = math.cos(p) * forward_level + math.sin(p) * down
-    down_p = -math.sin(p) * forward_level + math.cos(p) * down
-    right_r = math.cos(r) * right - math.sin(r) * down_p
-    down_r = math.sin(r) * right + math.cos(r) * down_p
-    return np.stack([right_r, down_r, forward])
+    # in plain floats, component by component (a solver asks for thousands of these;
+    # the same arithmetic as on 3-vectors: level forward (sin h, cos h, 0), right
+    # (cos h, -sin h, 0), down (0, 0, -1), pitched, then rolled)
+    ch, sh, cp, sp, cr, sr = (
+        math.cos(h),
+        math.sin(h),
+        math.cos(p),
+        math.sin(p),
+        math.cos(r),
+        math.sin(r),
+    )
+    level, right, down = (sh, ch, 0.0), (ch, -sh, 0.0), (0.0, 0.0, -1.0)
+    forward = [cp * a + sp * d for a, d in zip(level, down, strict=True)]
+    down_p = [-sp * a + cp * d for a, d in zip(level, down, strict=True)]
+    right_r = [cr * a - sr * d for a, d in zip(right, down_p, strict=True)]
+    down_r = [sr * a + cr * d for a, d in zip(right, down_p, strict=True)]
+    return np.array([right_r, down_r, forward])
 
 
 def angles_from_rotation(r: ArrayLike) -> tuple[float, float, float]:
