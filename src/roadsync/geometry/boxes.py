@@ -244,7 +244,10 @@ def _jacobian(
     cam, e, n, up, r, xc, yc, zc, xd, yd, u, v = (
         p.cam, p.e, p.n, p.up, p.r, p.xc, p.yc, p.zc, p.xd, p.yd, p.u, p.v,
     )  # fmt: skip
-    want = np.ones(len(PARAMS), bool) if rows is None else np.isin(np.arange(len(PARAMS)), rows)
+    want = np.ones(len(PARAMS), bool)
+    if rows is not None:
+        want[:] = False
+        want[rows] = True
     fx, fy = cam.fx, cam.fy
     lens = bool(cam.dist)
     if lens:
@@ -258,7 +261,9 @@ def _jacobian(
     sel = np.stack(
         [lo_u.argmin(axis=0), lo_v.argmin(axis=0), hi_u.argmax(axis=0), hi_v.argmax(axis=0)]
     )  # (4, n): the corner of each edge
-    take = lambda a: np.take_along_axis(a, sel, axis=0)  # noqa: E731
+    # each edge's corner of each box, (4, n), gathered by one flat index for every array
+    flat = sel * sel.shape[1] + np.arange(sel.shape[1])
+    take = lambda a: a.reshape(-1)[flat]  # noqa: E731
     es, ns, us, xs, ys, zs = (take(a) for a in (e, n, up, xc, yc, zc))
     is_u = np.array([True, False, True, False])[:, None]
     f_edge = np.where(is_u, fx, fy)
