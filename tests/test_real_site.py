@@ -64,6 +64,10 @@ def test_south2_within_the_acceptance_band(synced: Any) -> None:
     e = later_window_errors(synced.outcomes["cam-south2"].camera, "cam-south2")
     assert e["rmse_60_m"] <= 0.8
     assert e["rmse_all_m"] <= 1.0
+    # and every vehicle on its own (a van judged a truck at its track's straight axis was
+    # 1.9 m off while the camera stayed within 0.82 m)
+    worst = max(t["rmse_m"] for t in e["per_track"].values() if t["rows"] >= 10)
+    assert worst <= 1.2
 
 
 def test_south1_vehicles_in_view(synced: Any) -> None:

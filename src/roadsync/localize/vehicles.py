@@ -232,6 +232,7 @@ def _travel_heading(
     *,
     tracks: TrackRows | None = None,
     heading_sd_deg: FloatArray | None = None,
+    row_heading: list[FloatArray] | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Heading of travel, and where it is the vehicle's own (its velocity's): the
     smoothed velocity's where the vehicle moves fast enough for it to be sure;
@@ -244,7 +245,9 @@ def _travel_heading(
     keep to its line take its axis, surer than their velocity (not causally). ``weak``:
     the rows whose box the image border cuts. ``causal``: from the rows before only.
     ``tracks``: the rows' ``TrackRows`` (of ``ids`` and ``times``) and
-    ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them."""
+    ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them.
+    ``row_heading``: a list the heading before the straight track's axis is appended to
+    (each row's own: what the kind of a vehicle is judged on, see ``_estimate_sorted``)."""
     if tracks is None:
         tracks = TrackRows(ids, times)
     v = smoothed.velocity_en
@@ -261,6 +264,9 @@ def _travel_heading(
     axis = np.where(flip, axis + 180.0, axis) % 360.0
     with np.errstate(invalid="ignore"):
         own_ok = sure & (~known | (np.cos(np.radians(own - towards)) >= 0.0))
+    plain = np.where(own_ok, own, axis)
+    if row_heading is not None:
+        row_heading.append(plain)
     if not causal:
         # a straight track's axis, from all its rows, is surer than the velocity of any
         # one of them: at a track's ends (a box entering the view, the smoother's one
@@ -273,8 +279,8 @@ def _travel_heading(
         line = np.where(np.cos(np.radians(line - axis)) < 0.0, line + 180.0, line) % 360.0
         with np.errstate(invalid="ignore"):
             on_line = np.isfinite(line) & (np.abs(off) <= 2.0 * STRAIGHT_SD_M)
-        return np.where(on_line, line, np.where(own_ok, own, axis)), own_ok
-    return np.where(own_ok, own, axis), own_ok
+        return np.where(on_line, line, plain), own_ok
+    return plain, own_ok
 
 
 # a track's way of travel from its lane's traffic: cell size (m) and agreement
@@ -598,9 +604,17 @@ def _estimate_sorted(
     # residuals of the whole call (causal: none, a live row cannot wait for the others;
     # the fit's own pixel noise sets the level)
     scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
+    # the kind of a vehicle is judged on each row's own heading, not on its straight
+    # track's axis: a real vehicle's path bends a little within the 0.5 m that makes it
+    # straight, and its boxes' shapes follow the path (the real site's cam-south2: a van
+    # judged at its track's axis became a truck, 0.50 -> 1.88 m, the camera 0.53 ->
+    # 0.82 m within 60 m; generated vehicles drive straight, where nothing changes)
+    own_heading: list[FloatArray] = []
     heading, moving = _travel_heading(
-        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks
-    )
+        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks,
+        row_heading=own_heading,
+    )  # fmt: skip
+    size_heading = own_heading[0]
     estimate = rows.unknown if sizes != "none" else np.zeros(n, bool)
     if estimate.any() and causal:
         size_rows, sd_rows = _causal_sizes(
@@ -615,7 +629,7 @@ def _estimate_sorted(
         spread = (sd_l, sd_w, sd_h)
     elif estimate.any():
         size, sd = track_sizes_of(
-            cam, ids, times, rows.known, plain, heading, moving, fitted=sizes == "fitted"
+            cam, ids, times, rows.known, plain, size_heading, moving, fitted=sizes == "fitted"
         )
         length, width, height = (
             np.where(estimate, size[ids, k], x) for k, x in enumerate((length, width, height))
