@@ -253,8 +253,10 @@ def _calibrate_geometric(
         est = estimate_geometric(
             rgb, principal_point_px=pp, focal_px=focal_px, config=GeometricConfig(lens=lens)
         )
-    except ValueError as exc:
-        raise InputError(str(exc), column="--focal-px") from None
+    except ValueError as exc:  # the arguments' checks (the image's are read_rgb's)
+        text = str(exc)
+        column = "--focal-px" if "focal_px" in text else "--lens" if "lens" in text else None
+        raise InputError(text, column=column) from None
     return est.to_dict(), draw_geometric(rgb, est) if want_drawing else None
 
 

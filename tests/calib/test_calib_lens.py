@@ -299,3 +299,21 @@ def test_cli_lens_option(tmp_path) -> None:  # type: ignore[no-untyped-def]
     assert bad.exit_code == 2 and "--lens" in bad.output
     net = run(app, ["calibrate-image", str(image), "--method", "network", "--lens", "estimate"])
     assert net.exit_code == 2 and "--method geometric" in net.output
+
+
+@pytest.mark.parametrize("lens", ["none", "estimate"])
+def test_degenerate_segments_give_an_answer_not_an_exception(lens: str) -> None:
+    """Segments without a length, with NaN or inf ends, or none at all: an estimate (or
+    a refusal), never an exception; a refused camera never reports a lens as estimated."""
+    seg = _lens_segments(_cam(-0.12), (35.0, 120.0))
+    cfg = GeometricConfig(lens=lens)
+    zero = seg.copy()
+    zero[: int(0.6 * len(zero)), 2:] = zero[: int(0.6 * len(zero)), :2]
+    bad = seg.copy()
+    bad[::7] = np.nan
+    bad[::9] = np.inf
+    for s in (zero, bad, seg[:3], np.zeros((0, 4))):
+        est = estimate_from_segments(s, 1920, 1200, config=cfg)
+        json.dumps(est.to_dict())
+        if est.status != "ok" and est.lens is not None:
+            assert est.lens["status"] != "estimated"

@@ -7,6 +7,7 @@ road, and a straight track whose first rows' velocity turns while it seems sure.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from roadsync.localize.motion import lane_directions, nearest_directions, track_headings
 from roadsync.localize.smooth import Smoothed
@@ -160,3 +161,38 @@ def test_a_straight_track_keeps_its_axis_where_its_first_velocity_turns() -> Non
     assert own[line].all()  # its velocity is sure: the rows still size the vehicle
     turning = ids == "turn"
     assert np.abs(_wrap(heading[turning] - turn_truth)).max() < 1.0
+
+
+def test_causal_rows_do_not_hear_their_later_rows_on_a_two_way_road() -> None:
+    """Causally, a fragment's first rows have the same heading wherever its later rows
+    go (the nearest rows' steps pool a track's rows, so they are not causal steps)."""
+    ids, times, pos, vel = _lanes(np.random.default_rng(2))
+
+    def early(later_north: float) -> np.ndarray:
+        k = np.arange(20)
+        frag = np.stack([-5.0 + 0.01 * k, np.where(k < 5, 0.0, later_north)], 1)
+        all_ids = np.concatenate([ids, ["frag"] * 20])
+        t = np.concatenate([times, 4.0 + 0.1 * k])
+        p = np.concatenate([pos, frag])
+        v = np.concatenate([vel, np.zeros((20, 2))])
+        sd = np.where(all_ids == "frag", 50.0, 0.1)
+        weak = np.zeros(len(all_ids), bool)
+        h, _ = _travel_heading(all_ids, t, _smoothed(p, v, sd), 0.0, True, weak)
+        return h[all_ids == "frag"][:5]
+
+    np.testing.assert_array_equal(early(0.0), early(3.5))
+
+
+@pytest.mark.parametrize(("radius_m", "length_m"), [(30.0, 20.0), (20.0, 14.0), (60.0, 30.0)])
+def test_a_short_turn_is_no_straight_track(radius_m: float, length_m: float) -> None:
+    """A piece of a turn that keeps within 0.5 m of its chord (a 20 m piece of a 30 m
+    radius) keeps its own tangent headings, not one axis for all its rows."""
+    s = np.arange(0.0, length_m, 0.8)  # 10 Hz at 8 m/s
+    ang = s / radius_m
+    pos = np.stack([radius_m * np.sin(ang), radius_m * (1 - np.cos(ang))], 1)
+    true = (90.0 - np.degrees(ang)) % 360.0
+    vel = 8.0 * np.stack([np.cos(ang), np.sin(ang)], 1)
+    ids, t = np.zeros(len(s)), 0.1 * np.arange(len(s))
+    smoothed = _smoothed(pos, vel, np.full(len(s), 0.05))
+    h, _ = _travel_heading(ids, t, smoothed, 0.0, False, np.zeros(len(s), bool))
+    assert np.max(np.abs(_wrap(h - true))) < 1.0

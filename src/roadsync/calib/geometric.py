@@ -598,6 +598,7 @@ def estimate_from_segments(
         raise ValueError(f"lens: expected 'none' or 'estimate', got {cfg.lens!r}")
     pp = principal_point_px or (width / 2.0, height / 2.0)
     seg = np.asarray(segments_px, dtype=float).reshape(-1, 4)
+    seg = seg[np.isfinite(seg).all(axis=1)]  # a segment with a NaN end has no line
     if cfg.lens == "none":
         return _pinhole(seg, int(width), int(height), pp, focal_px, cfg)[0]
     return _with_lens(seg, int(width), int(height), pp, focal_px, cfg)
@@ -764,9 +765,11 @@ def _with_lens(
             f"{100 * with_lens:.0f} % of the line support, without it {100 * without:.0f} %",
         )
         return replace(pinhole, lens=_rounded(info))
-    info.update(status="estimated", **{"lambda": lam}, reason="")
     if est.status != "ok" or ctx.fit is None:
-        return replace(est, lens=_rounded(info), segments_px=seg)
+        # no camera through the lens either: nothing vouches for it
+        info["reason"] = "no distortion assumed: no camera fits the segments through the lens"
+        return replace(pinhole, lens=_rounded(info))
+    info.update(status="estimated", **{"lambda": lam}, reason="")
     # the lens's own uncertainty carried into pitch, roll and focal: the final fit redone
     # (same labels) on the segments undistorted at lam -+ its sigma
     ends = []

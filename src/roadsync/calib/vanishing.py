@@ -269,14 +269,18 @@ def fit_division_lens(
     once the lens is out), and the fit redone."""
     p1, p2 = np.asarray(p1, float), np.asarray(p2, float)
     length_all = np.linalg.norm(p2 - p1, axis=1)
-    w_all = np.sqrt(length_all / np.median(length_all))
+    # a segment without a length (or a finite one) has no direction: never used
+    real = np.isfinite(length_all) & (length_all > 0)
+    labels = np.where(real, labels, -1)
+    median = float(np.median(length_all[real])) if real.any() else 1.0
+    w_all = np.sqrt(np.where(real, length_all, 0.0) / median)
     x = np.concatenate([[lam0], np.concatenate([_sphere(v) for v in points])])
     for i in range(relabel + 1):
         use = labels >= 0
         x, own = _lens_solve(x, p1[use], p2[use], labels[use], w_all[use], lam_bounds, angle_scale)
         if i == relabel:
             break
-        new = _lens_labels(x, p1, p2, sin_thr)
+        new = np.where(real, _lens_labels(x, p1, p2, sin_thr), -1)
         if np.array_equal(new, labels):
             break
         labels = new

@@ -8,6 +8,7 @@ after. Vectorised over all tracks (rows sorted once by track and time).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "NearestDirections",
     "bridge_weak_rows",
     "fill_forward",
     "lane_directions",
@@ -39,6 +41,15 @@ STRAIGHT_AGREE_DEG = 30.0
 # a smoothed track keeps to its line where its rows are within this of its axis (RMS,
 # metres): a vehicle keeping its lane; a turn or a lane change takes it metres off
 STRAIGHT_SD_M = 0.5
+# and whose ends turn from its line by at most this (degrees: the heading target; 1.5
+# left the same 23 of 36 intersection cameras within 3 degrees, with larger errors), so
+# that a shorter track must keep closer to its line (a 20 m piece of a 30 m radius turn
+# keeps within 0.5 m RMS of its chord; see ``_straight_headings``)
+STRAIGHT_BEND_DEG = 3.0
+# RMS distance of a circular arc from its least-squares line, per length L and per radian
+# theta that its ends turn from it: y = x^2 / 2R over [-L/2, L/2] has an RMS of
+# L^2 / (12 sqrt 5 R) about its mean, and theta = L / 2R, so 1 / (6 sqrt 5) = 0.0745
+ARC_SD_PER_LENGTH_RAD = 1.0 / (6.0 * math.sqrt(5.0))
 
 
 def finite_rows(a: FloatArray) -> NDArray[np.bool_]:
@@ -63,10 +74,18 @@ def segments(sorted_ids: NDArray | pd.Series) -> tuple[NDArray[np.int64], NDArra
 
 
 def _straight_headings(
-    codes: NDArray, points_en: FloatArray, min_move_m: float, max_sd_m: float | None = None
+    codes: NDArray,
+    points_en: FloatArray,
+    min_move_m: float,
+    max_sd_m: float | None = None,
+    max_bend_deg: float | None = None,
 ) -> FloatArray:
     """Per track: the principal axis (degrees) of tracks that run straight, else NaN
-    (``max_sd_m``: and whose rows keep within it of the axis, RMS)."""
+    (``max_sd_m``: and whose rows keep within it of the axis, RMS; ``max_bend_deg``: and
+    within what an arc whose ends turn by that much from its chord keeps, for the track's
+    length: an arc of length L turning by theta (radians) at its ends lies 0.0745 L theta
+    RMS off its line, so a 20 m piece of a 30 m radius turn, 0.5 m RMS off, is no straight
+    track however close to its line it keeps in metres)."""
     ok = finite_rows(points_en)
     k = codes[ok]
     e, n = points_en[ok, 0], points_en[ok, 1]
@@ -87,6 +106,9 @@ def _straight_headings(
     straight = (cnt >= 2) & (4.0 * np.sqrt(major) >= min_move_m) & (minor <= 0.01 * major)
     if max_sd_m is not None:
         straight &= minor <= max_sd_m**2
+    if max_bend_deg is not None:  # the track's length, its rows spread evenly: sqrt(12 major)
+        bend_sd = ARC_SD_PER_LENGTH_RAD * math.radians(max_bend_deg) * np.sqrt(12.0 * major)
+        straight &= minor <= bend_sd**2
     return np.where(straight, np.degrees(np.pi / 2.0 - theta), np.nan)
 
 
@@ -98,7 +120,7 @@ def straight_axes_sorted(
     axis (``_straight_headings``), else NaN; and the row's signed distance (metres) from
     the axis's line through the track's mean point."""
     sc = index.codes
-    axis = _straight_headings(sc, points_en, min_move_m, STRAIGHT_SD_M)[sc]
+    axis = _straight_headings(sc, points_en, min_move_m, STRAIGHT_SD_M, STRAIGHT_BEND_DEG)[sc]
     ok = finite_rows(points_en)
     m = int(sc.max()) + 1 if len(sc) else 0
     cnt = np.bincount(sc[ok], minlength=m).astype(float)
@@ -196,6 +218,62 @@ def lane_directions(
     )
 
 
+class NearestDirections:
+    """The oriented rows (``points_en`` with a ``heading_deg``) in a k-d tree, built once
+    for every question a pass asks of them (see ``nearest_directions``)."""
+
+    def __init__(self, points_en: FloatArray, heading_deg: FloatArray) -> None:
+        from scipy.spatial import cKDTree
+
+        ok = finite_rows(points_en) & np.isfinite(heading_deg)
+        self.n = int(ok.sum())
+        pts = np.compress(ok, points_en, axis=0)
+        # the same tree wherever the frame's origin is
+        self.anchor = pts.min(axis=0) if self.n else np.zeros(2)
+        self.tree = cKDTree(pts - self.anchor) if self.n else None
+        h = np.radians(heading_deg[ok])
+        self.cos, self.sin = np.cos(h), np.sin(h)
+
+    def __call__(
+        self,
+        query_en: FloatArray,
+        groups: NDArray | None = None,
+        *,
+        rows: int = 50,
+        within_m: float = 2.0,
+        min_rows: int = 5,
+        min_agreement: float = 0.8,
+        chunk_rows: int = 1 << 15,
+    ) -> FloatArray:
+        out = np.full(len(query_en), np.nan)
+        q_ok = finite_rows(query_en)
+        if self.n < min_rows or not q_ok.any() or self.tree is None:
+            return out
+        k = min(rows, self.n)
+        q = np.compress(q_ok, query_en, axis=0) - self.anchor
+        c, s, count = np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q))
+        for a in range(0, len(q), chunk_rows):  # the (queries, k) indices a chunk at a time
+            z = slice(a, a + chunk_rows)
+            _, idx = self.tree.query(q[z], k=k, distance_upper_bound=within_m)
+            idx = np.asarray(idx).reshape(-1, k)
+            hit = idx < self.n
+            safe = np.where(hit, idx, 0)
+            c[z] = np.where(hit, self.cos[safe], 0.0).sum(axis=1)
+            s[z] = np.where(hit, self.sin[safe], 0.0).sum(axis=1)
+            count[z] = hit.sum(axis=1)
+        at: NDArray | slice = q_ok
+        if groups is not None:
+            _, inv = np.unique(np.asarray(groups), return_inverse=True)
+            c, s, count = (np.bincount(inv[q_ok], x, inv.max() + 1)[inv] for x in (c, s, count))
+            at = slice(None)
+        length = np.hypot(c, s)
+        good = (count >= min_rows) & (length > 1e-9) & (length >= min_agreement * count)
+        vals = np.full(len(count), np.nan)
+        vals[good] = np.degrees(np.arctan2(s[good], c[good]))
+        out[at] = vals
+        return out
+
+
 def nearest_directions(
     points_en: FloatArray,
     heading_deg: FloatArray,
@@ -214,39 +292,16 @@ def nearest_directions(
     where there are at least ``min_rows`` of them and their mean unit vector is at least
     ``min_agreement`` long (as ``lane_directions``); NaN elsewhere. Half a lane's width
     keeps the opposite lane of a two-way road out, which the grid cells of
-    ``lane_directions`` (metres wide, to hold many vehicles) take in."""
-    from scipy.spatial import cKDTree
-
-    ok = finite_rows(points_en) & np.isfinite(heading_deg)
-    out = np.full(len(query_en), np.nan)
-    q_ok = finite_rows(query_en)
-    if ok.sum() < min_rows or not q_ok.any():
-        return out
-    pts = np.compress(ok, points_en, axis=0)
-    anchor = pts.min(axis=0)  # the same tree wherever the frame's origin is
-    tree = cKDTree(pts - anchor)
-    k = min(rows, len(pts))
-    _, idx = tree.query(
-        np.compress(q_ok, query_en, axis=0) - anchor, k=k, distance_upper_bound=within_m
+    ``lane_directions`` (metres wide, to hold many vehicles) take in. (A caller asking
+    several questions of the same rows builds ``NearestDirections`` once.)"""
+    return NearestDirections(points_en, heading_deg)(
+        query_en,
+        groups,
+        rows=rows,
+        within_m=within_m,
+        min_rows=min_rows,
+        min_agreement=min_agreement,
     )
-    idx = np.asarray(idx).reshape(-1, k)
-    hit = idx < len(pts)
-    h = np.radians(heading_deg[ok])
-    safe = np.where(hit, idx, 0)
-    c = np.where(hit, np.cos(h)[safe], 0.0).sum(axis=1)
-    s = np.where(hit, np.sin(h)[safe], 0.0).sum(axis=1)
-    count = hit.sum(axis=1).astype(float)
-    at: NDArray | slice = q_ok
-    if groups is not None:
-        _, inv = np.unique(np.asarray(groups), return_inverse=True)
-        c, s, count = (np.bincount(inv[q_ok], x, inv.max() + 1)[inv] for x in (c, s, count))
-        at = slice(None)
-    length = np.hypot(c, s)
-    good = (count >= min_rows) & (length > 1e-9) & (length >= min_agreement * count)
-    vals = np.full(len(count), np.nan)
-    vals[good] = np.degrees(np.arctan2(s[good], c[good]))
-    out[at] = vals
-    return out
 
 
 def sort_by_track(codes: NDArray, times: FloatArray) -> NDArray:

@@ -29,11 +29,11 @@ from roadsync.localize.footprint import (
 )
 from roadsync.localize.motion import (
     STRAIGHT_SD_M,
+    NearestDirections,
     TrackRows,
     _in_track_order,
     finite_rows,
     lane_directions,
-    nearest_directions,
     segments,
 )
 from roadsync.localize.priors import (
@@ -322,7 +322,8 @@ def _travel_sign(
     speed is at least its error (the likelier way); (6) else its velocity's whatever its
     error; (7) a track without a velocity (a single box) the way most of the nearest
     oriented rows go, however few agree. ``causal``: rows before only (the lanes from the
-    whole call), and the lane and the nearest rows after (3), (4) and (5). ``tracks``:
+    whole call), the lane after (3), (4) and (5), neither (2b) nor (7) (they pool a
+    track's rows, the later ones too). ``tracks``:
     the rows' tracks and times; ``speed``: ``smoothed.speed_mps``."""
     v = smoothed.velocity_en
     vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
@@ -344,7 +345,9 @@ def _travel_sign(
     # the lane's way (None), the nearest oriented rows' ("near": (2b)) and, last, the
     # way most of the nearest rows go, however few agree ("any": (7))
     lane_first = (None, "near", signed & whole, signed, likelier, some, "any")
-    live = (signed & whole, signed, likelier, None, "near", some, "any")
+    # causal: not the nearest rows' steps, which pool a track's rows, its later ones too
+    live = (signed & whole, signed, likelier, None, some)
+    nearest: NearestDirections | None = None  # built once, on the first question
     for use in live if causal else lane_first:
         if np.isfinite(towards).all():
             break
@@ -370,12 +373,10 @@ def _travel_sign(
                     query = pos[rest]
                     if near:
                         query = np.where(whole[rest, None], query, np.nan)
-                    towards[rest] = nearest_directions(
-                        np.compress(placed, pos, axis=0),
-                        path[placed],
-                        query,
-                        tracks.codes[rest],
-                        min_agreement=LANE_AGREEMENT if near else 0.0,
+                    if nearest is None:
+                        nearest = NearestDirections(np.compress(placed, pos, axis=0), path[placed])
+                    towards[rest] = nearest(
+                        query, tracks.codes[rest], min_agreement=LANE_AGREEMENT if near else 0.0
                     )
             continue
         more = tracks.fill_forward(np.where(use, vdir, np.nan), backward=not causal)
