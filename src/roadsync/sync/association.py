@@ -241,7 +241,8 @@ def scaled_distance(
     along /= scale
     # sqrt(a^2 + b^2), not np.hypot: libm's hypot guards against overflow that distances
     # in metres never reach, at 40 times the cost (it was most of the coarse search's
-    # time); the two differ in the last bit at most
+    # time); on finite distances the two differ in the last bit at most; an infinite
+    # input gives NaN where hypot gave inf, which every caller reads alike (no match)
     along *= along
     de *= de
     along += de
