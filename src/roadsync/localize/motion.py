@@ -219,20 +219,34 @@ def lane_directions(
 
 
 class NearestDirections:
-    """The oriented rows (``points_en`` with a ``heading_deg``) in a k-d tree, built once
-    for every question a pass asks of them (see ``nearest_directions``)."""
+    """The oriented rows (``points_en`` with a ``heading_deg``) for the questions a pass
+    asks of them (see ``nearest_directions``): each question builds a k-d tree over the
+    rows that lie in the grid cells (``within_m`` wide) around its query points only,
+    where every row within ``within_m`` of a query lies (the same answer as a tree over
+    all of them, far cheaper where the questions are few: a call's traffic holds
+    hundreds of thousands of rows, its questions a few thousand)."""
 
     def __init__(self, points_en: FloatArray, heading_deg: FloatArray) -> None:
-        from scipy.spatial import cKDTree
-
         ok = finite_rows(points_en) & np.isfinite(heading_deg)
-        self.n = int(ok.sum())
-        pts = np.compress(ok, points_en, axis=0)
-        # the same tree wherever the frame's origin is
-        self.anchor = pts.min(axis=0) if self.n else np.zeros(2)
-        self.tree = cKDTree(pts - self.anchor) if self.n else None
+        self.points = np.compress(ok, points_en, axis=0)
+        # the same cells and tree wherever the frame's origin is
+        self.anchor = self.points.min(axis=0) if len(self.points) else np.zeros(2)
+        self.points = self.points - self.anchor
         h = np.radians(heading_deg[ok])
         self.cos, self.sin = np.cos(h), np.sin(h)
+        self._cells: tuple[float, NDArray] | None = None
+
+    def _near(self, query: FloatArray, within_m: float) -> NDArray[np.intp]:
+        """The rows in the 3 x 3 cells of ``within_m`` around the query points."""
+        if self._cells is None or self._cells[0] != within_m:
+            c = np.floor(self.points / within_m).astype(np.int64)
+            self._cells = (within_m, c[:, 0] * 2_000_003 + c[:, 1])
+        cq = np.floor(query / within_m).astype(np.int64)
+        around = [
+            (cq[:, 0] + dx) * 2_000_003 + (cq[:, 1] + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+        ]
+        wanted = np.unique(np.concatenate(around))
+        return np.flatnonzero(np.isin(self._cells[1], wanted))
 
     def __call__(
         self,
@@ -245,22 +259,28 @@ class NearestDirections:
         min_agreement: float = 0.8,
         chunk_rows: int = 1 << 15,
     ) -> FloatArray:
+        from scipy.spatial import cKDTree
+
         out = np.full(len(query_en), np.nan)
         q_ok = finite_rows(query_en)
-        if self.n < min_rows or not q_ok.any() or self.tree is None:
+        if len(self.points) < min_rows or not q_ok.any():
             return out
-        k = min(rows, self.n)
         q = np.compress(q_ok, query_en, axis=0) - self.anchor
+        near = self._near(q, within_m)
         c, s, count = np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q))
-        for a in range(0, len(q), chunk_rows):  # the (queries, k) indices a chunk at a time
-            z = slice(a, a + chunk_rows)
-            _, idx = self.tree.query(q[z], k=k, distance_upper_bound=within_m)
-            idx = np.asarray(idx).reshape(-1, k)
-            hit = idx < self.n
-            safe = np.where(hit, idx, 0)
-            c[z] = np.where(hit, self.cos[safe], 0.0).sum(axis=1)
-            s[z] = np.where(hit, self.sin[safe], 0.0).sum(axis=1)
-            count[z] = hit.sum(axis=1)
+        if len(near):
+            tree = cKDTree(self.points[near])
+            k = min(rows, len(near))
+            cos, sin = self.cos[near], self.sin[near]
+            for a in range(0, len(q), chunk_rows):  # the (queries, k) indices in chunks
+                z = slice(a, a + chunk_rows)
+                _, idx = tree.query(q[z], k=k, distance_upper_bound=within_m)
+                idx = np.asarray(idx).reshape(-1, k)
+                hit = idx < len(near)
+                safe = np.where(hit, idx, 0)
+                c[z] = np.where(hit, cos[safe], 0.0).sum(axis=1)
+                s[z] = np.where(hit, sin[safe], 0.0).sum(axis=1)
+                count[z] = hit.sum(axis=1)
         at: NDArray | slice = q_ok
         if groups is not None:
             _, inv = np.unique(np.asarray(groups), return_inverse=True)
