@@ -175,3 +175,21 @@ def test_causal_sizes_do_not_depend_on_the_later_rows_of_their_track(
     smooth_b = localize_tracks(cam, changed)
     # the smoother does look ahead: the same change moves its early rows
     assert np.abs(smooth_a.loc[early, "east_m"] - smooth_b.loc[early, "east_m"]).max() > 1e-3
+
+
+def test_positions_only_places_every_vehicle_where_the_whole_estimate_does(
+    scene: tuple[Truth, str],
+) -> None:
+    """``estimate_vehicles(positions_only=True)`` (the sync's error model) leaves the last
+    heading pass out: the same positions, velocities and sizes to the bit."""
+    from roadsync.localize import estimate_vehicles
+
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1]).pinhole()
+    tracks = _tracks(rows).iloc[:6000]
+    whole = estimate_vehicles(cam, tracks)
+    fast = estimate_vehicles(cam, tracks, positions_only=True)
+    for name in ("position_en", "velocity_en", "length_m", "width_m", "height_m"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(whole, name))
+    assert np.isnan(fast.heading_deg).all() and np.isnan(fast.sigma_m).all()
+    assert np.isfinite(whole.heading_deg).any()

@@ -394,6 +394,7 @@ def estimate_vehicles(
     pixel_sigma_px: float | None = None,
     jerk: float = JERK,
     sizes: str = "kind",
+    positions_only: bool = False,
 ) -> VehicleEstimate:
     """Every row's vehicle: footprint centre, velocity, heading, size and its 1-sigma.
 
@@ -414,7 +415,9 @@ def estimate_vehicles(
     residuals; the directions of the lanes a standing
     vehicle may take are still learnt from the whole call's traffic. ``smooth=False``:
     each box on its own (cut boxes bridged from their track's whole ones), the heading
-    from its track's motion.
+    from its track's motion. ``positions_only`` (smoothed): the positions, velocities and
+    sizes only, the headings and sigmas NaN (the last heading pass left out, a caller
+    such as the sync's error model wants where the vehicles are).
     """
     if sizes not in ("kind", "fitted", "none"):
         raise ValueError(f"sizes: expected 'kind', 'fitted' or 'none', got {sizes!r}")
@@ -428,6 +431,7 @@ def estimate_vehicles(
         pixel_sigma_px=pixel_sigma_px,
         jerk=jerk,
         sizes=sizes,
+        positions_only=positions_only,
     )
     if order is None:  # fresh arrays, as the sorted rows' would be
         return VehicleEstimate(*(np.array(getattr(est, f.name)) for f in fields(est)))
@@ -539,6 +543,7 @@ def _estimate_sorted(
     pixel_sigma_px: float | None,
     jerk: float,
     sizes: str,
+    positions_only: bool = False,
 ) -> VehicleEstimate:
     """``estimate_vehicles`` on rows sorted by (track, time) (``_sorted_rows``)."""
     boxes, tracks = rows.boxes, rows.tracks
@@ -642,6 +647,11 @@ def _estimate_sorted(
     smoothed = smooth_tracks(
         ids, times, points, scale * along, lateral_m=scale * across, causal=causal, jerk=jerk
     )
+    if positions_only:  # the caller wants the positions: no final heading, no sigma
+        nan = np.full(n, np.nan)
+        return VehicleEstimate(
+            smoothed.position_en, smoothed.velocity_en, nan, length, width, height, nan
+        )
     heading_sd = smoothed.heading_sd_deg()
     heading, _ = _travel_heading(
         ids,

@@ -1418,6 +1418,7 @@ def sync_camera_roadsync(
         else rows.assign(**{c: ideal_fit[:, k] for k, c in enumerate(IDEAL_COLUMNS)}),
         box_bias=fit.box_bias,
         pixel_sigma_px=pixel_px,
+        positions_only=True,
     ).position_en
     model = position_error_model(
         fit,
