@@ -196,3 +196,24 @@ def test_a_short_turn_is_no_straight_track(radius_m: float, length_m: float) -> 
     smoothed = _smoothed(pos, vel, np.full(len(s), 0.05))
     h, _ = _travel_heading(ids, t, smoothed, 0.0, False, np.zeros(len(s), bool))
     assert np.max(np.abs(_wrap(h - true))) < 1.0
+
+
+@pytest.mark.parametrize("standing", [0.0, 0.9])
+def test_a_turn_between_two_stops_is_no_straight_track(standing: float) -> None:
+    """A vehicle that stands at both ends of a 30 m piece of a turn (its ends 6 degrees
+    off its chord) puts most rows on the chord: still no straight track; the same rows
+    on a line are one."""
+    from roadsync.localize.motion import TrackIndex, straight_axes_sorted
+
+    n, length, turn = 1000, 30.0, np.radians(6.0)
+    moving = int((1.0 - standing) * n)
+    ends = (n - moving) // 2
+    s = np.r_[np.full(ends, -length / 2), np.linspace(-length / 2, length / 2, moving)]
+    s = np.r_[s, np.full(n - len(s), length / 2)]
+    radius = length / (2.0 * turn)
+    arc = np.c_[radius * np.sin(s / radius), radius * (1.0 - np.cos(s / radius))]
+    line = np.c_[s, np.zeros(n)]
+    index = TrackIndex(np.zeros(n, np.intp), 0.1 * np.arange(n))
+    assert np.isnan(straight_axes_sorted(index, arc)[0]).all()
+    axis = straight_axes_sorted(index, line)[0]
+    assert np.allclose(np.abs(((axis - 90.0) + 90.0) % 180.0 - 90.0), 0.0, atol=1e-6)

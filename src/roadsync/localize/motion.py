@@ -41,15 +41,15 @@ STRAIGHT_AGREE_DEG = 30.0
 # a smoothed track keeps to its line where its rows are within this of its axis (RMS,
 # metres): a vehicle keeping its lane; a turn or a lane change takes it metres off
 STRAIGHT_SD_M = 0.5
-# and whose ends turn from its line by at most this (degrees: the heading target; 1.5
-# left the same 23 of 36 intersection cameras within 3 degrees, with larger errors), so
-# that a shorter track must keep closer to its line (a 20 m piece of a 30 m radius turn
-# keeps within 0.5 m RMS of its chord; see ``_straight_headings``)
+# and whose ends turn from its line by at most this (degrees: the heading target), so that
+# a shorter track must keep closer to its line (a 20 m piece of a 30 m radius turn keeps
+# within 0.5 m RMS of its chord; see ``straight_axes_sorted``)
 STRAIGHT_BEND_DEG = 3.0
-# RMS distance of a circular arc from its least-squares line, per length L and per radian
-# theta that its ends turn from it: y = x^2 / 2R over [-L/2, L/2] has an RMS of
-# L^2 / (12 sqrt 5 R) about its mean, and theta = L / 2R, so 1 / (6 sqrt 5) = 0.0745
-ARC_SD_PER_LENGTH_RAD = 1.0 / (6.0 * math.sqrt(5.0))
+# the farthest an arc lies from its least-squares line, per its length L, where its ends
+# turn theta from it: y = x^2 / 2R over [-L/2, L/2] is L^2 / 12R off at its ends, and
+# theta = L / 2R, so L theta / 6 (a vehicle standing at both ends puts the line on the
+# chord, from which the arc's middle lies L theta / 4: judged stricter, never looser)
+BEND_PER_LENGTH = math.radians(STRAIGHT_BEND_DEG) / 6.0
 
 
 def finite_rows(a: FloatArray) -> NDArray[np.bool_]:
@@ -78,14 +78,9 @@ def _straight_headings(
     points_en: FloatArray,
     min_move_m: float,
     max_sd_m: float | None = None,
-    max_bend_deg: float | None = None,
 ) -> FloatArray:
     """Per track: the principal axis (degrees) of tracks that run straight, else NaN
-    (``max_sd_m``: and whose rows keep within it of the axis, RMS; ``max_bend_deg``: and
-    within what an arc whose ends turn by that much from its chord keeps, for the track's
-    length: an arc of length L turning by theta (radians) at its ends lies 0.0745 L theta
-    RMS off its line, so a 20 m piece of a 30 m radius turn, 0.5 m RMS off, is no straight
-    track however close to its line it keeps in metres)."""
+    (``max_sd_m``: and whose rows keep within it of the axis, RMS)."""
     ok = finite_rows(points_en)
     k = codes[ok]
     e, n = points_en[ok, 0], points_en[ok, 1]
@@ -106,9 +101,6 @@ def _straight_headings(
     straight = (cnt >= 2) & (4.0 * np.sqrt(major) >= min_move_m) & (minor <= 0.01 * major)
     if max_sd_m is not None:
         straight &= minor <= max_sd_m**2
-    if max_bend_deg is not None:  # the track's length, its rows spread evenly: sqrt(12 major)
-        bend_sd = ARC_SD_PER_LENGTH_RAD * math.radians(max_bend_deg) * np.sqrt(12.0 * major)
-        straight &= minor <= bend_sd**2
     return np.where(straight, np.degrees(np.pi / 2.0 - theta), np.nan)
 
 
@@ -116,11 +108,15 @@ def straight_axes_sorted(
     index: TrackIndex, points_en: FloatArray, min_move_m: float = 5.0
 ) -> tuple[FloatArray, FloatArray]:
     """Per row (sorted by (track, time): ``index``): its track's axis (degrees, sign-free)
-    where the track runs straight and its rows keep within ``STRAIGHT_SD_M`` of the
-    axis (``_straight_headings``), else NaN; and the row's signed distance (metres) from
-    the axis's line through the track's mean point."""
+    where the track runs straight, its rows keep within ``STRAIGHT_SD_M`` of the axis
+    (``_straight_headings``) and none of them farther from its line than an arc whose ends
+    turn ``STRAIGHT_BEND_DEG`` from it would lie (``BEND_PER_LENGTH`` of the track's extent
+    along the axis), else NaN; and the row's signed distance (metres) from the axis's line
+    through the track's mean point. The farthest row, not the RMS, and the extent, not the
+    spread: a vehicle that stands at a turn's ends puts most rows on its chord, which an
+    RMS would call straight."""
     sc = index.codes
-    axis = _straight_headings(sc, points_en, min_move_m, STRAIGHT_SD_M, STRAIGHT_BEND_DEG)[sc]
+    axis = _straight_headings(sc, points_en, min_move_m, STRAIGHT_SD_M)[sc]
     ok = finite_rows(points_en)
     m = int(sc.max()) + 1 if len(sc) else 0
     cnt = np.bincount(sc[ok], minlength=m).astype(float)
@@ -128,7 +124,16 @@ def straight_axes_sorted(
         me = np.bincount(sc[ok], points_en[ok, 0], m) / cnt
         mn = np.bincount(sc[ok], points_en[ok, 1], m) / cnt
     r = np.radians(axis)
-    off = (points_en[:, 0] - me[sc]) * np.cos(r) - (points_en[:, 1] - mn[sc]) * np.sin(r)
+    de, dn = points_en[:, 0] - me[sc], points_en[:, 1] - mn[sc]
+    off = de * np.cos(r) - dn * np.sin(r)
+    if len(sc):
+        along = de * np.sin(r) + dn * np.cos(r)
+        starts, _ = segments(sc)
+        with np.errstate(invalid="ignore"):
+            far = np.fmax.reduceat(np.abs(off), starts)
+            extent = np.fmax.reduceat(along, starts) - np.fmin.reduceat(along, starts)
+            bent = ~(far <= BEND_PER_LENGTH * extent)
+        axis = np.where(bent[sc], np.nan, axis)
     return axis, off
 
 
@@ -270,7 +275,8 @@ class NearestDirections:
         c, s, count = np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q))
         if len(near):
             tree = cKDTree(self.points[near])
-            k = min(rows, len(near))
+            # as many columns as a tree over all the rows gives (the same sums, bitwise)
+            k = min(rows, len(self.points))
             cos, sin = self.cos[near], self.sin[near]
             for a in range(0, len(q), chunk_rows):  # the (queries, k) indices in chunks
                 z = slice(a, a + chunk_rows)
