@@ -13,6 +13,8 @@ import pytest
 
 cv2 = pytest.importorskip("cv2")
 
+from test_calib_geometric import _rotate_inscribed  # noqa: E402
+
 from roadsync.calib.geometric import (  # noqa: E402
     GeometricConfig,
     _k1_equivalent,
@@ -239,15 +241,8 @@ def test_a_barrel_added_to_a_real_frame_is_recovered() -> None:
 def test_rotation_moves_roll_with_the_lens_estimate() -> None:
     rgb = _rgb(SOUTH1[0])
     base = estimate_geometric(rgb, config=LENS)
-    h, w = rgb.shape[:2]
     for angle in (8.0, -8.0):
-        m = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), angle, 1.0)
-        rot = cv2.warpAffine(rgb, m, (w, h), flags=cv2.INTER_LINEAR)
-        c, s = abs(math.cos(math.radians(angle))), abs(math.sin(math.radians(angle)))
-        k = min(w / (w * c + h * s), h / (w * s + h * c))
-        cw, ch = int(w * k) // 2 * 2, int(h * k) // 2 * 2
-        x0, y0 = (w - cw) // 2, (h - ch) // 2
-        est = estimate_geometric(np.ascontiguousarray(rot[y0 : y0 + ch, x0 : x0 + cw]), config=LENS)
+        est = estimate_geometric(_rotate_inscribed(rgb, angle), config=LENS)
         assert est.roll_deg - base.roll_deg == pytest.approx(-angle, abs=1.5)
 
 

@@ -8,27 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_travel import _smoothed, _wrap
 
 from roadsync.localize.motion import lane_directions, nearest_directions, track_headings
-from roadsync.localize.smooth import Smoothed
 from roadsync.localize.vehicles import _travel_heading
-
-
-def _wrap(d: np.ndarray) -> np.ndarray:
-    return (np.asarray(d, float) + 180.0) % 360.0 - 180.0
-
-
-def _smoothed(pos: np.ndarray, vel: np.ndarray, vel_sd: np.ndarray) -> Smoothed:
-    n = len(pos)
-    return Smoothed(
-        position_en=pos,
-        velocity_en=vel,
-        sd_m=np.full((n, 2), 0.2),
-        velocity_sd_mps=np.column_stack([vel_sd, vel_sd]),
-        axis_en=np.tile([1.0, 0.0], (n, 1)),
-        z2=np.ones(n),
-        segment=np.zeros(n, np.int64),
-    )
 
 
 def _queued_bus(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -359,17 +359,21 @@ class _RowCameras:
         )
 
     @classmethod
-    def exact(cls, cams: list[PinholeCamera], n: int) -> _RowCameras:
-        """``n`` rows of each of ``cams`` (level cameras) in turn, with the trigonometry
-        each would have on its own (math's), so that the kernel's answers are bitwise
-        those of the cameras one by one."""
+    def of(cls, cams: list[PinholeCamera], n: int, *, exact: bool = True) -> _RowCameras:
+        """``n`` rows of each of ``cams`` (level cameras) in turn; ``exact``: with the
+        trigonometry each would have on its own (math's), so that the kernel's answers are
+        bitwise those of the cameras one by one (else numpy's, per row)."""
         value = lambda f: np.repeat(np.array([f(c) for c in cams], dtype=float), n)  # noqa: E731
-        trig = [_cos_sin(float(a)) for c in cams for a in (c.pitch_deg, c.roll_deg, c.heading_deg)]
-        trig_rows = tuple(
-            np.repeat(np.array([t[j] for t in trig[i::3]], dtype=float), n)
-            for i in range(3)
-            for j in range(2)
-        )
+        trig_rows = None
+        if exact:
+            trig = [
+                _cos_sin(float(a)) for c in cams for a in (c.pitch_deg, c.roll_deg, c.heading_deg)
+            ]
+            trig_rows = tuple(
+                np.repeat(np.array([t[j] for t in trig[i::3]], dtype=float), n)
+                for i in range(3)
+                for j in range(2)
+            )
         return cls(
             value(lambda c: c.fx),
             value(lambda c: c.fy),
@@ -417,19 +421,7 @@ def footprint_centres_many(
         np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in (length_m, width_m, height_m)
     ]
     spread = [s * x for s, x in zip(DEFAULT_SIZE_SD, sizes, strict=True)]
-    value = lambda f: np.repeat(np.array([f(c) for c in cams], dtype=float), n)  # noqa: E731
-    rc = _RowCameras(
-        value(lambda c: c.fx),
-        value(lambda c: c.fy),
-        value(lambda c: c.principal_point[0]),
-        value(lambda c: c.principal_point[1]),
-        value(lambda c: c.pitch_deg),
-        value(lambda c: c.roll_deg),
-        value(lambda c: c.height_m),
-        value(lambda c: c.heading_deg),
-        value(lambda c: c.east_m),
-        value(lambda c: c.north_m),
-    )
+    rc = _RowCameras.of(cams, n, exact=False)
     tile = lambda x: np.tile(x, k) if x.ndim == 1 else np.tile(x, (k, 1))  # noqa: E731
     ib, lt, rt, ct = tile(ideal), tile(left), tile(right), tile(cut)
     per_row = [rc.heading_deg, *(tile(np.ascontiguousarray(x)) for x in (*sizes, *spread))]
@@ -482,12 +474,12 @@ def footprint_centres_cameras(
         headings.append(headings_in_frame(per_row[0], q) if cam.tilted else per_row[0])
     left, right, cut = (np.concatenate([f[j] for f in flags]) for j in range(3))
     rows = [np.concatenate(headings), *(np.tile(x, k) for x in per_row[1:])]
-    rc = _RowCameras.exact(levels, n)
+    rc = _RowCameras.of(levels, n)
 
     def solve(boxes: list[FloatArray], which: list[int]) -> list[FloatArray]:
         """The kernel on the rows of cameras ``which``, back in ENU per camera."""
         at = np.concatenate([np.arange(i * n, (i + 1) * n) for i in which])
-        sub = rc if len(which) == k else _RowCameras.exact([levels[i] for i in which], n)
+        sub = rc if len(which) == k else _RowCameras.of([levels[i] for i in which], n)
         ib = np.concatenate(boxes)
         out = np.empty((len(at), 2))
         for a in range(0, len(at), CHUNK_ROWS):

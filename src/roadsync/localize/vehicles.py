@@ -222,7 +222,7 @@ def _systematic_sigma(
     return np.sqrt((0.5 * sd_l) ** 2 + (0.5 * sd_w) ** 2 + turn**2 + MODEL_SIGMA_M**2)
 
 
-def _travel_heading(
+def _travel_headings(
     ids: NDArray,
     times: FloatArray,
     smoothed: Smoothed,
@@ -232,8 +232,7 @@ def _travel_heading(
     *,
     tracks: TrackRows | None = None,
     heading_sd_deg: FloatArray | None = None,
-    row_heading: list[FloatArray] | None = None,
-) -> tuple[FloatArray, NDArray[np.bool_]]:
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
     """Heading of travel, and where it is the vehicle's own (its velocity's): the
     smoothed velocity's where the vehicle moves fast enough for it to be sure;
     elsewhere (slow or standing) the track's axis of motion on the smoothed positions
@@ -246,8 +245,8 @@ def _travel_heading(
     the rows whose box the image border cuts. ``causal``: from the rows before only.
     ``tracks``: the rows' ``TrackRows`` (of ``ids`` and ``times``) and
     ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them.
-    ``row_heading``: a list the heading before the straight track's axis is appended to
-    (each row's own: what the kind of a vehicle is judged on, see ``_estimate_sorted``)."""
+    Also each row's own heading, the one before the straight track's axis (what the kind
+    of a vehicle is judged on, see ``_estimate_sorted``)."""
     if tracks is None:
         tracks = TrackRows(ids, times)
     v = smoothed.velocity_en
@@ -265,8 +264,6 @@ def _travel_heading(
     with np.errstate(invalid="ignore"):
         own_ok = sure & (~known | (np.cos(np.radians(own - towards)) >= 0.0))
     plain = np.where(own_ok, own, axis)
-    if row_heading is not None:
-        row_heading.append(plain)
     if not causal:
         # a straight track's axis, from all its rows, is surer than the velocity of any
         # one of them: at a track's ends (a box entering the view, the smoother's one
@@ -279,8 +276,27 @@ def _travel_heading(
         line = np.where(np.cos(np.radians(line - axis)) < 0.0, line + 180.0, line) % 360.0
         with np.errstate(invalid="ignore"):
             on_line = np.isfinite(line) & (np.abs(off) <= 2.0 * STRAIGHT_SD_M)
-        return np.where(on_line, line, plain), own_ok
-    return plain, own_ok
+        return np.where(on_line, line, plain), own_ok, plain
+    return plain, own_ok, plain
+
+
+def _travel_heading(
+    ids: NDArray,
+    times: FloatArray,
+    smoothed: Smoothed,
+    default_deg: float,
+    causal: bool,
+    weak: NDArray[np.bool_],
+    *,
+    tracks: TrackRows | None = None,
+    heading_sd_deg: FloatArray | None = None,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``_travel_headings`` without each row's own heading."""
+    heading, own_ok, _ = _travel_headings(
+        ids, times, smoothed, default_deg, causal, weak,
+        tracks=tracks, heading_sd_deg=heading_sd_deg,
+    )  # fmt: skip
+    return heading, own_ok
 
 
 # a track's way of travel from its lane's traffic: cell size (m) and agreement
@@ -615,12 +631,9 @@ def _estimate_sorted(
     # straight, and its boxes' shapes follow the path (the real site's cam-south2: a van
     # judged at its track's axis became a truck, 0.50 -> 1.88 m, the camera 0.53 ->
     # 0.82 m within 60 m; generated vehicles drive straight, where nothing changes)
-    own_heading: list[FloatArray] = []
-    heading, moving = _travel_heading(
-        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks,
-        row_heading=own_heading,
-    )  # fmt: skip
-    size_heading = own_heading[0]
+    heading, moving, size_heading = _travel_headings(
+        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks
+    )
     estimate = rows.unknown if sizes != "none" else np.zeros(n, bool)
     if estimate.any() and causal:
         size_rows, sd_rows = _causal_sizes(
