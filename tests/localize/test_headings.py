@@ -200,3 +200,67 @@ def test_a_turn_between_two_stops_is_no_straight_track(standing: float) -> None:
     assert np.isnan(straight_axes_sorted(index, arc)[0]).all()
     axis = straight_axes_sorted(index, line)[0]
     assert np.allclose(np.abs(((axis - 90.0) + 90.0) % 180.0 - 90.0), 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("signed", [True, False], ids=["lane-way", "lane-axis"])
+def test_the_traffic_by_then_is_the_traffic_before_each_query(signed: bool) -> None:
+    """With times, a query hears only the rows at or before its own time: the same
+    answer as asking the rows before it alone, query by query (a tie counts as before;
+    no time: nothing)."""
+    from roadsync.localize.motion import _flow_headings
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-40.0, 40.0, (3000, 2))
+    heading = np.where(pts[:, 0] > 0, 90.0, 270.0) + rng.normal(0.0, 20.0, 3000)
+    t = rng.uniform(0.0, 100.0, 3000)
+    query = rng.uniform(-40.0, 40.0, (300, 2))
+    qt = rng.uniform(0.0, 100.0, 300)
+    qt[:3], qt[3:6], qt[6] = -np.inf, np.nan, t[0]
+    agreement = 0.8 if signed else 0.0
+    got = _flow_headings(
+        pts, heading, query, 4.0, signed=signed, min_agreement=agreement, times=t, query_times=qt
+    )
+    for i in range(len(query)):
+        before = t <= qt[i]
+        want = (
+            _flow_headings(
+                pts[before], heading[before], query[i : i + 1], 4.0,
+                signed=signed, min_agreement=agreement,
+                times=t[before], query_times=np.array([np.inf]),
+            )[0]
+            if before.any()
+            else np.nan
+        )  # fmt: skip
+        if np.isnan(want):
+            assert np.isnan(got[i]), i
+        else:
+            assert abs(_wrap(got[i] - want)) < 1e-9, i
+    assert np.isnan(got[:6]).all() and np.isfinite(got).sum() > 100
+
+
+def test_a_causal_heading_follows_a_turn_from_its_latest_sure_chord() -> None:
+    """Causal: the heading of the way the vehicle came over the shortest chord the noise
+    allows (2 m at least), not over a fixed few seconds: on a right turn of 15 m radius
+    at 6 m/s the chord of 3 s (18 m: 69 degrees of turn) lagged by half of that."""
+    rng = np.random.default_rng(5)
+    dt, v, radius = 0.1, 6.0, 15.0
+    s = np.arange(0.0, 0.5 * np.pi * radius + 30.0, v * dt)
+    straight = s < 30.0
+    ang = np.where(straight, 0.0, (s - 30.0) / radius)
+    east = np.where(straight, 0.0, radius * (1.0 - np.cos(ang)))
+    north = np.where(straight, s, 30.0 + radius * np.sin(ang))
+    pos = np.stack([east, north], 1) + rng.normal(0.0, 0.05, (len(s), 2))
+    t = np.arange(len(s)) * dt
+    truth = np.degrees(ang)  # 0 (north) turning to 90 (east)
+    ids = np.zeros(len(t), int)
+    got = track_headings(ids, t, pos, 180.0, causal=True)
+    turning = ~straight & (t > t[~straight][0] + 1.0)
+    err = np.abs(_wrap(got - truth))[turning]
+    # a chord of 2 m spans 7.6 degrees of this turn: it lags by about half of that
+    assert np.sqrt(np.mean(err**2)) < 6.0
+    # the first rows, before the vehicle has gone 2 m: the default (nothing before)
+    assert np.all(got[t < 0.2] == 180.0)
+    # and with the rows' noise given, the chord is long enough for it (6 sigma)
+    noisy = track_headings(ids, t, pos, 180.0, causal=True, noise_m=np.full(len(t), 1.0))
+    assert np.all(noisy[t < 1.3] == 180.0)  # 8.5 m not yet gone
+    assert np.isfinite(noisy).all()

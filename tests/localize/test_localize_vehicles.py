@@ -79,7 +79,6 @@ def test_causal_rows_do_not_depend_on_the_later_rows_of_their_track(
     a = localize_tracks(cam, tracks, causal=True)
     b = localize_tracks(cam, changed, causal=True)
     early = sel[tracks.loc[sel, "timestamp"].to_numpy() <= cut_t]
-    # (to the rounding of the lanes' directions, which are learnt from the whole call)
     for c in ("east_m", "north_m", "speed_mps", "heading_deg", "sigma_m"):
         np.testing.assert_allclose(a.loc[early, c], b.loc[early, c], rtol=0, atol=1e-6)
     moved = np.hypot(
@@ -87,6 +86,36 @@ def test_causal_rows_do_not_depend_on_the_later_rows_of_their_track(
         a.loc[later, "north_m"] - b.loc[later, "north_m"],
     )
     assert moved.max() > 0.5  # the later rows do follow their boxes
+
+
+@pytest.mark.parametrize("classes", [True, False], ids=["classes", "class-free"])
+def test_causal_rows_do_not_depend_on_any_later_row(
+    scene: tuple[Truth, str], classes: bool
+) -> None:
+    """Strictly causal: the call cut at a time gives the rows up to it exactly what the
+    whole call gives them (the lanes' and the traffic's directions too, which every
+    other track's later rows would otherwise change)."""
+    truth, rows = _rows(scene)
+    cam = oracle_camera(truth, scene[1])
+    tracks = _tracks(rows).reset_index(drop=True)
+    if not classes:
+        tracks = tracks.drop(columns="class")
+    whole = localize_tracks(cam, tracks, causal=True)
+    for cut_t in (20.0, 45.0):
+        keep = (tracks["timestamp"] <= cut_t).to_numpy()
+        part = localize_tracks(cam, tracks[keep].reset_index(drop=True), causal=True)
+        early = whole[keep].reset_index(drop=True)
+        for c in ("east_m", "north_m", "speed_mps", "heading_deg", *EXTRA_COLUMNS[2:]):
+            np.testing.assert_allclose(part[c], early[c], rtol=0, atol=1e-6, err_msg=c)
+    # and the smoothed call does read the later rows (the test can tell)
+    smoothed = localize_tracks(cam, tracks)
+    keep = (tracks["timestamp"] <= 20.0).to_numpy()
+    part = localize_tracks(cam, tracks[keep].reset_index(drop=True))
+    moved = np.hypot(
+        part["east_m"] - smoothed.loc[keep, "east_m"].to_numpy(),
+        part["north_m"] - smoothed.loc[keep, "north_m"].to_numpy(),
+    )
+    assert moved.max() > 0.05
 
 
 def test_errors_against_truth(scene: tuple[Truth, str]) -> None:

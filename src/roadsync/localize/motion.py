@@ -145,44 +145,103 @@ def _flow_headings(
     *,
     signed: bool = False,
     min_agreement: float = 0.0,
+    times: FloatArray | None = None,
+    query_times: FloatArray | None = None,
 ) -> FloatArray:
     """Mean axis (degrees, sign-free) of the ``heading_deg`` rows at ``points`` in the 3 x 3
     grid cells of ``cell_m`` around each ``query`` point; NaN where there are none. The
     grid is anchored on the points themselves, so a shift of the frame (the camera's pole
     offset, another origin) changes nothing. ``signed``: the mean direction instead (of
     the unit vectors, not of the axes), NaN where the mean vector is shorter than
-    ``min_agreement`` (1: every row goes the same way; 0: as many each way)."""
+    ``min_agreement`` (1: every row goes the same way; 0: as many each way).
+    ``times`` and ``query_times`` (both or neither): only the rows at or before each
+    query's time count (causal: what a live system has seen by then), on a grid anchored
+    at the frame's origin (anchored on the points, a later row could move every cell)."""
     ok = finite_rows(points) & np.isfinite(heading_deg)
+    past = times is not None and query_times is not None
+    if past:
+        ok &= np.isfinite(times)
     out = np.full(len(query), np.nan)
     if not ok.any():
         return out
     points = np.compress(ok, points, axis=0)  # rows: faster than points[ok]
-    anchor = np.array([points[:, 0].min(), points[:, 1].min()])
+    anchor = np.zeros(2) if past else np.array([points[:, 0].min(), points[:, 1].min()])
     points -= anchor
     query = query - anchor
     cells = np.floor(points / cell_m).astype(np.int64)
     key = cells[:, 0] * 1_000_003 + cells[:, 1]
-    uniq, inv = _unique_inverse(key)
     two = np.radians((1.0 if signed else 2.0) * heading_deg[ok])
-    c_sum = np.bincount(inv, np.cos(two), len(uniq))
-    s_sum = np.bincount(inv, np.sin(two), len(uniq))
-    n_sum = np.bincount(inv, minlength=len(uniq)).astype(float)
     q_ok = finite_rows(query)
     qc = np.floor(np.where(q_ok[:, None], query, 0.0) / cell_m).astype(np.int64)
-    c_tot, s_tot, n_tot = np.zeros(len(query)), np.zeros(len(query)), np.zeros(len(query))
-    for de in (-1, 0, 1):
-        for dn in (-1, 0, 1):
-            k = (qc[:, 0] + de) * 1_000_003 + (qc[:, 1] + dn)
-            i = np.clip(np.searchsorted(uniq, k), 0, len(uniq) - 1)
-            hit = uniq[i] == k
-            c_tot[hit] += c_sum[i[hit]]
-            s_tot[hit] += s_sum[i[hit]]
-            n_tot[hit] += n_sum[i[hit]]
+    if past:
+        c_tot, s_tot, n_tot = _past_cell_sums(
+            key, np.compress(ok, times), two, qc, np.asarray(query_times, dtype=float)
+        )
+    else:
+        uniq, inv = _unique_inverse(key)
+        c_sum = np.bincount(inv, np.cos(two), len(uniq))
+        s_sum = np.bincount(inv, np.sin(two), len(uniq))
+        n_sum = np.bincount(inv, minlength=len(uniq)).astype(float)
+        c_tot, s_tot, n_tot = np.zeros(len(query)), np.zeros(len(query)), np.zeros(len(query))
+        for de in (-1, 0, 1):
+            for dn in (-1, 0, 1):
+                k = (qc[:, 0] + de) * 1_000_003 + (qc[:, 1] + dn)
+                i = np.clip(np.searchsorted(uniq, k), 0, len(uniq) - 1)
+                hit = uniq[i] == k
+                c_tot[hit] += c_sum[i[hit]]
+                s_tot[hit] += s_sum[i[hit]]
+                n_tot[hit] += n_sum[i[hit]]
     length = np.hypot(c_tot, s_tot)
     some = q_ok & (length > 1e-9)
     if signed:
         some &= length >= min_agreement * n_tot
     out[some] = (1.0 if signed else 0.5) * np.degrees(np.arctan2(s_tot[some], c_tot[some]))
+    return out
+
+
+def _past_cell_sums(
+    key: NDArray[np.int64],
+    times: FloatArray,
+    angle: FloatArray,
+    query_cells: NDArray[np.int64],
+    query_times: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per query, the sums of cos, sin and the count of the rows (grid cell ``key``,
+    ``times``, ``angle`` in radians) in the 3 x 3 cells around its cell (``query_cells``,
+    (m, 2)) at or before its time: the rows sorted once by (cell, time), each query's
+    rows a prefix of its cells' runs (found by ``searchsorted`` on complex numbers, which
+    numpy orders by real part, then imaginary: the cell, then the time), each summed
+    over its own cell's rows only."""
+    order = np.lexsort((times, key))
+    sorted_key = key[order].astype(np.float64)  # exact: |key| < 2^53
+    stamp = _complex(sorted_key, times[order])
+    # each cell's own running sums (pandas, cell by cell: a prefix is summed from its
+    # cell's rows alone, so the rows of other cells, or later ones, change no bit of it)
+    runs = pd.DataFrame({"c": np.cos(angle[order]), "s": np.sin(angle[order])})
+    runs = runs.groupby(key[order], sort=False).cumsum()
+    zero = np.zeros(1)
+    cum_c = np.concatenate([zero, runs["c"].to_numpy()])
+    cum_s = np.concatenate([zero, runs["s"].to_numpy()])
+    m = len(query_cells)
+    c_tot, s_tot, n_tot = np.zeros(m), np.zeros(m), np.zeros(m)
+    qt = np.where(np.isnan(query_times), -np.inf, query_times)  # no time: nothing before
+    for de in (-1, 0, 1):
+        for dn in (-1, 0, 1):
+            k = ((query_cells[:, 0] + de) * 1_000_003 + (query_cells[:, 1] + dn)).astype(np.float64)
+            lo = np.searchsorted(sorted_key, k, side="left")
+            hi = np.searchsorted(stamp, _complex(k, qt), side="right")
+            hi = np.maximum(hi, lo)
+            some = hi > lo
+            c_tot += np.where(some, cum_c[hi], 0.0)  # the cell's sum up to its row hi - 1
+            s_tot += np.where(some, cum_s[hi], 0.0)
+            n_tot += hi - lo
+    return c_tot, s_tot, n_tot
+
+
+def _complex(real: FloatArray, imag: FloatArray) -> NDArray[np.complex128]:
+    """real + i imag, infinite parts kept (``1j * -inf`` would make the real part NaN)."""
+    out = np.empty(len(real), np.complex128)
+    out.real, out.imag = real, imag
     return out
 
 
@@ -211,15 +270,26 @@ def lane_directions(
     query_en: FloatArray,
     cell_m: float = 4.0,
     min_agreement: float = 0.8,
+    *,
+    times: FloatArray | None = None,
+    query_times: FloatArray | None = None,
 ) -> FloatArray:
     """The direction (degrees, signed) the traffic goes around each query point: the mean
     direction of the rows with a ``heading_deg`` within about ``cell_m``, where they go
     (nearly) one way (their mean unit vector at least ``min_agreement`` long: 0.8 is
     nine rows in ten one way and one the other, or a Gaussian spread of 38 degrees);
     NaN where none is near or the traffic there goes several ways (a two-way road, an
-    intersection)."""
+    intersection). ``times``, ``query_times``: only the rows at or before each query's
+    time (causal)."""
     return _flow_headings(
-        points_en, heading_deg, query_en, cell_m, signed=True, min_agreement=min_agreement
+        points_en,
+        heading_deg,
+        query_en,
+        cell_m,
+        signed=True,
+        min_agreement=min_agreement,
+        times=times,
+        query_times=query_times,
     )
 
 
@@ -423,8 +493,10 @@ class TrackRows:
         return values if self.order is None else np.take(values, self.back, axis=0)
 
     def headings(self, points_en: FloatArray, default_deg: float, **options: Any) -> FloatArray:
-        """``track_headings`` of these rows."""
+        """``track_headings`` of these rows (``noise_m``, per row, in their order too)."""
         sp = self.sort(points_en)
+        if options.get("noise_m") is not None:
+            options["noise_m"] = self.sort(np.asarray(options["noise_m"], dtype=float))
         return self.unsort(track_headings_sorted(self.index, sp, default_deg, **options))
 
     def straight(self, points_en: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -584,6 +656,39 @@ def _displacement(
     return d
 
 
+# a causal heading's chord: at least this long, and this many times the 1-sigma of the
+# two positions' difference (an angle of at most 1/CHORD_SIGMAS radian, ~10 degrees)
+CHORD_MIN_M = 2.0
+CHORD_SIGMAS = 6.0
+
+
+def _past_chord(
+    index: TrackIndex, points_en: FloatArray, back_s: float, noise_m: FloatArray | None
+) -> FloatArray:
+    """Each row's displacement (n, 2) from the latest earlier row of its track within
+    ``back_s`` that lies at least ``CHORD_MIN_M`` and ``CHORD_SIGMAS`` times the two
+    rows' noise (``noise_m``, 1-sigma per row; none: the length alone) away; NaN where
+    none does (rows sorted by (track, time), ``index``). Only rows before: causal."""
+    n = len(points_en)
+    out = np.full((n, 2), np.nan)
+    behind, _ = index.window(back_s)
+    idx = np.arange(n)
+    todo = np.flatnonzero(idx - behind >= 1)
+    lag = 1
+    while len(todo):
+        j = todo - lag
+        dv = points_en[todo] - points_en[j]
+        need = np.full(len(todo), CHORD_MIN_M)
+        if noise_m is not None:
+            need = np.fmax(need, CHORD_SIGMAS * np.hypot(noise_m[todo], noise_m[j]))
+        with np.errstate(invalid="ignore"):
+            hit = np.hypot(dv[:, 0], dv[:, 1]) >= need
+        out[todo[hit]] = dv[hit]
+        lag += 1
+        todo = todo[~hit & (todo - behind[todo] >= lag)]
+    return out
+
+
 def travel_directions_sorted(
     index: TrackIndex,
     points_en: FloatArray,
@@ -610,6 +715,7 @@ def track_headings(
     min_move_m: float = 5.0,
     flow_cell_m: float = 4.0,
     causal: bool = False,
+    noise_m: ArrayLike | None = None,
 ) -> FloatArray:
     """Direction of travel per row from the track's local motion on the road (vectorised).
 
@@ -621,8 +727,12 @@ def track_headings(
     ``flow_cell_m`` (the lane it stands in), and where nothing moved nearby
     ``default_deg`` (the camera heading: vehicles seen by a roadside camera mostly
     travel along its view). The sign is irrelevant to the footprint model, so no attempt
-    is made to orient it. ``causal``: from the rows before only (the displacement over
-    the last two half windows, the heading the vehicle last moved with; no track axis).
+    is made to orient it. ``causal``: from the rows before only: the displacement from
+    the latest row within the last two half windows that lies ``CHORD_MIN_M`` and
+    ``CHORD_SIGMAS`` times the rows' ``noise_m`` (1-sigma per row, optional) away (the
+    way it came, over the shortest chord the noise allows), else the heading the vehicle
+    last moved with, else the lane's axis from the rows at or before the row's time; no
+    track axis.
     """
     return TrackRows(track_ids, times).headings(
         points_en,
@@ -631,6 +741,7 @@ def track_headings(
         min_move_m=min_move_m,
         flow_cell_m=flow_cell_m,
         causal=causal,
+        noise_m=noise_m,
     )
 
 
@@ -643,12 +754,20 @@ def track_headings_sorted(
     min_move_m: float = 5.0,
     flow_cell_m: float = 4.0,
     causal: bool = False,
+    noise_m: FloatArray | None = None,
 ) -> FloatArray:
     """``track_headings`` of rows sorted by (track, time) (``index``), in that order."""
     sp, sc = points_en, index.codes
-    d = _displacement(index, sp, half_window_s, causal)
-    local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
-    moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
+    if causal:
+        # the way it came: from the latest earlier row far enough back to tell (a chord
+        # of a turn lags by half the turn it spans: the shortest sure one)
+        d = _past_chord(index, sp, 2.0 * half_window_s, noise_m)
+        local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
+        moved = np.isfinite(local)
+    else:
+        d = _displacement(index, sp, half_window_s, causal)
+        local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
+        moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
     # a standing vehicle keeps the heading it had when it last moved (or will have when
     # it moves off): queued vehicles stand along their lane, whatever they do later
     if causal:
@@ -670,11 +789,14 @@ def track_headings_sorted(
     # stands in a lane: take the way the other vehicles drive there
     alone = ~np.isfinite(best)
     if alone.any() and moved.any():
+        # causal: the traffic seen there by then (a live row cannot read later ones)
         best[alone] = _flow_headings(
             np.compress(moved, sp, axis=0),
             local[moved],
             np.compress(alone, sp, axis=0),
             flow_cell_m,
+            times=index.times[moved] if causal else None,
+            query_times=index.times[alone] if causal else None,
         )
     return np.where(np.isfinite(best), best, float(default_deg))
 

@@ -256,11 +256,27 @@ def _travel_headings(
     with np.errstate(invalid="ignore"):
         sure = (heading_sd_deg <= HEADING_SD_DEG) & (speed >= MIN_HEADING_SPEED_MPS)
     own = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0
-    axis = tracks.headings(smoothed.position_en, default_deg, causal=causal)
+    # causal: NaN where nothing tells (the traffic there not seen yet)
+    axis = tracks.headings(
+        smoothed.position_en,
+        np.nan if causal else default_deg,
+        causal=causal,
+        noise_m=smoothed.sigma_m if causal else None,
+    )
     towards = _travel_sign(tracks, smoothed, causal, weak, speed)
     known = np.isfinite(towards)
-    flip = known & (np.cos(np.radians(axis - towards)) < 0.0)
+    with np.errstate(invalid="ignore"):
+        flip = known & (np.cos(np.radians(axis - towards)) < 0.0)
     axis = np.where(flip, axis + 180.0, axis) % 360.0
+    if causal:
+        # a vehicle entering a place no traffic has gone by yet: its own velocity where
+        # it moves beyond its error (a strictly causal lane knows nothing there), else
+        # the camera's heading
+        vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
+        with np.errstate(invalid="ignore"):
+            moves = speed >= np.fmax(vsd, MIN_HEADING_SPEED_MPS)
+        fill = np.where(moves, own, float(default_deg))
+        axis = np.where(np.isfinite(axis), axis, fill) % 360.0
     with np.errstate(invalid="ignore"):
         own_ok = sure & (~known | (np.cos(np.radians(own - towards)) >= 0.0))
     plain = np.where(own_ok, own, axis)
@@ -373,12 +389,15 @@ def _travel_sign(
             if placed.any():
                 pos = smoothed.position_en
                 if use is None:
+                    # causal: the traffic that went there by then only
                     towards[rest] = lane_directions(
                         np.compress(placed, pos, axis=0),
                         path[placed],
                         np.compress(rest, pos, axis=0),
                         LANE_CELL_M,
                         LANE_AGREEMENT,
+                        times=tracks.times[placed] if causal else None,
+                        query_times=tracks.times[rest] if causal else None,
                     )
                 else:
                     # (2b) from the places of its whole boxes only (a cut box's can be
