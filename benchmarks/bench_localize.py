@@ -17,6 +17,10 @@ Per camera and mode (rows of vehicles only: no false positives, no degenerate ro
 * ``within_60m``: RMSE, median, p90 and n of the 2D footprint-centre error (true
   distance from the pole <= 60 m); speed RMSE and heading RMSE (wrapped) on the rows of
   moving vehicles (true speed > 1 m/s); sigma coverage (below);
+* ``within_60m_after_warmup``: the same but sigma on the rows after the call's first
+  ``WARMUP_S`` (40 s): a strictly causal localiser knows each place's traffic only once
+  it has seen it, as a live one running all day does; ``causal_over_smoothed_60m`` and
+  ``..._after_warmup`` the causal mode's RMSE over the smoothed one's on those rows;
 * ``band_160_200m`` (long-focus presets): the same figures on 160-200 m (true distance);
 * ``bands_m``: RMSE per 20 m of true distance;
 * ``worst_track``: among tracks with >= 10 scored rows within 60 m, the one with the
@@ -93,6 +97,9 @@ MODES: dict[str, dict[str, bool]] = {
     "smoothed": {"smooth": True},
     "causal": {"smooth": True, "causal": True},
 }
+# the seconds of a call after which a causal localiser is judged as live (it has seen
+# each place's traffic: a strictly causal lane knows nothing before)
+WARMUP_S = 40.0
 NEW_COLUMNS = ("speed_mps", "heading_deg", "length_m", "width_m", "height_m", "sigma_m")
 
 Localizer = Callable[[CalibratedCamera, pd.DataFrame], pd.DataFrame]
@@ -249,8 +256,15 @@ def camera_figures(rows: pd.DataFrame, image_height: int, long_focus: bool) -> d
     scored = rows[rows["scored"].to_numpy(bool)]
     d = scored["distance_m"].to_numpy(float)
     near = scored[d <= 60.0]
+    t = rows["timestamp"].to_numpy(float)
+    warm = near["timestamp"].to_numpy(float) >= (t.min() if len(t) else 0.0) + WARMUP_S
     out: dict[str, Any] = {
         "within_60m": range_figures(near),
+        # after the call's first WARMUP_S: a live (causal) localiser has seen the
+        # traffic of each place by then, as one that runs all day has
+        "within_60m_after_warmup": {
+            k: v for k, v in range_figures(near[warm]).items() if k != "sigma"
+        },
         "all": {k: v for k, v in range_figures(scored).items() if k in _POSITION_KEYS},
         "worst_track": worst_track(near, image_height),
         "by_class_rmse_60m": {
@@ -315,6 +329,9 @@ def evaluate_camera(
         return float(fa[key].get("rmse_m", np.nan) / fb[key].get("rmse_m", np.nan))
 
     out["causal_over_smoothed_60m"] = ratio("causal", "smoothed", "within_60m")
+    out["causal_over_smoothed_60m_after_warmup"] = ratio(
+        "causal", "smoothed", "within_60m_after_warmup"
+    )
     out["smoothed_over_per_box_60m"] = ratio("smoothed", "per_box", "within_60m")
     if long_focus:
         out["causal_over_smoothed_160_200m"] = ratio("causal", "smoothed", "band_160_200m")
@@ -404,6 +421,10 @@ def acceptance(scenes: list[dict[str, Any]]) -> dict[str, Any]:
             ("smoothed", "within_60m", "sigma", "radial_le_sigma"),
         ),
         "causal_over_smoothed_60m_le_1_2": (cams, ("causal_over_smoothed_60m",)),
+        "causal_over_smoothed_60m_after_warmup_le_1_2": (
+            cams,
+            ("causal_over_smoothed_60m_after_warmup",),
+        ),
     }
     out: dict[str, Any] = {}
     for name, (subset, keys) in checks.items():
