@@ -58,19 +58,36 @@ def real_site(out: Path, with_intrinsics: bool) -> Path:
 MODES: dict[str, dict[str, Any]] = {
     "per_box": {"smooth": False},
     "causal": {"causal": True},
+    # live: after the camera's own earlier rows (see later_window_errors), both ways
+    "causal_after_earlier_rows": {"causal": True, "context": True},
+    "smoothed_after_earlier_rows": {"context": True},
     "fitted_sizes": {"sizes": "fitted"},
     "car_sizes": {"sizes": "none"},
 }
 
 
-def later_window_errors(camera: Any, cam_id: str, **options: Any) -> dict[str, Any]:
+def later_window_errors(
+    camera: Any, cam_id: str, *, context: bool = False, **options: Any
+) -> dict[str, Any]:
     """Errors of the later window's boxes against their true footprint centres
-    (localised by ``localize_tracks`` with ``options``: by default smoothed)."""
+    (localised by ``localize_tracks`` with ``options``: by default smoothed).
+    ``context``: localised after the site's own earlier rows of that camera (their
+    class column left out, as the later window has none), as a live localiser running
+    since then would (a causal one knows each place's traffic only once it has seen it);
+    only the later window's rows are scored."""
     truth = json.loads((REAL / "truth" / "truth.json").read_text())
     boxes = read_camera_tracks(REAL / "truth" / f"{cam_id}-test.csv")
     true = pd.read_csv(REAL / "truth" / f"{cam_id}-test-truth.csv", dtype={"track_id": str})
     rows = boxes.merge(true, on=["timestamp", "track_id"], suffixes=("", "_true"))
-    loc = localize_tracks(camera, rows, **options)
+    if context:
+        before = read_camera_tracks(REAL / "site" / f"{cam_id}.csv")
+        before = before[boxes.columns.intersection(before.columns)]
+        before = before[before["timestamp"] < rows["timestamp"].min()]
+        both = pd.concat([before, rows[before.columns]], ignore_index=True)
+        loc = localize_tracks(camera, both, **options).iloc[len(before) :]
+        loc = loc.reset_index(drop=True)
+    else:
+        loc = localize_tracks(camera, rows, **options)
     plane = TangentPlane(*truth["origin"])
     est = plane.enu(loc["lat"].to_numpy(), loc["lon"].to_numpy())
     tru = plane.enu(rows["lat"].to_numpy(), rows["lon"].to_numpy())
