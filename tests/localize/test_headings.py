@@ -202,40 +202,48 @@ def test_a_turn_between_two_stops_is_no_straight_track(standing: float) -> None:
     assert np.allclose(np.abs(((axis - 90.0) + 90.0) % 180.0 - 90.0), 0.0, atol=1e-6)
 
 
+def _cells_brute_force(pts, heading, t, query, qt, cell, signed, agreement):
+    """The past traffic around each query by explicit integer cells (no keys, no sorting,
+    no searchsorted): the rows of the 3 x 3 cells around the query's cell at or before
+    its time."""
+    c = np.floor(pts / cell).astype(np.int64)
+    qc = np.floor(np.nan_to_num(query) / cell).astype(np.int64)
+    angle = np.radians((1.0 if signed else 2.0) * heading)
+    out = np.full(len(query), np.nan)
+    for i in range(len(query)):
+        near = (np.abs(c - qc[i]) <= 1).all(axis=1) & (t <= qt[i])
+        cs, sn = np.cos(angle[near]).sum(), np.sin(angle[near]).sum()
+        length = np.hypot(cs, sn)
+        if np.isfinite(query[i]).all() and length > 1e-9:
+            if not signed or length >= agreement * near.sum():
+                out[i] = (1.0 if signed else 0.5) * np.degrees(np.arctan2(sn, cs))
+    return out
+
+
 @pytest.mark.parametrize("signed", [True, False], ids=["lane-way", "lane-axis"])
 def test_the_traffic_by_then_is_the_traffic_before_each_query(signed: bool) -> None:
-    """With times, a query hears only the rows at or before its own time: the same
-    answer as asking the rows before it alone, query by query (a tie counts as before;
-    no time: nothing)."""
+    """With times, a query hears only the rows at or before its own time in the 3 x 3
+    cells around its own: as a brute force over explicit cells finds them (negative
+    cells, points on cell edges, ties, a query with no time or an infinite one)."""
     from roadsync.localize.motion import _flow_headings
 
     rng = np.random.default_rng(3)
-    pts = rng.uniform(-40.0, 40.0, (3000, 2))
+    pts = np.round(rng.uniform(-30.0, 30.0, (3000, 2)) / 2.0) * 2.0  # many on edges
     heading = np.where(pts[:, 0] > 0, 90.0, 270.0) + rng.normal(0.0, 20.0, 3000)
-    t = rng.uniform(0.0, 100.0, 3000)
-    query = rng.uniform(-40.0, 40.0, (300, 2))
-    qt = rng.uniform(0.0, 100.0, 300)
-    qt[:3], qt[3:6], qt[6] = -np.inf, np.nan, t[0]
+    t = np.round(rng.uniform(0.0, 20.0, 3000))  # many ties
+    query = np.round(rng.uniform(-34.0, 34.0, (300, 2)) / 2.0) * 2.0
+    qt = np.round(rng.uniform(-1.0, 21.0, 300))
+    qt[:3], qt[3:6], qt[6:9] = -np.inf, np.nan, np.inf
+    query[9:12] = np.nan
     agreement = 0.8 if signed else 0.0
     got = _flow_headings(
         pts, heading, query, 4.0, signed=signed, min_agreement=agreement, times=t, query_times=qt
     )
-    for i in range(len(query)):
-        before = t <= qt[i]
-        want = (
-            _flow_headings(
-                pts[before], heading[before], query[i : i + 1], 4.0,
-                signed=signed, min_agreement=agreement,
-                times=t[before], query_times=np.array([np.inf]),
-            )[0]
-            if before.any()
-            else np.nan
-        )  # fmt: skip
-        if np.isnan(want):
-            assert np.isnan(got[i]), i
-        else:
-            assert abs(_wrap(got[i] - want)) < 1e-9, i
-    assert np.isnan(got[:6]).all() and np.isfinite(got).sum() > 100
+    want = _cells_brute_force(pts, heading, t, query, qt, 4.0, signed, agreement)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    both = np.isfinite(got)
+    assert both.sum() > 100 and np.abs(_wrap(got[both] - want[both])).max() < 1e-7
+    assert np.isnan(got[:6]).all() and np.isfinite(got[6:9]).all()
 
 
 def test_a_causal_heading_follows_a_turn_from_its_latest_sure_chord() -> None:
@@ -263,4 +271,19 @@ def test_a_causal_heading_follows_a_turn_from_its_latest_sure_chord() -> None:
     # and with the rows' noise given, the chord is long enough for it (6 sigma)
     noisy = track_headings(ids, t, pos, 180.0, causal=True, noise_m=np.full(len(t), 1.0))
     assert np.all(noisy[t < 1.3] == 180.0)  # 8.5 m not yet gone
-    assert np.isfinite(noisy).all()
+    assert np.all(np.abs(_wrap(noisy[(t > 1.6) & straight])) < 3.0)  # then the way it went
+
+
+def test_a_causal_heading_nothing_tells_is_turned_to_the_way_known() -> None:
+    """Causal: a slow vehicle (0.3 m/s south, under the chord's 2 m in its 1 s) whose
+    track tells no axis takes the camera's heading (0), turned to the way its velocity
+    says it goes (180), as the smoothed mode does (a review found it left at 0)."""
+    n = 10
+    t = np.arange(n) * 0.1
+    pos = np.stack([np.zeros(n), 20.0 - 0.3 * t], 1)
+    vel = np.tile([0.0, -0.3], (n, 1))
+    smoothed = _smoothed(pos, vel, np.full(n, 0.1))
+    ids, weak = np.zeros(n, int), np.zeros(n, bool)
+    for causal in (True, False):
+        h, _ = _travel_heading(ids, t, smoothed, 0.0, causal, weak)
+        assert np.all(np.abs(_wrap(h - 180.0)) < 1e-6), (causal, h)

@@ -546,10 +546,15 @@ class TrackRows:
 
 def _window(codes: NDArray, t: FloatArray, half_s: float) -> tuple[NDArray, NDArray]:
     """First and last index of the rows of each row's own track within ``half_s`` of it
-    (rows sorted by (track, time); tracks are kept apart by a large key offset)."""
-    key = codes * 1e7 + (t - (t.min() if len(t) else 0.0))
-    ahead = np.searchsorted(key, key + half_s, side="right") - 1
-    behind = np.searchsorted(key, key - half_s, side="left")
+    (rows sorted by (track, time), a NaN time last): exact, on complex keys (track, time)
+    that numpy orders by track, then time (a float key of track * 1e7 + time rounded the
+    times of later tracks, so a window's end depended on the track's number, that is on
+    the other tracks, and a NaN time or a span over 1e7 s mixed tracks)."""
+    tt = np.where(np.isnan(t), np.inf, t)
+    c = np.asarray(codes, dtype=np.float64)
+    key = _complex(c, tt)
+    ahead = np.searchsorted(key, _complex(c, tt + half_s), side="right") - 1
+    behind = np.searchsorted(key, _complex(c, tt - half_s), side="left")
     return behind, ahead
 
 
@@ -669,11 +674,31 @@ def _past_chord(
     ``back_s`` that lies at least ``CHORD_MIN_M`` and ``CHORD_SIGMAS`` times the two
     rows' noise (``noise_m``, 1-sigma per row; none: the length alone) away; NaN where
     none does (rows sorted by (track, time), ``index``). Only rows before: causal."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
     n = len(points_en)
     out = np.full((n, 2), np.nan)
     behind, _ = index.window(back_s)
     idx = np.arange(n)
     todo = np.flatnonzero(idx - behind >= 1)
+    if len(todo) == 0:
+        return out
+    # a row whose look-back lies within a box smaller than the chord it needs has none
+    # (a standing or slow vehicle: without this it would be visited once per row of its
+    # look-back): the box of the last w rows (w its longest look-back; rows of the track
+    # before, or of another, only widen it), scipy's running extremes
+    w = int((idx - behind).max()) + 1
+    span = np.zeros(n)
+    for k in (0, 1):
+        col = np.ascontiguousarray(points_en[:, k])
+        hi = maximum_filter1d(col, w, origin=(w - 1) // 2, mode="nearest")
+        lo = minimum_filter1d(col, w, origin=(w - 1) // 2, mode="nearest")
+        span += (hi - lo) ** 2
+    least = np.full(n, CHORD_MIN_M)
+    if noise_m is not None:
+        least = np.fmax(least, CHORD_SIGMAS * noise_m)
+    with np.errstate(invalid="ignore"):
+        todo = todo[~(np.sqrt(span[todo]) < least[todo])]
     lag = 1
     while len(todo):
         j = todo - lag

@@ -263,20 +263,19 @@ def _travel_headings(
         causal=causal,
         noise_m=smoothed.sigma_m if causal else None,
     )
-    towards = _travel_sign(tracks, smoothed, causal, weak, speed)
-    known = np.isfinite(towards)
-    with np.errstate(invalid="ignore"):
-        flip = known & (np.cos(np.radians(axis - towards)) < 0.0)
-    axis = np.where(flip, axis + 180.0, axis) % 360.0
     if causal:
         # a vehicle entering a place no traffic has gone by yet: its own velocity where
         # it moves beyond its error (a strictly causal lane knows nothing there), else
-        # the camera's heading
+        # the camera's heading; either turned to the way it goes, below
         vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
         with np.errstate(invalid="ignore"):
             moves = speed >= np.fmax(vsd, MIN_HEADING_SPEED_MPS)
         fill = np.where(moves, own, float(default_deg))
-        axis = np.where(np.isfinite(axis), axis, fill) % 360.0
+        axis = np.where(np.isfinite(axis), axis, fill)
+    towards = _travel_sign(tracks, smoothed, causal, weak, speed)
+    known = np.isfinite(towards)
+    flip = known & (np.cos(np.radians(axis - towards)) < 0.0)
+    axis = np.where(flip, axis + 180.0, axis) % 360.0
     with np.errstate(invalid="ignore"):
         own_ok = sure & (~known | (np.cos(np.radians(own - towards)) >= 0.0))
     plain = np.where(own_ok, own, axis)
@@ -354,9 +353,9 @@ def _travel_sign(
     speed is at least its error (the likelier way); (6) else its velocity's whatever its
     error; (7) a track without a velocity (a single box) the way most of the nearest
     oriented rows go, however few agree. ``causal``: rows before only (the lanes from the
-    whole call), the lane after (3), (4) and (5), neither (2b) nor (7) (they pool a
-    track's rows, the later ones too). ``tracks``:
-    the rows' tracks and times; ``speed``: ``smoothed.speed_mps``."""
+    rows at or before each row's time), the lane after (3), (4) and (5), neither (2b) nor
+    (7) (they pool a track's rows, the later ones too). ``tracks``: the rows' tracks and
+    times; ``speed``: ``smoothed.speed_mps``."""
     v = smoothed.velocity_en
     vdir = np.degrees(np.arctan2(v[:, 0], v[:, 1]))
     vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
@@ -447,10 +446,11 @@ def estimate_vehicles(
     ``causal``: the Kalman filter instead of the smoother, headings from the past only,
     a track's kind chosen again as it ages from its rows so far (``_causal_sizes``: a
     live feed has not yet seen the track's later boxes), the noise not rescaled from the
-    residuals; the directions of the lanes a standing
-    vehicle may take are still learnt from the whole call's traffic. ``smooth=False``:
-    each box on its own (cut boxes bridged from their track's whole ones), the heading
-    from its track's motion. ``positions_only`` (smoothed): the positions, velocities and
+    residuals; the lanes' directions from the traffic at or before each row's time only:
+    strictly causal, every row from the rows at or before its time (of every track).
+    ``smooth=False``: each box on its own (cut boxes bridged from their track's whole
+    ones, before and after), the heading from its track's motion; ``causal`` has no
+    effect there. ``positions_only`` (smoothed): the positions, velocities and
     sizes only, the headings and sigmas NaN (the last heading pass left out, a caller
     such as the sync's error model wants where the vehicles are).
     """
