@@ -287,3 +287,28 @@ def test_a_causal_heading_nothing_tells_is_turned_to_the_way_known() -> None:
     for causal in (True, False):
         h, _ = _travel_heading(ids, t, smoothed, 0.0, causal, weak)
         assert np.all(np.abs(_wrap(h - 180.0)) < 1e-6), (causal, h)
+
+
+@pytest.mark.parametrize("true_axis", [90.0, 60.0, 120.0, 0.0])
+def test_a_standing_vehicle_s_axis_from_its_box_shape(true_axis: float) -> None:
+    """A bus standing 40 m north of a camera that looks north: its box is the bounding
+    box of its 3D box, so across the view (90) it is five times wider than end-on (0).
+    The shape gives its axis, or the mirror image about the line of sight (a box seen
+    from one side shows the same turned either way), and nothing where the camera's
+    own axis explains it as well (end-on)."""
+    from roadsync.geometry.boxes import project_boxes
+    from roadsync.geometry.camera import PinholeCamera
+    from roadsync.localize.vehicles import _shape_axes
+
+    cam = PinholeCamera(1920, 1080, 1400.0, 0.0, 10.0, 0.0, 8.0)
+    size = np.array([[12.0, 2.55, 3.2]])
+    centre = np.array([[1.5, 40.0]])
+    box = project_boxes(cam, centre, np.array([true_axis]), size)
+    got = _shape_axes(cam, box, box, (0.0, 0.0, 0.0, 0.0), size)[0]
+    if true_axis == 0.0:
+        assert np.isnan(got)
+        return
+    los = np.degrees(np.arctan2(centre[0, 0], centre[0, 1]))
+    mirror = 2.0 * los - true_axis
+    off = min(abs(_wrap(2.0 * (got - a)) / 2.0) for a in (true_axis, mirror))
+    assert off <= 7.5, (got, true_axis, mirror)

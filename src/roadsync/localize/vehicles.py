@@ -9,13 +9,14 @@ bottom centre instead).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from roadsync.geometry.boxes import NO_BIAS
+from roadsync.geometry.boxes import NO_BIAS, project_boxes
 from roadsync.geometry.camera import PinholeCamera, ideal_boxes
 from roadsync.geometry.geodesy import TangentPlane
 from roadsync.geometry.paper import PaperParams, paper_distance_bearing, paper_geodetic
@@ -232,6 +233,7 @@ def _travel_headings(
     *,
     tracks: TrackRows | None = None,
     heading_sd_deg: FloatArray | None = None,
+    shape: Callable[[NDArray[np.bool_]], FloatArray] | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
     """Heading of travel, and where it is the vehicle's own (its velocity's): the
     smoothed velocity's where the vehicle moves fast enough for it to be sure;
@@ -245,6 +247,8 @@ def _travel_headings(
     the rows whose box the image border cuts. ``causal``: from the rows before only.
     ``tracks``: the rows' ``TrackRows`` (of ``ids`` and ``times``) and
     ``heading_sd_deg``: ``smoothed.heading_sd_deg()``, where the caller has them.
+    ``shape`` (causal): the axis its box's shape shows for the rows of a mask (NaN where
+    it tells none), for a standing vehicle that nothing else orients yet.
     Also each row's own heading, the one before the straight track's axis (what the kind
     of a vehicle is judged on, see ``_estimate_sorted``)."""
     if tracks is None:
@@ -266,11 +270,16 @@ def _travel_headings(
     if causal:
         # a vehicle entering a place no traffic has gone by yet: its own velocity where
         # it moves beyond its error (a strictly causal lane knows nothing there), else
-        # the camera's heading; either turned to the way it goes, below
+        # the axis its box's shape shows (a bus queued across the view is no bus seen
+        # end-on), else the camera's heading; each turned to the way it goes, below
         vsd = np.fmax(smoothed.velocity_sd_mps[:, 0], smoothed.velocity_sd_mps[:, 1])
         with np.errstate(invalid="ignore"):
             moves = speed >= np.fmax(vsd, MIN_HEADING_SPEED_MPS)
-        fill = np.where(moves, own, float(default_deg))
+        fill = np.where(moves, own, np.nan)
+        lone = ~np.isfinite(axis) & ~moves
+        if shape is not None and lone.any():
+            fill[lone] = shape(lone)
+        fill = np.where(np.isfinite(fill), fill, float(default_deg))
         axis = np.where(np.isfinite(axis), axis, fill)
     towards = _travel_sign(tracks, smoothed, causal, weak, speed)
     known = np.isfinite(towards)
@@ -295,6 +304,63 @@ def _travel_headings(
     return plain, own_ok, plain
 
 
+# the axes a box's shape is tried at (degrees, sign-free), and how much better (in the sum
+# of squared edge residuals over their noise) the best must be than the camera's axis
+SHAPE_AXES_DEG = np.arange(0.0, 180.0, 15.0)
+SHAPE_MARGIN = 4.0
+
+
+def _shape_axes(
+    cam: PinholeCamera,
+    boxes: FloatArray,
+    ideal: FloatArray,
+    box_bias: tuple[float, ...],
+    size: FloatArray,
+) -> FloatArray:
+    """The axis (degrees, sign-free) at which each box (n, 4; ``ideal``: its edges with
+    the lens taken out) is best explained as the bounding box of a vehicle of ``size``
+    (n, 3) standing on the road: each of ``SHAPE_AXES_DEG`` placed (``footprint_centres``)
+    and projected back (``project_boxes``), its edges not on the image border compared
+    with the box's at the edge noise; NaN where the camera's own axis explains the box
+    within ``SHAPE_MARGIN`` of the best (it is the default), or where no edge is whole.
+    From the front and from behind, a vehicle turned by theta and by -theta against the
+    line of sight shows nearly the same box: the answer may be that mirror image."""
+    n = len(boxes)
+    out = np.full(n, np.nan)
+    if n == 0:
+        return out
+    seen = remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal
+    m = BORDER_MARGIN_PX
+    free = np.column_stack(
+        [
+            boxes[:, 0] > m,
+            boxes[:, 1] > m,
+            boxes[:, 2] < cam.width - m,
+            boxes[:, 3] < cam.height - m,
+        ]
+    )
+    span = np.column_stack([seen[:, 2] - seen[:, 0], seen[:, 3] - seen[:, 1]])
+    noise = EDGE_SIGMA_PX + EDGE_SIGMA_REL * np.clip(span, 1.0, None)[:, [0, 1, 0, 1]]
+    axes = np.append(SHAPE_AXES_DEG, cam.heading_deg % 180.0)
+    cost = np.full((len(axes), n), np.inf)
+    for k, axis in enumerate(axes):
+        h = np.full(n, axis)
+        centre = footprint_centres(
+            cam, boxes, h, size[:, 0], size[:, 1], size[:, 2], ideal_px=ideal,
+            box_bias=box_bias, lens_passes=1,
+        )  # fmt: skip
+        pred = project_boxes(cam, centre, h, size)
+        r = np.where(free, (pred - seen) / noise, 0.0)
+        with np.errstate(invalid="ignore"):
+            c = np.einsum("ij,ij->i", r, r)
+        cost[k] = np.where(np.isfinite(c), c, np.inf)
+    best = np.argmin(cost[:-1], axis=0)
+    lowest = cost[best, np.arange(n)]
+    sure = free.any(axis=1) & np.isfinite(lowest) & (lowest + SHAPE_MARGIN < cost[-1])
+    out[sure] = axes[best[sure]]
+    return out
+
+
 def _travel_heading(
     ids: NDArray,
     times: FloatArray,
@@ -305,11 +371,12 @@ def _travel_heading(
     *,
     tracks: TrackRows | None = None,
     heading_sd_deg: FloatArray | None = None,
+    shape: Callable[[NDArray[np.bool_]], FloatArray] | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """``_travel_headings`` without each row's own heading."""
     heading, own_ok, _ = _travel_headings(
         ids, times, smoothed, default_deg, causal, weak,
-        tracks=tracks, heading_sd_deg=heading_sd_deg,
+        tracks=tracks, heading_sd_deg=heading_sd_deg, shape=shape,
     )  # fmt: skip
     return heading, own_ok
 
@@ -629,11 +696,23 @@ def _estimate_sorted(
         return VehicleEstimate(
             points, nan2, heading, length, width, height, np.hypot(along, across)
         )
+
+    shapes: dict[bytes, FloatArray] = {}  # the passes ask of the same rows and sizes
+
+    def shape(rows_mask: NDArray[np.bool_]) -> FloatArray:
+        size = np.column_stack([length, width, height])[rows_mask]
+        key = np.packbits(rows_mask).tobytes() + size.tobytes()
+        if key not in shapes:
+            shapes[key] = _shape_axes(cam, boxes[rows_mask], ideal[rows_mask], box_bias, size)
+        return shapes[key]
+
     if causal:
         # a first heading from the past motion of the box bottoms
         along, across = _row_noise(cam, plain, points, weak, px)
         first = smooth_tracks(ids, times, points, along, lateral_m=across, causal=True, jerk=jerk)
-        heading, _ = _travel_heading(ids, times, first, cam.heading_deg, True, weak, tracks=tracks)
+        heading, _ = _travel_heading(
+            ids, times, first, cam.heading_deg, True, weak, tracks=tracks, shape=shape
+        )
     else:
         heading = tracks.headings(points, cam.heading_deg)
     bridged = weak & tracks.near_reliable(~weak, BRIDGE_S, after=not causal)
@@ -651,7 +730,7 @@ def _estimate_sorted(
     # judged at its track's axis became a truck, 0.50 -> 1.88 m, the camera 0.53 ->
     # 0.82 m within 60 m; generated vehicles drive straight, where nothing changes)
     heading, moving, size_heading = _travel_headings(
-        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks
+        ids, times, smoothed, cam.heading_deg, causal, weak, tracks=tracks, shape=shape
     )
     estimate = rows.unknown if sizes != "none" else np.zeros(n, bool)
     if estimate.any() and causal:
@@ -694,6 +773,7 @@ def _estimate_sorted(
         weak,
         tracks=tracks,
         heading_sd_deg=heading_sd,
+        shape=shape,
     )
     heading_sd = np.clip(heading_sd, 0.0, HEADING_SIGMA_DEG)
     systematic = _systematic_sigma(length, spread, np.where(weak, 0.0, heading_sd))
