@@ -289,26 +289,84 @@ def test_a_causal_heading_nothing_tells_is_turned_to_the_way_known() -> None:
         assert np.all(np.abs(_wrap(h - 180.0)) < 1e-6), (causal, h)
 
 
-@pytest.mark.parametrize("true_axis", [90.0, 60.0, 120.0, 0.0])
-def test_a_standing_vehicle_s_axis_from_its_box_shape(true_axis: float) -> None:
-    """A bus standing 40 m north of a camera that looks north: its box is the bounding
-    box of its 3D box, so across the view (90) it is five times wider than end-on (0).
-    The shape gives its axis, or the mirror image about the line of sight (a box seen
-    from one side shows the same turned either way), and nothing where the camera's
-    own axis explains it as well (end-on)."""
+def _bus_boxes(cam, centre, axis, bias=(0.0, 0.0, 0.0, 0.0)):
+    """The detected box of a bus standing at ``centre`` along ``axis``: its 3D box's
+    bounding box through the camera's lens, with the detector's bias added."""
     from roadsync.geometry.boxes import project_boxes
+
+    size = np.array([[12.0, 2.55, 3.2]])
+    box = project_boxes(cam, np.array([centre]), np.array([axis]), size, lens=bool(cam.dist))
+    w, h = box[:, 2] - box[:, 0], box[:, 3] - box[:, 1]
+    bl, bt, br, bb = bias  # each edge outwards by that share of the box's width or height
+    return box + np.column_stack([-bl * w, -bt * h, br * w, bb * h]), size
+
+
+@pytest.mark.parametrize("true_axis", [90.0, 60.0, 120.0, 160.0])
+@pytest.mark.parametrize("lens", [False, True], ids=["pinhole", "lens-and-bias"])
+def test_a_standing_vehicle_s_axis_from_its_box_shape(true_axis: float, lens: bool) -> None:
+    """A bus standing 43 m from a camera that looks north, 20 degrees off its axis: its
+    box is the bounding box of its 3D box, so across the line of sight it is wider than
+    end-on. The shape gives its axis, or its mirror image about the line of sight (a box
+    seen from one side shows the same turned either way): not the negated axis, not the
+    camera's. With a lens and a detector that pads every edge, the same."""
+    from roadsync.geometry.camera import PinholeCamera, ideal_boxes
+    from roadsync.localize.vehicles import _shape_axes
+
+    dist = (-0.18, 0.02, 0.0, 0.0) if lens else ()
+    bias = (0.03, 0.02, 0.04, 0.01) if lens else (0.0, 0.0, 0.0, 0.0)
+    cam = PinholeCamera(1920, 1080, 1400.0, 0.0, 10.0, 0.0, 8.0, dist=dist)
+    centre = (15.0, 40.0)
+    box, size = _bus_boxes(cam, centre, true_axis, bias)
+    got = _shape_axes(cam, box, ideal_boxes(cam, box), bias, size)[0]
+    los = np.degrees(np.arctan2(*centre))
+    off = min(abs(_wrap(2.0 * (got - a)) / 2.0) for a in (true_axis, 2.0 * los - true_axis))
+    assert off <= 7.5, (got, true_axis, 2.0 * los - true_axis)
+
+
+def test_a_box_shape_says_nothing_end_on_or_cut() -> None:
+    """End-on along the camera's own axis the camera's heading explains the box: no
+    answer; a box the image border cuts shows no shape: no answer."""
     from roadsync.geometry.camera import PinholeCamera
     from roadsync.localize.vehicles import _shape_axes
 
     cam = PinholeCamera(1920, 1080, 1400.0, 0.0, 10.0, 0.0, 8.0)
-    size = np.array([[12.0, 2.55, 3.2]])
-    centre = np.array([[1.5, 40.0]])
-    box = project_boxes(cam, centre, np.array([true_axis]), size)
-    got = _shape_axes(cam, box, box, (0.0, 0.0, 0.0, 0.0), size)[0]
-    if true_axis == 0.0:
-        assert np.isnan(got)
-        return
-    los = np.degrees(np.arctan2(centre[0, 0], centre[0, 1]))
-    mirror = 2.0 * los - true_axis
-    off = min(abs(_wrap(2.0 * (got - a)) / 2.0) for a in (true_axis, mirror))
-    assert off <= 7.5, (got, true_axis, mirror)
+    box, size = _bus_boxes(cam, (1.5, 40.0), 0.0)
+    assert np.isnan(_shape_axes(cam, box, box, (0.0, 0.0, 0.0, 0.0), size)[0])
+    box, size = _bus_boxes(cam, (-22.0, 40.0), 90.0)  # across, half out of the left edge
+    assert box[0, 0] < 0.0
+    cut = np.clip(box, 0.0, [1920.0, 1080.0, 1920.0, 1080.0])
+    assert np.isnan(_shape_axes(cam, cut, cut, (0.0, 0.0, 0.0, 0.0), size)[0])
+    # ... unless its size is known (its class's): then its whole edges still tell
+    known = _shape_axes(cam, cut, cut, (0.0, 0.0, 0.0, 0.0), size, cut_ok=np.array([True]))[0]
+    los = np.degrees(np.arctan2(-22.0, 40.0))
+    assert min(abs(_wrap(2.0 * (known - a)) / 2.0) for a in (90.0, 2.0 * los - 90.0)) <= 7.5
+
+
+def test_a_causal_queued_bus_across_the_view_is_turned_by_its_shape() -> None:
+    """A bus queued across the view from a call's first row (no traffic seen there, no
+    motion of its own): causally its heading is the axis of its box's shape (or its
+    mirror), not the camera's heading 90 degrees off, and it is placed accordingly."""
+    import pandas as pd
+
+    from roadsync.geometry.camera import PinholeCamera
+    from roadsync.localize.vehicles import estimate_vehicles
+
+    cam = PinholeCamera(1920, 1080, 1400.0, 0.0, 10.0, 0.0, 8.0)
+    centre = (15.0, 40.0)
+    box, _ = _bus_boxes(cam, centre, 90.0)
+    n = 50
+    rng = np.random.default_rng(4)
+    boxes = box + rng.normal(0.0, 0.5, (n, 4))
+    tracks = pd.DataFrame(
+        {"timestamp": np.arange(n) * 0.1, "track_id": "bus", "class": "bus"}
+        | {c: boxes[:, k] for k, c in enumerate(("x1", "y1", "x2", "y2"))}
+    )
+    est = estimate_vehicles(cam, tracks, causal=True)
+    los = np.degrees(np.arctan2(*centre))
+    off = np.minimum(
+        np.abs(_wrap(2.0 * (est.heading_deg - 90.0)) / 2.0),
+        np.abs(_wrap(2.0 * (est.heading_deg - (2.0 * los - 90.0))) / 2.0),
+    )
+    assert np.median(off) <= 7.5, est.heading_deg[:5]
+    true = np.hypot(est.position_en[:, 0] - centre[0], est.position_en[:, 1] - centre[1])
+    assert np.median(true) < 1.5

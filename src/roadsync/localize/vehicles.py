@@ -316,20 +316,32 @@ def _shape_axes(
     ideal: FloatArray,
     box_bias: tuple[float, ...],
     size: FloatArray,
+    pixel_sigma_px: float = EDGE_SIGMA_PX,
+    cut_ok: NDArray[np.bool_] | None = None,
 ) -> FloatArray:
     """The axis (degrees, sign-free) at which each box (n, 4; ``ideal``: its edges with
     the lens taken out) is best explained as the bounding box of a vehicle of ``size``
     (n, 3) standing on the road: each of ``SHAPE_AXES_DEG`` placed (``footprint_centres``)
-    and projected back (``project_boxes``), its edges not on the image border compared
-    with the box's at the edge noise; NaN where the camera's own axis explains the box
-    within ``SHAPE_MARGIN`` of the best (it is the default), or where no edge is whole.
+    and projected back through the lens (``project_boxes``), compared with the box less
+    the detector's bias at the edge noise (``pixel_sigma_px`` plus 2 % of its size);
+    NaN where the camera's own axis explains the box within ``SHAPE_MARGIN`` of the best
+    (it is the default), or where the image border cuts the box unless ``cut_ok`` (its
+    size is its known class's): a cut box of a vehicle whose size is a guess turns to fit
+    the guess (on the real site's cam-south1 the
+    tractor and trailer cut by the left border for their whole stay, class-free, took
+    axes that their two or three edges fitted at a car's size, 2.65 -> 2.77 m within 60 m
+    causally; with its class known, a cut box of the right size still tells: the default
+    scene's buses queued at the border, 0.44 -> 0.57 m without them, seed 0 cam-north).
     From the front and from behind, a vehicle turned by theta and by -theta against the
     line of sight shows nearly the same box: the answer may be that mirror image."""
     n = len(boxes)
     out = np.full(n, np.nan)
     if n == 0:
         return out
-    seen = remove_box_bias(ideal, box_bias, cam.width, cam.height) if any(box_bias) else ideal
+    # compared as detected: through the lens, the detector's bias taken out (the ideal
+    # edges of a distorted box are its undistorted midpoints, up to px off the
+    # undistorted corners' bounding box)
+    seen = remove_box_bias(boxes, box_bias, cam.width, cam.height) if any(box_bias) else boxes
     m = BORDER_MARGIN_PX
     free = np.column_stack(
         [
@@ -340,7 +352,7 @@ def _shape_axes(
         ]
     )
     span = np.column_stack([seen[:, 2] - seen[:, 0], seen[:, 3] - seen[:, 1]])
-    noise = EDGE_SIGMA_PX + EDGE_SIGMA_REL * np.clip(span, 1.0, None)[:, [0, 1, 0, 1]]
+    noise = pixel_sigma_px + EDGE_SIGMA_REL * np.clip(span, 1.0, None)[:, [0, 1, 0, 1]]
     axes = np.append(SHAPE_AXES_DEG, cam.heading_deg % 180.0)
     cost = np.full((len(axes), n), np.inf)
     for k, axis in enumerate(axes):
@@ -349,14 +361,17 @@ def _shape_axes(
             cam, boxes, h, size[:, 0], size[:, 1], size[:, 2], ideal_px=ideal,
             box_bias=box_bias, lens_passes=1,
         )  # fmt: skip
-        pred = project_boxes(cam, centre, h, size)
+        pred = project_boxes(cam, centre, h, size, lens=bool(cam.dist))
         r = np.where(free, (pred - seen) / noise, 0.0)
         with np.errstate(invalid="ignore"):
             c = np.einsum("ij,ij->i", r, r)
         cost[k] = np.where(np.isfinite(c), c, np.inf)
     best = np.argmin(cost[:-1], axis=0)
     lowest = cost[best, np.arange(n)]
-    sure = free.any(axis=1) & np.isfinite(lowest) & (lowest + SHAPE_MARGIN < cost[-1])
+    shown = free.all(axis=1)
+    if cut_ok is not None:
+        shown |= cut_ok & free.any(axis=1)
+    sure = shown & np.isfinite(lowest) & (lowest + SHAPE_MARGIN < cost[-1])
     out[sure] = axes[best[sure]]
     return out
 
@@ -703,7 +718,10 @@ def _estimate_sorted(
         size = np.column_stack([length, width, height])[rows_mask]
         key = np.packbits(rows_mask).tobytes() + size.tobytes()
         if key not in shapes:
-            shapes[key] = _shape_axes(cam, boxes[rows_mask], ideal[rows_mask], box_bias, size)
+            shapes[key] = _shape_axes(
+                cam, boxes[rows_mask], ideal[rows_mask], box_bias, size,
+                pixel_sigma_px=px, cut_ok=~rows.unknown[rows_mask],
+            )  # fmt: skip
         return shapes[key]
 
     if causal:
