@@ -270,6 +270,9 @@ def test_a_causal_heading_follows_a_turn_from_its_latest_sure_chord() -> None:
     assert np.all(got[t < 0.2] == 180.0)
     # and with the rows' noise given, the chord is long enough for it (6 sigma)
     noisy = track_headings(ids, t, pos, 180.0, causal=True, noise_m=np.full(len(t), 1.0))
+    np.testing.assert_array_equal(
+        track_headings(ids, t, pos, 180.0, causal=True, noise_m=1.0), noisy
+    )
     assert np.all(noisy[t < 1.3] == 180.0)  # 8.5 m not yet gone
     assert np.all(np.abs(_wrap(noisy[(t > 1.6) & straight])) < 3.0)  # then the way it went
 

@@ -495,8 +495,9 @@ class TrackRows:
     def headings(self, points_en: FloatArray, default_deg: float, **options: Any) -> FloatArray:
         """``track_headings`` of these rows (``noise_m``, per row, in their order too)."""
         sp = self.sort(points_en)
-        if options.get("noise_m") is not None:
-            options["noise_m"] = self.sort(np.asarray(options["noise_m"], dtype=float))
+        if options.get("noise_m") is not None:  # one per row, or one for all
+            noise = np.broadcast_to(np.asarray(options["noise_m"], dtype=float), (len(self),))
+            options["noise_m"] = self.sort(noise)
         return self.unsort(track_headings_sorted(self.index, sp, default_deg, **options))
 
     def straight(self, points_en: FloatArray) -> tuple[FloatArray, FloatArray]:
