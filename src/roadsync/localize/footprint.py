@@ -126,6 +126,13 @@ def footprint_centres(
     return out
 
 
+def unclipped_edges(boxes_px: FloatArray, width: int, height: int) -> NDArray[np.bool_]:
+    """Which edges (n, 4: left, top, right, bottom) of the boxes lie inside the image,
+    beyond ``BORDER_MARGIN_PX`` of its border (the others the border may have clipped)."""
+    b, m = boxes_px, BORDER_MARGIN_PX
+    return np.stack([b[:, 0] > m, b[:, 1] > m, b[:, 2] < width - m, b[:, 3] < height - m], 1)
+
+
 def remove_box_bias(
     boxes_px: ArrayLike,
     bias: tuple[float, ...],
@@ -140,11 +147,8 @@ def remove_box_bias(
     ``cut_from`` if given) was clipped, not moved, and is kept."""
     b = np.array(boxes_px, dtype=float).reshape(-1, 4)
     ref = b if cut_from is None else np.asarray(cut_from, dtype=float).reshape(-1, 4)
-    m = BORDER_MARGIN_PX
     bl, bt, br, bb = (float(x) for x in bias)
-    free = np.stack(
-        [ref[:, 0] > m, ref[:, 1] > m, ref[:, 2] < width - m, ref[:, 3] < height - m], axis=1
-    )
+    free = unclipped_edges(ref, width, height)
     sh = np.where(free, np.array([bl, bt, br, bb]), 0.0)
     # a detector never shrinks a box to nothing (cameras.json refuses such a bias)
     w = (b[:, 2] - b[:, 0]) / np.maximum(1.0 + sh[:, 0] + sh[:, 2], 0.1)

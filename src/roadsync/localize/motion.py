@@ -791,7 +791,7 @@ def track_headings_sorted(
         local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
         moved = np.isfinite(local)
     else:
-        d = _displacement(index, sp, half_window_s, causal)
+        d = _displacement(index, sp, half_window_s, False)
         local = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
         moved = (np.hypot(d[:, 0], d[:, 1]) >= min_move_m) & np.isfinite(local)
     # a standing vehicle keeps the heading it had when it last moved (or will have when

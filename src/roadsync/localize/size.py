@@ -83,17 +83,14 @@ def estimate_track_sizes(
     (per track or one for all): how far the given heading may be off, the prior of the
     turn solved with the size (up to 3.75 of it, at most 90 degrees).
     """
-    from roadsync.localize.footprint import BORDER_MARGIN_PX, footprint_centres
+    from roadsync.localize.footprint import footprint_centres, unclipped_edges
 
     b = np.asarray(boxes_px, dtype=float).reshape(-1, 4)
     n_tracks = len(prior_m)
     size = np.array(prior_m, dtype=float, copy=True)
     sd = np.array(prior_sd_m, dtype=float, copy=True)
     if whole is None:
-        m = BORDER_MARGIN_PX
-        whole = (
-            (b[:, 0] > m) & (b[:, 1] > m) & (b[:, 2] < cam.width - m) & (b[:, 3] < cam.height - m)
-        )
+        whole = unclipped_edges(b, cam.width, cam.height).all(axis=1)
     rows = np.flatnonzero(whole & np.isfinite(heading_deg))
     if len(rows) == 0 or n_tracks == 0:
         return size, sd, np.zeros(n_tracks)
@@ -277,12 +274,11 @@ def track_sizes_of(
     """``track_sizes`` from arrays: ``codes`` (rows, 0..n-1, every track with a row),
     ``times`` (rows) and ``known`` (n: each track's known class, ``known_class``, or "");
     each track's size and its spread."""
-    from roadsync.localize.footprint import BORDER_MARGIN_PX
+    from roadsync.localize.footprint import unclipped_edges
 
     n = int(codes.max()) + 1
     b = np.asarray(boxes, dtype=float)
-    m = BORDER_MARGIN_PX
-    whole = (b[:, 0] > m) & (b[:, 1] > m) & (b[:, 2] < cam.width - m) & (b[:, 3] < cam.height - m)
+    whole = unclipped_edges(b, cam.width, cam.height).all(axis=1)
     # whole boxes only: a box cut by the border, placed from its other edges, is
     # explained by almost any size (measured: letting a track seen only cut choose its
     # kind from its cut boxes placed cars of the real site as trucks, metres off), so a

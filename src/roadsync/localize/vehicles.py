@@ -27,6 +27,7 @@ from roadsync.localize.footprint import (
     bottom_centres,
     footprint_centres,
     remove_box_bias,
+    unclipped_edges,
 )
 from roadsync.localize.motion import (
     STRAIGHT_SD_M,
@@ -342,15 +343,7 @@ def _shape_axes(
     # edges of a distorted box are its undistorted midpoints, up to px off the
     # undistorted corners' bounding box)
     seen = remove_box_bias(boxes, box_bias, cam.width, cam.height) if any(box_bias) else boxes
-    m = BORDER_MARGIN_PX
-    free = np.column_stack(
-        [
-            boxes[:, 0] > m,
-            boxes[:, 1] > m,
-            boxes[:, 2] < cam.width - m,
-            boxes[:, 3] < cam.height - m,
-        ]
-    )
+    free = unclipped_edges(boxes, cam.width, cam.height)
     span = np.column_stack([seen[:, 2] - seen[:, 0], seen[:, 3] - seen[:, 1]])
     noise = pixel_sigma_px + EDGE_SIGMA_REL * np.clip(span, 1.0, None)[:, [0, 1, 0, 1]]
     axes = np.append(SHAPE_AXES_DEG, cam.heading_deg % 180.0)
