@@ -233,19 +233,16 @@ def _coverage(scene: Scene) -> tuple[float, float]:
 def test_sigma_coverage_band(class_free: Scene) -> None:
     """sigma_m is meant as the 1-sigma of the 2D error (sqrt(sigma_e^2 + sigma_n^2)):
     for a Gaussian error 63 % of rows within it, 68 % of each axis within sigma_m /
-    sqrt 2 (a per-axis sigma would give 39 %). Measured: 85 % and 85 % (sigma_m too wide
-    for most rows, too narrow for the cut heavy vehicles). Band: 70-95 % (both)."""
+    sqrt 2 (a per-axis sigma would give 39 %). Measured: 74 % and 76 % (85 % and 86 %
+    before the size's error was carried through each row's view: sigma_m was too wide
+    for vehicles seen from the side). Band: 60-90 % (both)."""
     radial, axis = _coverage(class_free)
-    assert 0.70 <= radial <= 0.95, radial
-    assert 0.70 <= axis <= 0.95, axis
+    assert 0.60 <= radial <= 0.90, radial
+    assert 0.60 <= axis <= 0.90, axis
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="issue 12 target not met: 85 % of rows within sigma_m (asked 60-75 %)",
-)
 def test_issue_12_sigma_target(class_free: Scene) -> None:
+    """Issue 12: 60-75 % of the rows within sigma_m (met on this scene: 74 %)."""
     radial, _ = _coverage(class_free)
     assert 0.60 <= radial <= 0.75, radial
 

@@ -147,7 +147,8 @@ def _weak_rows(cam: PinholeCamera, boxes: FloatArray) -> NDArray[np.bool_]:
 # the contract's optional output columns, in this order
 EXTRA_COLUMNS = ("speed_mps", "heading_deg", "length_m", "width_m", "height_m", "sigma_m")
 
-# the footprint's own error (size and heading model) beside the pixel noise, metres
+# the footprint's own error beside the pixel noise per row, metres (the error a wrong
+# size or heading leaves, shared along a track, is ``_systematic_sigma``'s)
 MODEL_SIGMA_M = 0.1
 # a box cut by the border is placed from its other edges and the size: how far off
 CUT_SIGMA_M = (1.5, 0.5)  # along the line of sight, across
@@ -213,15 +214,42 @@ def _row_noise(
 
 
 def _systematic_sigma(
-    length: FloatArray, spread: tuple[FloatArray, ...], heading_sd_deg: FloatArray
+    place: Callable[..., FloatArray],
+    heading_deg: FloatArray,
+    size: tuple[FloatArray, FloatArray, FloatArray],
+    spread: tuple[FloatArray, ...],
+    heading_sd_deg: FloatArray,
 ) -> FloatArray:
     """The part of a row's position error that its track shares and smoothing does not
-    average away (RMS, metres): the vehicle's size against the one assumed (the centre
-    sits half the length and width from the corner the box sees) and its heading (the
-    corner turns about the centre by half the length times the heading's error)."""
-    sd_l, sd_w = spread[0], spread[1]
-    turn = 0.5 * length * np.radians(heading_sd_deg)
-    return np.sqrt((0.5 * sd_l) ** 2 + (0.5 * sd_w) ** 2 + turn**2 + MODEL_SIGMA_M**2)
+    average away (RMS, metres): the vehicle's size against the one assumed and its
+    heading's error, each carried through the footprint's closed form at the row's own
+    box and view (``place(heading, length, width, height)``: the centres, without the
+    lens passes). A length error moves the centre by up to half of it along the
+    vehicle's axis when the vehicle is seen end on and by almost nothing when it is seen
+    from the side, whose two vertical edges hold its ends; the secants of one standard
+    deviation either way, squared and averaged, so the corner that the box's edges hold
+    may change between them. Measured on exact projections of cars whose sizes vary as
+    the car prior says (``tests/localize/test_sigma.py``): 71-74 % of the rows within
+    sigma_m, where half the spreads for every view (and 0.1 m for the model's own error,
+    which this propagation is) left 83-86 % within it, too wide from the side."""
+    values = [np.asarray(x, dtype=float) for x in (heading_deg, *size)]
+    sds = [np.asarray(x, dtype=float) for x in (heading_sd_deg, *spread[:3])]
+    base = place(*values)
+    var = np.zeros(len(base))
+    for k, sd in enumerate(sds):
+        for sign in (1.0, -1.0):
+            args = list(values)
+            args[k] = values[k] + sign * sd
+            if k > 0:  # a size stays positive
+                args[k] = np.maximum(args[k], 0.1)
+            moved = place(*args) - base
+            var += 0.5 * np.einsum("ij,ij->i", moved, moved)
+    # where the closed form gives no centre for a size (a box whose bottom is at the
+    # horizon: the smoother may still place the row), the bound for any view: half the
+    # length and width off along the vehicle's axes, the corner turned about the centre
+    turn = 0.5 * values[1] * np.radians(sds[0])
+    bound = (0.5 * sds[1]) ** 2 + (0.5 * sds[2]) ** 2 + turn**2
+    return np.sqrt(np.where(np.isfinite(var), var, bound))
 
 
 def _travel_headings(
@@ -787,7 +815,22 @@ def _estimate_sorted(
         shape=shape,
     )
     heading_sd = np.clip(heading_sd, 0.0, HEADING_SIGMA_DEG)
-    systematic = _systematic_sigma(length, spread, np.where(weak, 0.0, heading_sd))
+
+    def place_plain(heading_deg: FloatArray, *size: FloatArray) -> FloatArray:
+        return footprint_centres(
+            cam, boxes, heading_deg, *size, size_sd_m=spread, ideal_px=ideal,
+            box_bias=box_bias, lens_passes=0,
+        )  # fmt: skip
+
+    systematic = _systematic_sigma(
+        place_plain, heading, (length, width, height), spread, heading_sd
+    )
+    if bridged.any():
+        # a cut box left to the motion sits where its track's whole boxes put it: their
+        # error of size, not its own box's (measured on the long focus, seed 0, whose
+        # entering vehicles are cut: 1.63 m median sigma against 0.12 m of error)
+        filled = tracks.fill_forward(np.where(weak, np.nan, systematic), backward=not causal)
+        systematic = np.where(bridged & np.isfinite(filled), filled, systematic)
     return VehicleEstimate(
         smoothed.position_en,
         smoothed.velocity_en,

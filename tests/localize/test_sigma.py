@@ -1,0 +1,70 @@
+"""``sigma_m`` against the truth: vehicles whose sizes differ from their class's typical
+size as the class prior says they do, seen end on and from the side. The error a wrong
+size leaves depends on the view (a length error moves the centre by half of it for a
+vehicle seen end on, by almost nothing for one seen from the side, whose two vertical
+edges hold its ends), so a sigma that is the same for every view covers the side views
+too widely and the end views too narrowly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from roadsync.geometry.boxes import project_boxes
+from roadsync.geometry.camera import PinholeCamera
+from roadsync.localize.priors import SIZE_PRIOR_SD, SIZE_PRIORS
+from roadsync.localize.vehicles import estimate_vehicles
+
+CAM = PinholeCamera(1920, 1080, 1400.0, 0.0, 14.0, 0.0, 8.0)
+
+
+def _scene(seed: int) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
+    """Cars driving straight for 4 s at 8 m/s, 22-55 m ahead, each along (towards or away
+    from the camera) or across its view, sizes drawn from the car prior; boxes the exact
+    projections with 0.7 px of noise, whole boxes only. The tracks, the true centres and
+    each row's heading against the line of sight (degrees, 0 end on, 90 side on)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(40) * 0.1
+    frames, truth, view = [], [], []
+    mean, sd = np.array(SIZE_PRIORS["car"]), np.array(SIZE_PRIOR_SD["car"])
+    while len(frames) < 80:
+        heading = rng.choice([0.0, 90.0, 180.0, 270.0]) + rng.uniform(-8.0, 8.0)
+        start = np.array([rng.uniform(-14.0, 14.0), rng.uniform(22.0, 55.0)])
+        way = np.array([np.sin(np.radians(heading)), np.cos(np.radians(heading))])
+        centre = start + 8.0 * t[:, None] * way - 16.0 * way
+        size = np.maximum(rng.normal(mean, sd), 0.5)
+        boxes = project_boxes(CAM, centre, np.full(len(t), heading), np.tile(size, (len(t), 1)))
+        boxes = boxes + rng.normal(0.0, 0.7, boxes.shape)
+        if not ((boxes[:, :2] > 10.0).all() and (boxes[:, 2:] < [1910.0, 1070.0]).all()):
+            continue
+        k = len(frames)
+        cols = dict(zip(["x1", "y1", "x2", "y2"], boxes.T, strict=True))
+        frames.append(pd.DataFrame({"timestamp": t, "track_id": k, "class": "car", **cols}))
+        truth.append(centre)
+        los = np.degrees(np.arctan2(centre[:, 0], centre[:, 1]))
+        view.append(np.abs((heading - los + 90.0) % 180.0 - 90.0))
+    return pd.concat(frames, ignore_index=True), np.concatenate(truth), np.concatenate(view)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sigma_covers_the_error_a_size_leaves_as_a_1_sigma_should(seed: int) -> None:
+    """sigma_m is the RMS of the 2D error: for a Gaussian error 63 % of the rows within
+    it (68 % for an error along one axis, as a length's is). Measured (seeds 0-3):
+    71-74 % within, z RMS 0.88-0.95, the end-on rows' median sigma 0.21 m and the
+    side-on rows' 0.08 m (half the length's spread and 0.1 m for the model, whatever the
+    view, as before: 83-86 %, z RMS 0.66-0.73, 0.24 m for both). Bands: 55-78 %, z RMS
+    0.8-1.25, the end-on median sigma at least 1.5 x the side-on one."""
+    tracks, truth, view = _scene(seed)
+    est = estimate_vehicles(CAM, tracks)
+    err = np.hypot(*(est.position_en - truth).T)
+    sigma = est.sigma_m
+    assert np.isfinite(err).all() and (sigma > 0).all()
+    inside = float(np.mean(err <= sigma))
+    z = float(np.sqrt(np.mean((err / sigma) ** 2)))
+    assert 0.55 <= inside <= 0.78, inside
+    assert 0.8 <= z <= 1.25, z
+    end_on, side_on = view < 25.0, view > 65.0
+    assert end_on.sum() > 500 and side_on.sum() > 500
+    assert np.median(sigma[end_on]) >= 1.5 * np.median(sigma[side_on])
