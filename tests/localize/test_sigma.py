@@ -15,16 +15,21 @@ import pytest
 from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.camera import PinholeCamera
 from roadsync.localize.priors import SIZE_PRIOR_SD, SIZE_PRIORS
-from roadsync.localize.vehicles import estimate_vehicles
+from roadsync.localize.vehicles import (
+    CAUSAL_SCALE_FIRST_S,
+    _causal_noise_scale,
+    estimate_vehicles,
+)
 
 CAM = PinholeCamera(1920, 1080, 1400.0, 0.0, 14.0, 0.0, 8.0)
 
 
 def _scene(seed: int) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
-    """Cars driving straight for 4 s at 8 m/s, 22-55 m ahead, each along (towards or away
-    from the camera) or across its view, sizes drawn from the car prior; boxes the exact
-    projections with 0.7 px of noise, whole boxes only. The tracks, the true centres and
-    each row's heading against the line of sight (degrees, 0 end on, 90 side on)."""
+    """Cars driving straight for 4 s at 8 m/s, one starting every 0.5 s, 22-55 m ahead,
+    each along (towards or away from the camera) or across its view, sizes drawn from the
+    car prior; boxes the exact projections with 0.7 px of noise, whole boxes only. The
+    tracks, the true centres and each row's heading against the line of sight (degrees,
+    0 end on, 90 side on)."""
     rng = np.random.default_rng(seed)
     t = np.arange(40) * 0.1
     frames, truth, view = [], [], []
@@ -41,7 +46,9 @@ def _scene(seed: int) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
             continue
         k = len(frames)
         cols = dict(zip(["x1", "y1", "x2", "y2"], boxes.T, strict=True))
-        frames.append(pd.DataFrame({"timestamp": t, "track_id": k, "class": "car", **cols}))
+        frames.append(
+            pd.DataFrame({"timestamp": t + 0.5 * k, "track_id": k, "class": "car", **cols})
+        )
         truth.append(centre)
         los = np.degrees(np.arctan2(centre[:, 0], centre[:, 1]))
         view.append(np.abs((heading - los + 90.0) % 180.0 - 90.0))
@@ -68,3 +75,42 @@ def test_sigma_covers_the_error_a_size_leaves_as_a_1_sigma_should(seed: int) -> 
     end_on, side_on = view < 25.0, view > 65.0
     assert end_on.sum() > 500 and side_on.sum() > 500
     assert np.median(sigma[end_on]) >= 1.5 * np.median(sigma[side_on])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_causal_sigma_takes_the_detector_noise_from_the_rows_so_far(seed: int) -> None:
+    """The causal filter's rows: their noise's factor (how far the modelled pixel noise
+    is off for this detector) comes from the filter's innovations of the rows so far,
+    where it was left at 1.0 (a live row cannot wait for the call's residuals).
+    Measured (seeds 0-3): 69-73 % of the rows within sigma_m, RMSE 0.31-0.33 m (with the
+    factor at 1.0: 89-91 %, the RMSE within 2 mm of it). Bands: 55-80 %, and the RMSE
+    within 2.5 x the smoothed one (1.8-1.9 x measured)."""
+    tracks, truth, _ = _scene(seed)
+    causal = estimate_vehicles(CAM, tracks, causal=True)
+    err = np.hypot(*(causal.position_en - truth).T)
+    inside = float(np.mean(err <= causal.sigma_m))
+    assert 0.55 <= inside <= 0.80, inside
+    smooth = estimate_vehicles(CAM, tracks)
+    smoothed_rmse = np.sqrt(np.mean(np.sum((smooth.position_en - truth) ** 2, axis=1)))
+    assert np.sqrt(np.mean(err**2)) <= 2.5 * smoothed_rmse
+
+
+def test_the_causal_noise_scale_is_from_earlier_rows_only() -> None:
+    """``_causal_noise_scale``: 1.0 before the first measuring time, then the factor of
+    the innovations so far (here drawn as 0.5^2 chi-square(1)), and each row's value the
+    same when every later row is taken away."""
+    rng = np.random.default_rng(3)
+    times = np.sort(rng.uniform(0.0, 60.0, 6000))
+    z2 = 0.25 * rng.chisquare(1, len(times))
+    z2[times > 30.0] *= 16.0  # the noise grows fourfold after 30 s
+    usable = np.ones(len(times), bool)
+    scale = _causal_noise_scale(times, z2, usable)
+    assert (scale[times < CAUSAL_SCALE_FIRST_S] == 1.0).all()
+    early = (times >= CAUSAL_SCALE_FIRST_S) & (times <= 30.0)
+    np.testing.assert_allclose(scale[early], 0.5, rtol=0.1)
+    assert (scale[times >= 40.0] > 0.6).all()  # the rows after 30 s have come in
+    for cut in (7.0, 25.0, 45.0):
+        keep = times <= cut
+        np.testing.assert_array_equal(
+            _causal_noise_scale(times[keep], z2[keep], usable[keep]), scale[keep]
+        )

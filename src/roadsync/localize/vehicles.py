@@ -760,9 +760,12 @@ def _estimate_sorted(
     smoothed = smooth_tracks(ids, times, points, along, lateral_m=across, causal=causal, jerk=jerk)
     whole = ~weak & np.isfinite(smoothed.z2)
     # the factor by which the modelled noise is off for this detector, from the
-    # residuals of the whole call (causal: none, a live row cannot wait for the others;
-    # the fit's own pixel noise sets the level)
-    scale = 1.0 if causal else float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
+    # residuals of the whole call; causally from the filter's innovations of the rows
+    # so far (``_causal_noise_scale``)
+    if causal:
+        scale = _causal_noise_scale(times, smoothed.z2, whole)
+    else:
+        scale = float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
     # the kind of a vehicle is judged on each row's own heading, not on its straight
     # track's axis: a real vehicle's path bends a little within the 0.5 m that makes it
     # straight, and its boxes' shapes follow the path (the real site's cam-south2: a van
@@ -840,6 +843,35 @@ def _estimate_sorted(
         height,
         np.hypot(smoothed.sigma_m, systematic),
     )
+
+
+# the causal noise scale is measured again at these times since the call's first row
+# (seconds), then at each double of the last: each from every row up to it
+CAUSAL_SCALE_FIRST_S = 5.0
+
+
+def _causal_noise_scale(times: FloatArray, z2: FloatArray, usable: NDArray[np.bool_]) -> FloatArray:
+    """Each row's factor by which the modelled noise is off (``smooth.noise_scale``),
+    from the filter's normalised squared innovations ``z2`` of the ``usable`` rows (every
+    track's) up to the last of the times ``CAUSAL_SCALE_FIRST_S`` x 2^k since the call's
+    first row that the row has reached; 1.0 before the first. Strictly causal: a row's
+    scale is from rows at or before its time. Measured (seed 0, true camera, within
+    60 m): over a whole call the filter's innovations give the smoother's own factor
+    within 4 % (0.46-0.49 on the default intersection, 0.51-0.57 with the real tracker's
+    boxes); with it the causal positions moved by at most +0.010 m on 12 cameras of the
+    default, real-tracker and class-free scenes and by -0.12 m near the long lens (1.16
+    -> 1.04 m), and 57-80 % of their rows are within sigma_m, 69-91 % with the factor
+    left at 1.0."""
+    out = np.ones(len(times))
+    if len(times) == 0:
+        return out
+    age = times - times.min()
+    ok = usable & np.isfinite(z2)
+    at = CAUSAL_SCALE_FIRST_S
+    while at <= age.max():
+        out[age >= at] = np.clip(noise_scale(z2[ok & (age <= at)]), 0.3, 10.0)
+        at *= 2.0
+    return out
 
 
 # a causal track's kind is chosen again at these ages (seconds since its first row),
