@@ -252,6 +252,62 @@ def _systematic_sigma(
     return np.sqrt(np.where(np.isfinite(var), var, bound))
 
 
+# a track's view changes little within this many seconds: the size's share of the
+# error (``_systematic_sigma``) is evaluated once per step of each track's age
+SIGMA_STEP_S = 0.5
+
+
+def _sampled_systematic(
+    cam: PinholeCamera,
+    boxes: FloatArray,
+    ideal: FloatArray,
+    box_bias: tuple[float, ...],
+    tracks: TrackRows,
+    weak: NDArray[np.bool_],
+    bridged: NDArray[np.bool_],
+    causal: bool,
+    heading: FloatArray,
+    size: tuple[FloatArray, FloatArray, FloatArray],
+    spread: tuple[FloatArray, ...],
+    heading_sd: FloatArray,
+) -> FloatArray:
+    """``_systematic_sigma`` of rows sorted by (track, time), evaluated on a sample: each
+    track's first whole row in each ``SIGMA_STEP_S`` of its age, and every cut row that
+    the motion does not bridge (placed from its own box); every other row takes its
+    track's last sampled whole row's (the first one after it where none is before, not
+    causally). A cut box left to the motion sits where its track's whole boxes put it:
+    their error of size, not its own box's (measured on the long focus, seed 0, whose
+    entering vehicles are cut: 1.63 m median sigma against 0.12 m of error)."""
+    n = len(boxes)
+    ids, times = tracks.codes, tracks.times
+    step = np.floor((times - times[tracks.index.lo]) / SIGMA_STEP_S)
+    whole = np.flatnonzero(~weak)
+    first = np.ones(len(whole), bool)
+    first[1:] = (ids[whole][1:] != ids[whole][:-1]) | (step[whole][1:] != step[whole][:-1])
+    sample = np.zeros(n, bool)
+    sample[whole[first]] = True
+    sample |= weak & ~bridged
+    at = np.flatnonzero(sample)
+
+    def of(x: FloatArray) -> FloatArray:
+        return np.broadcast_to(np.asarray(x, dtype=float), (n,))[at]
+
+    sd_at = tuple(of(x) for x in spread)
+
+    def place(heading_deg: FloatArray, *dims: FloatArray) -> FloatArray:
+        return footprint_centres(
+            cam, boxes[at], heading_deg, *dims, size_sd_m=sd_at, ideal_px=ideal[at],
+            box_bias=box_bias, lens_passes=0,
+        )  # fmt: skip
+
+    own = np.full(n, np.nan)
+    own[at] = _systematic_sigma(
+        place, of(heading), tuple(of(x) for x in size), sd_at, of(heading_sd)
+    )
+    filled = tracks.fill_forward(np.where(weak, np.nan, own), backward=not causal)
+    return np.where(weak & ~bridged, own, np.where(np.isfinite(filled), filled, own))
+
+
 def _travel_headings(
     ids: NDArray,
     times: FloatArray,
@@ -819,21 +875,10 @@ def _estimate_sorted(
     )
     heading_sd = np.clip(heading_sd, 0.0, HEADING_SIGMA_DEG)
 
-    def place_plain(heading_deg: FloatArray, *size: FloatArray) -> FloatArray:
-        return footprint_centres(
-            cam, boxes, heading_deg, *size, size_sd_m=spread, ideal_px=ideal,
-            box_bias=box_bias, lens_passes=0,
-        )  # fmt: skip
-
-    systematic = _systematic_sigma(
-        place_plain, heading, (length, width, height), spread, heading_sd
-    )
-    if bridged.any():
-        # a cut box left to the motion sits where its track's whole boxes put it: their
-        # error of size, not its own box's (measured on the long focus, seed 0, whose
-        # entering vehicles are cut: 1.63 m median sigma against 0.12 m of error)
-        filled = tracks.fill_forward(np.where(weak, np.nan, systematic), backward=not causal)
-        systematic = np.where(bridged & np.isfinite(filled), filled, systematic)
+    systematic = _sampled_systematic(
+        cam, boxes, ideal, box_bias, tracks, weak, bridged, causal,
+        heading, (length, width, height), spread, heading_sd,
+    )  # fmt: skip
     return VehicleEstimate(
         smoothed.position_en,
         smoothed.velocity_en,
