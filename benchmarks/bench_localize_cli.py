@@ -423,7 +423,7 @@ def main() -> None:
             res = run([*cli, "--tracks", str(data[kind]), "--out", str(out)])
             e2e[f"{kind}_to_{kind}"] = _rate(res, args.rows)
             print(kind, e2e[f"{kind}_to_{kind}"], flush=True)
-        result["command"] = e2e
+        result["end_to_end"] = e2e  # "command" is the invocation (write_result)
         io: dict[str, Any] = {}
         for kind in ("csv", "parquet"):
             out = work / f"io-only.{kind}"

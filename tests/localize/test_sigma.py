@@ -14,6 +14,7 @@ import pytest
 
 from roadsync.geometry.boxes import project_boxes
 from roadsync.geometry.camera import PinholeCamera
+from roadsync.localize import vehicles
 from roadsync.localize.priors import SIZE_PRIOR_SD, SIZE_PRIORS
 from roadsync.localize.vehicles import (
     CAUSAL_SCALE_FIRST_S,
@@ -81,10 +82,11 @@ def test_sigma_covers_the_error_a_size_leaves_as_a_1_sigma_should(seed: int) -> 
 def test_causal_sigma_takes_the_detector_noise_from_the_rows_so_far(seed: int) -> None:
     """The causal filter's rows: their noise's factor (how far the modelled pixel noise
     is off for this detector) comes from the filter's innovations of the rows so far,
-    where it was left at 1.0 (a live row cannot wait for the call's residuals).
-    Measured (seeds 0-3): 69-73 % of the rows within sigma_m, RMSE 0.31-0.33 m (with the
-    factor at 1.0: 89-91 %, the RMSE within 2 mm of it). Bands: 55-80 %, and the RMSE
-    within 2.5 x the smoothed one (1.8-1.9 x measured)."""
+    where it was left at 1.0 (a live row cannot wait for the call's residuals); it
+    scales the filter's covariance, not its gains, so the positions do not move.
+    Measured (seeds 0-3): 66-71 % of the rows within sigma_m, RMSE 0.31-0.33 m (with the
+    factor at 1.0: 89-91 %, the same positions). Bands: 55-80 %, and the RMSE within
+    2.5 x the smoothed one (1.8-1.9 x measured)."""
     tracks, truth, _ = _scene(seed)
     causal = estimate_vehicles(CAM, tracks, causal=True)
     err = np.hypot(*(causal.position_en - truth).T)
@@ -114,3 +116,45 @@ def test_the_causal_noise_scale_is_from_earlier_rows_only() -> None:
         np.testing.assert_array_equal(
             _causal_noise_scale(times[keep], z2[keep], usable[keep]), scale[keep]
         )
+
+
+def test_a_row_at_no_time_leaves_the_others_noise_scale_alone() -> None:
+    rng = np.random.default_rng(4)
+    times = np.sort(rng.uniform(0.0, 30.0, 2000))
+    z2 = 0.25 * rng.chisquare(1, len(times))
+    usable = np.ones(len(times), bool)
+    scale = _causal_noise_scale(times, z2, usable)
+    with_nan = _causal_noise_scale(np.r_[times, np.nan], np.r_[z2, 0.3], np.r_[usable, True])
+    np.testing.assert_array_equal(with_nan[:-1], scale)
+    assert with_nan[-1] == 1.0
+
+
+def test_the_sampled_size_share_is_evaluated_where_the_border_starts_cutting(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The size's share of sigma_m is evaluated once per SIGMA_STEP_S of a track, and
+    again where the border starts or stops cutting an edge: cars that cross the view
+    and leave it at its side get, on those rows, what an evaluation of every row gives
+    (a box cut at the side leaves several times a whole one's error)."""
+    t = np.arange(60) * 0.1
+    frames = []
+    for k, (north, speed) in enumerate([(25.0, 9.0), (32.0, -8.0), (40.0, 10.0)]):
+        east = -0.5 * speed * 6.0 + speed * t
+        boxes = project_boxes(
+            CAM, np.column_stack([east, np.full(len(t), north)]),
+            np.full(len(t), 90.0 if speed > 0 else 270.0), np.tile([4.6, 1.85, 1.5], (len(t), 1)),
+        )  # fmt: skip
+        boxes = np.clip(boxes, 0.0, [1920.0, 1080.0, 1920.0, 1080.0])
+        cols = dict(zip(["x1", "y1", "x2", "y2"], boxes.T, strict=True))
+        frames.append(pd.DataFrame({"timestamp": t, "track_id": k, "class": "car", **cols}))
+    tracks = pd.concat(frames, ignore_index=True)
+    boxes = tracks[["x1", "y1", "x2", "y2"]].to_numpy()
+    side = (boxes[:, 0] <= 2.0) | (boxes[:, 2] >= 1918.0)
+    assert 10 < side.sum() < len(tracks) - 60
+    sampled = estimate_vehicles(CAM, tracks).sigma_m
+    monkeypatch.setattr(vehicles, "SIGMA_STEP_S", 1e-9)
+    full = estimate_vehicles(CAM, tracks).sigma_m
+    ids = tracks["track_id"].to_numpy()
+    change = np.r_[True, (side[1:] != side[:-1]) | (ids[1:] != ids[:-1])]
+    np.testing.assert_allclose(sampled[change], full[change], rtol=1e-12)
+    np.testing.assert_allclose(sampled, full, rtol=0.35)

@@ -272,8 +272,9 @@ def _sampled_systematic(
     heading_sd: FloatArray,
 ) -> FloatArray:
     """``_systematic_sigma`` of rows sorted by (track, time), evaluated on a sample: each
-    track's first whole row in each ``SIGMA_STEP_S`` of its age, and every cut row that
-    the motion does not bridge (placed from its own box); every other row takes its
+    track's first whole row in each ``SIGMA_STEP_S`` of its age and wherever the border
+    starts or stops cutting one of its box's edges, and every cut row that the motion
+    does not bridge (placed from its own box); every other row takes its
     track's last sampled whole row's (the first one after it where none is before, not
     causally). A cut box left to the motion sits where its track's whole boxes put it:
     their error of size, not its own box's (measured on the long focus, seed 0, whose
@@ -281,9 +282,16 @@ def _sampled_systematic(
     n = len(boxes)
     ids, times = tracks.codes, tracks.times
     step = np.floor((times - times[tracks.index.lo]) / SIGMA_STEP_S)
+    # and where the image border starts or stops cutting an edge (the size's share of a
+    # box cut at the side is several times a whole one's)
+    clipped = unclipped_edges(boxes, cam.width, cam.height) @ np.array([1, 2, 4, 8])
     whole = np.flatnonzero(~weak)
     first = np.ones(len(whole), bool)
-    first[1:] = (ids[whole][1:] != ids[whole][:-1]) | (step[whole][1:] != step[whole][:-1])
+    first[1:] = (
+        (ids[whole][1:] != ids[whole][:-1])
+        | (step[whole][1:] != step[whole][:-1])
+        | (clipped[whole][1:] != clipped[whole][:-1])
+    )
     sample = np.zeros(n, bool)
     sample[whole[first]] = True
     sample |= weak & ~bridged
@@ -817,11 +825,14 @@ def _estimate_sorted(
     whole = ~weak & np.isfinite(smoothed.z2)
     # the factor by which the modelled noise is off for this detector, from the
     # residuals of the whole call; causally from the filter's innovations of the rows
-    # so far (``_causal_noise_scale``)
+    # so far (``_causal_noise_scale``), and taken as the factor of all the filter's
+    # noises, its measurements' and its motion's alike: its gains, so its positions, do
+    # not change, its covariance does (scaling the measurements' alone made the causal
+    # rows beyond 120 m worse, 2.96 -> 3.36 m, in a review's 900 s default scene)
     if causal:
-        scale = _causal_noise_scale(times, smoothed.z2, whole)
+        scale, sigma_scale = 1.0, _causal_noise_scale(times, smoothed.z2, whole)
     else:
-        scale = float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0))
+        scale, sigma_scale = float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0)), 1.0
     # the kind of a vehicle is judged on each row's own heading, not on its straight
     # track's axis: a real vehicle's path bends a little within the 0.5 m that makes it
     # straight, and its boxes' shapes follow the path (the real site's cam-south2: a van
@@ -873,7 +884,7 @@ def _estimate_sorted(
         heading_sd_deg=heading_sd,
         shape=shape,
     )
-    heading_sd = np.clip(heading_sd, 0.0, HEADING_SIGMA_DEG)
+    heading_sd = np.clip(heading_sd * sigma_scale, 0.0, HEADING_SIGMA_DEG)
 
     systematic = _sampled_systematic(
         cam, boxes, ideal, box_bias, tracks, weak, bridged, causal,
@@ -886,7 +897,7 @@ def _estimate_sorted(
         length,
         width,
         height,
-        np.hypot(smoothed.sigma_m, systematic),
+        np.hypot(smoothed.sigma_m * sigma_scale, systematic),
     )
 
 
@@ -899,23 +910,23 @@ def _causal_noise_scale(times: FloatArray, z2: FloatArray, usable: NDArray[np.bo
     """Each row's factor by which the modelled noise is off (``smooth.noise_scale``),
     from the filter's normalised squared innovations ``z2`` of the ``usable`` rows (every
     track's) up to the last of the times ``CAUSAL_SCALE_FIRST_S`` x 2^k since the call's
-    first row that the row has reached; 1.0 before the first. Strictly causal: a row's
-    scale is from rows at or before its time. Measured (seed 0, true camera, within
-    60 m): over a whole call the filter's innovations give the smoother's own factor
-    within 4 % (0.46-0.49 on the default intersection, 0.51-0.57 with the real tracker's
-    boxes); with it the causal positions moved by at most +0.010 m on 12 cameras of the
-    default, real-tracker and class-free scenes and by -0.12 m near the long lens (1.16
-    -> 1.04 m), and 57-80 % of their rows are within sigma_m, 69-91 % with the factor
-    left at 1.0."""
+    first row that the row has reached; 1.0 before the first (and for a row without a
+    time). Strictly causal: a row's scale is from rows at or before its time; a call
+    starts it again (the streaming command's calls begin with 60 s of earlier rows).
+    Measured (seed 0, true camera, within 60 m): over a whole call the innovations give
+    the smoother's own factor within 4 % (0.46-0.49 on the default intersection,
+    0.51-0.57 with the real tracker's boxes)."""
     out = np.ones(len(times))
-    if len(times) == 0:
+    timed = np.isfinite(times)
+    if not timed.any():
         return out
-    age = times - times.min()
-    ok = usable & np.isfinite(z2)
+    age = np.where(timed, times - times[timed].min(), np.nan)  # a row at no time: 1.0
+    ok = usable & np.isfinite(z2) & timed
     at = CAUSAL_SCALE_FIRST_S
-    while at <= age.max():
-        out[age >= at] = np.clip(noise_scale(z2[ok & (age <= at)]), 0.3, 10.0)
-        at *= 2.0
+    with np.errstate(invalid="ignore"):
+        while at <= np.nanmax(age):
+            out[age >= at] = np.clip(noise_scale(z2[ok & (age <= at)]), 0.3, 10.0)
+            at *= 2.0
     return out
 
 
