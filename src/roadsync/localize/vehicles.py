@@ -832,7 +832,7 @@ def _estimate_sorted(
     if causal:
         scale, sigma_scale = 1.0, _causal_noise_scale(times, smoothed.z2, whole)
     else:
-        scale, sigma_scale = float(np.clip(noise_scale(smoothed.z2[whole]), 0.3, 10.0)), 1.0
+        scale, sigma_scale = _noise_factor(smoothed.z2[whole]), 1.0
     # the kind of a vehicle is judged on each row's own heading, not on its straight
     # track's axis: a real vehicle's path bends a little within the 0.5 m that makes it
     # straight, and its boxes' shapes follow the path (the real site's cam-south2: a van
@@ -901,6 +901,12 @@ def _estimate_sorted(
     )
 
 
+def _noise_factor(z2: FloatArray) -> float:
+    """``smooth.noise_scale`` of the rows' ``z2``, held to 0.3-10 (a detector's noise is
+    not off from the model by more than that; fewer than 10 rows: 1.0)."""
+    return float(np.clip(noise_scale(z2), 0.3, 10.0))
+
+
 # the causal noise scale is measured again at these times since the call's first row
 # (seconds), then at each double of the last: each from every row up to it
 CAUSAL_SCALE_FIRST_S = 5.0
@@ -925,7 +931,7 @@ def _causal_noise_scale(times: FloatArray, z2: FloatArray, usable: NDArray[np.bo
     at = CAUSAL_SCALE_FIRST_S
     with np.errstate(invalid="ignore"):
         while at <= np.nanmax(age):
-            out[age >= at] = np.clip(noise_scale(z2[ok & (age <= at)]), 0.3, 10.0)
+            out[age >= at] = _noise_factor(z2[ok & (age <= at)])
             at *= 2.0
     return out
 
